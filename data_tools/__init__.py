@@ -1,0 +1,1 @@
+"""silmocap: data_tools."""

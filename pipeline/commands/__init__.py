@@ -1,0 +1,1 @@
+"""Subcommands of the silmocap command line, one module each."""

@@ -1,0 +1,8 @@
+"""silmocap.solver: camera and body models and the paper's closed-form pose method. numpy only."""
+from .body import Body
+from .camera import Camera, Rig
+from .errors import InputError, SilmocapError
+from .observations import Observations
+from .pose import Poses
+
+__all__ = ["Body", "Camera", "Rig", "InputError", "SilmocapError", "Observations", "Poses"]

@@ -122,6 +122,16 @@ def limb_axes(chest_rot: np.ndarray, waist_rot: np.ndarray, angles: np.ndarray) 
     return axes
 
 
+def _abs_cos_phi(body: Body, rel: np.ndarray) -> np.ndarray:
+    """|cos phi| of §2.3 (mid-plane line vs. connection plane) for chest-in-waist rotations (n, 3, 3)."""
+    n1, n2 = rel[:, :, 0], np.array([1.0, 0.0, 0.0])
+    d = body.h2 * np.array([0.0, 0.0, 1.0]) + body.h1 * rel[:, :, 2]  # p1 - p2, waist frame
+    m = np.cross(n1, n2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c = np.einsum("ni,ni->n", m, d) / (np.linalg.norm(m, axis=-1) * np.linalg.norm(d, axis=-1))
+    return np.abs(np.nan_to_num(c, nan=0.0))
+
+
 def sample_poses(body: Body, n: int, rng: np.random.Generator, posture: str = "mixed",
                  *, straight_limbs: float = 0.05) -> tuple[PoseParams, np.ndarray]:
     """Random poses within human ranges, and their posture labels (n,) str.
@@ -129,7 +139,8 @@ def sample_poses(body: Body, n: int, rng: np.random.Generator, posture: str = "m
     ``posture``: one of :data:`solver.names.POSTURES` or ``"mixed"`` (a third each).
     ``upright``: chest and waist share their left axis (n1 = n2; bowing allowed);
     ``lateral``: the chest leans sideways relative to the waist (no twist, no relative bow);
-    ``twisted``: a relative twist of 15-50 degrees plus lean and bow.
+    ``twisted``: a relative twist of 15-50 degrees plus lean and bow, redrawn where the paper's
+    line/plane test would call it lateral (|cos phi| < 0.1).
     ``straight_limbs`` is the share of limbs drawn fully straight (the §2.2.3 fallback).
     """
     if posture == "mixed":
@@ -148,6 +159,17 @@ def sample_poses(body: Body, n: int, rng: np.random.Generator, posture: str = "m
     bow = np.where(labels == "lateral", 0.0, rng.uniform(-10, 45, n)) * deg
     # Chest relative to waist: bow is a rotation about the left axis (x) tipping z forward (+y).
     Rrel = rot_z(twist) @ rot_y(lean) @ rot_x(-bow)
+    # A twist whose mid-plane line happens to lie almost in the connection plane (|cos phi| small,
+    # about 1 frame in 20,000) is "lateral" by the paper's own test (§2.3): redraw those so that
+    # the label matches the paper's classification with a margin (extra draws only when needed).
+    bad = (labels == "twisted") & (_abs_cos_phi(body, Rrel) < 0.1)
+    while np.any(bad):
+        k = int(bad.sum())
+        tw = rng.choice([-1, 1], k) * rng.uniform(15, 50, k) * deg
+        le = rng.choice([-1, 1], k) * rng.uniform(8, 30, k) * deg
+        bo = rng.uniform(-10, 45, k) * deg
+        Rrel[bad] = rot_z(tw) @ rot_y(le) @ rot_x(-bo)
+        bad = (labels == "twisted") & (_abs_cos_phi(body, Rrel) < 0.1)
     Rc = Rw @ Rrel
     angles = np.empty((n, 4, 4))
     angles[:, :2, 0] = rng.uniform(-40, 120, (n, 2)) * deg   # shoulder flexion

@@ -1,14 +1,93 @@
-"""silmocap solve: (being written)."""
+"""silmocap solve: the closed-form solver alone, on given centre lines.
+
+Reads centre lines in the contract's JSON ("Given centre lines": marked by hand, or written by
+'silmocap observe'), solves every frame and writes an MCAP log: /pose (the contract's message),
+/skeleton, /tf, the cameras' calibrations and /metrics.
+
+Every input is checked before anything is written: a camera the calibration lacks, a bad
+body.toml, malformed JSON, a segment whose two ends coincide are one line and exit status 2,
+and no output file.
+
+Example:
+  silmocap solve --calibration session/calibration.toml --body session/body.toml \\
+      session/truth/observations.json -o poses.mcap
+"""
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    pass
+    parser.add_argument("observations", metavar="OBSERVATIONS.json", help="centre lines per frame and camera (contract JSON)")
+    parser.add_argument("--calibration", required=True, metavar="C.toml", help="camera calibration (anipose layout)")
+    parser.add_argument("--body", required=True, metavar="B.toml", help="the subject's dimensions")
+    parser.add_argument("-o", "--output", metavar="OUT.mcap", help="the log to write (default: OBSERVATIONS' name with .mcap, in the current folder)")
+    parser.add_argument("--torso", choices=("robust", "paper"), default="robust",
+                        help="torso method: robust (default) or the paper's exact closed form")
+    parser.add_argument("--fps", type=float, default=None,
+                        help="frame rate for log times (default: the JSON's \"fps\", else calibration [metadata] fps, else 30)")
+    parser.add_argument("--force", action="store_true", help="replace OUT.mcap if it exists")
+    parser.add_argument("--batch", type=int, default=256, help=argparse.SUPPRESS)
 
 
 def main(args: argparse.Namespace) -> int:
-    from solver.errors import SilmocapError
+    import logging
+    import time
 
-    raise SilmocapError("'silmocap solve' is not available in this build yet")
+    from solver.errors import InputError
+    from solver.observations import observations_from_json
+
+    from ..log import LogWriter, check_output
+    from ..process import (Timer, frame_delay_hook, frame_diagnostics, progress, read_json, sigterm_as_interrupt,
+                           solver_api)
+    from ..session import DEFAULT_FPS, calibration_fps, frame_time_ns, load_body, load_rig
+
+    logger = logging.getLogger("silmocap.solve")
+    obs_path = Path(args.observations)
+    out_path = Path(args.output) if args.output else Path.cwd() / (obs_path.stem + ".mcap")
+    check_output(out_path, force=args.force)
+    # Every input is read and checked before the log is opened.
+    rig, cal_text = load_rig(Path(args.calibration))
+    body, body_text = load_body(Path(args.body))
+    doc = read_json(obs_path)
+    obs = observations_from_json(doc, source=str(obs_path), cameras=rig.names)
+    fps = args.fps or (doc.get("fps") if isinstance(doc.get("fps"), (int, float)) and doc.get("fps") > 0 else None) \
+        or calibration_fps(Path(args.calibration)) or DEFAULT_FPS
+    if not fps > 0:
+        raise InputError("--fps", f"{fps} is not a positive frame rate", "give frames per second, e.g. --fps 30")
+    solve, SolverOptions = solver_api()
+    options = SolverOptions(torso=args.torso)
+    meta = {"command": "solve", "observations": str(obs_path), "calibration": str(args.calibration),
+            "body": str(args.body), "torso": args.torso, "fps": f"{fps:g}", "cameras": ",".join(obs.cameras),
+            "frames": str(obs.n_frames)}
+    timer = Timer()
+    t_start = time.perf_counter()
+    with sigterm_as_interrupt(), LogWriter(out_path, rig=rig, force=args.force, metadata=meta,
+                                           attachments={"calibration.toml": cal_text, "body.toml": body_text}) as out, \
+            progress(obs.n_frames, quiet=args.quiet, desc="solve") as bar:
+        try:
+            for start in range(0, obs.n_frames, max(1, args.batch)):
+                part = obs.select_frames(slice(start, start + max(1, args.batch)))
+                t0 = time.perf_counter()
+                poses = solve(part, rig, body, options=options)
+                per_frame = (time.perf_counter() - t0) / max(1, part.n_frames)
+                timer.totals["solve"] = timer.totals.get("solve", 0.0) + per_frame * part.n_frames
+                for i in range(poses.n_frames):
+                    frame = int(poses.frames[i])
+                    t_ns = frame_time_ns(frame, fps)
+                    with timer("log"):
+                        out.write_pose(frame, t_ns, poses.joints_m[i], poses.reasons[i], poses.posture[i])
+                        out.write_metrics(frame, t_ns, {"timings_s": {"solve": per_frame},
+                                                        "solver": frame_diagnostics(poses.diagnostics, i)})
+                        out.end_frame()
+                    bar.update(1)
+                    frame_delay_hook(frame)
+        except KeyboardInterrupt:
+            logger.warning("interrupted: %s holds the %d frames solved so far", out_path, out.frames_written)
+            raise
+    elapsed = time.perf_counter() - t_start
+    if not args.quiet:
+        print(f"silmocap solve: {out.frames_written} frames -> {out_path} "
+              f"({elapsed:.2f} s; solve {timer.totals.get('solve', 0.0):.2f} s, log {timer.totals.get('log', 0.0):.2f} s)")
+    return 0

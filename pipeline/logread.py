@@ -493,7 +493,7 @@ def read_log(path: "str | Path") -> LogContents:
     meta, atts = rec.metadata_and_attachments()
     poses = _pose_arrays(pose_rows, str(path))
     for w in rec.warnings:
-        log.warning("%s", w)
+        log.debug("%s", w)  # the command line prints LogContents.warnings itself
     return LogContents(path, poses, _metrics_arrays(metric_docs), _hull_checks(hull_rows), meta, atts, topics,
                        rec.truncated, tuple(dict.fromkeys(rec.warnings)))
 

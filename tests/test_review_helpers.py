@@ -153,11 +153,11 @@ def truncate(src: Path, dst: Path, keep: float = 0.6) -> None:
 def test_known_log_is_a_contract_log(tmp_path):
     from mcap.reader import make_reader
 
-    k = write_known_log(tmp_path / "a.mcap", n_frames=4)
+    k = write_known_log(tmp_path / "a.mcap", n_frames=8)
     with open(k.path, "rb") as f:
         r = make_reader(f)
         msgs = [(c, m) for _, c, m in r.iter_messages(topics=["/pose"])]
-    assert len(msgs) == 4
+    assert len(msgs) == 8
     ch, m = msgs[0]
     assert ch.message_encoding == "json"
     doc = json.loads(m.data)

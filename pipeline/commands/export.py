@@ -1,14 +1,56 @@
-"""silmocap export: (being written)."""
+"""silmocap export: a log's poses as CSV, JSON or TRC (OpenSim).
+
+  csv   frame,time,status,posture,<joint>_x,<joint>_y,<joint>_z,... (anipose-like; empty = null)
+  json  {"joints": [...], "fps": ..., "frames": [{"frame", "time", "status", "posture",
+        "joints": {name: [x, y, z] | null}, "reasons": {name: why}}]}
+  trc   OpenSim marker file, metres, Y up: X_osim = X, Y_osim = Z, Z_osim = -Y;
+        missing markers are empty fields
+
+Without -o the file is written beside the log (OUT.csv / OUT.json / OUT.trc). An existing file
+is not overwritten unless --force is given; the file appears whole or not at all.
+"""
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    pass
+    parser.add_argument("log", type=Path, metavar="OUT.mcap", help="a log written by 'silmocap run' or 'solve'")
+    parser.add_argument("--format", "-f", choices=("csv", "json", "trc"), default=None,
+                        help="output format (default: from the -o suffix, else csv)")
+    parser.add_argument("-o", "--output", type=Path, default=None, metavar="FILE",
+                        help="output file (default: the log's name with the format's suffix); '-' = stdout")
+    parser.add_argument("--force", action="store_true", help="overwrite an existing output file")
 
 
 def main(args: argparse.Namespace) -> int:
-    from solver.errors import SilmocapError
+    import sys
 
-    raise SilmocapError("'silmocap export' is not available in this build yet")
+    from pipeline.export import check_writable, render, write_text_atomic
+    from pipeline.logread import read_log
+    from solver.errors import InputError
+
+    fmt = args.format
+    out: Path | None = args.output
+    if fmt is None:
+        suffix = "" if out is None else out.suffix.lower().lstrip(".")
+        fmt = suffix if suffix in ("csv", "json", "trc") else "csv"
+    if out is not None and str(out) != "-" and out.suffix.lower().lstrip(".") not in ("", fmt):
+        raise InputError(str(out), f"has suffix {out.suffix!r} but --format is {fmt}",
+                         f"name the file .{fmt} or pick the matching --format")
+    if out is None:
+        out = args.log.with_suffix(f".{fmt}")
+    if str(out) != "-":
+        check_writable(out, force=args.force)  # fail before reading a long log
+    contents = read_log(args.log)
+    for w in contents.warnings:
+        print(f"silmocap export: warning: {w}", file=sys.stderr)
+    text = render(contents.poses, fmt, file_name=Path(str(out)).name, source=str(args.log))
+    if str(out) == "-":
+        sys.stdout.write(text)
+        return 0
+    write_text_atomic(out, text, force=args.force)
+    n = contents.poses.n_frames
+    print(f"silmocap export: {n} frames -> {out} ({fmt})")
+    return 0

@@ -1,14 +1,342 @@
-"""silmocap review: (being written)."""
+"""silmocap review: what a log holds, for a person.
+
+  silmocap review OUT.mcap                      summary: frames, time span, status / posture counts,
+                                                per-joint coverage, residual and timing medians,
+                                                hull-check flags
+  silmocap review OUT.mcap --frame N            one frame: every joint's coordinates or reason,
+                                                posture, that frame's metrics
+  silmocap review OUT.mcap --plot FILE.png      joint trajectories, status / posture strip, residuals
+  silmocap review OUT.mcap --overlay CAM --frame N -o FILE.png
+                                                centre lines, points and labels over the logged image
+                                                (or mask; or the session's video with --session)
+  silmocap review OUT.mcap --truth SESSION      errors against a rendered session's truth/joints.json
+
+A log whose writing was interrupted is read up to where it ends, with a warning.
+"""
 from __future__ import annotations
 
 import argparse
+import math
+import sys
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    pass
+    parser.add_argument("log", type=Path, metavar="OUT.mcap", help="a log written by 'silmocap run' or 'solve'")
+    parser.add_argument("--frame", type=int, default=None, metavar="N", help="show frame N (the frame index)")
+    parser.add_argument("--plot", type=Path, default=None, metavar="FILE.png",
+                        help="write trajectories / status / residual plots to FILE.png")
+    parser.add_argument("--overlay", default=None, metavar="CAMERA",
+                        help="draw frame N of CAMERA with its centre lines and joints (needs --frame and -o)")
+    parser.add_argument("-o", "--output", type=Path, default=None, metavar="FILE.png", help="the overlay's file")
+    parser.add_argument("--session", type=Path, default=None, metavar="SESSION",
+                        help="session folder: its video / frames are used when the log has no image")
+    parser.add_argument("--truth", type=Path, default=None, metavar="SESSION",
+                        help="compare with SESSION/truth/joints.json (a rendered session)")
+    parser.add_argument("--force", action="store_true", help="overwrite existing PNG files")
 
 
+# -- text tables ------------------------------------------------------------------------------------
+def table(headers: Sequence[str], rows: Sequence[Sequence[object]], *, indent: str = "  ") -> str:
+    """A fixed-width text table; numbers right-aligned, text left-aligned."""
+    cells = [[str(h) for h in headers]] + [["" if c is None else str(c) for c in r] for r in rows]
+    widths = [max(len(r[i]) for r in cells) for i in range(len(headers))]
+    numeric = [all(_is_num(r[i]) for r in cells[1:] if r[i] not in ("", "-")) and len(cells) > 1 for i in range(len(headers))]
+    out = []
+    for k, r in enumerate(cells):
+        parts = [c.rjust(w) if numeric[i] and k > 0 else c.ljust(w) for i, (c, w) in enumerate(zip(r, widths))]
+        out.append(indent + "  ".join(parts).rstrip())
+        if k == 0:
+            out.append(indent + "  ".join("-" * w for w in widths))
+    return "\n".join(out)
+
+
+def _is_num(s: str) -> bool:
+    try:
+        float(s.rstrip("%").replace(" ms", "").replace(" mm", ""))
+        return True
+    except ValueError:
+        return False
+
+
+def _f(v: float, fmt: str = ".3f") -> str:
+    return "-" if v is None or not math.isfinite(v) else format(v, fmt)
+
+
+def _median(a: np.ndarray) -> float:
+    a = np.asarray(a, float)
+    a = a[np.isfinite(a)]
+    return float(np.median(a)) if a.size else math.nan
+
+
+def _is_timing(name: str) -> bool:
+    n = name.lower()
+    return "timing" in n or n.endswith("_s") or n.endswith("_ms") or "time" in n.split(".")[-1]
+
+
+# -- summary ----------------------------------------------------------------------------------------
+def summary_text(contents) -> str:
+    """The whole-log summary (see the module docstring)."""
+    from pipeline.export import frame_rate
+    from solver.names import JOINTS, POSTURES
+
+    p = contents.poses
+    F = p.n_frames
+    lines = [f"log: {contents.path}" + ("  (TRUNCATED: writing was interrupted)" if contents.truncated else "")]
+    fps = frame_rate(p)
+    lines.append(f"frames: {F} (index {int(p.frames.min())}..{int(p.frames.max())}), "
+                 f"time {p.times_s.min():.3f}..{p.times_s.max():.3f} s "
+                 f"({p.times_s.max() - p.times_s.min():.3f} s), {_f(fps, '.2f')} fps")
+    for name, meta in contents.metadata.items():
+        lines.append(f"metadata {name}: " + ", ".join(f"{k}={v}" for k, v in sorted(meta.items())))
+    if contents.attachments:
+        lines.append("attachments: " + ", ".join(sorted(contents.attachments)))
+    lines.append("topics: " + ", ".join(f"{t} ({n})" for t, n in sorted(contents.topics.items())))
+    lines.append("")
+    st = Counter(p.status)
+    lines.append("status:  " + "  ".join(f"{s} {st.get(s, 0)} ({100.0 * st.get(s, 0) / F:.1f}%)"
+                                         for s in ("ok", "partial", "failed")))
+    po = Counter(p.posture)
+    lines.append("posture: " + "  ".join(f"{s} {po.get(s, 0)}" for s in POSTURES) + f"  none {po.get(None, 0)}")
+    lines.append("")
+    det = p.determined
+    rows = []
+    for j, name in enumerate(JOINTS):
+        why = Counter(r for r in p.reasons[:, j] if r)
+        top = why.most_common(1)[0] if why else None
+        rows.append([name, f"{100.0 * det[:, j].mean():.1f}%", int((~det[:, j]).sum()),
+                     "" if top is None else f"{top[0]} ({top[1]})"])
+    lines.append("per joint:")
+    lines.append(table(["joint", "coverage", "null", "most common reason"], rows))
+    m = contents.metrics
+    if m.values:
+        timing = {k: v for k, v in m.values.items() if _is_timing(k)}
+        other = {k: v for k, v in m.values.items() if k not in timing and not k.startswith("hull.")}
+        if other:
+            lines.append("")
+            lines.append(f"metrics (median over {m.frames.size} messages):")
+            lines.append(table(["name", "median", "p95"],
+                               [[k, _f(_median(v), ".4g"), _f(_pct(v, 95), ".4g")] for k, v in other.items()]))
+        if timing:
+            lines.append("")
+            lines.append("timings per frame:")
+            rows = []
+            for k, v in timing.items():
+                scale = 1.0 if k.lower().endswith("_ms") or ".ms" in k.lower() else 1000.0
+                rows.append([k, f"{_median(v) * scale:.2f} ms", f"{_pct(v, 95) * scale:.2f} ms"])
+            lines.append(table(["stage", "median", "p95"], rows))
+    h = contents.hull
+    if h is not None:
+        lines.append("")
+        nf = int(h.flagged.sum())
+        lines.append(f"hull check: {h.frames.size} frames, {nf} flagged; median axis-inside "
+                     f"{_f(100 * _median(h.axis_inside), '.1f')}%, hull-near-axis {_f(100 * _median(h.hull_near), '.1f')}%")
+        if nf:
+            rows = [[int(fr), _f(100 * a, ".1f") + "%", _f(100 * b, ".1f") + "%", r]
+                    for fr, a, b, fl, r in zip(h.frames, h.axis_inside, h.hull_near, h.flagged, h.reasons) if fl]
+            lines.append(table(["frame", "axis inside", "hull near", "reason"], rows[:20]))
+            if len(rows) > 20:
+                lines.append(f"  ... and {len(rows) - 20} more")
+    for w in contents.warnings:
+        lines.append(f"warning: {w}")
+    return "\n".join(lines)
+
+
+def _pct(v: np.ndarray, q: float) -> float:
+    v = np.asarray(v, float)
+    v = v[np.isfinite(v)]
+    return float(np.percentile(v, q)) if v.size else math.nan
+
+
+def frame_text(contents, frame: int) -> str:
+    """One frame: every joint's coordinates or reason, posture, status, that frame's metrics."""
+    from solver.errors import InputError
+    from solver.names import JOINTS
+
+    p = contents.poses
+    try:
+        i = p.index_of(frame)
+    except KeyError:
+        raise InputError(str(contents.path), f"frame {frame} is not in the log",
+                         f"choose a frame between {int(p.frames.min())} and {int(p.frames.max())}") from None
+    lines = [f"frame {frame}  time {p.times_s[i]:.3f} s  status {p.status[i]}  posture {p.posture[i] or 'none'}"]
+    rows = []
+    for j, name in enumerate(JOINTS):
+        x = p.joints_m[i, j]
+        if np.all(np.isfinite(x)):
+            rows.append([name, f"{x[0]:.4f}", f"{x[1]:.4f}", f"{x[2]:.4f}", ""])
+        else:
+            rows.append([name, "-", "-", "-", p.reasons[i, j]])
+    lines.append(table(["joint", "x [m]", "y [m]", "z [m]", "reason"], rows))
+    m = contents.metrics
+    hits = np.flatnonzero(m.frames == int(frame))
+    if hits.size:
+        k = int(hits[0])
+        lines.append("diagnostics:")
+        lines.append(table(["name", "value"], [[n, _f(float(v[k]), ".6g")] for n, v in m.values.items()
+                                               if math.isfinite(float(v[k]))]))
+    h = contents.hull
+    if h is not None:
+        hh = np.flatnonzero(h.frames == int(frame))
+        if hh.size:
+            k = int(hh[0])
+            lines.append(f"hull check: axis inside {_f(100 * h.axis_inside[k], '.1f')}%, hull near axis "
+                         f"{_f(100 * h.hull_near[k], '.1f')}%" + (f", FLAGGED: {h.reasons[k]}" if h.flagged[k] else ", ok"))
+    return "\n".join(lines)
+
+
+# -- truth ------------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class TruthComparison:
+    """Errors of a log's joints against a rendered session's truth, per joint.
+
+    Attributes
+    ----------
+    frames : (F,) int64
+        Frames in both the log and the truth.
+    error_m : (F, 15) float64
+        Euclidean error, metres; NaN where the log has null.
+    coverage : (15,) float64
+        Share of those frames where the joint is determined, in [0, 1].
+    swaps : (4,) int64
+        Per limb (:data:`solver.names.LIMBS`) pair, frames where the log's left and right limbs
+        are closer to the truth's opposite side than to their own (left/right swapped).
+    posture_agree : float
+        Share of frames whose posture matches the truth's (NaN when the truth has none).
+    """
+
+    frames: np.ndarray
+    error_m: np.ndarray
+    coverage: np.ndarray
+    swaps: np.ndarray
+    posture_agree: float
+
+
+def read_truth(session: Path):
+    """(frames (T,) int64, joints (T, 15, 3) float64, posture (T,) object) of ``truth/joints.json``."""
+    import json
+
+    from solver.errors import InputError
+    from solver.names import JOINTS
+
+    path = Path(session) / "truth" / "joints.json"
+    if not path.is_file():
+        raise InputError(str(path), "not found", "--truth takes a session rendered by 'silmocap render' (with truth/)")
+    try:
+        doc = json.loads(path.read_text())
+        frames = np.array([int(f["frame"]) for f in doc["frames"]], np.int64)
+        joints = np.full((frames.size, len(JOINTS), 3), np.nan)
+        posture = np.empty(frames.size, object)
+        for i, f in enumerate(doc["frames"]):
+            for j, n in enumerate(JOINTS):
+                v = f["joints"].get(n)
+                if v is not None:
+                    joints[i, j] = v
+            posture[i] = f.get("posture")
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
+        raise InputError(str(path), f"is not a truth file ({type(exc).__name__}: {exc})",
+                         "re-render the session with 'silmocap render'") from None
+    return frames, joints, posture
+
+
+_SIDE_PAIRS = ((("left_wrist", "left_elbow"), ("right_wrist", "right_elbow")),
+               (("left_ankle", "left_knee"), ("right_ankle", "right_knee")))
+
+
+def compare_with_truth(poses, t_frames: np.ndarray, t_joints: np.ndarray, t_posture: np.ndarray) -> TruthComparison:
+    """Per-joint errors of ``poses`` (a :class:`pipeline.logread.PoseTrack`) against the truth."""
+    from solver.names import JOINT_INDEX, LIMB_JOINTS, LIMBS
+
+    common, li, ti = np.intersect1d(poses.frames, t_frames, return_indices=True)
+    est = poses.joints_m[li]
+    tru = t_joints[ti]
+    err = np.linalg.norm(est - tru, axis=-1)
+    cov = np.isfinite(err).mean(axis=0) if common.size else np.zeros(est.shape[1])
+    swaps = np.zeros(len(LIMBS), np.int64)
+    # A limb pair is swapped when matching left<->right lowers the summed error of its end and middle
+    # joints by more than half (a clear swap, not noise around the middle).
+    for k in range(0, len(LIMBS), 2):
+        a = [JOINT_INDEX[n] for n in LIMB_JOINTS[LIMBS[k]][:2]]
+        b = [JOINT_INDEX[n] for n in LIMB_JOINTS[LIMBS[k + 1]][:2]]
+        direct = np.linalg.norm(est[:, a] - tru[:, a], axis=-1).sum(-1) + np.linalg.norm(est[:, b] - tru[:, b], axis=-1).sum(-1)
+        crossed = np.linalg.norm(est[:, a] - tru[:, b], axis=-1).sum(-1) + np.linalg.norm(est[:, b] - tru[:, a], axis=-1).sum(-1)
+        with np.errstate(invalid="ignore"):
+            s = crossed < 0.5 * direct
+        swaps[k] = swaps[k + 1] = int(np.sum(s & np.isfinite(direct) & np.isfinite(crossed)))
+    tp = t_posture[ti]
+    has = np.array([x is not None for x in tp], bool)
+    agree = float(np.mean(poses.posture[li][has] == tp[has])) if has.any() else math.nan
+    return TruthComparison(common, err, cov, swaps, agree)
+
+
+def truth_text(cmp: TruthComparison, session: Path) -> str:
+    from solver.names import JOINTS, LIMBS
+
+    n = cmp.frames.size
+    lines = [f"truth: {Path(session) / 'truth' / 'joints.json'}: {n} frames in common"]
+    if n == 0:
+        return "\n".join(lines + ["  no frame of the log is in the truth: is it the right session?"])
+    rows = []
+    for j, name in enumerate(JOINTS):
+        e = cmp.error_m[:, j]
+        e = e[np.isfinite(e)] * 1000.0
+        stats = [np.mean(e), np.median(e), np.percentile(e, 95), np.max(e)] if e.size else [math.nan] * 4
+        rows.append([name] + [_f(float(s), ".1f") for s in stats] + [f"{100 * cmp.coverage[j]:.1f}%"])
+    allv = cmp.error_m[np.isfinite(cmp.error_m)] * 1000.0
+    if allv.size:
+        rows.append(["ALL", _f(float(allv.mean()), ".1f"), _f(float(np.median(allv)), ".1f"),
+                     _f(float(np.percentile(allv, 95)), ".1f"), _f(float(allv.max()), ".1f"),
+                     f"{100 * np.isfinite(cmp.error_m).mean():.1f}%"])
+    lines.append(table(["joint", "mean mm", "median mm", "p95 mm", "max mm", "coverage"], rows))
+    lines.append("left/right swaps (frames): " + ", ".join(
+        f"{LIMBS[k].split('_')[1]}s {int(cmp.swaps[k])}" for k in range(0, len(LIMBS), 2)))
+    lines.append(f"posture agrees with truth: {_f(100 * cmp.posture_agree, '.1f')}% of frames")
+    return "\n".join(lines)
+
+
+# -- main -------------------------------------------------------------------------------------------
 def main(args: argparse.Namespace) -> int:
-    from solver.errors import SilmocapError
+    from pipeline.logread import read_log
+    from solver.errors import InputError
 
-    raise SilmocapError("'silmocap review' is not available in this build yet")
+    if args.overlay is not None and (args.frame is None or args.output is None):
+        raise InputError(str(args.log), "--overlay needs --frame N and -o FILE.png",
+                         f"e.g. silmocap review {args.log} --overlay {args.overlay} --frame 0 -o overlay.png")
+    if args.output is not None and args.overlay is None:
+        raise InputError(str(args.output), "-o is the --overlay's file", "add --overlay CAMERA --frame N, or use --plot FILE.png")
+    from pipeline.export import check_writable
+
+    for out in (args.plot, args.output):
+        if out is not None:
+            check_writable(out, force=args.force)
+    contents = read_log(args.log)
+    for w in contents.warnings:
+        print(f"silmocap review: warning: {w}", file=sys.stderr)
+    shown = False
+    if args.frame is not None and args.overlay is None:
+        print(frame_text(contents, args.frame))
+        shown = True
+    if args.truth is not None:
+        t = read_truth(args.truth)
+        print(truth_text(compare_with_truth(contents.poses, *t), args.truth))
+        shown = True
+    if args.plot is not None:
+        from pipeline.plots import plot_log
+
+        plot_log(contents, args.plot, force=args.force)
+        print(f"silmocap review: plot -> {args.plot}")
+        shown = True
+    if args.overlay is not None:
+        from pipeline.plots import overlay_frame
+
+        src = overlay_frame(contents, args.overlay, args.frame, args.output, session=args.session, force=args.force)
+        print(f"silmocap review: overlay of {args.overlay} frame {args.frame} ({src}) -> {args.output}")
+        shown = True
+    if not shown:
+        print(summary_text(contents))
+    return 0

@@ -90,8 +90,8 @@ def frame_diagnostics(diagnostics: Mapping[str, np.ndarray], i: int) -> dict[str
     out: dict[str, Any] = {}
     for k, v in diagnostics.items():
         try:
-            a = np.asarray(v)
-            out[k] = a[i].tolist() if a.ndim > 1 else a[i].item()
+            value = np.asarray(v)[i]
+            out[k] = value.tolist() if isinstance(value, np.ndarray) else (value.item() if hasattr(value, "item") else value)
         except (IndexError, TypeError, ValueError):
             continue
     return out

@@ -1,0 +1,113 @@
+"""Clean-up of a raw foreground mask: morphology, the person's components, holes.
+
+Kernel sizes are fractions of the person's height in pixels, so the same settings hold for a
+subject filling the frame and for one far away.
+"""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from .config import SegmentationConfig
+
+
+def _disk(diameter: int) -> np.ndarray:
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (diameter, diameter))
+
+
+def kernel_sizes(person_height_px: float, config: SegmentationConfig) -> tuple[int, int]:
+    """Opening and closing kernel diameters (odd, pixels, 1 = none) for a person this tall."""
+    # Odd diameters: an even kernel's anchor is off-centre and would shift the silhouette.
+    k_open = max(1, int(round(config.open_frac * person_height_px)) | 1)
+    k_close = max(1, int(round(config.close_frac * person_height_px)) | 1)
+    return k_open, k_close
+
+
+def clean(raw: np.ndarray, person_height_px: float, config: SegmentationConfig) -> tuple[np.ndarray, int]:
+    """The person's silhouette from a raw foreground mask.
+
+    Opening removes noise specks, closing bridges cracks (both sized from the person's height);
+    then the largest connected component is kept with the big components near it (a hand or a
+    forearm separated by a thin gap), and holes smaller than ``config.hole_max_frac`` of the
+    silhouette are filled (larger ones are real: an arm akimbo encloses background).
+
+    Parameters
+    ----------
+    raw : (h, w) bool or uint8
+        Raw foreground (nonzero = foreground).
+    person_height_px : float
+        Rough height of the person in pixels, for the kernel sizes.
+
+    Returns
+    -------
+    mask : (h, w) bool
+    n_components : int
+        Components kept (0 when empty).
+    """
+    m = raw.astype(np.uint8)
+    k_open, k_close = kernel_sizes(person_height_px, config)
+    if k_open >= 2:
+        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, _disk(k_open))
+    if k_close >= 2:
+        # Pad so that closing does not glue the silhouette to the region's edge.
+        p = k_close
+        m = cv2.morphologyEx(cv2.copyMakeBorder(m, p, p, p, p, cv2.BORDER_CONSTANT, value=0),
+                             cv2.MORPH_CLOSE, _disk(k_close))[p:-p, p:-p]
+    # Contours rather than connected-component labelling: several times faster on a silhouette.
+    contours, hierarchy = cv2.findContours(m, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    if not contours:
+        return np.zeros(raw.shape, bool), 0
+    parent = hierarchy[0, :, 3]
+    outer = np.flatnonzero(parent < 0)
+    areas = np.array([max(cv2.contourArea(contours[i]), 1.0) for i in outer])
+    boxes = np.array([cv2.boundingRect(contours[i]) for i in outer])
+    main = int(np.argmax(areas))
+    x, y, w, h = boxes[main]
+    dx = np.maximum.reduce([x - (boxes[:, 0] + boxes[:, 2]), boxes[:, 0] - (x + w), np.zeros(len(outer), int)])
+    dy = np.maximum.reduce([y - (boxes[:, 1] + boxes[:, 3]), boxes[:, 1] - (y + h), np.zeros(len(outer), int)])
+    keep = (areas >= config.component_min_frac * areas[main]) & (np.maximum(dx, dy) <= config.component_gap_frac * h)
+    keep[main] = True
+    kept = [contours[i] for i in outer[keep]]
+    filled = np.zeros_like(m)
+    cv2.drawContours(filled, kept, -1, 1, thickness=cv2.FILLED)
+    mask = (m & filled).astype(bool)
+    # Holes: second-level contours of the kept components; fill the small ones.
+    kept_ids = set(outer[keep].tolist())
+    limit = config.hole_max_frac * float(areas[keep].sum())
+    small = [c for c, p in zip(contours, parent) if p in kept_ids and cv2.contourArea(c) <= limit]
+    if small:
+        holes = np.zeros_like(m)
+        cv2.drawContours(holes, small, -1, 1, thickness=cv2.FILLED)
+        mask |= holes.astype(bool)
+    return mask, int(np.count_nonzero(keep))
+
+
+def fill_holes(mask: np.ndarray, max_frac: float) -> np.ndarray:
+    """``mask`` with its holes up to ``max_frac`` of its area filled.
+
+    A hole is a 4-connected background region not connected to the border of the array (the
+    dual of the mask's 8-connectivity).
+
+    Parameters
+    ----------
+    mask : (h, w) bool
+    max_frac : float
+        Largest hole filled, fraction of ``mask``'s area.
+    """
+    area = int(np.count_nonzero(mask))
+    if area == 0 or max_frac <= 0:
+        return mask
+    inv = cv2.copyMakeBorder((~mask).astype(np.uint8), 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=1)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(inv, connectivity=4)
+    if n <= 2:
+        return mask
+    outside = labels[0, 0]
+    fill = (stats[:, cv2.CC_STAT_AREA] <= max_frac * area)
+    fill[0] = False  # the mask itself
+    fill[outside] = False
+    if not fill.any():
+        return mask
+    return mask | fill[labels[1:-1, 1:-1]]
+
+
+__all__ = ["clean", "fill_holes", "kernel_sizes"]

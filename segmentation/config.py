@@ -1,0 +1,146 @@
+"""All of segmentation's settings, with their defaults, in one frozen dataclass.
+
+Every threshold is either in units of the noise level measured on the image itself (``*_k``), or a
+fraction of the image or of the person's size (``*_frac``), or a physical ratio (shadow darkening):
+none is a grey-level constant tuned to one sequence. The only absolute grey-level figure is the
+noise floor ``min_noise_sigma`` (quantisation and codec noise that even a perfect sensor has).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+
+@dataclass(frozen=True)
+class SegmentationConfig:
+    """Settings of the background models, the shadow test, the clean-up and the quality checks.
+
+    Attributes
+    ----------
+    noise_k : float
+        A pixel differs from the background when its chromatic or its brightness distortion
+        exceeds ``noise_k`` times the noise level (sigma, grey levels per channel), sigma being
+        estimated on every frame as the median absolute deviation of the image - plate difference
+        over background pixels.
+    min_noise_sigma : float
+        Floor of the estimated sigma, grey levels: 8-bit quantisation and video codecs leave at
+        least this much even on a noise-free (rendered) image.
+    grid_samples : int
+        About this many pixels, on a regular sparse grid over the whole image, estimate the
+        exposure gain and the noise and locate the person (region of interest) on each frame.
+    gain_compensation : bool
+        Estimate a global per-channel gain (exposure / white-balance flicker) on confident
+        background pixels of each frame and apply it to the plate before differencing.
+    gain_limits : (float, float)
+        The gain is clamped to this range; a gain at a limit lowers the frame's quality.
+    shadow : bool
+        Classify darkened background of unchanged chromaticity (and unchanged texture) as
+        background (plate and median models); for mog2 / knn, OpenCV's ``detectShadows``.
+    shadow_ratio : (float, float)
+        Brightness ratio (image / plate along the plate colour) a shadow may have.
+    shadow_chroma_tol : float
+        Chromaticity change a shadow may have, relative to its brightness (coloured ambient
+        light makes shadows slightly bluer), on top of the noise allowance.
+    shadow_texture_ncc : float
+        On textured background, a shadow keeps the texture: the local normalised
+        cross-correlation of image and plate must exceed this; uniform clothing does not.
+    shadow_texture_k : float
+        The background counts as textured where its local standard deviation exceeds
+        ``shadow_texture_k`` noise sigmas.
+    texture_window_frac : float
+        Side of the texture window, fraction of the image diagonal (odd, at least 5 pixels).
+    open_frac, close_frac : float
+        Morphological opening (removes noise specks) and closing (bridges one-pixel cracks)
+        kernel diameters, fractions of the person's height in pixels (bounding box of the
+        first, coarse detection of the frame).
+    component_min_frac : float
+        Besides the largest component, keep components of at least this fraction of its area ...
+    component_gap_frac : float
+        ... whose bounding box lies within this fraction of the largest one's height from it
+        (a hand or forearm separated from the body by a thin gap).
+    hole_max_frac : float
+        Fill holes up to this fraction of the silhouette's area; larger holes are real (an arm
+        akimbo encloses background) and are kept.
+    use_roi : bool
+        Process only a region around the person (coarse grid detection, previous box), falling
+        back to the full frame when the silhouette reaches the region's edge.
+    roi_margin_frac : float
+        Margin of the region of interest, fraction of the person's box size.
+    adaptation_rate : float
+        Per-frame rate at which the plate follows slow lighting drift on confident background
+        (far from the silhouette and its shadow); 0 disables.
+    adaptation_every : int
+        The plate update runs every this many frames (at ``adaptation_rate * adaptation_every``).
+    median_max_frames : int
+        The median model uses at most this many of the frames it is given (evenly spaced).
+    opencv_history : int
+        History length (frames) of OpenCV's MOG2 / KNN subtractors.
+    mog2_var_threshold : float
+        MOG2's squared Mahalanobis threshold (OpenCV default 16).
+    knn_dist2_threshold : float
+        KNN's squared distance threshold (OpenCV default 400).
+    opencv_learning_rate : float
+        Learning rate of ``apply`` on the segmented frames; negative = ``1 / opencv_history``.
+        (OpenCV's own automatic rate, 1 / frames seen, starts near 1 and would learn a subject
+        who stays in place for a few frames into the background.)
+    opencv_init_repeats : int
+        A plate given to mog2 / knn is fed this many times before the first frame.
+    min_area_frac : float
+        A silhouette smaller than this fraction of the image is an empty frame.
+    max_area_frac : float
+        A silhouette larger than this fraction of the image is distrusted (lighting change,
+        camera moved, subject too close).
+    area_jump : float
+        A relative area change from the previous frame beyond this is distrusted.
+    min_iou_previous : float
+        An IoU with the previous silhouette below this is distrusted.
+    """
+
+    noise_k: float = 4.0
+    min_noise_sigma: float = 1.0
+    grid_samples: int = 6000
+    gain_compensation: bool = True
+    gain_limits: tuple[float, float] = (0.5, 2.0)
+    shadow: bool = True
+    shadow_ratio: tuple[float, float] = (0.4, 0.95)
+    shadow_chroma_tol: float = 0.05
+    shadow_texture_ncc: float = 0.5
+    shadow_texture_k: float = 2.0
+    texture_window_frac: float = 0.01
+    open_frac: float = 0.01
+    close_frac: float = 0.02
+    component_min_frac: float = 0.002
+    component_gap_frac: float = 0.25
+    hole_max_frac: float = 0.03
+    use_roi: bool = True
+    roi_margin_frac: float = 0.05
+    adaptation_rate: float = 0.002
+    adaptation_every: int = 10
+    median_max_frames: int = 31
+    opencv_history: int = 300
+    mog2_var_threshold: float = 16.0
+    knn_dist2_threshold: float = 400.0
+    opencv_learning_rate: float = -1.0
+    opencv_init_repeats: int = 20
+    min_area_frac: float = 0.0005
+    max_area_frac: float = 0.5
+    area_jump: float = 0.5
+    min_iou_previous: float = 0.5
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, (int, float)) and not isinstance(v, bool) and v < 0 and f.name != "opencv_learning_rate":
+                raise ValueError(f"SegmentationConfig.{f.name} = {v} must not be negative")
+        lo, hi = self.shadow_ratio
+        if not 0.0 < lo < hi <= 1.0:
+            raise ValueError(f"SegmentationConfig.shadow_ratio = {self.shadow_ratio}: need 0 < low < high <= 1")
+        glo, ghi = self.gain_limits
+        if not 0.0 < glo <= 1.0 <= ghi:
+            raise ValueError(f"SegmentationConfig.gain_limits = {self.gain_limits}: need 0 < low <= 1 <= high")
+        if self.adaptation_rate * max(self.adaptation_every, 1) >= 1.0:
+            raise ValueError("SegmentationConfig.adaptation_rate * adaptation_every must be below 1")
+        if self.grid_samples < 100:
+            raise ValueError(f"SegmentationConfig.grid_samples = {self.grid_samples} is too small (>= 100)")
+
+
+__all__ = ["SegmentationConfig"]

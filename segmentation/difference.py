@@ -1,0 +1,198 @@
+"""Image - plate difference: exposure gain, noise level, brightness / chromaticity distortion, shadows.
+
+The colour distance follows Horprasert, Harwood & Davis (1999, "A statistical approach for
+real-time robust background subtraction and shadow detection"): with ``I`` the pixel's colour and
+``B`` the plate's (3-vectors), the brightness ratio ``alpha = I.B / B.B`` scales the plate colour
+to the pixel's brightness, and ``I - B`` splits into two orthogonal parts:
+
+- the chromatic distortion ``CD = |I - alpha B|`` (colour changed),
+- the brightness distortion ``BD = (alpha - 1) |B|`` (same colour, lighter or darker),
+
+with ``|I - B|^2 = CD^2 + BD^2``. Both are in grey levels, so both are compared with the noise
+level sigma measured on the frame itself (median absolute deviation over background pixels), not
+with a constant. A shadow is a pixel that changed by brightness only, darker by a plausible ratio,
+and (on textured background) still shows the plate's texture.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .config import SegmentationConfig
+
+_SUM3 = np.ones((1, 3), np.float32)
+_MAD_TO_SIGMA = 1.4826  # sigma of a normal distribution per unit of median absolute deviation
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A regular sparse grid of pixels over an (H, W) image: rows ``ys``, columns ``xs``."""
+
+    ys: np.ndarray
+    xs: np.ndarray
+    step: int
+
+    @classmethod
+    def for_shape(cls, shape: tuple[int, int], n_samples: int) -> "Grid":
+        h, w = shape
+        step = max(1, int(round(np.sqrt(h * w / float(n_samples)))))
+        return cls(np.arange(step // 2, h, step), np.arange(step // 2, w, step), step)
+
+    def take(self, image: np.ndarray) -> np.ndarray:
+        """The grid's pixels of an (H, W, ...) array, shape (len(ys), len(xs), ...)."""
+        return image[self.ys[:, None], self.xs[None, :]]
+
+
+def estimate_gain_noise(image_s: np.ndarray, plate_s: np.ndarray, background: np.ndarray,
+                        config: SegmentationConfig) -> tuple[np.ndarray, float]:
+    """Per-channel exposure gain and the noise sigma, from sampled background pixels.
+
+    Parameters
+    ----------
+    image_s, plate_s : (N, 3) float32
+        Sampled pixels of the frame and of the plate, grey levels.
+    background : (N,) bool
+        Samples believed to be background.
+
+    Returns
+    -------
+    gain : (3,) float64
+        Multiply the plate by it to match the frame's exposure (ones when disabled or too few samples).
+    sigma : float
+        Noise standard deviation per channel of ``image - gain * plate``, grey levels, at least
+        ``config.min_noise_sigma``.
+    """
+    gain = np.ones(3)
+    bg = background
+    if np.count_nonzero(bg) < 30:
+        bg = np.ones(len(image_s), bool)
+    # Channel-major copies: the medians then run over contiguous rows.
+    img = np.ascontiguousarray(image_s[bg].T)
+    pl = np.ascontiguousarray(plate_s[bg].T)
+    if config.gain_compensation:
+        # Ratios are meaningless on dark or clipped pixels.
+        usable = (pl.min(axis=0) > 12.0) & (img.max(axis=0) < 250.0)
+        if np.count_nonzero(usable) >= 30:
+            gain = _median_rows(img[:, usable] / pl[:, usable]).astype(np.float64)
+            gain = np.clip(gain, *config.gain_limits)
+    diff = img - pl * gain.astype(np.float32)[:, None]
+    mad = _median_rows(np.abs(diff - _median_rows(diff)[:, None]))
+    sigma = float(np.sqrt(np.mean((_MAD_TO_SIGMA * mad) ** 2)))
+    return gain, max(sigma, config.min_noise_sigma)
+
+
+def _median_rows(x: np.ndarray) -> np.ndarray:
+    """(R,) median of each row of a (R, N) array (the lower middle value for even N; np.median is slower)."""
+    k = (x.shape[1] - 1) // 2
+    return np.partition(x, k, axis=1)[:, k]
+
+
+def distortions(image: np.ndarray, plate: np.ndarray, plate_sq: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Brightness ratio and squared distortions of ``image`` against ``plate``.
+
+    Parameters
+    ----------
+    image, plate : (h, w, 3) float32
+        Grey levels (plate already gain-compensated).
+    plate_sq : (h, w) float32, optional
+        ``|plate|^2`` if already known.
+
+    Returns
+    -------
+    alpha : (h, w) float32
+        Brightness ratio ``I.B / B.B`` (1 = unchanged, 0.6 = 40 % darker).
+    cd2 : (h, w) float32
+        Squared chromatic distortion, grey levels^2.
+    bd2 : (h, w) float32
+        Squared brightness distortion, grey levels^2.
+    bb : (h, w) float32
+        ``|plate|^2``.
+    """
+    ib = cv2.transform(cv2.multiply(image, plate), _SUM3)
+    ii = cv2.transform(cv2.multiply(image, image), _SUM3)
+    bb = cv2.transform(cv2.multiply(plate, plate), _SUM3) if plate_sq is None else plate_sq
+    alpha = ib / np.maximum(bb, 1.0)
+    cd2 = np.maximum(ii - alpha * ib, 0.0)
+    am1 = alpha - 1.0
+    bd2 = am1 * am1 * bb
+    return alpha, cd2, bd2, bb
+
+
+def classify(image: np.ndarray, plate: np.ndarray, sigma: float, config: SegmentationConfig, *,
+             texture: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Foreground and shadow pixels of ``image`` against ``plate``.
+
+    Parameters
+    ----------
+    image, plate : (h, w, 3) or (N, 3) float32
+        Grey levels, plate gain-compensated.
+    sigma : float
+        Noise level, grey levels per channel.
+    texture : bool
+        Apply the texture test to shadow candidates (needs 2-D images; off for sparse samples).
+
+    Returns
+    -------
+    foreground, shadow : bool arrays of shape (h, w) (or (N,))
+        ``shadow`` pixels differed from the plate but are explained as cast shadow; they are not
+        in ``foreground``.
+    """
+    flat = image.ndim == 2
+    if flat:
+        image, plate = image[:, None, :], plate[:, None, :]
+    alpha, cd2, bd2, bb = distortions(image, plate)
+    t2 = np.float32((config.noise_k * sigma) ** 2)
+    changed = (cd2 > t2) | (bd2 > t2)
+    if config.shadow:
+        lo, hi = config.shadow_ratio
+        tol2 = np.float32(config.shadow_chroma_tol ** 2) * alpha * alpha * bb
+        shadow = changed & (alpha >= lo) & (alpha <= hi) & (cd2 <= np.maximum(t2, tol2))
+        if texture and not flat and shadow.any():
+            shadow &= _keeps_texture(image, plate, shadow, sigma, config)
+        foreground = changed & ~shadow
+    else:
+        shadow = np.zeros_like(changed)
+        foreground = changed
+    if flat:
+        return foreground[:, 0], shadow[:, 0]
+    return foreground, shadow
+
+
+def _keeps_texture(image: np.ndarray, plate: np.ndarray, candidates: np.ndarray,
+                   sigma: float, config: SegmentationConfig) -> np.ndarray:
+    """(h, w) bool: True where a shadow candidate still shows the plate's local texture.
+
+    On textured background a shadow only scales the texture (high local normalised
+    cross-correlation between image and plate); a uniformly coloured garment of a similar hue
+    does not. Where the plate has no texture the test cannot tell and says True.
+    """
+    h, w = candidates.shape
+    ok = np.ones((h, w), bool)
+    # Isolated candidates are noise, whatever they are called; test only the bulk (an opened copy)
+    # so that the texture windows cover a small box, not the whole region.
+    bulk = cv2.morphologyEx(candidates.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    if not bulk.any():
+        return ok
+    win = max(5, int(round(config.texture_window_frac * np.hypot(*image.shape[:2]))) | 1)
+    rows = np.flatnonzero(bulk.any(axis=1))
+    cols = np.flatnonzero(bulk.any(axis=0))
+    r = win // 2
+    y0, y1 = max(rows[0] - r, 0), min(rows[-1] + r + 1, h)
+    x0, x1 = max(cols[0] - r, 0), min(cols[-1] + r + 1, w)
+    gi = cv2.transform(image[y0:y1, x0:x1], _SUM3 / 3.0)
+    gb = cv2.transform(plate[y0:y1, x0:x1], _SUM3 / 3.0)
+    box = (win, win)
+    mi, mb = cv2.blur(gi, box), cv2.blur(gb, box)
+    vi = cv2.blur(gi * gi, box) - mi * mi
+    vb = cv2.blur(gb * gb, box) - mb * mb
+    cov = cv2.blur(gi * gb, box) - mi * mb
+    textured = vb > np.float32((config.shadow_texture_k * sigma) ** 2)
+    ncc = cov / np.sqrt(np.maximum(vi * vb, 1e-6))
+    ok[y0:y1, x0:x1] = ~textured | (ncc > config.shadow_texture_ncc)
+    return ok
+
+
+__all__ = ["Grid", "estimate_gain_noise", "distortions", "classify"]

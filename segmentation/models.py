@@ -1,0 +1,382 @@
+"""Background models: a given plate, a temporal-median plate, OpenCV's MOG2 / KNN.
+
+Each model is created by :func:`make_background_model` and has ``.segment(image_bgr) -> Silhouette``.
+Models keep a little state per camera (the previous silhouette, for ``iou_previous`` and the
+quality checks; the plate's slow adaptation; MOG2 / KNN's mixture), so use one model per camera
+and feed it the frames in order; ``.reset()`` forgets the temporal state (after a seek).
+"""
+from __future__ import annotations
+
+import logging
+import math
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+from .cleanup import clean
+from .config import SegmentationConfig
+from .difference import Grid, classify, estimate_gain_noise
+from .silhouette import Silhouette, assess, iou, mask_bbox
+
+log = logging.getLogger(__name__)
+
+KINDS: tuple[str, ...] = ("plate", "median", "mog2", "knn")
+"""The background model kinds :func:`make_background_model` knows."""
+
+Box = tuple[int, int, int, int]
+
+
+def _check_image(image: np.ndarray, shape: tuple[int, int] | None, what: str = "image") -> None:
+    if not isinstance(image, np.ndarray) or image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
+        got = f"{image.dtype} {image.shape}" if isinstance(image, np.ndarray) else type(image).__name__
+        raise ValueError(f"{what} must be a (H, W, 3) uint8 BGR array, got {got}")
+    if shape is not None and image.shape[:2] != shape:
+        raise ValueError(f"{what} is {image.shape[1]}x{image.shape[0]} pixels but the background model is "
+                         f"{shape[1]}x{shape[0]}")
+
+
+class _Tracked:
+    """Temporal state shared by all models: the previous silhouette."""
+
+    def __init__(self, shape: tuple[int, int], config: SegmentationConfig) -> None:
+        self.shape = shape
+        self.config = config
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the previous frame (call after seeking in the video)."""
+        self._prev_mask: np.ndarray | None = None
+        self._prev_bbox: Box = (0, 0, 0, 0)
+        self._prev_area: int | None = None
+        self._n_frames = 0
+
+    def _finish(self, mask: np.ndarray, n_components: int, shadow_px: int, *, sigma: float = math.nan,
+                gain: float = math.nan, extra: tuple[tuple[float, str], ...] = ()) -> Silhouette:
+        area = int(np.count_nonzero(mask))
+        bbox = mask_bbox(mask) if area else (0, 0, 0, 0)
+        prev_iou = math.nan
+        if self._prev_mask is not None and self._prev_area:
+            prev_iou = iou(mask, self._prev_mask, bbox, self._prev_bbox) if area else 0.0
+        quality, reason = assess(mask, area, bbox, prev_iou, self._prev_area, self.config, extra=extra)
+        self._prev_mask, self._prev_bbox, self._prev_area = mask, bbox, area
+        self._n_frames += 1
+        return Silhouette(mask=mask, area_px=area, n_components=n_components if area else 0,
+                          iou_previous=float(prev_iou), bbox=bbox, shadow_px=int(shadow_px),
+                          quality=quality, reason=reason, noise_sigma=float(sigma), gain=float(gain))
+
+
+class PlateModel(_Tracked):
+    """Differencing against an image of the empty scene (``background/<camera>.png``).
+
+    Per frame: (1) on a sparse grid over the whole image, estimate the exposure gain and the noise
+    sigma on background samples (two passes: the second excludes what the first found), and locate
+    the person coarsely; (2) classify the pixels of a region around it (brightness / chromatic
+    distortion against ``noise_k`` sigma, shadows removed, see :mod:`segmentation.difference`);
+    (3) clean up; (4) every ``adaptation_every`` frames let the plate follow slow lighting drift on
+    confident background.
+
+    Parameters
+    ----------
+    plate : (H, W, 3) uint8
+        The empty scene, BGR.
+    config : SegmentationConfig
+    kind : str
+        Name reported by :attr:`kind` (``"median"`` for a plate estimated from the video).
+    """
+
+    def __init__(self, plate: np.ndarray, config: SegmentationConfig = SegmentationConfig(), *,
+                 kind: str = "plate") -> None:
+        _check_image(plate, None, "plate")
+        self.kind = kind
+        self._plate0 = np.ascontiguousarray(plate)
+        self.plate_support: np.ndarray | None = None
+        """(H, W) float32 for a median plate: fraction of frames agreeing with it (see :func:`plate_support`)."""
+        self._grid = Grid.for_shape(plate.shape[:2], config.grid_samples)
+        super().__init__(plate.shape[:2], config)
+
+    def reset(self) -> None:
+        super().reset()
+        self._plate = self._plate0.astype(np.float32)
+        self._plate_s = self._grid.take(self._plate).reshape(-1, 3)
+
+    @property
+    def plate(self) -> np.ndarray:
+        """(H, W, 3) uint8: the current (adapted) plate."""
+        return np.clip(self._plate + 0.5, 0, 255).astype(np.uint8)
+
+    def segment(self, image_bgr: np.ndarray) -> Silhouette:
+        """The silhouette of one frame; see the class docstring for the steps."""
+        _check_image(image_bgr, self.shape)
+        cfg = self.config
+        H, W = self.shape
+        gain, sigma, coarse = self._global_estimates(image_bgr)
+        extra: list[tuple[float, str]] = []
+        if cfg.gain_compensation and np.any((gain <= cfg.gain_limits[0] + 1e-9) | (gain >= cfg.gain_limits[1] - 1e-9)):
+            extra.append((0.5, f"exposure changed beyond the gain limits (gain {np.round(gain, 2).tolist()})"))
+        if coarse is None and self._prev_area:
+            coarse = self._prev_bbox
+        height = float(np.clip((coarse[3] - coarse[1]) if coarse else H, 0.1 * H, H))
+        roi: Box = (0, 0, W, H)
+        if cfg.use_roi and coarse is not None:
+            roi = self._region(coarse)
+        mask, n_comp, shadow_px = self._segment_region(image_bgr, roi, gain, sigma, height)
+        if roi != (0, 0, W, H) and _reaches_inner_edge(mask, roi, (H, W)):
+            roi = (0, 0, W, H)
+            mask, n_comp, shadow_px = self._segment_region(image_bgr, roi, gain, sigma, height)
+        self._adapt(image_bgr, mask, gain, sigma)
+        return self._finish(mask, n_comp, shadow_px, sigma=sigma, gain=float(np.mean(gain)), extra=tuple(extra))
+
+    def _global_estimates(self, image: np.ndarray) -> tuple[np.ndarray, float, Box | None]:
+        """Gain (3,), sigma, and the coarse box of the person on the sparse grid (None if nothing)."""
+        cfg = self.config
+        grid = self._grid
+        img_s = grid.take(image).reshape(-1, 3).astype(np.float32)
+        plate_s = self._plate_s
+        gshape = (len(grid.ys), len(grid.xs))
+        background = np.ones(len(img_s), bool)
+        for _ in range(2):
+            gain, sigma = estimate_gain_noise(img_s, plate_s, background, cfg)
+            fg, shadow = classify(img_s, plate_s * gain.astype(np.float32), sigma, cfg, texture=False)
+            changed = (fg | shadow).reshape(gshape).astype(np.uint8)
+            background = ~cv2.dilate(changed, np.ones((3, 3), np.uint8)).astype(bool).ravel()
+        # Isolated grid hits are noise: a person covers several neighbouring samples.
+        g = fg.reshape(gshape).astype(np.uint8)
+        neighbours = cv2.filter2D(g, -1, np.ones((3, 3), np.float32), borderType=cv2.BORDER_CONSTANT)
+        hits = (g > 0) & (neighbours >= 2)
+        if not hits.any():
+            return gain, sigma, None
+        rows, cols = np.flatnonzero(hits.any(axis=1)), np.flatnonzero(hits.any(axis=0))
+        s = grid.step
+        H, W = self.shape
+        box = (max(int(grid.xs[cols[0]]) - s, 0), max(int(grid.ys[rows[0]]) - s, 0),
+               min(int(grid.xs[cols[-1]]) + s + 1, W), min(int(grid.ys[rows[-1]]) + s + 1, H))
+        return gain, sigma, box
+
+    def _region(self, coarse: Box) -> Box:
+        """Region of interest: the coarse box joined with the previous silhouette's, plus a margin."""
+        H, W = self.shape
+        x0, y0, x1, y1 = coarse
+        if self._prev_area:
+            px0, py0, px1, py1 = self._prev_bbox
+            x0, y0, x1, y1 = min(x0, px0), min(y0, py0), max(x1, px1), max(y1, py1)
+        m = int(self.config.roi_margin_frac * max(x1 - x0, y1 - y0)) + 2 * self._grid.step
+        return (max(x0 - m, 0), max(y0 - m, 0), min(x1 + m, W), min(y1 + m, H))
+
+    def _segment_region(self, image: np.ndarray, roi: Box, gain: np.ndarray, sigma: float,
+                        height: float) -> tuple[np.ndarray, int, int]:
+        x0, y0, x1, y1 = roi
+        img = image[y0:y1, x0:x1].astype(np.float32)
+        plate = self._plate[y0:y1, x0:x1]
+        if self.config.gain_compensation:
+            plate = cv2.multiply(plate, (float(gain[0]), float(gain[1]), float(gain[2]), 0.0))
+        fg, shadow = classify(img, plate, sigma, self.config)
+        sub, n_comp = clean(fg, height, self.config)
+        mask = np.zeros(self.shape, bool)
+        mask[y0:y1, x0:x1] = sub
+        shadow_px = int(np.count_nonzero(shadow & ~sub))
+        return mask, n_comp, shadow_px
+
+    def _adapt(self, image: np.ndarray, mask: np.ndarray, gain: np.ndarray, sigma: float) -> None:
+        """Slow plate update on confident background (far from the silhouette)."""
+        cfg = self.config
+        if cfg.adaptation_rate <= 0 or (self._n_frames + 1) % max(cfg.adaptation_every, 1):
+            return
+        # Stay well away from the person and their shadow (not part of the mask): a margin of a
+        # quarter of the person's height, and only pixels that match the plate now.
+        x0, y0, x1, y1 = mask_bbox(mask)
+        k = max(3, int(0.25 * (y1 - y0)) | 1)
+        near = cv2.dilate(mask.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)))
+        frame = image.astype(np.float32) / gain.astype(np.float32)
+        close = _max_channel(cv2.absdiff(frame, self._plate)) < cfg.noise_k * sigma
+        update = ((near == 0) & close).astype(np.uint8)
+        cv2.accumulateWeighted(frame, self._plate, cfg.adaptation_rate * max(cfg.adaptation_every, 1), mask=update)
+        self._plate_s = self._grid.take(self._plate).reshape(-1, 3)
+
+
+def _max_channel(image: np.ndarray) -> np.ndarray:
+    """(H, W) per-pixel maximum over the channels of an (H, W, 3) array (cv2: much faster than np.max)."""
+    b, g, r = cv2.split(image)
+    return cv2.max(cv2.max(b, g), r)
+
+
+def _reaches_inner_edge(mask: np.ndarray, roi: Box, shape: tuple[int, int]) -> bool:
+    """True if the silhouette touches an edge of ``roi`` that is not an image border."""
+    x0, y0, x1, y1 = roi
+    H, W = shape
+    return bool((x0 > 0 and mask[y0:y1, x0].any()) or (y0 > 0 and mask[y0, x0:x1].any())
+                or (x1 < W and mask[y0:y1, x1 - 1].any()) or (y1 < H and mask[y1 - 1, x0:x1].any()))
+
+
+def median_plate(frames: Sequence[np.ndarray] | np.ndarray, max_frames: int = 31) -> np.ndarray:
+    """Empty-scene estimate: the per-pixel temporal median of (at most ``max_frames``, evenly spaced) frames.
+
+    Each pixel's median is the background when the subject covers that pixel in fewer than half
+    of the frames used.
+
+    Parameters
+    ----------
+    frames : sequence of (H, W, 3) uint8, or (N, H, W, 3) uint8
+    max_frames : int
+
+    Returns
+    -------
+    (H, W, 3) uint8
+    """
+    n = len(frames)
+    if n == 0:
+        raise ValueError("the median background model needs frames; got none")
+    idx = np.unique(np.linspace(0, n - 1, min(n, max_frames)).round().astype(int))
+    first = frames[int(idx[0])]
+    _check_image(first, None, "frame")
+    for i in idx:
+        _check_image(frames[int(i)], first.shape[:2], f"frame {int(i)}")
+    # Pixel-major layout, so that the selection runs over contiguous memory.
+    stack = np.stack([np.asarray(frames[int(i)]).reshape(-1) for i in idx], axis=1)
+    k = (len(idx) - 1) // 2
+    return np.ascontiguousarray(np.partition(stack, k, axis=1)[:, k].reshape(first.shape))
+
+
+def plate_support(frames: Sequence[np.ndarray] | np.ndarray, plate: np.ndarray, config: SegmentationConfig,
+                  max_frames: int = 31) -> np.ndarray:
+    """Per pixel, the fraction of frames that agree with ``plate`` within the noise threshold.
+
+    Near 1 where the scene is static; near 0.5 where the median was a close vote (the subject or
+    something else covered that pixel in about half of the frames), a sign that more frames, or
+    frames spread over a longer time, are needed. A subject who stood still in more than half of
+    the frames becomes part of the plate and scores high too: this cannot be detected from the
+    frames alone.
+
+    Returns
+    -------
+    (H, W) float32 in [0, 1]
+    """
+    n = len(frames)
+    idx = np.unique(np.linspace(0, n - 1, min(n, max_frames)).round().astype(int))
+    plate_f = plate.astype(np.float32)
+    grid = Grid.for_shape(plate.shape[:2], config.grid_samples)
+    agree = np.zeros(plate.shape[:2], np.float32)
+    for i in idx:
+        frame = np.asarray(frames[int(i)])
+        gain, sigma = estimate_gain_noise(grid.take(frame).reshape(-1, 3).astype(np.float32),
+                                          grid.take(plate_f).reshape(-1, 3),
+                                          np.ones(grid.ys.size * grid.xs.size, bool), config)
+        d = _max_channel(cv2.absdiff(frame.astype(np.float32), cv2.multiply(plate_f, (*gain.tolist(), 0.0))))
+        agree += d <= config.noise_k * sigma
+    return agree / len(idx)
+
+
+class OpenCVModel(_Tracked):
+    """OpenCV's adaptive mixture models (``BackgroundSubtractorMOG2`` / ``KNN``), for changing scenes.
+
+    Shadows: OpenCV's ``detectShadows`` marks them 127 (darker by a ratio in
+    ``config.shadow_ratio[0]``..1, same colour); they are counted in ``shadow_px`` and left out.
+    The model learns continuously: a subject standing still for about ``opencv_history`` frames
+    fades into the background.
+
+    Parameters
+    ----------
+    kind : "mog2" or "knn"
+    shape : (H, W) or None
+        Image size; None = that of the first frame.
+    plate : (H, W, 3) uint8, optional
+        The empty scene, fed ``opencv_init_repeats`` times before the first frame.
+    frames : sequence of (H, W, 3) uint8, optional
+        Without ``plate``: frames of the video, whose temporal median (:func:`median_plate`) is
+        fed instead.
+    """
+
+    def __init__(self, kind: str, shape: tuple[int, int] | None, config: SegmentationConfig = SegmentationConfig(), *,
+                 plate: np.ndarray | None = None, frames: Sequence[np.ndarray] | None = None) -> None:
+        self.kind = kind
+        if plate is None and frames is not None and len(frames):
+            # Frames of the video itself hold the subject: fed one by one they would teach the
+            # mixture that the subject is background. Their temporal median is the empty scene.
+            plate = median_plate(frames, config.median_max_frames)
+        self._start = plate
+        super().__init__(shape, config)
+
+    def reset(self) -> None:
+        super().reset()
+        cfg = self.config
+        if self.kind == "mog2":
+            sub = cv2.createBackgroundSubtractorMOG2(history=cfg.opencv_history, varThreshold=cfg.mog2_var_threshold,
+                                                     detectShadows=cfg.shadow)
+        else:
+            sub = cv2.createBackgroundSubtractorKNN(history=cfg.opencv_history, dist2Threshold=cfg.knn_dist2_threshold,
+                                                    detectShadows=cfg.shadow)
+        sub.setShadowThreshold(float(cfg.shadow_ratio[0]))
+        sub.setShadowValue(127)
+        if self._start is not None:
+            for i in range(max(cfg.opencv_init_repeats, 1)):
+                sub.apply(self._start, learningRate=1.0 / (i + 1))
+        self._sub = sub
+        self._rate = cfg.opencv_learning_rate if cfg.opencv_learning_rate >= 0 else 1.0 / max(cfg.opencv_history, 1)
+
+    def segment(self, image_bgr: np.ndarray) -> Silhouette:
+        """The silhouette of one frame (the model also learns from it)."""
+        _check_image(image_bgr, self.shape)
+        if self.shape is None:
+            self.shape = image_bgr.shape[:2]
+        raw = self._sub.apply(image_bgr, learningRate=self._rate)
+        H = self.shape[0]
+        height = float(np.clip((self._prev_bbox[3] - self._prev_bbox[1]) if self._prev_area else 0.5 * H, 0.1 * H, H))
+        mask, n_comp = clean(raw == 255, height, self.config)
+        shadow_px = int(np.count_nonzero((raw == 127) & ~mask))
+        return self._finish(mask, n_comp, shadow_px)
+
+
+def make_background_model(kind: str, *, plate: np.ndarray | None = None,
+                          frames: Sequence[np.ndarray] | np.ndarray | None = None,
+                          config: SegmentationConfig = SegmentationConfig()) -> PlateModel | OpenCVModel:
+    """A background model for one camera.
+
+    Parameters
+    ----------
+    kind : {"plate", "median", "mog2", "knn"}
+        ``"plate"``: difference against ``plate`` (required), the image of the empty scene.
+        ``"median"``: a plate estimated from ``frames`` (required) as their per-pixel temporal
+        median, then as ``"plate"``; needs the subject to leave each pixel in more than half of
+        the frames (see docs/segmentation.md). ``"mog2"`` / ``"knn"``: OpenCV's adaptive models,
+        primed with ``plate`` and/or ``frames`` when given.
+    plate : (H, W, 3) uint8, optional
+        The empty scene, BGR (``background/<camera>.png``).
+    frames : sequence of (H, W, 3) uint8 or (N, H, W, 3) uint8, optional
+        Frames of the video (any spacing; at most ``config.median_max_frames`` evenly spaced ones
+        are used).
+    config : SegmentationConfig
+
+    Raises
+    ------
+    ValueError
+        Unknown kind, a missing plate / frames, or images that are not (H, W, 3) uint8 of one size.
+    """
+    if kind not in KINDS:
+        raise ValueError(f"unknown background model {kind!r}; choose from {', '.join(KINDS)}")
+    if kind == "plate":
+        if plate is None:
+            raise ValueError("the 'plate' background model needs plate= (the empty scene image)")
+        return PlateModel(plate, config, kind="plate")
+    if kind == "median":
+        if frames is None or len(frames) == 0:
+            raise ValueError("the 'median' background model needs frames= (frames of the video)")
+        estimate = median_plate(frames, config.median_max_frames)
+        model = PlateModel(estimate, config, kind="median")
+        model.plate_support = plate_support(frames, estimate, config, config.median_max_frames)
+        weak = float(np.mean(model.plate_support < 0.6))
+        if weak > 0.01:
+            log.warning("median background: %.1f%% of the pixels agree with the median in fewer than 60%% of the "
+                        "frames; use more frames, spread over the whole video", 100 * weak)
+        return model
+    if plate is not None:
+        _check_image(plate, None, "plate")
+        shape = plate.shape[:2]
+    elif frames is not None and len(frames):
+        _check_image(np.asarray(frames[0]), None, "frame 0")
+        shape = np.asarray(frames[0]).shape[:2]
+    else:
+        shape = None  # learnt from the first frame
+    return OpenCVModel(kind, shape, config, plate=plate, frames=frames)
+
+
+__all__ = ["KINDS", "PlateModel", "OpenCVModel", "make_background_model", "median_plate", "plate_support"]

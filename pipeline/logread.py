@@ -421,6 +421,8 @@ def _metrics_arrays(docs: list[dict[str, Any]]) -> Metrics:
         _flatten(d, "", f)
         if "frame" in f and math.isfinite(f["frame"]):
             frames[i] = int(f.pop("frame"))
+        for k in [k for k in f if k.startswith("timestamp.")]:
+            del f[k]  # the frame's time, not a figure
         flat.append(f)
     keys = sorted({k for f in flat for k in f})
     values = {k: np.array([f.get(k, np.nan) for f in flat], float) for k in keys}

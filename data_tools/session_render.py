@@ -1,0 +1,201 @@
+"""Write a rendered session (CONTRACT.md "A rendered session") with its exact ground truth.
+
+``render_session`` draws a subject, a motion, a rig and a room from one seed, renders every frame
+in every camera and writes, into a temporary folder next to the target that is renamed at the
+end (so an interrupted run leaves nothing half-written)::
+
+    calibration.toml  body.toml  videos/<camera>.mp4 | frames/<camera>/<frame:06d>.png
+    background/<camera>.png
+    truth/joints.json  truth/observations.json  truth/masks/<camera>/<frame:06d>.png
+    truth/render.json  (how it was made: scenario, seed, effects, light, subject's look)
+
+Independent random streams are spawned from the seed for the subject, the motion, the rig, the
+room and the noise, so e.g. a longer sequence of the same seed has the same subject and room.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import cv2
+import numpy as np
+import tomli_w
+
+from solver.errors import InputError, SilmocapError
+from solver.names import JOINTS
+from solver.observations import observations_to_json
+
+from .bodies import random_body, random_look
+from .figure import build_figure
+from .kinematics import forward
+from .raycast import Effects, Renderer
+from .rigs import RIG_KINDS, make_rig
+from .room import make_room
+from .scenarios import SCENARIOS, make_motion
+from .synthetic import exact_observations
+
+FRAME_FORMATS: tuple[str, ...] = ("mp4", "png")
+FOURCC = "mp4v"  # what OpenCV's pip wheel encodes (its FFmpeg has no H.264 encoder)
+
+
+@dataclass(frozen=True)
+class RenderOptions:
+    """What to render. Sizes in pixels (width, height), frame rate in frames per second."""
+
+    scenario: str = "mixed"
+    n_cameras: int = 4
+    n_frames: int = 90
+    size: tuple[int, int] = (640, 480)
+    fps: float = 30.0
+    seed: int = 0
+    rig: str = "ring"
+    distortion: bool = True
+    frames_format: str = "mp4"
+    effects: Effects = field(default_factory=Effects)
+
+    def check(self) -> None:
+        """Raise :class:`InputError` for an option out of range."""
+        src = "silmocap render"
+        if self.scenario not in SCENARIOS:
+            raise InputError(src, f"unknown scenario {self.scenario!r}", f"choose one of {', '.join(SCENARIOS)}")
+        if not 2 <= self.n_cameras <= 16:
+            raise InputError(src, f"--cameras {self.n_cameras}", "use 2 to 16 cameras")
+        if self.n_frames < 1:
+            raise InputError(src, f"--frames {self.n_frames}", "render at least 1 frame")
+        if self.size[0] < 32 or self.size[1] < 32:
+            raise InputError(src, f"--size {self.size[0]}x{self.size[1]}", "use at least 32x32 pixels")
+        if not self.fps > 0:
+            raise InputError(src, f"--fps {self.fps}", "the frame rate must be positive")
+        if self.rig not in RIG_KINDS:
+            raise InputError(src, f"unknown rig {self.rig!r}", f"choose one of {', '.join(RIG_KINDS)}")
+        if self.frames_format not in FRAME_FORMATS:
+            raise InputError(src, f"unknown frames format {self.frames_format!r}", f"choose one of {', '.join(FRAME_FORMATS)}")
+
+
+def check_target(out: Path, force: bool) -> None:
+    """Refuse a target that exists and is not an empty folder, unless ``force``."""
+    if out.exists():
+        if not out.is_dir():
+            raise InputError(str(out), "exists and is not a folder", "choose another output path")
+        if any(out.iterdir()) and not force:
+            raise InputError(str(out), "exists and is not empty", "choose another folder or pass --force to replace it")
+
+
+def _json(path: Path, doc: object) -> None:
+    with open(path, "w") as fh:
+        json.dump(doc, fh)
+
+
+def _imwrite(path: Path, img: np.ndarray) -> None:
+    if not cv2.imwrite(str(path), img, [cv2.IMWRITE_PNG_COMPRESSION, 1]):
+        raise SilmocapError(f"{path}: could not write the image")
+
+
+def render_session(out: Path | str, options: RenderOptions, *, force: bool = False,
+                   progress: Callable[[int], None] | None = None) -> Path:
+    """Render ``options`` into the session folder ``out``; returns its path.
+
+    ``progress(n)`` is called after each rendered frame with ``n = 1``.
+    """
+    options.check()
+    out = Path(out)
+    check_target(out, force)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.parent / f".{out.name}.rendering-{os.getpid()}"
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    try:
+        _render_into(tmp, options, progress)
+        if out.exists():
+            old = out.parent / f".{out.name}.old-{os.getpid()}"
+            out.rename(old)
+            tmp.rename(out)
+            shutil.rmtree(old)
+        else:
+            tmp.rename(out)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return out
+
+
+def _render_into(root: Path, o: RenderOptions, progress: Callable[[int], None] | None) -> None:
+    streams = [np.random.default_rng(s) for s in np.random.SeedSequence(o.seed).spawn(5)]
+    rng_body, rng_motion, rng_rig, rng_room, rng_noise = streams
+    body = random_body(rng_body)
+    look = random_look(body, rng_body)
+    figure = build_figure(body, look)
+    motion = make_motion(o.scenario, figure, o.n_frames, o.fps, rng_motion)
+    joints = forward(body, motion.params)
+    R, org = figure.frames(motion.params, joints)
+    # Every camera must see the whole subject in every frame: fit the rig to the mesh's vertices.
+    step = max(1, o.n_frames // 60)
+    pts = np.concatenate([figure.vertices(R[f], org[f])[0][::3] for f in range(0, o.n_frames, step)]
+                         + [figure.vertices(R[-1], org[-1])[0][::3]])
+    rig = make_rig(rng_rig, o.n_cameras, pts, kind=o.rig, size=o.size, distortion=o.distortion)
+    centre = (pts.min(0)[:2] + pts.max(0)[:2]) / 2.0
+    reach = np.max(np.abs(np.concatenate([rig.centers[:, :2], pts[:, :2]]) - centre), axis=0)
+    room = make_room(rng_room, centre, reach + 0.8)
+    renderer = Renderer(rig, room, o.effects, rng_noise, fps=o.fps)
+
+    for sub in ("background", "truth/masks", "videos" if o.frames_format == "mp4" else "frames"):
+        (root / sub).mkdir(parents=True)
+    writers = {}
+    for cam, view in zip(rig.cameras, renderer.views):
+        _imwrite(root / "background" / f"{cam.name}.png", view.plate)
+        (root / "truth" / "masks" / cam.name).mkdir()
+        if o.frames_format == "mp4":
+            wr = cv2.VideoWriter(str(root / "videos" / f"{cam.name}.mp4"), cv2.VideoWriter_fourcc(*FOURCC), o.fps, cam.size)
+            if not wr.isOpened():
+                raise SilmocapError(f"OpenCV cannot encode {FOURCC!r} video here; use --frames-format png")
+            writers[cam.name] = wr
+        else:
+            (root / "frames" / cam.name).mkdir()
+    colours = figure.palette()[figure.colour_index]
+    try:
+        for f in range(o.n_frames):
+            v, n = figure.vertices(R[f], org[f])
+            views = renderer.render(v, n, figure.triangles, colours)
+            for cam, rv in zip(rig.cameras, views):
+                if o.frames_format == "mp4":
+                    writers[cam.name].write(rv.image)
+                else:
+                    _imwrite(root / "frames" / cam.name / f"{f:06d}.png", rv.image)
+                _imwrite(root / "truth" / "masks" / cam.name / f"{f:06d}.png", rv.mask.astype(np.uint8) * 255)
+            if progress is not None:
+                progress(1)
+    finally:
+        for wr in writers.values():
+            wr.release()
+
+    cal = rig.to_dict()
+    cal["metadata"] = {"generator": "silmocap render", "scenario": o.scenario, "seed": int(o.seed)}
+    with open(root / "calibration.toml", "wb") as fh:
+        tomli_w.dump(cal, fh)
+    with open(root / "body.toml", "wb") as fh:
+        tomli_w.dump(body.to_dict(), fh)
+    frames = []
+    for f in range(o.n_frames):
+        frames.append({"frame": f, "joints": {name: joints[f, j].tolist() for j, name in enumerate(JOINTS)},
+                       "posture": str(motion.posture[f]), "phase": str(motion.phase[f]),
+                       "torso_deg": dict(zip(("twist", "lean", "bow"), motion.torso_deg[f].round(6).tolist()))})
+    _json(root / "truth" / "joints.json", {"joints": list(JOINTS), "fps": float(o.fps), "scenario": o.scenario, "frames": frames})
+    obs = exact_observations(rig, joints, clip_to_image=True)
+    _json(root / "truth" / "observations.json", observations_to_json(obs))
+    meta = {"scenario": o.scenario, "seed": int(o.seed), "n_frames": o.n_frames, "fps": float(o.fps),
+            "size": list(o.size), "rig": o.rig, "distortion": o.distortion, "frames_format": o.frames_format,
+            "video_fourcc": FOURCC if o.frames_format == "mp4" else None, "effects": asdict(o.effects),
+            "light": {"position": room.light.position.tolist(), "ambient": room.light.ambient,
+                      "diffuse": room.light.diffuse, "falloff_m": room.light.falloff_m},
+            "room": {"centre": room.centre.tolist(), "half_extent": room.half.tolist(), "height": room.height},
+            "look": {"girth": look.girth, "limb_radii": look.limb_radii.tolist(), "foot_length": look.foot_length,
+                     "ankle_height": look.ankle_height}}
+    _json(root / "truth" / "render.json", meta)
+
+
+__all__ = ["RenderOptions", "FRAME_FORMATS", "render_session", "check_target"]

@@ -2,7 +2,11 @@
 from .body import Body
 from .camera import Camera, Rig
 from .errors import InputError, SilmocapError
+from .limbs import LimbOptions
 from .observations import Observations
 from .pose import Poses
+from .solve import SolverOptions, solve
+from .torso import TorsoOptions
 
-__all__ = ["Body", "Camera", "Rig", "InputError", "SilmocapError", "Observations", "Poses"]
+__all__ = ["Body", "Camera", "Rig", "InputError", "SilmocapError", "Observations", "Poses",
+           "SolverOptions", "LimbOptions", "TorsoOptions", "solve"]

@@ -1,0 +1,394 @@
+"""Limbs by the closed form of §2.2: segment axes from back-projected planes, joints from planes and rays.
+
+Everything is vectorised over frames ``F``, cameras ``C`` and segments (8) / limbs (4); no loop runs
+over frames. A value that cannot be determined is NaN and carries a reason string.
+
+Shapes used throughout: ``segments_px (F, C, 8, 2, 2)`` (distal, proximal end), ``points_px (F, C, 5, 2)``
+in :data:`solver.names.POINTS` order, raw (distorted) pixels, NaN = missing.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from .body import Body
+from .camera import Rig
+from .names import JOINT_INDEX, JOINTS, LIMB_JOINTS, LIMBS, POINT_INDEX, POINTS, SEGMENTS
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class LimbOptions:
+    """Conditioning limits of the limb stage (all dimensionless or radians; none is tuned to a dataset).
+
+    Attributes
+    ----------
+    min_plane_angle : float
+        Radians. A segment's planes must span at least this dihedral angle, else its axis is
+        "parallel" (undetermined). Tested as ``lambda_1 / lambda_2 >= tan^2(angle / 2)`` on
+        ``A = sum m m^T`` (exact for two planes).
+    min_ray_angle : float
+        Radians. A triangulated point needs rays spanning at least this angle (tested as the
+        smallest eigenvalue of ``sum (I - r r^T)`` against ``1 - cos(angle)``, exact for two rays).
+    straight_condition : float
+        An elbow / knee plane system whose eigenvalue ratio ``lambda_min / lambda_max`` is below
+        this is "straight" (§2.2.3): the planes of both segments nearly share one line.
+        Default ``sin^2(2 deg)``: the ratio is about ``sin^2`` of the bend angle for a bent limb.
+    root_prior_weight : float
+        Weight, in "planes", of ``middle + len_up a_up`` in the root's fusion (see :func:`solve_limbs`).
+    fuse_root_planes : bool
+        Fuse the proximal segment's planes into the shoulder / hip (default); False is the paper's
+        ``shoulder = elbow + len_up a_up``.
+    length_prior_weight : float
+        Weight, in "planes", of the length prior ``elbow ~ wrist + lower_len * a_lower`` added to
+        the least-squares plane intersection of the elbow / knee. 0 gives the paper's literal
+        estimate (planes only; the prior is then used only as the straight-limb fallback).
+    """
+
+    min_plane_angle: float = np.deg2rad(1.0)
+    min_ray_angle: float = np.deg2rad(1.0)
+    straight_condition: float = float(np.sin(np.deg2rad(2.0)) ** 2)
+    length_prior_weight: float = 1.0
+    root_prior_weight: float = 1.0
+    fuse_root_planes: bool = True
+
+
+@dataclass(frozen=True, eq=False)
+class LimbSolution:
+    """The limb stage's result for ``F`` frames.
+
+    Attributes
+    ----------
+    joints_m : (F, 15, 3) float64
+        Wrists, elbows, shoulders, ankles, knees, hips filled (metres); neck, pelvis, navel NaN.
+    reasons : (F, 15) object
+        Reason for every NaN limb joint, ``""`` elsewhere (torso joints left ``""``).
+    axes : (F, 8, 3) float64
+        Unit segment axes, distal -> proximal; NaN where undetermined.
+    axis_reasons : (F, 8) object
+        Why an axis is NaN.
+    navel_guess_m : (F, 3) float64
+        The triangulated rough navel (only used to choose between two torso solutions).
+    navel_guess_rms_m : (F,) float64
+        Its rms distance to its rays, metres (a measure of how rough the guess is).
+    diagnostics : dict of str to (F, ...) arrays
+        See :func:`solve_limbs`.
+    """
+
+    joints_m: np.ndarray
+    reasons: np.ndarray
+    axes: np.ndarray
+    axis_reasons: np.ndarray
+    navel_guess_m: np.ndarray
+    navel_guess_rms_m: np.ndarray
+    diagnostics: dict
+
+
+# -- geometry helpers (vectorised) -----------------------------------------------------------------
+
+def undistorted(rig: Rig, pixels: np.ndarray) -> np.ndarray:
+    """Undistorted normalised image coordinates of pixels ``(F, C, ..., 2)`` (camera axis 1)."""
+    out = np.empty_like(pixels, dtype=float)
+    for c, cam in enumerate(rig.cameras):
+        out[:, c] = cam.undistort(pixels[:, c])
+    return out
+
+
+def world_rays(rig: Rig, xy: np.ndarray) -> np.ndarray:
+    """Unit world ray directions ``(F, C, ..., 3)`` of undistorted normalised coordinates ``(F, C, ..., 2)``."""
+    R = np.stack([c.R for c in rig.cameras])  # (C, 3, 3)
+    h = np.concatenate([xy, np.ones(xy.shape[:-1] + (1,))], axis=-1)
+    shape = (1, len(rig)) + (1,) * (xy.ndim - 3) + (3, 3)
+    d = np.einsum("...j,...jk->...k", h, R.reshape(shape))  # R^T h
+    return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
+def segment_planes(rig: Rig, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Back-projected planes ``m . x = d`` (§2.1.2) of segments ``xy (F, C, S, 2, 2)`` (undistorted).
+
+    Same construction as :meth:`solver.camera.Camera.segment_planes` (``m = unit(ray(start) x
+    ray(end))``), computed from coordinates undistorted once. Returns normals ``(F, C, S, 3)``
+    and offsets ``(F, C, S)``; NaN where a point is missing or both ends coincide.
+    """
+    rays = world_rays(rig, xy)  # (F, C, S, 2, 3)
+    n = np.cross(rays[..., 0, :], rays[..., 1, :])
+    norm = np.linalg.norm(n, axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n = np.where(norm > 1e-12, n / norm, np.nan)
+    centers = rig.centers.reshape(1, len(rig), 1, 3)
+    return n, np.einsum("fcsi,fcsi->fcs", n, np.broadcast_to(centers, n.shape))
+
+
+def triangulate(rays: np.ndarray, centers: np.ndarray, min_ray_angle: float,
+                weights: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Point nearest its viewing rays (§2.2.2), as :meth:`solver.camera.Rig.triangulate`.
+
+    Parameters
+    ----------
+    rays : (F, C, P, 3) float64
+        Unit world rays; NaN = not seen.
+    centers : (C, 3) float64
+        Camera centres, metres.
+    min_ray_angle : float
+        Radians; rays spanning less are not a triangulation (tested on the unweighted rays).
+    weights : (F, C, P) float64, optional
+        Per-ray weights of the squared distances (``(f / z)^2``: a pixel's error grows with depth).
+
+    Returns
+    -------
+    points : (F, P, 3) metres, NaN where undetermined; views : (F, P) int; rms_m : (F, P) float.
+    """
+    seen = np.all(np.isfinite(rays), axis=-1)
+    r = np.where(seen[..., None], rays, 0.0)
+    c = centers[None, :, None, :]
+    proj = (np.eye(3) - r[..., :, None] * r[..., None, :]) * seen[..., None, None]
+    lam = np.linalg.eigvalsh(proj.sum(axis=1))[..., 0]
+    if weights is not None:
+        proj = proj * np.where(seen, weights, 0.0)[..., None, None]
+    A = proj.sum(axis=1)
+    b = np.einsum("fcpij,fcpj->fpi", proj, np.broadcast_to(c, r.shape))
+    views = seen.sum(axis=1)
+    ok = (views >= 2) & (lam >= 1.0 - np.cos(min_ray_angle))
+    x = np.linalg.solve(np.where(ok[..., None, None], A, np.eye(3)), np.where(ok[..., None], b, 0.0)[..., None])[..., 0]
+    x = np.where(ok[..., None], x, np.nan)
+    diff = x[:, None] - c
+    perp = diff - np.einsum("fcpi,fcpi->fcp", diff, r)[..., None] * r
+    d2 = np.where(seen, np.einsum("fcpi,fcpi->fcp", perp, perp), 0.0)
+    rms = np.where(ok, np.sqrt(d2.sum(axis=1) / np.maximum(views, 1)), np.nan)
+    return x, views, rms
+
+
+def _sym_eig(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigen-decomposition of symmetric (..., 3, 3) matrices; NaN-safe (NaN rows give NaN)."""
+    bad = ~np.all(np.isfinite(A), axis=(-1, -2))
+    w, v = np.linalg.eigh(np.where(bad[..., None, None], np.eye(3), A))
+    return np.where(bad[..., None], np.nan, w), np.where(bad[..., None, None], np.nan, v)
+
+
+def _depth_weights(points: np.ndarray, rig: Rig, focal: np.ndarray) -> np.ndarray:
+    """Weights ``(F, C, P)`` = ``(f_c / z_c)^2`` of points ``(F, P, 3)``, normalised to mean 1 over cameras.
+
+    ``z_c`` is the distance of the point from camera ``c``; 1 where the point is unknown.
+    """
+    z = np.linalg.norm(points[:, None] - rig.centers[None, :, None], axis=-1)  # (F, C, P)
+    w = (focal[None, :, None] / z) ** 2
+    with np.errstate(invalid="ignore"):
+        w = w / np.mean(w, axis=1, keepdims=True)
+    return np.where(np.isfinite(w), w, 1.0)
+
+
+# -- the limb stage -------------------------------------------------------------------------------
+
+def segment_axes(rig: Rig, xy: np.ndarray, normals: np.ndarray, options: LimbOptions,
+                 weights: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Axis directions of the 8 segments (§2.2.1) with the distal -> proximal sign (§2.2.3).
+
+    ``a`` = eigenvector of ``A = sum_i w_i m_i m_i^T`` with the smallest eigenvalue; ``weights``
+    ``w_i (F, C, 8)`` (default 1) should be ``1 / var(a^T m_i)`` when known (:func:`solve_limbs`
+    uses 1: weighting by the image length squared measured worse). The parallel test uses the
+    unweighted ``A``. The sign: per view,
+    the image of the 3D line ``X_distal + s a`` leaves the distal point in the image direction
+    ``a_c[:2] - x_distal * a_c[2]`` (``a_c`` = a in camera coordinates); its dot product with the 2D
+    segment (distal -> proximal, undistorted) is summed over the views, so that one view seeing the
+    segment end-on cannot flip it; ``a`` is flipped where the sum is negative.
+
+    Returns a dict with ``axes (F, 8, 3)``, ``views (F, 8)``, ``eigen_residual (F, 8)`` (= lambda_0,
+    the sum of squared sines between ``a`` and the planes), ``plane_ratio (F, 8)`` (lambda_1 /
+    lambda_2), ``ok (F, 8)``, ``parallel (F, 8)``.
+    """
+    seen = np.all(np.isfinite(normals), axis=-1)  # (F, C, 8)
+    m = np.where(seen[..., None], normals, 0.0)
+    A = np.einsum("fcsi,fcsj->fsij", m, m)
+    views = seen.sum(axis=1)
+    w, v = _sym_eig(A)
+    if weights is not None:
+        wm = m * np.where(seen, weights, 0.0)[..., None]
+        _, v = _sym_eig(np.einsum("fcsi,fcsj->fsij", wm, m))
+    a = v[..., :, 0]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = np.where(w[..., 2] > 0, w[..., 1] / w[..., 2], 0.0)
+    parallel = (views >= 2) & ~(ratio >= np.tan(options.min_plane_angle / 2.0) ** 2)
+    ok = (views >= 2) & ~parallel
+    # Sign rule, summed over views.
+    R = np.stack([c.R for c in rig.cameras])  # (C, 3, 3)
+    a_cam = np.einsum("cij,fsj->fcsi", R, a)
+    start, end = xy[..., 0, :], xy[..., 1, :]  # (F, C, 8, 2)
+    tangent = a_cam[..., :2] - start * a_cam[..., 2:3]
+    dots = np.einsum("fcsi,fcsi->fcs", tangent, end - start)
+    s = np.where(seen, dots, 0.0).sum(axis=1)
+    a = np.where((s < 0)[..., None], -a, a)
+    a = np.where(ok[..., None], a, np.nan)
+    resid = np.where(seen, np.einsum("fcsi,fsi->fcs", m, np.nan_to_num(a)) ** 2, 0.0).sum(axis=1)
+    return {"axes": a, "views": views, "eigen_residual": np.where(views >= 2, resid, np.nan),
+            "plane_ratio": np.where(views >= 2, ratio, np.nan), "ok": ok, "parallel": parallel}
+
+
+def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: Body,
+                options: LimbOptions = LimbOptions()) -> LimbSolution:
+    """Wrists, elbows, shoulders, ankles, knees, hips of ``F`` frames (§2.2).
+
+    Parameters
+    ----------
+    segments_px : (F, C, 8, 2, 2) float64
+        Raw pixels, distal end first, NaN = missing (C = ``len(rig)``).
+    points_px : (F, C, 5, 2) float64
+        Wrists, ankles, navel guess; raw pixels, NaN = missing.
+    rig : Rig
+        The ``C`` cameras of the observations, in their order.
+    body : Body
+        Limb lengths.
+    options : LimbOptions
+
+    Notes
+    -----
+    Per limb (distal segment ``lo``, proximal ``up``):
+
+    - end point (wrist / ankle): triangulated from its image points (§2.2.2);
+    - middle joint (elbow / knee): minimises ``sum (m^T x - d)^2`` over the planes of both segments
+      plus ``w |x - (end + len_lo a_lo)|^2`` (the length prior, ``w`` =
+      ``options.length_prior_weight``). With ``w = 0`` this is the paper's least squares; when the
+      planes nearly share one line (straight limb, eigenvalue ratio below
+      ``options.straight_condition``) the joint is ``end + len_lo a_lo`` (§2.2.3 fallback) in
+      either case. The prior keeps the estimate smooth through that transition. When the end point
+      is not triangulated but the middle joint is, the end point is ``middle - len_lo a_lo``.
+    - root (shoulder / hip): ``middle + len_up a_up`` (§2.2.3). With ``options.fuse_root_planes``
+      the root also has to lie on the proximal segment's planes: the point minimising
+      ``sum (m^T x - d)^2 + w_r |x - (middle + len_up a_up)|^2`` gives the direction, and the root is
+      put at ``len_up`` from the middle joint along it (so lengths stay the model's). The planes'
+      offsets carry information about the axis' position at the root that the eigenvector (which
+      uses the normals only) does not.
+
+    Diagnostics (keys, shapes): ``segment_views (F, 8)`` int; ``segment_eigen_residual (F, 8)``
+    (smallest eigenvalue of ``A``, sum of squared sines); ``segment_plane_ratio (F, 8)``
+    (lambda_1/lambda_2 of the unweighted ``A``, small = parallel planes); ``segment_plane_rms_m (F, 8)`` (rms
+    distance of the solved end joints of the segment to its planes, metres); ``point_views (F, 5)``,
+    ``point_rms_m (F, 5)`` (triangulation of :data:`solver.names.POINTS`); ``limb_joint_condition
+    (F, 4)`` (lambda_min/lambda_max of the middle joint's plane system); ``limb_straight (F, 4)``
+    bool; ``limb_end_inferred (F, 4)`` bool (wrist / ankle from the middle joint).
+    """
+    F, C = segments_px.shape[:2]
+    xy_seg = undistorted(rig, segments_px)
+    xy_pts = undistorted(rig, points_px)
+    normals, offsets = segment_planes(rig, xy_seg)
+    focal = np.array([c.matrix[0, 0] for c in rig.cameras])  # (C,) pixels
+    ax = segment_axes(rig, xy_seg, normals, options)
+    axes = ax["axes"]
+    # Two passes: unweighted, then each ray weighted by (f / z)^2 with z its point's distance from
+    # the camera (a pixel's error in metres grows with depth), normalised per point.
+    rays_pts = world_rays(rig, xy_pts)
+    pts0, _, _ = triangulate(rays_pts, rig.centers, options.min_ray_angle)
+    pts, pviews, prms = triangulate(rays_pts, rig.centers, options.min_ray_angle,
+                                    weights=_depth_weights(pts0, rig, focal))
+
+    joints = np.full((F, len(JOINTS), 3), np.nan)
+    reasons = np.full((F, len(JOINTS)), "", dtype=object)
+    axis_reasons = np.full((F, len(SEGMENTS)), "", dtype=object)
+    for s, name in enumerate(SEGMENTS):
+        axis_reasons[:, s] = np.where(ax["views"][:, s] < 2, f"{name} seen in fewer than 2 views",
+                                      np.where(ax["parallel"][:, s], f"planes of {name} are parallel", ""))
+
+    seen = np.all(np.isfinite(normals), axis=-1)
+    m = np.where(seen[..., None], normals, 0.0)
+    dd = np.where(seen, offsets, 0.0)
+    # Plane weights of the joint least squares: (f / z)^2, z from the limb's triangulated end
+    # (the elbow is within a forearm of it), else the body's centre, else 1.
+    centre = np.nanmean(np.where(np.isfinite(pts0), pts0, np.nan), axis=1) if np.isfinite(pts0).any() \
+        else np.full((F, 3), np.nan)
+    limb_ref = pts0[:, [POINT_INDEX[LIMB_JOINTS[l][0]] for l in LIMBS]]  # (F, 4, 3)
+    limb_ref = np.where(np.isfinite(limb_ref), limb_ref, centre[:, None])
+    wlimb = _depth_weights(limb_ref, rig, focal)  # (F, C, 4)
+    wseg = np.repeat(wlimb, 2, axis=-1)  # (F, C, 8)
+    Ms = np.einsum("fcsi,fcsj,fcs->fsij", m, m, wseg)  # (F, 8, 3, 3)
+    bs = np.einsum("fcsi,fcs,fcs->fsi", m, dd, wseg)
+    lengths = body.limb_lengths()  # (4, 2)
+    cond_all = np.full((F, 4), np.nan)
+    straight_all = np.zeros((F, 4), bool)
+    inferred_all = np.zeros((F, 4), bool)
+    for k, limb in enumerate(LIMBS):
+        end_n, mid_n, root_n = LIMB_JOINTS[limb]
+        lo, up = 2 * k, 2 * k + 1
+        a_lo, a_up = axes[:, lo], axes[:, up]
+        end = pts[:, POINT_INDEX[end_n]]
+        L_lo, L_up = lengths[k]
+        M = Ms[:, lo] + Ms[:, up]
+        b = bs[:, lo] + bs[:, up]
+        w, _ = _sym_eig(M)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            cond = np.where(w[:, 2] > 0, w[:, 0] / w[:, 2], 0.0)
+        n_planes = ax["views"][:, lo] + ax["views"][:, up]
+        planes_ok = (n_planes >= 3) & (cond >= options.straight_condition)
+        prior = end + L_lo * a_lo  # NaN when the end or the lower axis is unknown
+        prior_ok = np.all(np.isfinite(prior), axis=-1)
+        wgt = options.length_prior_weight
+        wgt_r = options.root_prior_weight
+        # Fused least squares where the planes fix the joint; the prior alone where they do not.
+        Mf = M + wgt * prior_ok[:, None, None] * np.eye(3)
+        bf = b + wgt * np.where(prior_ok[:, None], prior, 0.0)
+        use_ls = planes_ok
+        Msafe = np.where(use_ls[:, None, None], Mf, np.eye(3))
+        x_ls = np.linalg.solve(Msafe, np.where(use_ls[:, None], bf, 0.0)[..., None])[..., 0]
+        mid = np.where(use_ls[:, None], x_ls, np.where(prior_ok[:, None], prior, np.nan))
+        straight = ~planes_ok & (n_planes >= 2)
+        mid_ok = np.all(np.isfinite(mid), axis=-1)
+        # End point from the middle joint when its own triangulation failed.
+        end_ok = np.all(np.isfinite(end), axis=-1)
+        infer = ~end_ok & mid_ok & np.all(np.isfinite(a_lo), axis=-1)
+        end = np.where(infer[:, None], mid - L_lo * np.nan_to_num(a_lo), end)
+        root = mid + L_up * a_up
+        if options.fuse_root_planes:
+            # The root also lies on every plane of the proximal segment: fuse those planes (they fix
+            # it across the axis) with mid + len_up a_up (which alone fixes it along the axis).
+            root_ok0 = np.all(np.isfinite(root), axis=-1)
+            Mr = Ms[:, up] + wgt_r * np.eye(3)
+            br = bs[:, up] + wgt_r * np.where(root_ok0[:, None], root, 0.0)
+            xr = np.linalg.solve(Mr, br[..., None])[..., 0]
+            # Keep the model's length: only the direction mid -> root is taken from the fusion.
+            xr = mid + L_up * (xr - mid) / np.linalg.norm(xr - mid, axis=-1, keepdims=True)
+            root = np.where(root_ok0[:, None], xr, np.nan)
+        J = JOINT_INDEX
+        joints[:, J[end_n]], joints[:, J[mid_n]], joints[:, J[root_n]] = end, mid, root
+        cond_all[:, k], straight_all[:, k], inferred_all[:, k] = cond, straight & mid_ok, infer
+
+        # Reasons, one per NaN joint.
+        lo_name, up_name = SEGMENTS[lo], SEGMENTS[up]
+        end_reason = np.where(pviews[:, POINT_INDEX[end_n]] < 2, f"{end_n} seen in fewer than 2 views",
+                              f"rays of {end_n} are parallel")
+        lo_reason = axis_reasons[:, lo]
+        why_planes = np.where(n_planes < 3, f"fewer than 3 planes of {lo_name} and {up_name}",
+                              f"planes of {lo_name} and {up_name} share one line (straight limb)")
+        why_fallback = np.where(~end_ok, end_reason, lo_reason)
+        mid_reason = np.char.add(np.char.add(np.char.add(f"{mid_n} undetermined: ", why_planes),
+                                             " and the length fallback lacks its input: "), why_fallback)
+        reasons[:, J[mid_n]] = np.where(mid_ok, "", mid_reason)
+        end_now = np.all(np.isfinite(end), axis=-1)
+        reasons[:, J[end_n]] = np.where(end_now, "", np.where(mid_ok, np.char.add(end_reason, f" and {lo_name} axis unknown"), end_reason))
+        root_ok = np.all(np.isfinite(root), axis=-1)
+        root_reason = np.where(~mid_ok, f"{mid_n} unknown", axis_reasons[:, up])
+        reasons[:, J[root_n]] = np.where(root_ok, "", root_reason)
+
+    # Plane residual: rms distance of each segment's solved end joints to its planes (metres).
+    seg_ends = np.array([[JOINT_INDEX[a], JOINT_INDEX[b]] for a, b in
+                         (LIMB_JOINTS[l][i:i + 2] for l in LIMBS for i in (0, 1))])
+    ends = joints[:, seg_ends]  # (F, 8, 2, 3)
+    res = np.einsum("fcsi,fsei->fcse", m, np.nan_to_num(ends)) - dd[..., None]
+    res = np.where(seen[..., None], res, 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        plane_rms = np.sqrt((res**2).sum(axis=(1, 3)) / (2 * np.maximum(ax["views"], 1)))
+    ends_ok = np.all(np.isfinite(ends), axis=(-1, -2))
+    plane_rms = np.where(ends_ok & (ax["views"] >= 1), plane_rms, np.nan)
+
+    diagnostics = {
+        "segment_views": ax["views"], "segment_eigen_residual": ax["eigen_residual"],
+        "segment_plane_ratio": ax["plane_ratio"], "segment_plane_rms_m": plane_rms,
+        "point_views": pviews, "point_rms_m": prms,
+        "limb_joint_condition": cond_all, "limb_straight": straight_all, "limb_end_inferred": inferred_all,
+    }
+    navel = POINT_INDEX["navel"]
+    return LimbSolution(joints, reasons, axes, axis_reasons, pts[:, navel], prms[:, navel], diagnostics)
+
+
+__all__ = ["LimbOptions", "LimbSolution", "solve_limbs", "segment_axes", "segment_planes", "triangulate",
+           "undistorted", "world_rays"]

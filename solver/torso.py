@@ -1,0 +1,553 @@
+"""The torso (§2.3): the connection point (navel) from the shoulders, the hips and the body model.
+
+Two implementations, both vectorised over frames:
+
+- :func:`solve_torso_paper`: the paper's three cases (twisted / lateral / upright) chosen by its two
+  tests ``|sin theta|`` and ``|cos phi|`` against fixed thresholds, with its corrections, literally.
+- :func:`solve_torso_robust` (the default): the navel on the circle where the two spheres
+  ``|x - p1| = h1``, ``|x - p2| = h2`` meet (so both model distances hold by construction), at the
+  point of that circle that best satisfies both mid-planes and the rough navel guess, each
+  weighted by its expected uncertainty. Then the chest and the waist are turned (minimally) so
+  that their mid-planes pass through it. Error grows smoothly with noise: there is no switch between
+  formulas, and the navel can never leave the circle of radius <= min(h1, h2) about p0.
+
+Notation (ALGORITHM.md): p1 neck (mid-shoulders), p2 pelvis (mid-hips), n1, n2 unit shoulder and
+hip lines (left minus right), h1, h2 chest and waist heights, l shoulder half-width, p0 the centre
+of the spheres' circle on segment p1p2.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .body import Body
+from .names import JOINT_INDEX, JOINTS
+
+J = JOINT_INDEX
+_LEFT_ARM = [J["left_wrist"], J["left_elbow"], J["left_shoulder"]]
+_RIGHT_ARM = [J["right_wrist"], J["right_elbow"], J["right_shoulder"]]
+_LEFT_LEG = [J["left_ankle"], J["left_knee"], J["left_hip"]]
+_RIGHT_LEG = [J["right_ankle"], J["right_knee"], J["right_hip"]]
+_UPPER = _LEFT_ARM + _RIGHT_ARM + [J["neck"]]
+_LOWER = _LEFT_LEG + _RIGHT_LEG + [J["pelvis"]]
+_ROOTS = ("left_shoulder", "right_shoulder", "left_hip", "right_hip")
+
+
+@dataclass(frozen=True)
+class TorsoOptions:
+    """Options of the torso stage.
+
+    Attributes
+    ----------
+    parallel_threshold : float
+        Paper torso: ``|sin theta|`` below this means parallel mid-planes (upright). 0.05 as measured
+        in ALGORITHM.md. The robust torso uses it only for the posture label.
+    line_plane_threshold : float
+        Paper torso: ``|cos phi|`` below this means the mid-planes' line is parallel to the
+        connection plane (lateral). The robust torso uses it only for the posture label.
+    min_joint_sigma_m : float
+        Robust torso: floor of the per-frame joint-noise estimate, metres (exact data would give 0).
+    navel_guess_sigma : float
+        Robust torso: the navel guess' uncertainty is at least this fraction of ``h1 + h2`` (it is a
+        rough image guess, biased in real silhouettes, so its own ray scatter understates it).
+    samples : int
+        Robust torso: angles sampled on the circle before the Newton refinement (global search).
+    newton_steps : int
+        Robust torso: safeguarded Newton steps after the sampling. Where the mid-planes are tangent
+        to the circle (the lateral posture, exactly) the minimum is quartic and Newton converges
+        only linearly (ratio 2/3), hence the fixed count of 30 (cheap: (F,) vector operations).
+    forward_bow_prior : bool
+        Robust torso: break the front / back tie of the lateral and upright cases also by anatomy
+        (trunks bend forward much more than backward), not by the rough guess alone.
+    adaptive_labels : bool
+        Robust torso: a posture test counts as "zero" below ``max(threshold, 3 sigma)`` with sigma
+        the test's expected noise from the frame's joint noise (else the fixed thresholds).
+    soft_spheres_steps : int
+        Robust torso: Gauss-Newton steps from the circle solution with the spheres as soft
+        constraints (0 = keep the navel on the circle); see ``_soft_sphere_refine``.
+    """
+
+    parallel_threshold: float = 0.05
+    line_plane_threshold: float = 0.05
+    min_joint_sigma_m: float = 1e-3
+    navel_guess_sigma: float = 0.1
+    samples: int = 64
+    newton_steps: int = 30
+    soft_spheres_steps: int = 5
+    forward_bow_prior: bool = True
+    adaptive_labels: bool = True
+
+
+@dataclass(frozen=True, eq=False)
+class TorsoSolution:
+    """The torso stage's result.
+
+    Attributes
+    ----------
+    joints_m : (F, 15, 3) float64
+        All joints after the torso corrections (limbs translated with their shoulders / hips),
+        neck, pelvis and navel filled where determined.
+    reasons : (F, 15) object
+        Reasons, the limb stage's plus the torso's.
+    posture : (F,) object
+        ``"twisted"``, ``"lateral"``, ``"upright"``, or None where the navel is undetermined.
+    diagnostics : dict of str to (F,) arrays
+        ``torso_sin_theta``, ``torso_cos_phi`` (the paper's tests on the measured shoulders/hips),
+        ``torso_correction_m`` (largest displacement of a shoulder or hip by the correction, m),
+        ``torso_correction_chest_m``, ``torso_correction_waist_m`` (largest shoulder / hip
+        displacement), ``torso_corrected`` (str: ``none``, ``chest``, ``waist``, ``both``),
+        ``torso_chest_residual_m`` = |navel - neck| - h1, ``torso_waist_residual_m`` =
+        |navel - pelvis| - h2, ``navel_guess_distance_m`` = |navel - triangulated guess|.
+    """
+
+    joints_m: np.ndarray
+    reasons: np.ndarray
+    posture: np.ndarray
+    diagnostics: dict
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.einsum("...i,...i->...", a, b)
+
+
+def _solve3(rows: np.ndarray, rhs: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """Solutions (F, 3) of (F, 3, 3) systems where ``ok``; NaN elsewhere or where singular."""
+    good = ok & np.all(np.isfinite(rows), axis=(-1, -2)) & np.all(np.isfinite(rhs), axis=-1)
+    good &= np.abs(np.linalg.det(np.where(good[:, None, None], rows, np.eye(3)))) > 1e-12
+    x = np.linalg.solve(np.where(good[:, None, None], rows, np.eye(3)), np.where(good[:, None], rhs, 0.0)[..., None])[..., 0]
+    return np.where(good[:, None], x, np.nan)
+
+
+@dataclass(frozen=True, eq=False)
+class _Frame:
+    """The quantities every torso method starts from (all (F, ...) arrays)."""
+
+    ok: np.ndarray        # (F,) shoulders and hips known
+    p1: np.ndarray
+    p2: np.ndarray
+    n1: np.ndarray
+    n2: np.ndarray
+    p0: np.ndarray
+    conn_normal: np.ndarray   # p2 - p1
+    conn_offset: np.ndarray   # (F,) right-hand side of (3)
+    m: np.ndarray             # n1 x n2
+    sin_theta: np.ndarray
+    cos_phi: np.ndarray
+
+
+def _frame(joints: np.ndarray, body: Body) -> _Frame:
+    SL, SR, HL, HR = (joints[:, J[n]] for n in _ROOTS)
+    ok = np.all(np.isfinite(np.stack([SL, SR, HL, HR], 1)), axis=(1, 2))
+    p1, p2 = (SL + SR) / 2.0, (HL + HR) / 2.0
+    n1, n2 = _unit(SL - SR), _unit(HL - HR)
+    d = p2 - p1
+    D2 = _dot(d, d)
+    h1, h2 = body.h1, body.h2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        lam = 0.5 * (1.0 + (h1**2 - h2**2) / D2)
+    p0 = p1 + lam[:, None] * d
+    c = 0.5 * (_dot(p2, p2) - _dot(p1, p1) + h1**2 - h2**2)
+    m = np.cross(n1, n2)
+    sin = np.linalg.norm(m, axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = _dot(m, p1 - p2) / (sin * np.sqrt(D2))
+    cos = np.where(sin > 0, cos, 0.0)
+    return _Frame(ok, p1, p2, n1, n2, p0, d, c, m, sin, cos)
+
+
+def _base_reasons(joints: np.ndarray, reasons: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Neck / pelvis (midpoints) and their reasons; the navel's reason when the torso cannot start."""
+    out = joints.copy()
+    rs = reasons.copy()
+    known = {n: np.all(np.isfinite(joints[:, J[n]]), axis=-1) for n in _ROOTS}
+    for mid, (a, b) in (("neck", ("left_shoulder", "right_shoulder")), ("pelvis", ("left_hip", "right_hip"))):
+        out[:, J[mid]] = (joints[:, J[a]] + joints[:, J[b]]) / 2.0
+        why = np.where(~known[a], np.where(~known[b], f"{a} and {b} unknown", f"{a} unknown"), f"{b} unknown")
+        rs[:, J[mid]] = np.where(known[a] & known[b], "", why)
+    missing = np.full(len(joints), "", dtype=object)
+    for n in _ROOTS:
+        missing = np.where(known[n], missing, np.where(missing == "", n, missing + ", " + n))
+    rs[:, J["navel"]] = np.where(missing == "", "", "torso not solved: " + missing + " unknown")
+    return out, rs
+
+
+def _apply_corrections(joints: np.ndarray, fr: _Frame, body: Body, n1_new: np.ndarray, n2_new: np.ndarray,
+                       d_upper: np.ndarray, d_lower: np.ndarray, sel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Shoulders ``p1 + d_upper +- l n1_new``, hips ``p2 + d_lower +- w n2_new`` where ``sel``.
+
+    Each arm (leg) is translated by its shoulder's (hip's) displacement, neck and pelvis by
+    ``d_upper`` / ``d_lower`` (§2.3.2, §2.3.4). Returns the joints and the largest shoulder and
+    hip displacement (F,), metres (0 where not ``sel``).
+    """
+    out = joints.copy()
+    l, w = body.shoulder_half, body.hip_half
+    p1n, p2n = fr.p1 + d_upper, fr.p2 + d_lower
+    targets = {"left_shoulder": p1n + l * n1_new, "right_shoulder": p1n - l * n1_new,
+               "left_hip": p2n + w * n2_new, "right_hip": p2n - w * n2_new}
+    chains = {"left_shoulder": _LEFT_ARM, "right_shoulder": _RIGHT_ARM, "left_hip": _LEFT_LEG, "right_hip": _RIGHT_LEG}
+    moved = {}
+    for root, chain in chains.items():
+        delta = np.where(sel[:, None], targets[root] - joints[:, J[root]], 0.0)
+        delta = np.where(np.isfinite(delta), delta, 0.0)
+        out[:, chain] = joints[:, chain] + delta[:, None]
+        moved[root] = np.linalg.norm(delta, axis=-1)
+    out[:, J["neck"]] = np.where(sel[:, None], p1n, joints[:, J["neck"]])
+    out[:, J["pelvis"]] = np.where(sel[:, None], p2n, joints[:, J["pelvis"]])
+    return out, np.maximum(moved["left_shoulder"], moved["right_shoulder"]), np.maximum(moved["left_hip"], moved["right_hip"])
+
+
+def _nearer(a: np.ndarray, b: np.ndarray, guess: np.ndarray) -> np.ndarray:
+    """Per frame, the one of ``a``, ``b`` (F, 3) nearer ``guess`` (F, 3); NaN where the guess is unknown
+    and ``a`` and ``b`` differ."""
+    da, db = np.linalg.norm(a - guess, axis=-1), np.linalg.norm(b - guess, axis=-1)
+    same = np.linalg.norm(a - b, axis=-1) <= 1e-12
+    pick = np.where((da <= db)[:, None], a, b)
+    return np.where(same[:, None], a, np.where(np.isfinite(da + db)[:, None], pick, np.nan))
+
+
+def _finish(joints: np.ndarray, reasons: np.ndarray, fr: _Frame, navel: np.ndarray, label: np.ndarray,
+            corr_chest: np.ndarray, corr_waist: np.ndarray, guess: np.ndarray, body: Body) -> TorsoSolution:
+    navel_ok = np.all(np.isfinite(navel), axis=-1)
+    out = joints.copy()
+    out[:, J["navel"]] = navel
+    posture = np.where(navel_ok, label, None).astype(object)
+    eps = 1e-9
+    corrected = np.where(corr_chest > eps, np.where(corr_waist > eps, "both", "chest"),
+                         np.where(corr_waist > eps, "waist", "none")).astype(object)
+    nan = np.where(fr.ok, 0.0, np.nan)
+    diag = {
+        "torso_sin_theta": np.where(fr.ok, fr.sin_theta, np.nan),
+        "torso_cos_phi": np.where(fr.ok, fr.cos_phi, np.nan),
+        "torso_correction_m": np.maximum(corr_chest, corr_waist) + nan,
+        "torso_correction_chest_m": corr_chest + nan,
+        "torso_correction_waist_m": corr_waist + nan,
+        "torso_corrected": np.where(fr.ok, corrected, "").astype(object),
+        "torso_chest_residual_m": np.linalg.norm(navel - out[:, J["neck"]], axis=-1) - body.h1,
+        "torso_waist_residual_m": np.linalg.norm(navel - out[:, J["pelvis"]], axis=-1) - body.h2,
+        "navel_guess_distance_m": np.linalg.norm(navel - guess, axis=-1),
+    }
+    return TorsoSolution(out, reasons, posture, diag)
+
+
+# -- the paper, literally -------------------------------------------------------------------------
+
+def solve_torso_paper(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.ndarray, body: Body,
+                      options: TorsoOptions = TorsoOptions()) -> TorsoSolution:
+    """The navel and the torso corrections by the paper's three cases (§2.3), literally.
+
+    Parameters
+    ----------
+    joints : (F, 15, 3) float64
+        Limb joints from :func:`solver.limbs.solve_limbs` (shoulders and hips are used), metres.
+    reasons : (F, 15) object
+        The limb stage's reasons.
+    navel_guess : (F, 3) float64
+        The triangulated rough navel; NaN = unknown.
+    body : Body
+    options : TorsoOptions
+
+    Notes
+    -----
+    Case choice: upright if ``|sin theta| < parallel_threshold``; else lateral if
+    ``|cos phi| < line_plane_threshold``; else twisted. Choices where the paper is silent:
+
+    - twisted: the 3x3 solution is the navel; the paper asks for a correction of the shoulders /
+      hips but gives none: none is applied (the sphere residuals are reported in the diagnostics).
+    - lateral: ``q2`` replaces ``q1`` and ``p2`` replaces ``p1`` in the first two equations only
+      (the connection plane stays (3)); the one of q1, q2 farther from p0 marks the part to correct
+      (q1 farther: the chest, towards q = q2; else the waist, towards q = q1); ``n' =
+      unit(r x (n x r))`` (normalised); shoulders (hips) become ``p +- l n'`` with the model's
+      half-width; the line direction stays ``m = n1 x n2`` of the measured planes.
+    - upright: p1' and p2' are both turned about the same p0 (of the measured p1, p2); if
+      ``h1 < d1`` the navel is p0.
+    - the ``+-`` choice takes the candidate nearer the triangulated navel guess; without a guess the
+      navel is undetermined (NaN with a reason) unless both candidates coincide.
+    """
+    joints, reasons = _base_reasons(joints, reasons)
+    fr = _frame(joints, body)
+    F = len(joints)
+    h1 = body.h1
+    upright = fr.ok & (fr.sin_theta < options.parallel_threshold)
+    lateral = fr.ok & ~upright & (np.abs(fr.cos_phi) < options.line_plane_threshold)
+    twisted = fr.ok & ~upright & ~lateral
+    label = np.where(upright, "upright", np.where(lateral, "lateral", "twisted")).astype(object)
+    navel = np.full((F, 3), np.nan)
+    zero3 = np.zeros((F, 3))
+
+    # Twisted (§2.3): the three planes (1), (2), (3).
+    rows = np.stack([fr.n1, fr.n2, fr.conn_normal], 1)
+    rhs = np.stack([_dot(fr.n1, fr.p1), _dot(fr.n2, fr.p2), fr.conn_offset], -1)
+    navel = np.where(twisted[:, None], _solve3(rows, rhs, twisted), navel)
+
+    # Lateral (§2.3.1.1, §2.3.2).
+    q1 = _solve3(np.stack([fr.n1, fr.m, fr.conn_normal], 1),
+                 np.stack([_dot(fr.n1, fr.p1), _dot(fr.m, fr.p1), fr.conn_offset], -1), lateral)
+    q2 = _solve3(np.stack([fr.n2, fr.m, fr.conn_normal], 1),
+                 np.stack([_dot(fr.n2, fr.p2), _dot(fr.m, fr.p2), fr.conn_offset], -1), lateral)
+    chest = np.linalg.norm(q1 - fr.p0, axis=-1) > np.linalg.norm(q2 - fr.p0, axis=-1)
+    q = np.where(chest[:, None], q2, q1)
+    r1, r2 = _unit(q - fr.p1), _unit(q - fr.p2)
+    n1_lat = np.where(chest[:, None], _unit(np.cross(r1, np.cross(fr.n1, r1))), fr.n1)
+    n2_lat = np.where(chest[:, None], fr.n2, _unit(np.cross(r2, np.cross(fr.n2, r2))))
+    dist = np.linalg.norm(fr.p1 - q, axis=-1)
+    with np.errstate(invalid="ignore"):
+        s = np.sqrt(np.maximum(h1**2 - dist**2, 0.0))
+    mu = _unit(fr.m)
+    lat_navel = _nearer(q + s[:, None] * mu, q - s[:, None] * mu, navel_guess)
+    navel = np.where(lateral[:, None], lat_navel, navel)
+
+    # Upright (§2.3.3, §2.3.4).
+    nn1 = _unit(np.cross(fr.p1 - fr.p0, fr.n1))
+    nn2 = _unit(np.cross(fr.p2 - fr.p0, fr.n2))
+    p1u = fr.p0 + np.linalg.norm(fr.p1 - fr.p0, axis=-1)[:, None] * _unit(np.cross(fr.n1, nn1))
+    p2u = fr.p0 + np.linalg.norm(fr.p2 - fr.p0, axis=-1)[:, None] * _unit(np.cross(fr.n2, nn2))
+    d1 = np.linalg.norm(p1u - fr.p0, axis=-1)
+    with np.errstate(invalid="ignore"):
+        su = np.sqrt(np.maximum(h1**2 - d1**2, 0.0))
+    side = np.cross(_unit(p1u - fr.p0), fr.n1)
+    up_navel = _nearer(fr.p0 + su[:, None] * side, fr.p0 - su[:, None] * side, navel_guess)
+    navel = np.where(upright[:, None], up_navel, navel)
+
+    # Corrections: lateral turns one part; upright translates both halves.
+    d_upper = np.where(upright[:, None], p1u - fr.p1, zero3)
+    d_lower = np.where(upright[:, None], p2u - fr.p2, zero3)
+    n1_new = np.where(lateral[:, None], n1_lat, fr.n1)
+    n2_new = np.where(lateral[:, None], n2_lat, fr.n2)
+    sel = (lateral | upright) & np.all(np.isfinite(np.concatenate([n1_new, n2_new, d_upper, d_lower], -1)), axis=-1)
+    joints, cc, cw = _apply_corrections(joints, fr, body, n1_new, n2_new, d_upper, d_lower, sel)
+
+    navel_ok = np.all(np.isfinite(navel), axis=-1)
+    guess_ok = np.all(np.isfinite(navel_guess), axis=-1)
+    why = np.where(~guess_ok & (lateral | upright),
+                   "navel guess unknown: cannot choose between the two solutions (front / back)",
+                   np.where(twisted, "twisted case: the three planes are singular",
+                            np.where(lateral, "lateral case: the planes defining q1 / q2 are singular",
+                                     "upright case: p1 - p0 is parallel to the shoulder line")))
+    reasons = reasons.copy()
+    reasons[:, J["navel"]] = np.where(fr.ok & ~navel_ok, why, reasons[:, J["navel"]])
+    return _finish(joints, reasons, fr, navel, label, cc, cw, navel_guess, body)
+
+
+# -- robust ---------------------------------------------------------------------------------------
+
+def _soft_sphere_refine(x: np.ndarray, fr: _Frame, body: Body, s: np.ndarray, s1: np.ndarray, s2: np.ndarray,
+                        guess: np.ndarray, sg: np.ndarray, steps: int) -> np.ndarray:
+    """Gauss-Newton steps (fixed count) on the navel with the spheres soft.
+
+    Minimises ``sum_k (r_k / sigma_k)^2`` over x in R^3 with ``r`` = the two mid-plane distances
+    (sigmas s1, s2), ``|x - p1| - h1`` and ``|x - p2| - h2`` (sigma ``s / sqrt 2``: p1, p2 are means
+    of two joints) and ``x - g`` (sigma sg, where the guess is known), starting from the circle
+    solution ``x`` (F, 3). With the spheres hard, a torso measured a few millimetres short of
+    h1 + h2 would push the navel ``sqrt``-far off the line p1p2; soft, the shortfall is shared.
+    A step is kept only where it lowers the cost.
+    """
+    h1, h2 = body.h1, body.h2
+    sr = s / np.sqrt(2.0)
+    has_g = np.all(np.isfinite(guess), axis=-1)
+    g = np.where(has_g[:, None], guess, 0.0)
+    wg = np.where(has_g, 1.0 / sg, 0.0)
+
+    def residuals(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        v1, v2 = x - fr.p1, x - fr.p2
+        d1, d2 = np.linalg.norm(v1, axis=-1), np.linalg.norm(v2, axis=-1)
+        r = np.stack([_dot(fr.n1, v1) / s1, _dot(fr.n2, v2) / s2, (d1 - h1) / sr, (d2 - h2) / sr], -1)
+        r = np.concatenate([r, (x - g) * wg[:, None]], -1)  # (F, 7)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            u1 = np.where((d1 > 0)[:, None], v1 / d1[:, None], 0.0)
+            u2 = np.where((d2 > 0)[:, None], v2 / d2[:, None], 0.0)
+        Jm = np.stack([fr.n1 / s1[:, None], fr.n2 / s2[:, None], u1 / sr[:, None], u2 / sr[:, None]], 1)
+        Jm = np.concatenate([Jm, np.eye(3)[None] * wg[:, None, None]], 1)  # (F, 7, 3)
+        return r, Jm
+
+    for _ in range(steps):
+        r, Jm = residuals(x)
+        cost = np.einsum("fk,fk->f", r, r)
+        H = np.einsum("fki,fkj->fij", Jm, Jm)
+        grad = np.einsum("fki,fk->fi", Jm, r)
+        good = np.all(np.isfinite(H), axis=(1, 2)) & np.all(np.isfinite(grad), axis=1)
+        H = np.where(good[:, None, None], H, np.eye(3))
+        # Tiny Levenberg damping keeps the 3x3 solvable when a direction is unconstrained.
+        H = H + 1e-9 * np.trace(H, axis1=1, axis2=2)[:, None, None] * np.eye(3)
+        step = np.linalg.solve(H, np.where(good[:, None], grad, 0.0)[..., None])[..., 0]
+        x_new = x - step
+        r_new, _ = residuals(x_new)
+        better = np.einsum("fk,fk->f", r_new, r_new) < cost
+        x = np.where((better & good)[:, None], x_new, x)
+    return x
+
+
+def _circle_basis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors (F, 3) orthogonal to unit ``axis`` (F, 3) and to each other."""
+    helper = np.where((np.abs(axis[:, 0]) < 0.9)[:, None], np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]))
+    e1 = _unit(np.cross(axis, helper))
+    return e1, np.cross(axis, e1)
+
+
+def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.ndarray, body: Body,
+                       options: TorsoOptions = TorsoOptions(), *, joint_sigma_m: np.ndarray | None = None,
+                       navel_guess_rms_m: np.ndarray | None = None,
+                       navel_guess_views: np.ndarray | None = None) -> TorsoSolution:
+    """The navel as the model-consistent point best supported by both mid-planes and the guess.
+
+    Parameters
+    ----------
+    joints, reasons, navel_guess, body, options
+        As :func:`solve_torso_paper`.
+    joint_sigma_m : (F,) float64, optional
+        Per-frame estimate of the limb joints' noise, metres (e.g. the rms plane residual of the
+        limbs); floored at ``options.min_joint_sigma_m``.
+    navel_guess_rms_m, navel_guess_views : (F,) optional
+        The guess' triangulation rms (metres) and number of views, for its uncertainty.
+
+    Notes
+    -----
+    Model: the navel ``x`` is at ``h1`` from p1 and ``h2`` from p2, so it lies on the circle
+    ``x(t) = p0 + rho (cos t e1 + sin t e2)`` in the connection plane (3), ``rho^2 = h1^2 -
+    |p0 - p1|^2``. (If the spheres do not meet, the torso is stretched or squashed beyond the model
+    and ``x = p0``, the point nearest both spheres on p1p2.) On the circle ``t`` minimises
+
+    ``E(t) = r1^2 / s1^2 + r2^2 / s2^2 + |x - g|^2 / sg^2``,  ``r1 = n1.(x - p1)``, ``r2 = n2.(x - p2)``
+
+    (mid-plane distances (1), (2); g the triangulated guess). ``E`` is a trigonometric polynomial of
+    degree 2 in ``t``: it is evaluated at ``options.samples`` angles (global) and refined by
+    ``options.newton_steps`` safeguarded Newton steps (closed form, fixed count). This holds the paper's three cases at
+    once: twisted (the mid-planes pick one point of the circle), lateral and upright (both
+    mid-planes pass through two mirror points; the guess picks one: the paper's ``+-`` rule).
+
+    Uncertainties: with joint noise ``s``, p1 is off the chest mid-plane by ``s / sqrt 2`` and the
+    shoulder line turns by ``s / l`` (per ``sqrt 2``), which moves the mid-plane by ``h1 s / l`` at
+    the navel: ``s1^2 = s^2 / 2 (1 + (h1 / l)^2)``, likewise ``s2`` with h2 and the hip half-width.
+    ``sg`` = the guess' triangulation error estimated from its ray rms (``rms sqrt(3 / (2 n - 3))``),
+    but at least ``options.navel_guess_sigma (h1 + h2)``.
+
+    Correction: each mid-plane is turned about its base point by the smallest rotation that makes
+    it pass through ``x`` (``n' = unit(n - (n.r) r)``, r = unit(x - p)); shoulders become
+    ``p1 +- l n1'``, hips ``p2 +- w n2'``, each limb translated with its root (as §2.3.2 does for
+    the one part it corrects; here both parts share the correction by the weights). Posture label:
+    the paper's two tests applied to the corrected, model-consistent torso, thresholds as in
+    ``options``.
+    """
+    joints, reasons = _base_reasons(joints, reasons)
+    fr = _frame(joints, body)
+    F = len(joints)
+    h1, h2 = body.h1, body.h2
+    l, w = body.shoulder_half, body.hip_half
+    ok = fr.ok & np.isfinite(fr.p0).all(-1)
+    axis = _unit(np.where(ok[:, None], fr.conn_normal, np.array([0.0, 0.0, 1.0])))
+    e1, e2 = _circle_basis(axis)
+    rho2 = h1**2 - _dot(fr.p0 - fr.p1, fr.p0 - fr.p1)
+    rho = np.sqrt(np.where(ok & (rho2 > 0), rho2, 0.0))
+
+    s = np.full(F, options.min_joint_sigma_m) if joint_sigma_m is None else \
+        np.maximum(np.nan_to_num(joint_sigma_m, nan=options.min_joint_sigma_m), options.min_joint_sigma_m)
+    s1 = np.sqrt(s**2 / 2.0 * (1.0 + (h1 / l) ** 2))
+    s2 = np.sqrt(s**2 / 2.0 * (1.0 + (h2 / w) ** 2))
+    guess_ok = np.all(np.isfinite(navel_guess), axis=-1)
+    sg = np.full(F, options.navel_guess_sigma * (h1 + h2))
+    if navel_guess_rms_m is not None and navel_guess_views is not None:
+        n = np.asarray(navel_guess_views, float)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            est = np.asarray(navel_guess_rms_m) * np.sqrt(3.0 / np.maximum(2.0 * n - 3.0, 1.0))
+        sg = np.maximum(sg, np.nan_to_num(est, nan=0.0))
+    wg = np.where(guess_ok, 1.0 / sg**2, 0.0)
+    g = np.where(guess_ok[:, None], navel_guess, 0.0)
+
+    # Residuals are affine in (cos t, sin t): r = a + b cos t + c sin t.
+    def affine(nv: np.ndarray, base: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return _dot(nv, fr.p0 - base), rho * _dot(nv, e1), rho * _dot(nv, e2)
+
+    terms = [affine(fr.n1, fr.p1) + (1.0 / s1**2,), affine(fr.n2, fr.p2) + (1.0 / s2**2,)]
+    # |x - g|^2 = |p0 - g|^2 + rho^2 - 2 rho (cos t (g - p0).e1 + sin t (g - p0).e2): linear part only.
+    gx, gy = rho * _dot(g - fr.p0, e1), rho * _dot(g - fr.p0, e2)
+
+    def energy(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """E, dE/dt, d2E/dt2 at angles t (F, K) (up to a constant)."""
+        ct, st = np.cos(t), np.sin(t)
+        E = np.zeros_like(t)
+        dE = np.zeros_like(t)
+        d2E = np.zeros_like(t)
+        for a, b, c, wt in terms:
+            a, b, c, wt = (np.nan_to_num(v)[:, None] for v in (a, b, c, wt))
+            r = a + b * ct + c * st
+            dr = -b * st + c * ct
+            d2r = -b * ct - c * st
+            E += wt * r * r
+            dE += 2 * wt * r * dr
+            d2E += 2 * wt * (dr * dr + r * d2r)
+        if bow_prior:
+            o = bx[:, None] * ct + by[:, None] * st  # navel offset along "forward"
+            do = -bx[:, None] * st + by[:, None] * ct
+            op = np.maximum(o, 0.0)
+            E += wb[:, None] * op * op
+            dE += 2 * wb[:, None] * op * do
+            d2E += 2 * wb[:, None] * ((o > 0) * do * do + op * (-o))
+        lin = -2.0 * (np.nan_to_num(gx)[:, None] * ct + np.nan_to_num(gy)[:, None] * st) * wg[:, None]
+        E += lin
+        dE += -2.0 * (-np.nan_to_num(gx)[:, None] * st + np.nan_to_num(gy)[:, None] * ct) * wg[:, None]
+        d2E += -lin
+        return E, dE, d2E
+
+    # Anatomical tie-break (robust torso only): the trunk bends forward far more than backward, and a
+    # forward bow puts the navel behind the line p1p2 (forward = up x left). A one-sided penalty on
+    # the navel being in front of that line, as uncertain as the guess; it only chooses the basin
+    # (the soft-sphere refinement below does not include it, so exact data stay exact).
+    fwd = _unit(np.cross(fr.p1 - fr.p2, fr.n1))
+    bx, by = np.nan_to_num(rho * _dot(fwd, e1)), np.nan_to_num(rho * _dot(fwd, e2))
+    wb = np.full(F, 1.0 / (options.navel_guess_sigma * (h1 + h2)) ** 2)
+    bow_prior = options.forward_bow_prior
+
+    K = options.samples
+    grid = np.linspace(0.0, 2 * np.pi, K, endpoint=False)[None, :].repeat(F, 0)
+    E0, _, _ = energy(grid)
+    t = grid[np.arange(F), np.argmin(E0, axis=1)][:, None]
+    step_max = 2 * np.pi / K
+    for _ in range(options.newton_steps):
+        E, dE, d2E = energy(t)
+        step = np.where(d2E > 0, -dE / np.where(d2E > 0, d2E, 1.0), -np.sign(dE) * step_max)
+        t_new = t + np.clip(step, -step_max, step_max)
+        E_new, _, _ = energy(t_new)
+        t = np.where(E_new <= E, t_new, t)
+    t = t[:, 0]
+    x = fr.p0 + rho[:, None] * (np.cos(t)[:, None] * e1 + np.sin(t)[:, None] * e2)
+    if options.soft_spheres_steps > 0:
+        x = _soft_sphere_refine(x, fr, body, s, s1, s2, np.where(guess_ok[:, None], navel_guess, np.nan), sg,
+                                options.soft_spheres_steps)
+    navel = np.where(ok[:, None], x, np.nan)
+
+    # Corrections: turn each mid-plane minimally to contain the navel.
+    def turned(nv: np.ndarray, base: np.ndarray) -> np.ndarray:
+        r = _unit(navel - base)
+        new = _unit(nv - _dot(nv, r)[:, None] * r)
+        return np.where(np.all(np.isfinite(new), axis=-1)[:, None], new, nv)
+
+    n1_new, n2_new = turned(fr.n1, fr.p1), turned(fr.n2, fr.p2)
+    zero3 = np.zeros((F, 3))
+    joints, cc, cw = _apply_corrections(joints, fr, body, n1_new, n2_new, zero3, zero3, ok)
+
+    m_new = np.cross(n1_new, n2_new)
+    sin_new = np.linalg.norm(m_new, axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos_new = np.where(sin_new > 0, _dot(m_new, fr.p1 - fr.p2) / (sin_new * np.linalg.norm(fr.p1 - fr.p2, axis=-1)), 0.0)
+    thr_sin = np.full(F, options.parallel_threshold)
+    thr_cos = np.full(F, options.line_plane_threshold)
+    if options.adaptive_labels:
+        # Noise of the shoulder / hip line directions (radians, per axis), hence of sin(theta); the
+        # direction of m = n1 x n2, hence cos(phi), is as uncertain as sin(theta) relative to |m|.
+        s_theta = np.sqrt((s / (np.sqrt(2.0) * l)) ** 2 + (s / (np.sqrt(2.0) * w)) ** 2)
+        thr_sin = np.maximum(thr_sin, 3.0 * s_theta)
+        thr_cos = np.maximum(thr_cos, 3.0 * s_theta / np.maximum(sin_new, s_theta))
+    label = np.where(sin_new < thr_sin, "upright",
+                     np.where(np.abs(cos_new) < thr_cos, "lateral", "twisted")).astype(object)
+    sol = _finish(joints, reasons, fr, navel, label, cc, cw, navel_guess, body)
+    sol.diagnostics["torso_spheres_meet"] = np.where(fr.ok, rho2 > 0, False)
+    sol.diagnostics["navel_guess_sigma_m"] = np.where(guess_ok, sg, np.nan)
+    return sol
+
+
+__all__ = ["TorsoOptions", "TorsoSolution", "solve_torso_paper", "solve_torso_robust"]

@@ -107,8 +107,9 @@ def test_default_output_beside_the_log_and_force(known, tmp_path, capsys):
 
 
 def test_killed_log_exports_what_was_written(known, tmp_path, capsys):
+    raw = write_known_log(tmp_path / "raw.mcap", n_frames=10, writer="raw")
     cut = tmp_path / "cut.mcap"
-    truncate(known.path, cut, 0.7)
+    truncate(raw.path, cut, 0.7)
     out = tmp_path / "cut.csv"
     code, msg, err = _export(capsys, cut, "-o", out)
     assert code == 0 and "ends early" in err

@@ -54,8 +54,10 @@ def test_frame_views_decoded(known):
 
 @pytest.mark.parametrize("keep", [0.35, 0.8])
 def test_killed_log_reads_what_was_written(known, tmp_path, keep):
+    # The raw writer's small chunks put the cut inside the frames, as in a run killed mid-way.
+    raw = write_known_log(tmp_path / "raw.mcap", n_frames=12, writer="raw")
     cut = tmp_path / "cut.mcap"
-    truncate(known.path, cut, keep)
+    truncate(raw.path, cut, keep)
     c = read_log(cut)
     assert c.truncated and c.warnings and "ends early" in c.warnings[0]
     assert 0 < c.poses.n_frames < 12

@@ -45,11 +45,7 @@ def pose_doc(frame: int, t_s: float, joints: np.ndarray, posture, reason: str) -
     }
 
 
-def write_known_log(path: Path, *, n_frames: int = 12, seed: int = 3, images: bool = True,
-                    finish: bool = True, metrics: bool = True, hull: bool = False) -> KnownLog:
-    """A log of ``n_frames`` random poses; frame 2 lacks left_elbow, frame 5 failed, frame 7 posture None."""
-    from mcap.writer import CompressionType, Writer
-
+def _known_content(n_frames: int, seed: int):
     rng = np.random.default_rng(seed)
     body = DEFAULT_BODY
     params, labels = sample_poses(body, n_frames, rng)
@@ -62,6 +58,36 @@ def write_known_log(path: Path, *, n_frames: int = 12, seed: int = 3, images: bo
     posture[7] = None
     rig = random_rig(rng, 3, distortion=False)
     frames = np.arange(n_frames) + 10
+    return body, joints, posture, reason, rig, frames
+
+
+def _metrics(i: int, fr: int, hull: bool) -> dict:
+    m = {"frame": int(fr), "residuals": {"torso_eig": 0.001 * (i + 1), "limb_plane_m": 0.002},
+         "timings_s": {"segmentation": 0.010, "centerline": 0.020 + 0.001 * i, "solve": 0.003}}
+    if hull:
+        m["hull"] = _hull_score(i)
+    return m
+
+
+def _hull_score(i: int) -> dict:
+    return {"axis_inside": 0.95, "hull_near": 0.9 if i != 4 else 0.3,
+            "flagged": i == 4, "reason": "hull far from skeleton" if i == 4 else ""}
+
+
+def write_known_log(path: Path, *, n_frames: int = 12, seed: int = 3, images: bool = True,
+                    finish: bool = True, metrics: bool = True, hull: bool = False,
+                    writer: str = "pipeline") -> KnownLog:
+    """A log of ``n_frames`` (>= 8) random poses; frame 2 lacks left_elbow, frame 5 failed, frame 7 posture None.
+
+    ``writer="pipeline"`` writes it with :class:`pipeline.log.LogWriter` (the run's own writer, hull
+    scores on ``/hull/score``); ``"raw"`` with the bare mcap Writer (hull scores inside ``/metrics``),
+    which can also leave the file unfinished (``finish=False``: a killed run).
+    """
+    if writer == "pipeline" and finish:
+        return _write_with_log_writer(path, n_frames=n_frames, seed=seed, images=images, metrics=metrics, hull=hull)
+    from mcap.writer import CompressionType, Writer
+
+    body, joints, posture, reason, rig, frames = _known_content(n_frames, seed)
     f = open(path, "wb")
     w = Writer(f, chunk_size=2048, compression=CompressionType.ZSTD)
     w.start(profile="", library="silmocap-test")
@@ -92,12 +118,7 @@ def write_known_log(path: Path, *, n_frames: int = 12, seed: int = 3, images: bo
         doc = pose_doc(int(fr), t, joints[i], posture[i], reason)
         w.add_message(pose_ch, t_ns, json.dumps(doc).encode(), t_ns)
         if metrics:
-            m = {"frame": int(fr), "residuals": {"torso_eig": 0.001 * (i + 1), "limb_plane_m": 0.002},
-                 "timings_s": {"segmentation": 0.010, "centerline": 0.020 + 0.001 * i, "solve": 0.003}}
-            if hull:
-                m["hull"] = {"axis_inside": 0.95, "hull_near": 0.9 if i != 4 else 0.3,
-                             "flagged": i == 4, "reason": "hull far from skeleton" if i == 4 else ""}
-            w.add_message(met_ch, t_ns, json.dumps(m).encode(), t_ns)
+            w.add_message(met_ch, t_ns, json.dumps(_metrics(i, int(fr), hull)).encode(), t_ns)
         for cam, (ich, mch, ach) in img_chs.items():
             _write_views(w, rig[cam], joints[i], ich, mch, ach, t_ns)
     if finish:
@@ -107,13 +128,39 @@ def write_known_log(path: Path, *, n_frames: int = 12, seed: int = 3, images: bo
     return KnownLog(path, rig, joints, posture, frames, reason)
 
 
-def _write_views(w, cam, joints, ich, mch, ach, t_ns) -> None:
+def _write_with_log_writer(path: Path, *, n_frames: int, seed: int, images: bool, metrics: bool,
+                           hull: bool) -> KnownLog:
+    import tomli_w
+
+    from pipeline.log import LogWriter, Overlay
+
+    body, joints, posture, reason, rig, frames = _known_content(n_frames, seed)
+    atts = {"calibration.toml": tomli_w.dumps(rig.to_dict()), "body.toml": tomli_w.dumps(body.to_dict())}
+    reasons = np.where(np.all(np.isfinite(joints), axis=-1), "", reason)
+    with LogWriter(path, rig=rig, metadata={"session": "known"}, attachments=atts) as out:
+        for i, fr in enumerate(frames):
+            t_ns = int(round(fr / FPS * 1e9))
+            out.write_pose(int(fr), t_ns, joints[i], list(reasons[i]), posture[i])
+            if metrics:
+                m = _metrics(i, int(fr), False)
+                del m["frame"]
+                out.write_metrics(int(fr), t_ns, m)
+            if hull:
+                out.write_hull(int(fr), t_ns, joints[i][np.all(np.isfinite(joints[i]), axis=-1)], _hull_score(i))
+            if images:
+                cam = rig.cameras[0]
+                img, mask, px, ok = _views(cam, joints[i])
+                out.write_image(cam.name, t_ns, img)
+                out.write_mask(cam.name, t_ns, mask > 0)
+                lines = [(px[[a, b]], (1.0, 0.2, 0.0, 1.0)) for a, b in ((0, 1), (6, 7)) if ok[a] and ok[b]]
+                texts = [(px[a], JOINTS[a], (1.0, 1.0, 1.0, 1.0)) for a, b in ((0, 1), (6, 7)) if ok[a] and ok[b]]
+                out.write_annotations(cam.name, t_ns, Overlay(lines=lines, texts=texts))
+            out.end_frame()
+    return KnownLog(path, rig, joints, posture, frames, reason)
+
+
+def _views(cam, joints):
     import cv2
-    from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
-    from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
-    from foxglove_schemas_protobuf.Point2_pb2 import Point2
-    from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
-    from foxglove_schemas_protobuf.TextAnnotation_pb2 import TextAnnotation
 
     W, H = cam.size
     img = np.full((H, W, 3), 60, np.uint8)
@@ -124,6 +171,18 @@ def _write_views(w, cam, joints, ich, mch, ach, t_ns) -> None:
         if ok[a] and ok[b]:
             cv2.line(mask, tuple(int(v) for v in px[a]), tuple(int(v) for v in px[b]), 255, 15)
     img[mask > 0] = (200, 180, 160)
+    return img, mask, px, ok
+
+
+def _write_views(w, cam, joints, ich, mch, ach, t_ns) -> None:
+    import cv2
+    from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+    from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
+    from foxglove_schemas_protobuf.Point2_pb2 import Point2
+    from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
+    from foxglove_schemas_protobuf.TextAnnotation_pb2 import TextAnnotation
+
+    img, mask, px, ok = _views(cam, joints)
     sec, nsec = divmod(t_ns, 10**9)
     _, jpg = cv2.imencode(".jpg", img)
     _, png = cv2.imencode(".png", mask)
@@ -150,10 +209,14 @@ def truncate(src: Path, dst: Path, keep: float = 0.6) -> None:
     dst.write_bytes(data[: int(len(data) * keep)])
 
 
-def test_known_log_is_a_contract_log(tmp_path):
+import pytest  # noqa: E402
+
+
+@pytest.mark.parametrize("writer", ["pipeline", "raw"])
+def test_known_log_is_a_contract_log(tmp_path, writer):
     from mcap.reader import make_reader
 
-    k = write_known_log(tmp_path / "a.mcap", n_frames=8)
+    k = write_known_log(tmp_path / "a.mcap", n_frames=8, writer=writer)
     with open(k.path, "rb") as f:
         r = make_reader(f)
         msgs = [(c, m) for _, c, m in r.iter_messages(topics=["/pose"])]

@@ -55,15 +55,12 @@ def _carve(centres: np.ndarray, masks: Sequence[np.ndarray | None], rig: Rig, *,
         if idx.size == 0:
             break
         px = cam.project(centres[idx])
-        depth = cam.world_to_camera(centres[idx])[:, 2]
         u = np.round(px[:, 0])
         v = np.round(px[:, 1])
         fin = np.isfinite(u) & np.isfinite(v)
         if radius_m > 0:
-            # The projected radius grows the image box too: a voxel straddling the border is seen.
-            rpx = np.where(depth > 1e-6, _focal(cam) * radius_m / np.maximum(depth, 1e-6), 0.0) + 1.0
-        else:
-            rpx = np.zeros(idx.size)
+            depth = centres[idx] @ cam.R[2] + cam.translation[2]
+            rpx = _focal(cam) * radius_m / np.maximum(depth, 1e-6) + 1.0
         inside = fin & (u >= 0) & (u <= W - 1) & (v >= 0) & (v <= H - 1)
         ui = np.where(inside, u, 0).astype(np.intp)
         vi = np.where(inside, v, 0).astype(np.intp)

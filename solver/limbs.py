@@ -48,8 +48,8 @@ class LimbOptions:
         estimate (planes only; the prior is then used only as the straight-limb fallback).
     """
 
-    min_plane_angle: float = np.deg2rad(1.0)
-    min_ray_angle: float = np.deg2rad(1.0)
+    min_plane_angle: float = float(np.deg2rad(1.0))
+    min_ray_angle: float = float(np.deg2rad(1.0))
     straight_condition: float = float(np.sin(np.deg2rad(2.0)) ** 2)
     length_prior_weight: float = 1.0
     root_prior_weight: float = 1.0
@@ -338,7 +338,7 @@ def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: 
         infer = ~end_ok & mid_ok & np.all(np.isfinite(a_lo), axis=-1)
         end = np.where(infer[:, None], mid - L_lo * np.nan_to_num(a_lo), end)
         root = mid + L_up * a_up
-        if options.fuse_root_planes:
+        if options.fuse_root_planes and wgt_r > 0:
             # The root also lies on every plane of the proximal segment: fuse those planes (they fix
             # it across the axis) with mid + len_up a_up (which alone fixes it along the axis).
             root_ok0 = np.all(np.isfinite(root), axis=-1)

@@ -96,6 +96,9 @@ class FitOptions:
         the guess points at (e.g. a forward or a backward bow, the upright case's two-fold
         ambiguity, which the closed form settles with the same guess, §2.3.4); the later runs,
         without it, remove its bias.
+    jacobian : str
+        ``"vectorised"`` (central differences in one batched model call) or any of scipy's own
+        finite-difference schemes (``"2-point"``, ``"3-point"``: one model call per parameter).
     """
 
     headings_rad: tuple[float, ...] = (0.0,)
@@ -106,6 +109,7 @@ class FitOptions:
     tol: float = 1e-10
     fd_step: float = 1e-6
     navel_weight: float = 0.1
+    jacobian: str = "vectorised"
 
 
 @dataclass(frozen=True, eq=False)
@@ -349,6 +353,8 @@ def _least_squares(body: Body, targets: FrameTargets, x0: np.ndarray, chart: Cha
                    options: FitOptions, navel_weight: float):
     fun = lambda x: residuals(body, targets, x[None], chart, navel_weight)[0]  # noqa: E731
     jac = lambda x: _jacobian(body, targets, x, chart, options.fd_step, navel_weight)  # noqa: E731
+    if options.jacobian != "vectorised":
+        jac = options.jacobian
     return least_squares(fun, x0, jac=jac, method=options.method, max_nfev=options.max_nfev,
                          ftol=options.tol, xtol=options.tol, gtol=options.tol)
 

@@ -467,6 +467,7 @@ def read_log(path: "str | Path") -> LogContents:
     pose_rows: list[tuple[int, dict[str, Any]]] = []
     metric_docs: list[dict[str, Any]] = []
     hull_rows: list[tuple[int, dict[str, Any]]] = []
+    hull_in_metrics: list[tuple[int, dict[str, Any]]] = []
     from mcap_protobuf.decoder import DecoderFactory
 
     factory = DecoderFactory()
@@ -485,13 +486,15 @@ def read_log(path: "str | Path") -> LogContents:
         elif channel.topic == METRICS_TOPIC and isinstance(doc, dict):
             metric_docs.append(doc)
             if isinstance(doc.get("hull"), dict):
-                hull_rows.append((int(doc.get("frame", -1)), doc["hull"]))
+                hull_in_metrics.append((int(doc.get("frame", -1)), doc["hull"]))
         elif channel.topic == HULL_SCORE_TOPIC and isinstance(doc, dict):
             hull_rows.append((int(doc.get("frame", -1)), doc))
     if not pose_rows:
         what = "is empty or was cut before its first frame" if rec.truncated else "has no /pose messages"
         raise InputError(str(path), what, "give a log written by 'silmocap run' or 'silmocap solve' "
                                           "(topics found: " + (", ".join(sorted(topics)) or "none") + ")")
+    # The run writes its scores to /hull/score and may repeat them in /metrics: one source only.
+    hull_rows = hull_rows or hull_in_metrics
     meta, atts = rec.metadata_and_attachments()
     poses = _pose_arrays(pose_rows, str(path))
     for w in rec.warnings:

@@ -142,7 +142,7 @@ def _write_with_log_writer(path: Path, *, n_frames: int, seed: int, images: bool
             t_ns = int(round(fr / FPS * 1e9))
             out.write_pose(int(fr), t_ns, joints[i], list(reasons[i]), posture[i])
             if metrics:
-                m = _metrics(i, int(fr), False)
+                m = _metrics(i, int(fr), hull)  # as the runner: the scores in /metrics and /hull/score
                 del m["frame"]
                 out.write_metrics(int(fr), t_ns, m)
             if hull:

@@ -124,7 +124,7 @@ def _blotches(rng: np.random.Generator, shape: tuple[int, int], scale_px: float,
     return 1.0 + amount * noise
 
 
-def _floor_texture(rng: np.random.Generator, size_m: np.ndarray, texel_m: float = 0.006) -> np.ndarray:
+def _floor_texture(rng: np.random.Generator, size_m: np.ndarray, texel_m: float = 0.01) -> np.ndarray:
     W, H = int(size_m[0] / texel_m), int(size_m[1] / texel_m)
     if rng.random() < 0.6:  # wooden planks along x
         base = np.array([0.32, 0.48, 0.62]) * rng.uniform(0.7, 1.15)
@@ -168,6 +168,8 @@ def _wall_texture(rng: np.random.Generator, length_m: float, height_m: float, te
         wid = px(rng.uniform(0.6, 1.6))
         if item == "door":
             wid = px(0.9)
+        wid = min(wid, W - x - 2)
+        if item == "door":
             col = rng.uniform(0.15, 0.45, 3)
             cv2.rectangle(img, (x, floor_row - px(2.05)), (x + wid, floor_row), tuple(float(c) for c in col), -1)
             cv2.rectangle(img, (x, floor_row - px(2.05)), (x + wid, floor_row), tuple(float(c) * 0.6 for c in col), 3)

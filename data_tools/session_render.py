@@ -25,17 +25,19 @@ import cv2
 import numpy as np
 import tomli_w
 
+from solver.body import Body
+from solver.camera import Rig
 from solver.errors import InputError, SilmocapError
 from solver.names import JOINTS
-from solver.observations import observations_to_json
+from solver.observations import Observations, observations_to_json
 
 from .bodies import random_body, random_look
-from .figure import build_figure
+from .figure import Figure, build_figure
 from .kinematics import forward
 from .raycast import Effects, Renderer
 from .rigs import RIG_KINDS, make_rig
-from .room import make_room
-from .scenarios import SCENARIOS, make_motion
+from .room import Room, make_room
+from .scenarios import SCENARIOS, Motion, make_motion
 from .synthetic import exact_observations
 
 FRAME_FORMATS: tuple[str, ...] = ("mp4", "png")
@@ -124,7 +126,32 @@ def render_session(out: Path | str, options: RenderOptions, *, force: bool = Fal
     return out
 
 
-def _render_into(root: Path, o: RenderOptions, progress: Callable[[int], None] | None) -> None:
+@dataclass(frozen=True, eq=False)
+class Plan:
+    """Everything a session is drawn from (no images): subject, motion, truth, rig, room."""
+
+    options: RenderOptions
+    body: Body
+    figure: Figure
+    motion: Motion
+    joints_m: np.ndarray          # (F, 15, 3) metres
+    rig: Rig
+    room: Room | None
+    driver_rot: np.ndarray        # (F, 12, 3, 3) mesh driver frames
+    driver_origin: np.ndarray     # (F, 12, 3)
+    noise_rng: np.random.Generator
+
+    def observations(self) -> Observations:
+        """The exact projections of the truth joints; points outside an image are missing."""
+        return exact_observations(self.rig, self.joints_m, clip_to_image=True)
+
+
+def plan_session(o: RenderOptions, *, with_room: bool = True) -> Plan:
+    """Draw the subject, motion, rig and room of ``o`` (deterministic in ``o.seed``).
+
+    ``with_room=False`` skips the room's textures (``room`` is then None): for truth-only uses.
+    """
+    o.check()
     streams = [np.random.default_rng(s) for s in np.random.SeedSequence(o.seed).spawn(5)]
     rng_body, rng_motion, rng_rig, rng_room, rng_noise = streams
     body = random_body(rng_body)
@@ -134,13 +161,20 @@ def _render_into(root: Path, o: RenderOptions, progress: Callable[[int], None] |
     joints = forward(body, motion.params)
     R, org = figure.frames(motion.params, joints)
     # Every camera must see the whole subject in every frame: fit the rig to the mesh's vertices.
-    step = max(1, o.n_frames // 60)
-    pts = np.concatenate([figure.vertices(R[f], org[f])[0][::3] for f in range(0, o.n_frames, step)]
-                         + [figure.vertices(R[-1], org[-1])[0][::3]])
+    step = max(1, o.n_frames // 40)
+    pts = np.concatenate([figure.vertices(R[f], org[f])[0][::4] for f in range(0, o.n_frames, step)]
+                         + [figure.vertices(R[-1], org[-1])[0][::4]])
     rig = make_rig(rng_rig, o.n_cameras, pts, kind=o.rig, size=o.size, distortion=o.distortion)
     centre = (pts.min(0)[:2] + pts.max(0)[:2]) / 2.0
     reach = np.max(np.abs(np.concatenate([rig.centers[:, :2], pts[:, :2]]) - centre), axis=0)
-    room = make_room(rng_room, centre, reach + 0.8)
+    room = make_room(rng_room, centre, reach + 0.8) if with_room else None
+    return Plan(o, body, figure, motion, joints, rig, room, R, org, rng_noise)
+
+
+def _render_into(root: Path, o: RenderOptions, progress: Callable[[int], None] | None) -> None:
+    plan = plan_session(o)
+    body, figure, motion, joints, rig, room = plan.body, plan.figure, plan.motion, plan.joints_m, plan.rig, plan.room
+    look, R, org, rng_noise = figure.look, plan.driver_rot, plan.driver_origin, plan.noise_rng
     renderer = Renderer(rig, room, o.effects, rng_noise, fps=o.fps)
 
     for sub in ("background", "truth/masks", "videos" if o.frames_format == "mp4" else "frames"):
@@ -185,7 +219,7 @@ def _render_into(root: Path, o: RenderOptions, progress: Callable[[int], None] |
                        "posture": str(motion.posture[f]), "phase": str(motion.phase[f]),
                        "torso_deg": dict(zip(("twist", "lean", "bow"), motion.torso_deg[f].round(6).tolist()))})
     _json(root / "truth" / "joints.json", {"joints": list(JOINTS), "fps": float(o.fps), "scenario": o.scenario, "frames": frames})
-    obs = exact_observations(rig, joints, clip_to_image=True)
+    obs = plan.observations()
     _json(root / "truth" / "observations.json", observations_to_json(obs))
     meta = {"scenario": o.scenario, "seed": int(o.seed), "n_frames": o.n_frames, "fps": float(o.fps),
             "size": list(o.size), "rig": o.rig, "distortion": o.distortion, "frames_format": o.frames_format,
@@ -198,4 +232,4 @@ def _render_into(root: Path, o: RenderOptions, progress: Callable[[int], None] |
     _json(root / "truth" / "render.json", meta)
 
 
-__all__ = ["RenderOptions", "FRAME_FORMATS", "render_session", "check_target"]
+__all__ = ["RenderOptions", "Plan", "FRAME_FORMATS", "plan_session", "render_session", "check_target"]

@@ -282,8 +282,9 @@ def score_skeleton(hull_points: np.ndarray, joints_m: np.ndarray, body: Body, *,
             reasons.append(", ".join(f"{BONES[b][0]}-{BONES[b][1]}" for b in low) + " outside the hull ("
                            + ", ".join(f"{100 * bone_inside[b]:.0f}%" for b in low) + " of the axis inside)")
     if hull_near < min_hull_near:
-        reasons.append(f"only {100 * hull_near:.0f}% of the hull within {near:.2f} m of the skeleton "
-                       "(a limb missed or misplaced?)")
+        missing = int(np.isnan(bone_inside).sum())
+        why = f"{missing} of {len(BONES)} bones undetermined" if missing else "a limb missed or misplaced?"
+        reasons.append(f"only {100 * hull_near:.0f}% of the hull within {near:.2f} m of the skeleton ({why})")
     return HullScore(axis_inside, hull_near, bone_inside, bool(reasons), "; ".join(reasons), len(hull_points))
 
 

@@ -93,7 +93,8 @@ def _cell_edges(t: np.ndarray) -> np.ndarray:
 
 def _plot_residuals(ax, contents: LogContents) -> None:
     m = contents.metrics
-    series = m.matching("resid")
+    # Residual-like solver figures: residuals, per-joint sigmas, torso corrections (metres or unitless).
+    series = {k: v for k, v in m.matching("resid", "sigma", "correction").items() if not k.startswith("timings")}
     tmap = dict(zip(contents.poses.frames.tolist(), contents.poses.times_s.tolist()))
     tm = np.array([tmap.get(int(f), np.nan) for f in m.frames])
     drawn = False
@@ -114,7 +115,7 @@ def _plot_residuals(ax, contents: LogContents) -> None:
         ax.set_ylabel("residual")
         ax.legend(loc="upper left", fontsize=7, framealpha=0.7)
     else:
-        ax.text(0.5, 0.5, "no residuals in /metrics", ha="center", va="center", transform=ax.transAxes, color="0.4")
+        ax.text(0.5, 0.9, "no residuals in /metrics", ha="center", va="center", transform=ax.transAxes, color="0.4")
     ax.grid(True, alpha=0.3)
 
 

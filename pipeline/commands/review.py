@@ -64,6 +64,11 @@ def _is_num(s: str) -> bool:
         return False
 
 
+def _clip(text: str, n: int = 72) -> str:
+    """``text`` cut to ``n`` characters for a summary table (``--frame N`` shows it whole)."""
+    return text if len(text) <= n else text[: n - 3] + "..."
+
+
 def _f(v: float, fmt: str = ".3f") -> str:
     return "-" if v is None or not math.isfinite(v) else format(v, fmt)
 
@@ -110,7 +115,7 @@ def summary_text(contents) -> str:
         why = Counter(r for r in p.reasons[:, j] if r)
         top = why.most_common(1)[0] if why else None
         rows.append([name, f"{100.0 * det[:, j].mean():.1f}%", int((~det[:, j]).sum()),
-                     "" if top is None else f"{top[0]} ({top[1]})"])
+                     "" if top is None else f"{_clip(top[0])} ({top[1]})"])
     lines.append("per joint:")
     lines.append(table(["joint", "coverage", "null", "most common reason"], rows))
     m = contents.metrics
@@ -137,7 +142,7 @@ def summary_text(contents) -> str:
         lines.append(f"hull check: {h.frames.size} frames, {nf} flagged; median axis-inside "
                      f"{_f(100 * _median(h.axis_inside), '.1f')}%, hull-near-axis {_f(100 * _median(h.hull_near), '.1f')}%")
         if nf:
-            rows = [[int(fr), _f(100 * a, ".1f") + "%", _f(100 * b, ".1f") + "%", r]
+            rows = [[int(fr), _f(100 * a, ".1f") + "%", _f(100 * b, ".1f") + "%", _clip(r, 90)]
                     for fr, a, b, fl, r in zip(h.frames, h.axis_inside, h.hull_near, h.flagged, h.reasons) if fl]
             lines.append(table(["frame", "axis inside", "hull near", "reason"], rows[:20]))
             if len(rows) > 20:

@@ -23,12 +23,14 @@ def kernel_sizes(person_height_px: float, config: SegmentationConfig) -> tuple[i
     return k_open, k_close
 
 
-def clean(raw: np.ndarray, person_height_px: float, config: SegmentationConfig) -> tuple[np.ndarray, int]:
+def clean(raw: np.ndarray, person_height_px: float, config: SegmentationConfig, *,
+          previous: np.ndarray | None = None) -> tuple[np.ndarray, int, int]:
     """The person's silhouette from a raw foreground mask.
 
     Opening removes noise specks, closing bridges cracks (both sized from the person's height);
-    then the largest connected component is kept with the big components near it (a hand or a
-    forearm separated by a thin gap), and holes smaller than ``config.hole_max_frac`` of the
+    then the person's component is kept (the one overlapping the ``previous`` silhouette most
+    among the big ones, else the largest) with the big components near it (a hand or a forearm
+    separated by a thin gap), and holes smaller than ``config.hole_max_frac`` of the
     silhouette are filled (larger ones are real: an arm akimbo encloses background).
 
     Parameters
@@ -37,12 +39,18 @@ def clean(raw: np.ndarray, person_height_px: float, config: SegmentationConfig) 
         Raw foreground (nonzero = foreground).
     person_height_px : float
         Rough height of the person in pixels, for the kernel sizes.
+    previous : (h, w) bool, optional
+        The previous frame's silhouette over the same pixels: keeps the choice on the person when
+        something else as big changes in the scene.
 
     Returns
     -------
     mask : (h, w) bool
     n_components : int
         Components kept (0 when empty).
+    discarded_px : int
+        Approximate area of the big components (at least ``component_min_frac`` of the kept
+        one) that were left out: changes elsewhere in the scene.
     """
     m = raw.astype(np.uint8)
     k_open, k_close = kernel_sizes(person_height_px, config)
@@ -56,17 +64,21 @@ def clean(raw: np.ndarray, person_height_px: float, config: SegmentationConfig) 
     # Contours rather than connected-component labelling: several times faster on a silhouette.
     contours, hierarchy = cv2.findContours(m, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
     if not contours:
-        return np.zeros(raw.shape, bool), 0
+        return np.zeros(raw.shape, bool), 0, 0
     parent = hierarchy[0, :, 3]
     outer = np.flatnonzero(parent < 0)
     areas = np.array([max(cv2.contourArea(contours[i]), 1.0) for i in outer])
     boxes = np.array([cv2.boundingRect(contours[i]) for i in outer])
     main = int(np.argmax(areas))
+    if previous is not None and previous.any():
+        main = _tracked(contours, outer, areas, boxes, main, previous)
     x, y, w, h = boxes[main]
     dx = np.maximum.reduce([x - (boxes[:, 0] + boxes[:, 2]), boxes[:, 0] - (x + w), np.zeros(len(outer), int)])
     dy = np.maximum.reduce([y - (boxes[:, 1] + boxes[:, 3]), boxes[:, 1] - (y + h), np.zeros(len(outer), int)])
-    keep = (areas >= config.component_min_frac * areas[main]) & (np.maximum(dx, dy) <= config.component_gap_frac * h)
+    big = areas >= config.component_min_frac * areas[main]
+    keep = big & (np.maximum(dx, dy) <= config.component_gap_frac * h)
     keep[main] = True
+    discarded = int(areas[big & ~keep].sum())
     kept = [contours[i] for i in outer[keep]]
     filled = np.zeros_like(m)
     cv2.drawContours(filled, kept, -1, 1, thickness=cv2.FILLED)
@@ -79,7 +91,24 @@ def clean(raw: np.ndarray, person_height_px: float, config: SegmentationConfig) 
         holes = np.zeros_like(m)
         cv2.drawContours(holes, small, -1, 1, thickness=cv2.FILLED)
         mask |= holes.astype(bool)
-    return mask, int(np.count_nonzero(keep))
+    return mask, int(np.count_nonzero(keep)), discarded
+
+
+def _tracked(contours: list, outer: np.ndarray, areas: np.ndarray, boxes: np.ndarray, largest: int,
+             previous: np.ndarray) -> int:
+    """Index (into ``outer``) of the big component that overlaps ``previous`` most; ``largest`` if none does."""
+    best, best_overlap = largest, 0
+    for j in np.flatnonzero(areas >= 0.25 * areas[largest]):
+        x, y, w, h = boxes[j]
+        prev = previous[y:y + h, x:x + w]
+        if not prev.any():
+            continue
+        region = np.zeros((h, w), np.uint8)
+        cv2.drawContours(region, [contours[outer[j]]], -1, 1, thickness=cv2.FILLED, offset=(-int(x), -int(y)))
+        overlap = int(np.count_nonzero(prev & region.astype(bool)))
+        if overlap > best_overlap:
+            best, best_overlap = int(j), overlap
+    return best
 
 
 def fill_holes(mask: np.ndarray, max_frac: float) -> np.ndarray:

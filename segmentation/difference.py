@@ -64,13 +64,25 @@ def estimate_gain_noise(image_s: np.ndarray, plate_s: np.ndarray, background: np
         Noise standard deviation per channel of ``image - gain * plate``, grey levels, at least
         ``config.min_noise_sigma``.
     """
-    gain = np.ones(3)
     bg = background
     if np.count_nonzero(bg) < 30:
         bg = np.ones(len(image_s), bool)
     # Channel-major copies: the medians then run over contiguous rows.
     img = np.ascontiguousarray(image_s[bg].T)
     pl = np.ascontiguousarray(plate_s[bg].T)
+    gain, sigma = _gain_noise(img, pl, config)
+    # Once more without the outliers (foreground the caller did not know of): MAD is robust but
+    # a fifth of outliers still inflates it by a third.
+    inliers = np.all(np.abs(img - pl * gain.astype(np.float32)[:, None]) <= 4.0 * max(sigma, config.min_noise_sigma),
+                     axis=0)
+    if np.count_nonzero(inliers) >= 30:
+        gain, sigma = _gain_noise(img[:, inliers], pl[:, inliers], config)
+    return gain, max(sigma, config.min_noise_sigma)
+
+
+def _gain_noise(img: np.ndarray, pl: np.ndarray, config: SegmentationConfig) -> tuple[np.ndarray, float]:
+    """Gain (3,) and sigma from channel-major (3, N) samples of image and plate."""
+    gain = np.ones(3)
     if config.gain_compensation:
         # Ratios are meaningless on dark or clipped pixels.
         usable = (pl.min(axis=0) > 12.0) & (img.max(axis=0) < 250.0)
@@ -79,8 +91,7 @@ def estimate_gain_noise(image_s: np.ndarray, plate_s: np.ndarray, background: np
             gain = np.clip(gain, *config.gain_limits)
     diff = img - pl * gain.astype(np.float32)[:, None]
     mad = _median_rows(np.abs(diff - _median_rows(diff)[:, None]))
-    sigma = float(np.sqrt(np.mean((_MAD_TO_SIGMA * mad) ** 2)))
-    return gain, max(sigma, config.min_noise_sigma)
+    return gain, float(np.sqrt(np.mean((_MAD_TO_SIGMA * mad) ** 2)))
 
 
 def _median_rows(x: np.ndarray) -> np.ndarray:
@@ -184,11 +195,17 @@ def _keeps_texture(image: np.ndarray, plate: np.ndarray, candidates: np.ndarray,
     x0, x1 = max(cols[0] - r, 0), min(cols[-1] + r + 1, w)
     gi = cv2.transform(image[y0:y1, x0:x1], _SUM3 / 3.0)
     gb = cv2.transform(plate[y0:y1, x0:x1], _SUM3 / 3.0)
+    # Statistics over the candidate pixels of each window only: near a garment's edge the window
+    # must not borrow the texture of the unchanged background next to it.
+    wgt = candidates[y0:y1, x0:x1].astype(np.float32)
     box = (win, win)
-    mi, mb = cv2.blur(gi, box), cv2.blur(gb, box)
-    vi = cv2.blur(gi * gi, box) - mi * mi
-    vb = cv2.blur(gb * gb, box) - mb * mb
-    cov = cv2.blur(gi * gb, box) - mi * mb
+    n = np.maximum(cv2.blur(wgt, box), 1e-3)
+    gi *= wgt
+    gb *= wgt
+    mi, mb = cv2.blur(gi, box) / n, cv2.blur(gb, box) / n
+    vi = cv2.blur(gi * gi, box) / n - mi * mi
+    vb = cv2.blur(gb * gb, box) / n - mb * mb
+    cov = cv2.blur(gi * gb, box) / n - mi * mb
     textured = vb > np.float32((config.shadow_texture_k * sigma) ** 2)
     ncc = cov / np.sqrt(np.maximum(vi * vb, 1e-6))
     ok[y0:y1, x0:x1] = ~textured | (ncc > config.shadow_texture_ncc)

@@ -124,7 +124,8 @@ class PlateModel(_Tracked):
         if roi != (0, 0, W, H) and _reaches_inner_edge(mask, roi, (H, W)):
             roi = (0, 0, W, H)
             mask, n_comp, shadow_px = self._segment_region(image_bgr, roi, gain, sigma, height)
-        self._adapt(image_bgr, mask, gain, sigma)
+        self._adapt(image_bgr, mask, gain)
+        extra.extend(_elsewhere(self._discarded_px, mask))
         return self._finish(mask, n_comp, shadow_px, sigma=sigma, gain=float(np.mean(gain)), extra=tuple(extra))
 
     def _global_estimates(self, image: np.ndarray) -> tuple[np.ndarray, float, Box | None]:
@@ -171,27 +172,42 @@ class PlateModel(_Tracked):
         if self.config.gain_compensation:
             plate = cv2.multiply(plate, (float(gain[0]), float(gain[1]), float(gain[2]), 0.0))
         fg, shadow = classify(img, plate, sigma, self.config)
-        sub, n_comp = clean(fg, height, self.config)
+        previous = self._prev_mask[y0:y1, x0:x1] if self._prev_area else None
+        sub, n_comp, self._discarded_px = clean(fg, height, self.config, previous=previous)
         mask = np.zeros(self.shape, bool)
         mask[y0:y1, x0:x1] = sub
-        shadow_px = int(np.count_nonzero(shadow & ~sub))
-        return mask, n_comp, shadow_px
+        shadow &= ~sub
+        self._last_shadow = (roi, shadow.view(np.uint8))
+        return mask, n_comp, int(np.count_nonzero(shadow))
 
-    def _adapt(self, image: np.ndarray, mask: np.ndarray, gain: np.ndarray, sigma: float) -> None:
-        """Slow plate update on confident background (far from the silhouette)."""
+    def _adapt(self, image: np.ndarray, mask: np.ndarray, gain: np.ndarray) -> None:
+        """Slow plate update everywhere but near the silhouette and its shadow.
+
+        Everything that is not the person is background by definition, even where it changed
+        (a lamp switched on, a chair moved): that is what the plate must learn. Only the person
+        and their shadow, with a margin of a quarter of the person's height, are left alone.
+        """
         cfg = self.config
         if cfg.adaptation_rate <= 0 or (self._n_frames + 1) % max(cfg.adaptation_every, 1):
             return
-        # Stay well away from the person and their shadow (not part of the mask): a margin of a
-        # quarter of the person's height, and only pixels that match the plate now.
         x0, y0, x1, y1 = mask_bbox(mask)
         k = max(3, int(0.25 * (y1 - y0)) | 1)
-        near = cv2.dilate(mask.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)))
-        frame = image.astype(np.float32) / gain.astype(np.float32)
-        close = _max_channel(cv2.absdiff(frame, self._plate)) < cfg.noise_k * sigma
-        update = ((near == 0) & close).astype(np.uint8)
-        cv2.accumulateWeighted(frame, self._plate, cfg.adaptation_rate * max(cfg.adaptation_every, 1), mask=update)
+        person = mask.astype(np.uint8)
+        (rx0, ry0, rx1, ry1), shadow = self._last_shadow
+        person[ry0:ry1, rx0:rx1] |= shadow
+        near = cv2.dilate(person, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)))
+        frame = cv2.multiply(image.astype(np.float32), tuple((1.0 / gain).tolist()) + (0.0,))
+        cv2.accumulateWeighted(frame, self._plate, cfg.adaptation_rate * max(cfg.adaptation_every, 1),
+                               mask=(near == 0).astype(np.uint8))
         self._plate_s = self._grid.take(self._plate).reshape(-1, 3)
+
+
+def _elsewhere(discarded_px: int, mask: np.ndarray) -> list[tuple[float, str]]:
+    """Penalty when big changes were found away from the silhouette (another object, a lamp, ...)."""
+    area = int(np.count_nonzero(mask))
+    if area and discarded_px > 0.25 * area:
+        return [(0.7, f"big changes away from the silhouette (~{discarded_px} px): lighting or another object?")]
+    return []
 
 
 def _max_channel(image: np.ndarray) -> np.ndarray:
@@ -298,12 +314,30 @@ class OpenCVModel(_Tracked):
 
     def reset(self) -> None:
         super().reset()
+        self._sub = None  # built at the first frame, once the noise level can be measured
+
+    def _build(self, first: np.ndarray) -> None:
+        """Create the subtractor; prime it with the start plate at the noise level measured on ``first``."""
         cfg = self.config
+        sigma = math.nan
+        if self._start is not None:
+            grid = Grid.for_shape(self.shape, cfg.grid_samples)
+            _, sigma = estimate_gain_noise(grid.take(first).reshape(-1, 3).astype(np.float32),
+                                           grid.take(self._start).reshape(-1, 3).astype(np.float32),
+                                           np.ones(grid.ys.size * grid.xs.size, bool), cfg)
         if self.kind == "mog2":
             sub = cv2.createBackgroundSubtractorMOG2(history=cfg.opencv_history, varThreshold=cfg.mog2_var_threshold,
                                                      detectShadows=cfg.shadow)
+            if math.isfinite(sigma):
+                # A plate fed repeatedly has no variance of its own: without a floor at the measured
+                # noise, the mixture would shrink to OpenCV's varMin and flag the noise itself.
+                sub.setVarMin(max(sub.getVarMin(), sigma ** 2))
+                sub.setVarInit(max(sub.getVarInit(), sigma ** 2))
         else:
-            sub = cv2.createBackgroundSubtractorKNN(history=cfg.opencv_history, dist2Threshold=cfg.knn_dist2_threshold,
+            dist2 = cfg.knn_dist2_threshold
+            if math.isfinite(sigma):
+                dist2 = max(dist2, 2.0 * (cfg.noise_k * sigma) ** 2)
+            sub = cv2.createBackgroundSubtractorKNN(history=cfg.opencv_history, dist2Threshold=dist2,
                                                     detectShadows=cfg.shadow)
         sub.setShadowThreshold(float(cfg.shadow_ratio[0]))
         sub.setShadowValue(127)
@@ -311,6 +345,7 @@ class OpenCVModel(_Tracked):
             for i in range(max(cfg.opencv_init_repeats, 1)):
                 sub.apply(self._start, learningRate=1.0 / (i + 1))
         self._sub = sub
+        self._sigma = sigma
         self._rate = cfg.opencv_learning_rate if cfg.opencv_learning_rate >= 0 else 1.0 / max(cfg.opencv_history, 1)
 
     def segment(self, image_bgr: np.ndarray) -> Silhouette:
@@ -318,12 +353,16 @@ class OpenCVModel(_Tracked):
         _check_image(image_bgr, self.shape)
         if self.shape is None:
             self.shape = image_bgr.shape[:2]
+        if self._sub is None:
+            self._build(image_bgr)
         raw = self._sub.apply(image_bgr, learningRate=self._rate)
         H = self.shape[0]
         height = float(np.clip((self._prev_bbox[3] - self._prev_bbox[1]) if self._prev_area else 0.5 * H, 0.1 * H, H))
-        mask, n_comp = clean(raw == 255, height, self.config)
+        previous = self._prev_mask if self._prev_area else None
+        mask, n_comp, discarded = clean(raw == 255, height, self.config, previous=previous)
+        extra = _elsewhere(discarded, mask)
         shadow_px = int(np.count_nonzero((raw == 127) & ~mask))
-        return self._finish(mask, n_comp, shadow_px)
+        return self._finish(mask, n_comp, shadow_px, sigma=self._sigma, extra=extra)
 
 
 def make_background_model(kind: str, *, plate: np.ndarray | None = None,

@@ -1,0 +1,187 @@
+"""Background models on synthetic frames with a known silhouette (segmentation.synthetic)."""
+import math
+
+import numpy as np
+import pytest
+
+from segmentation import SegmentationConfig, Silhouette, iou, make_background_model, mask_bbox
+from segmentation.synthetic import make_scene, noisy_plate, render_frame
+
+
+def _iou(sil: Silhouette, truth: np.ndarray) -> float:
+    return iou(sil.mask, truth, sil.bbox, mask_bbox(truth))
+
+
+@pytest.fixture(scope="module")
+def scene():
+    rng = np.random.default_rng(11)
+    sc = make_scene(rng)
+    plate = noisy_plate(sc, rng)
+    # Exposure flicker of +-8 % per frame, per-channel white-balance wobble, sensor noise 3 grey levels.
+    frames = [render_frame(sc, t, rng, gain=rng.uniform(0.92, 1.08) * rng.uniform(0.98, 1.02, 3),
+                           travel=(0.15, 0.85)) for t in np.linspace(0.0, 1.0, 25)]
+    return sc, plate, frames
+
+
+@pytest.mark.parametrize("kind", ["plate", "median"])
+def test_plate_and_median_recover_the_silhouette(scene, kind):
+    _, plate, frames = scene
+    model = make_background_model(kind, plate=plate, frames=[f.image for f in frames])
+    for i, f in enumerate(frames[::3]):
+        sil = model.segment(f.image)
+        assert sil.mask.shape == f.mask.shape and sil.mask.dtype == bool
+        assert _iou(sil, f.mask) >= 0.97, (kind, i)
+        # The cast shadow is background, the shirt patch that matches the background is filled.
+        assert np.count_nonzero(sil.mask & f.shadow) <= 0.05 * np.count_nonzero(f.shadow)
+        assert sil.shadow_px >= 0.5 * np.count_nonzero(f.shadow)
+        assert np.all(sil.mask[f.hole])
+        assert sil.area_px == np.count_nonzero(sil.mask)
+        assert sil.mask[sil.bbox[1]:sil.bbox[3], sil.bbox[0]:sil.bbox[2]].sum() == sil.area_px
+        assert 0.0 <= sil.quality <= 1.0
+        if i == 0:
+            assert math.isnan(sil.iou_previous)
+        else:
+            assert 0.0 <= sil.iou_previous <= 1.0
+
+
+def test_noise_level_is_measured_on_the_image(scene):
+    sc, plate, frames = scene
+    model = make_background_model("plate", plate=plate)
+    sil = model.segment(frames[0].image)
+    # Frame and plate each carry sigma = 3: the difference has sqrt(2) * 3.
+    assert sil.noise_sigma == pytest.approx(3.0 * math.sqrt(2.0), rel=0.15)
+    assert 0.9 < sil.gain < 1.1
+
+
+def test_shadow_counts_as_foreground_when_shadow_test_is_off(scene):
+    _, plate, frames = scene
+    model = make_background_model("plate", plate=plate, config=SegmentationConfig(shadow=False))
+    f = frames[12]
+    sil = model.segment(f.image)
+    assert np.count_nonzero(sil.mask & f.shadow) > 0.5 * np.count_nonzero(f.shadow)
+    assert sil.shadow_px == 0
+
+
+def test_dark_uniform_garment_on_texture_is_not_a_shadow():
+    """A grey garment darker than a grey textured floor has a shadow's colour, not its texture."""
+    rng = np.random.default_rng(5)
+    texture = rng.normal(0, 25, (240, 320, 1)).astype(np.float32)
+    import cv2
+
+    texture = cv2.GaussianBlur(texture, (0, 0), 1.5)[..., None] * 2.0
+    plate = np.clip(150 + texture + np.array([0, 5, 10], np.float32), 0, 255).astype(np.uint8)
+    img = plate.astype(np.float32)
+    truth = np.zeros((240, 320), bool)
+    truth[60:200, 130:190] = True
+    img[truth] = 0.6 * np.array([150, 155, 160], np.float32)  # same hue, darker, uniform
+    img = np.clip(img + rng.normal(0, 2, img.shape), 0, 255).astype(np.uint8)
+    sil = make_background_model("plate", plate=plate).segment(img)
+    assert _iou(sil, truth) >= 0.95
+
+
+def test_empty_frame_gives_an_empty_mask_and_a_reason(scene):
+    sc, plate, _ = scene
+    model = make_background_model("plate", plate=plate)
+    rng = np.random.default_rng(2)
+    sil = model.segment(render_frame(sc, 0.0, rng, person=False, gain=1.05).image)
+    assert sil.empty and sil.area_px == 0 and not sil.mask.any()
+    assert sil.quality == 0.0 and "empty" in sil.reason
+    assert sil.bbox == (0, 0, 0, 0) and sil.n_components == 0
+
+
+def test_lights_off_is_distrusted(scene):
+    """A frame where everything changed (a big lighting change) is flagged, not silently trusted."""
+    sc, plate, frames = scene
+    model = make_background_model("plate", plate=plate)
+    model.segment(frames[0].image)
+    rng = np.random.default_rng(3)
+    inverted = (255 - frames[1].image).astype(np.uint8)
+    sil = model.segment(inverted)
+    assert sil.quality < 0.5 and sil.reason
+
+
+@pytest.mark.parametrize("kind", ["mog2", "knn"])
+def test_opencv_models_over_a_sequence(scene, kind):
+    sc, plate, _ = scene
+    rng = np.random.default_rng(4)
+    # Steady exposure: these adaptive models do not compensate flicker.
+    frames = [render_frame(sc, t, rng, travel=(0.15, 0.85)) for t in np.linspace(0.0, 1.0, 12)]
+    model = make_background_model(kind, plate=plate)
+    ious = [_iou(model.segment(f.image), f.mask) for f in frames]
+    assert np.median(ious) >= 0.95 and min(ious) >= 0.9
+
+
+def test_mog2_primed_from_frames_without_a_plate(scene):
+    sc, _, frames = scene
+    rng = np.random.default_rng(6)
+    model = make_background_model("mog2", frames=[f.image for f in frames])
+    f = render_frame(sc, 0.5, rng, travel=(0.15, 0.85))
+    assert _iou(model.segment(f.image), f.mask) >= 0.9
+
+
+def test_mog2_without_any_initialisation_learns_the_size(scene):
+    _, plate, frames = scene
+    model = make_background_model("mog2")
+    sil = model.segment(frames[0].image)
+    assert sil.mask.shape == frames[0].mask.shape
+
+
+def test_median_plate_is_the_empty_scene(scene):
+    sc, _, frames = scene
+    model = make_background_model("median", frames=[f.image for f in frames])
+    err = np.abs(model.plate.astype(int) - sc.plate.astype(int)).max(axis=2)
+    assert np.mean(err > 25) < 0.002
+    assert model.plate_support is not None and model.plate_support.shape == sc.plate.shape[:2]
+
+
+def test_roi_and_full_frame_agree(scene):
+    _, plate, frames = scene
+    a = make_background_model("plate", plate=plate)
+    b = make_background_model("plate", plate=plate, config=SegmentationConfig(use_roi=False))
+    for f in frames[:6]:
+        sa, sb = a.segment(f.image), b.segment(f.image)
+        assert np.count_nonzero(sa.mask ^ sb.mask) <= 0.002 * sa.area_px
+
+
+def test_plate_adaptation_follows_a_local_drift(scene):
+    """A patch of wall brightens steadily by 30 % (a lamp warming up), which no global gain explains."""
+    sc, plate, _ = scene
+    rng = np.random.default_rng(8)
+    results = {}
+    for rate in (0.0, 0.1):
+        model = make_background_model("plate", plate=plate,
+                                      config=SegmentationConfig(adaptation_rate=rate, adaptation_every=1))
+        for i, t in enumerate(np.linspace(0.0, 0.2, 60)):
+            light = np.ones(plate.shape, np.float32)
+            light[20:200, 440:620] = 1.0 + 0.3 * i / 59
+            f = render_frame(sc, t, rng, travel=(0.15, 0.85), gain=light)
+            sil = model.segment(f.image)
+        patch = model.plate[40:180, 460:600].astype(float).mean() / plate[40:180, 460:600].astype(float).mean()
+        results[rate] = (_iou(sil, f.mask), sil.reason, patch)
+    # Both keep the person (the patch is as big, but the person is tracked from frame to frame);
+    # without adaptation the patch stays a big change, with it the plate has learnt the new light.
+    assert results[0.0][0] >= 0.97 and "big changes" in results[0.0][1]
+    assert results[0.1][0] >= 0.97 and "big changes" not in results[0.1][1]
+    assert results[0.1][2] > 1.2 and results[0.0][2] == pytest.approx(1.0, abs=0.01)
+
+
+def test_model_rejects_bad_input(scene):
+    _, plate, _ = scene
+    with pytest.raises(ValueError, match="unknown background model"):
+        make_background_model("magic", plate=plate)
+    with pytest.raises(ValueError, match="needs plate"):
+        make_background_model("plate")
+    with pytest.raises(ValueError, match="needs frames"):
+        make_background_model("median", frames=[])
+    model = make_background_model("plate", plate=plate)
+    with pytest.raises(ValueError, match="pixels"):
+        model.segment(plate[:100])
+    with pytest.raises(ValueError, match="uint8"):
+        model.segment(plate.astype(np.float32))
+
+
+def test_config_is_validated():
+    with pytest.raises(ValueError):
+        SegmentationConfig(shadow_ratio=(0.9, 0.5))
+    with pytest.raises(ValueError):
+        SegmentationConfig(noise_k=-1.0)

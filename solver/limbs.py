@@ -295,8 +295,10 @@ def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: 
     dd = np.where(seen, offsets, 0.0)
     # Plane weights of the joint least squares: (f / z)^2, z from the limb's triangulated end
     # (the elbow is within a forearm of it), else the body's centre, else 1.
-    centre = np.nanmean(np.where(np.isfinite(pts0), pts0, np.nan), axis=1) if np.isfinite(pts0).any() \
-        else np.full((F, 3), np.nan)
+    known = np.all(np.isfinite(pts0), axis=-1)  # (F, 5)
+    n_known = known.sum(axis=1)
+    centre = np.where(known[..., None], pts0, 0.0).sum(axis=1) / np.maximum(n_known, 1)[:, None]
+    centre = np.where((n_known > 0)[:, None], centre, np.nan)
     limb_ref = pts0[:, [POINT_INDEX[LIMB_JOINTS[l][0]] for l in LIMBS]]  # (F, 4, 3)
     limb_ref = np.where(np.isfinite(limb_ref), limb_ref, centre[:, None])
     wlimb = _depth_weights(limb_ref, rig, focal)  # (F, C, 4)

@@ -155,3 +155,11 @@ def test_parallel_planes_of_one_segment():
     elbow_ok = np.isfinite(poses.joints_m[:, J["left_elbow"]]).all(-1)
     assert elbow_ok.sum() >= 4
     assert np.linalg.norm(poses.joints_m[elbow_ok, J["left_elbow"]] - truth[elbow_ok, J["left_elbow"]], axis=-1).max() < 1e-6
+
+
+def test_frames_without_any_point_do_not_warn():
+    """Segments seen but no wrist / ankle / navel point anywhere (pytest turns warnings into errors)."""
+    rig, obs, truth = _obs(n=4)
+    pts = np.full_like(obs.points_px, np.nan)
+    poses = solve(_with(obs, pts=pts), rig, DEFAULT_BODY)
+    assert np.all((poses.reasons != "") == ~poses.determined)

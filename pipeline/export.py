@@ -47,7 +47,8 @@ def frame_rate(track: PoseTrack) -> float:
     ok = (dt > 0) & (df > 0)
     if not np.any(ok):
         return math.nan
-    return float(np.median(df[ok] / dt[ok]))
+    # Log times are whole nanoseconds: round away the 1e-8 relative error they leave.
+    return float(f"{np.median(df[ok] / dt[ok]):.6g}")
 
 
 def to_csv(track: PoseTrack) -> str:
@@ -76,15 +77,18 @@ def to_json(track: PoseTrack, *, source: str = "") -> str:
         for j, name in enumerate(JOINTS):
             p = track.joints_m[i, j]
             if np.all(np.isfinite(p)):
-                joints[name] = [float(v) for v in p]
+                joints[name] = [round(float(v), 6) for v in p]  # micrometres
             else:
                 joints[name] = None
                 reasons[name] = str(track.reasons[i, j])
         frames.append({"frame": int(track.frames[i]), "time": float(track.times_s[i]), "status": str(track.status[i]),
                        "posture": track.posture[i], "joints": joints, "reasons": reasons})
-    doc = {"joints": list(JOINTS), "fps": None if math.isnan(fps) else fps, "units": "m",
-           "frame": "world, right-handed, +Z up", "source": source, "frames": frames}
-    return json.dumps(doc, indent=1) + "\n"
+    head = {"joints": list(JOINTS), "fps": None if math.isnan(fps) else fps, "units": "m",
+            "frame": "world, right-handed, +Z up", "source": source}
+    # One frame per line: diffable, greppable, and still one JSON document.
+    text = json.dumps(head)[:-1] + ', "frames": [\n'
+    text += ",\n".join(json.dumps(f) for f in frames)
+    return text + "\n]}\n"
 
 
 def to_trc(track: PoseTrack, *, file_name: str = "poses.trc") -> str:

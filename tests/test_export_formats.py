@@ -54,7 +54,7 @@ def test_json(known, tmp_path, capsys):
     fr = doc["frames"]
     assert [f["frame"] for f in fr] == known.frames.tolist()
     assert fr[2]["joints"]["left_elbow"] is None and fr[2]["reasons"] == {"left_elbow": known.null_reason}
-    np.testing.assert_allclose(fr[3]["joints"]["navel"], known.joints_m[3, JOINTS.index("navel")])
+    np.testing.assert_allclose(fr[3]["joints"]["navel"], known.joints_m[3, JOINTS.index("navel")], atol=1e-6)
     assert fr[7]["posture"] is None and fr[5]["status"] == "failed"
 
 

@@ -101,7 +101,7 @@ def summary_text(contents) -> str:
         lines.append(f"metadata {name}: " + ", ".join(f"{k}={v}" for k, v in sorted(meta.items())))
     if contents.attachments:
         lines.append("attachments: " + ", ".join(sorted(contents.attachments)))
-    lines.append("topics: " + ", ".join(f"{t} ({n})" for t, n in sorted(contents.topics.items())))
+    lines.extend(_topic_lines(contents.topics))
     lines.append("")
     st = Counter(p.status)
     lines.append("status:  " + "  ".join(f"{s} {st.get(s, 0)} ({100.0 * st.get(s, 0) / F:.1f}%)"
@@ -156,6 +156,24 @@ def _pct(v: np.ndarray, q: float) -> float:
     v = np.asarray(v, float)
     v = v[np.isfinite(v)]
     return float(np.percentile(v, q)) if v.size else math.nan
+
+
+def _topic_lines(topics) -> list[str]:
+    """Topics with message counts; per-camera topics (``/<camera>/<kind>``) folded into one line."""
+    per_cam: dict[str, dict[str, int]] = {}
+    other = []
+    for t, n in sorted(topics.items()):
+        parts = t.split("/")
+        if len(parts) == 3 and parts[2] in ("image", "mask", "annotations", "calibration"):
+            per_cam.setdefault(parts[2], {})[parts[1]] = n
+        else:
+            other.append(f"{t} ({n})")
+    lines = ["topics: " + ", ".join(other)]
+    cams = sorted({c for d in per_cam.values() for c in d})
+    if cams:
+        kinds = ", ".join(f"{k} {'/'.join(str(per_cam[k].get(c, 0)) for c in cams)}" for k in sorted(per_cam))
+        lines.append(f"camera topics /<camera>/... ({', '.join(cams)}): {kinds}")
+    return lines
 
 
 def frame_text(contents, frame: int) -> str:

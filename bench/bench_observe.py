@@ -1,0 +1,203 @@
+"""Centre lines on rendered sessions: accuracy against the truth, end to end through the solver, speed.
+
+``python -m bench observe [--frames N] [--sessions DIR,DIR] [--masks truth|segmented]``
+
+Without ``--sessions`` it renders (once, cached under ``$TMPDIR/silmocap_bench_observe``) every
+scenario of :data:`data_tools.scenarios.SCENARIOS` with 4, 6 or 8 cameras at 640x480, and uses the
+truth masks (``truth/masks``), so this stage is measured alone.
+
+Per session it prints: the median angle error of the labelled 2D centre lines against the projected
+truth axes; the share of (view, segment) found where the truth segment is visible (not too
+foreshortened and clear of the torso's image); left/right swaps in the observations (views whose
+segment is nearer the other side's truth); and, through :func:`solver.solve`, the mean / 95th
+percentile joint error, the share of frames x joints determined and frames with a left/right swap
+in 3D; the median time of :func:`centerline.extract_view` per view (one core).
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+import time
+import tomllib
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from centerline import CenterlineConfig, Labeller, extract_view
+from solver.body import Body
+from solver.camera import Rig
+from solver.names import JOINT_INDEX, JOINTS, SEGMENT_JOINT_INDEX, SEGMENTS
+
+J = JOINT_INDEX
+CAMERAS = {"twisted": 4, "lateral": 6, "upright": 8, "tpose": 4, "arms_raised": 6, "straight_arms": 8,
+           "walk": 4, "mixed": 6}
+
+
+def _load(root: Path) -> tuple[Rig, Body, np.ndarray, list[int]]:
+    rig = Rig.from_dict(tomllib.loads((root / "calibration.toml").read_text()))
+    body = Body.from_dict(tomllib.loads((root / "body.toml").read_text()))
+    doc = json.loads((root / "truth" / "joints.json").read_text())
+    frames = [int(f["frame"]) for f in doc["frames"]]
+    joints = np.array([[f["joints"][n] for n in JOINTS] for f in doc["frames"]], float)
+    return rig, body, joints, frames
+
+
+def _render(scenario: str, n_cameras: int, n_frames: int, cache: Path) -> Path:
+    out = cache / f"{scenario}_{n_cameras}cam_{n_frames}f"
+    if (out / "truth" / "joints.json").exists():
+        return out
+    from data_tools.session_render import RenderOptions, render_session
+
+    render_session(out, RenderOptions(scenario=scenario, n_cameras=n_cameras, n_frames=n_frames, seed=11,
+                                      frames_format="png"), force=True)
+    return out
+
+
+def _torso_polygon(cam, joints: np.ndarray, scale: float) -> np.ndarray:
+    pts = cam.project(joints[[J["left_shoulder"], J["right_shoulder"], J["right_hip"], J["left_hip"]]])
+    return pts
+
+
+def _visible(cam, joints: np.ndarray, body: Body, scale: float, mask: np.ndarray) -> np.ndarray:
+    """(8,) bool: the truth segment is long enough in the image and clear of the torso's image."""
+    out = np.zeros(8, bool)
+    torso = cam.project(joints[[J["left_shoulder"], J["right_shoulder"], J["right_hip"], J["left_hip"],
+                                J["neck"], J["pelvis"], J["navel"]]])
+    if not np.all(np.isfinite(torso)):
+        return out
+    hull = cv2.convexHull(torso.astype(np.float32))
+    margin = 0.12 * scale  # about the torso's half depth beyond the joint polygon
+    lengths = body.segment_lengths()
+    for s, (a, b) in enumerate(SEGMENT_JOINT_INDEX):
+        pa, pb = cam.project(joints[a]), cam.project(joints[b])
+        if not (np.all(np.isfinite(pa)) and np.all(np.isfinite(pb))):
+            continue
+        if np.linalg.norm(pb - pa) < 0.5 * lengths[s] * scale:
+            continue
+        t = np.linspace(0.2, 0.8, 7)
+        pts = pa + t[:, None] * (pb - pa)
+        w, h = cam.size
+        if np.any((pts < 0) | (pts >= [w, h])):
+            continue
+        d = [cv2.pointPolygonTest(hull, (float(p[0]), float(p[1])), True) for p in pts]
+        out[s] = bool(np.all(np.array(d) < -margin))
+    return out
+
+
+def _angle(seg: np.ndarray, truth: np.ndarray) -> float:
+    da, db = seg[1] - seg[0], truth[1] - truth[0]
+    c = float(da @ db / (np.linalg.norm(da) * np.linalg.norm(db)))
+    return float(np.degrees(np.arccos(np.clip(abs(c), 0, 1)))) if c >= 0 else 180.0 - float(np.degrees(np.arccos(np.clip(abs(c), 0, 1))))
+
+
+def _line_dist(seg: np.ndarray, truth: np.ndarray) -> float:
+    """Mean distance (px) of the segment's two points to the truth line."""
+    d = truth[1] - truth[0]
+    n = np.array([-d[1], d[0]]) / np.linalg.norm(d)
+    return float(np.mean(np.abs((seg - truth[0]) @ n)))
+
+
+def evaluate(root: Path, n_frames: int | None, mask_dir: str = "truth/masks",
+             config: CenterlineConfig = CenterlineConfig()) -> dict[str, float]:
+    from data_tools.synthetic import exact_observations
+    from solver import solve
+
+    rig, body, joints, frames = _load(root)
+    if n_frames is not None:
+        frames, joints = frames[:n_frames], joints[:n_frames]
+    truth = exact_observations(rig, joints, np.array(frames))
+    labeller = Labeller(rig, body, config=config)
+    times, angles, found, visible, view_swaps, view_total = [], [], 0, 0, 0, 0
+    fos = []
+    for fi, f in enumerate(frames):
+        feats = []
+        for c, cam in enumerate(rig.cameras):
+            path = root / mask_dir / cam.name / f"{f:06d}.png"
+            img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+            if img is None:
+                feats.append(None)
+                continue
+            mask = img > 127
+            t0 = time.perf_counter()
+            feats.append(extract_view(mask, cam, body, config=config))
+            times.append(time.perf_counter() - t0)
+        fo = labeller.label(f, feats)
+        fos.append(fo.observations)
+        for c, cam in enumerate(rig.cameras):
+            if feats[c] is None:
+                continue
+            vis = _visible(cam, joints[fi], body, feats[c].scale_px_per_m, None)
+            for s in range(8):
+                seg = fo.observations.segments_px[0, c, s]
+                tr = truth.segments_px[fi, c, s]
+                other = truth.segments_px[fi, c, s ^ 2]  # same segment, other side
+                have = bool(np.all(np.isfinite(seg)))
+                if vis[s]:
+                    visible += 1
+                    found += have
+                if have and np.all(np.isfinite(tr)):
+                    view_total += 1
+                    swapped = _line_dist(seg, other) + 2.0 < _line_dist(seg, tr)
+                    view_swaps += swapped
+                    if not swapped:
+                        angles.append(_angle(seg, tr))
+    from solver.observations import Observations
+
+    obs = Observations.concatenate(fos)
+    poses = solve(obs, rig, body)
+    err = np.linalg.norm(poses.joints_m - joints, axis=-1)
+    det = np.isfinite(err)
+    # A 3D swap: a limb's joints nearer the other side's truth than its own.
+    swaps = np.zeros(len(frames), bool)
+    for a, b in (("left_wrist", "right_wrist"), ("left_elbow", "right_elbow"), ("left_ankle", "right_ankle"),
+                 ("left_knee", "right_knee")):
+        ea = np.linalg.norm(poses.joints_m[:, J[a]] - joints[:, J[a]], axis=-1)
+        ex = np.linalg.norm(poses.joints_m[:, J[a]] - joints[:, J[b]], axis=-1)
+        eb = np.linalg.norm(poses.joints_m[:, J[b]] - joints[:, J[b]], axis=-1)
+        ey = np.linalg.norm(poses.joints_m[:, J[b]] - joints[:, J[a]], axis=-1)
+        swaps |= (ex + ey < 0.5 * (ea + eb)) & np.isfinite(ea + eb + ex + ey)
+    a = np.array(angles) if angles else np.array([np.nan])
+    return {
+        "frames": len(frames), "cameras": len(rig),
+        "angle_med": float(np.median(a)), "angle_p90": float(np.percentile(a, 90)),
+        "found": found / max(visible, 1), "view_swaps": view_swaps / max(view_total, 1),
+        "mean_mm": float(np.nanmean(err) * 1000), "p95_mm": float(np.nanpercentile(err, 95) * 1000),
+        "determined": float(det.mean()), "swap_frames": float(swaps.mean()),
+        "ms_view": float(np.median(times) * 1000),
+    }
+
+
+def main(argv: list[str]) -> None:
+    n_frames = 30
+    sessions: list[Path] = []
+    mask_dir = "truth/masks"
+    for arg in argv:
+        if arg.startswith("--frames="):
+            n_frames = int(arg.split("=", 1)[1])
+        elif arg.startswith("--sessions="):
+            sessions = [Path(p) for p in arg.split("=", 1)[1].split(",") if p]
+        elif arg.startswith("--masks="):
+            mask_dir = arg.split("=", 1)[1]
+    if not sessions:
+        from data_tools.scenarios import SCENARIOS
+
+        cache = Path(os.environ.get("TMPDIR", tempfile.gettempdir())) / "silmocap_bench_observe"
+        sessions = [_render(s, CAMERAS.get(s, 4), n_frames, cache) for s in SCENARIOS]
+    cv2.setNumThreads(1)
+    print(f"command: python -m bench observe {' '.join(argv)}".rstrip())
+    print(f"masks: {mask_dir}; frames per session: {n_frames}\n")
+    print("| session | cams | frames | line angle med / p90 (deg) | found (visible) | view swaps | "
+          "joint mean / p95 (mm) | determined | swap frames | ms / view |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for root in sessions:
+        r = evaluate(root, n_frames, mask_dir)
+        print(f"| {root.name} | {r['cameras']} | {r['frames']} | {r['angle_med']:.2f} / {r['angle_p90']:.1f} | "
+              f"{100 * r['found']:.0f} % | {100 * r['view_swaps']:.1f} % | {r['mean_mm']:.0f} / {r['p95_mm']:.0f} | "
+              f"{100 * r['determined']:.0f} % | {100 * r['swap_frames']:.1f} % | {r['ms_view']:.1f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

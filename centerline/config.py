@@ -1,0 +1,99 @@
+"""The centre-line stage's options, with their defaults in this one place.
+
+Lengths are given relative to the subject's body dimensions (body.toml) or to the image scale
+(pixels per metre at the subject, from the camera), never as pixel constants fitted to a sequence.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class CenterlineConfig:
+    """Options of :func:`centerline.extract_view` and :class:`centerline.Labeller`.
+
+    Attributes
+    ----------
+    subject_height_m : float or None
+        Height of the plane the mask centroid is back-projected to, to find the subject's rough
+        3D position (image up direction and scale). None: the body's leg length + waist height.
+    skeleton_max_px : int
+        The skeleton is computed on the cropped mask downscaled so that its longer side is at
+        most this many pixels (speed); lines are refined on the full-resolution mask.
+    spur_fraction : float
+        Skeleton branches ending in a tip and shorter than this fraction of the lower arm's image
+        length are spurs and are pruned.
+    torso_core : float
+        Skeleton pixels whose distance to the silhouette's edge exceeds this fraction of the
+        largest one belong to the torso core (limbs are thinner).
+    head_radius_fraction : float
+        A tip branch is the head only if its thickest radius near the tip exceeds this fraction
+        of the shoulder width (heads are ~0.2, hands and wrists ~0.12 or less).
+    straight_fraction : float
+        A limb path whose largest deviation from its chord is below this fraction of the chord
+        is straight: it is split by the body's length ratio instead of at its bend.
+    straight_min_fraction : float
+        A straight path counts as a whole straight limb only if its chord is at least this
+        fraction of the limb's full length in the image; a shorter one shows the distal segment only.
+    trim_radii : float
+        Ends of a segment's centre line nearer than this many local radii to a joint are not
+        used in its line fit (joints bulge).
+    width_tolerance : float
+        Cross-sections whose width differs from the segment's median width by more than this
+        fraction are rejected (another body part touches or crosses the segment there).
+    min_sections : int
+        A segment line needs at least this many accepted cross-sections.
+    min_segment_fraction : float
+        A segment whose image length is below this fraction of its body length times the image
+        scale is too foreshortened for a reliable direction and is dropped.
+    foot_fraction : float
+        A bend of a leg's path within this fraction of the lower leg's image length from the tip
+        is the ankle (the foot at a right angle to the shank), if sharper than ``foot_bend_deg``.
+    foot_bend_deg : float
+    ankle_fraction : float
+        Without a visible foot bend, the ankle lies this fraction of the lower leg in from the tip.
+    leg_drop_fraction : float
+        Leg tips must lie at least this fraction of the leg length below the torso centre.
+    tip_tolerance : float
+        Expected error of a wrist / ankle point in 3D, as a fraction of the lower segment's
+        length (the scale of the ray residuals in the labelling cost).
+    max_views_exhaustive : int
+        The labeller tries every per-view swap up to this many views with two candidates;
+        beyond, it searches greedily.
+    plane_outlier_deg : float
+        After labelling, a view's segment whose back-projected plane misses the 3D axis fitted to
+        the other views by more than this angle is dropped from the observations.
+    point_outlier_fraction : float
+        A wrist / ankle whose ray misses the triangulated point by more than this fraction of the
+        lower segment's length is dropped.
+    evidence_decay : float
+        Per-frame decay of the accumulated anatomical evidence against the labels that
+        continuity keeps.
+    evidence_flip : float
+        Accumulated contrary evidence (in units of one clear frame) that flips the labels.
+    """
+
+    subject_height_m: float | None = None
+    skeleton_max_px: int = 220
+    spur_fraction: float = 0.35
+    torso_core: float = 0.55
+    head_radius_fraction: float = 0.15
+    straight_fraction: float = 0.07
+    straight_min_fraction: float = 0.75
+    trim_radii: float = 1.6
+    width_tolerance: float = 0.35
+    min_sections: int = 4
+    min_segment_fraction: float = 0.3
+    foot_fraction: float = 0.6
+    foot_bend_deg: float = 40.0
+    ankle_fraction: float = 0.18
+    leg_drop_fraction: float = 0.4
+    tip_tolerance: float = 0.12
+    max_views_exhaustive: int = 8
+    plane_outlier_deg: float = 4.0
+    point_outlier_fraction: float = 0.25
+    evidence_decay: float = 0.85
+    evidence_flip: float = 2.0
+
+
+__all__ = ["CenterlineConfig"]

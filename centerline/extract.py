@@ -1,0 +1,516 @@
+"""One view: silhouette mask -> unlabelled limb candidates with 2D centre lines (paper §4's future work).
+
+Steps (all in pixels of the full image unless said):
+1. the largest component's bounding box; the subject's rough 3D position from the camera (the
+   mask's lowest pixel back-projected to the floor, the subject centre above it), hence the image
+   *up* (projection of world +Z) and scale (pixels per metre);
+2. the skeleton (scikit-image) of the cropped mask, downscaled for speed, spurs pruned with skan;
+3. shortest paths on the skeleton graph from the torso centre (the deepest skeleton pixel) to every
+   tip; tips classified as head, legs (lowest, far below the torso) and arms (the rest);
+4. each limb path split at its bend (two-line fit), or, if straight, by the body's length ratio;
+5. each segment's centre line refitted on the full-resolution mask from cross-section midpoints,
+   rejecting sections whose width shows another part touching; oriented distal -> proximal;
+6. wrist / ankle points from the limb tip; the navel guess on the torso at h2/(h1+h2) from the
+   pelvis to the neck.
+"""
+from __future__ import annotations
+
+import logging
+
+import cv2
+import numpy as np
+from scipy.sparse.csgraph import dijkstra
+from skan import Skeleton, summarize
+from skimage.morphology import skeletonize
+
+from solver.body import Body
+from solver.camera import Camera
+
+from .config import CenterlineConfig
+from .features import NAN2, LimbCandidate, ViewFeatures
+
+log = logging.getLogger(__name__)
+
+
+# -- geometry of the subject in this view -----------------------------------------------------------
+
+def subject_frame(pix: np.ndarray, camera: Camera, body: Body, config: CenterlineConfig,
+                  hint_m: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+    """Rough subject position (3,) m, image up (2,) unit, scale px/m at the subject.
+
+    ``pix`` (N, 2) are the silhouette's pixels (u, v).
+    """
+    z0 = config.subject_height_m if config.subject_height_m is not None else \
+        float(body.upper_leg.mean() + body.lower_leg.mean() + body.waist_height)
+    centroid = pix.mean(0)
+    fx = float(camera.matrix[0, 0])
+    if hint_m is not None:
+        X = np.asarray(hint_m, float)
+    else:
+        ray = camera.rays(centroid)
+        c = camera.center
+        # First guess: depth from the silhouette's extent (a standing body ~ its height).
+        height_m = z0 + body.chest_height + 0.3
+        ext = float(np.hypot(np.ptp(pix[:, 0]), np.ptp(pix[:, 1])))
+        X = c + ray * fx * height_m / max(ext, 1.0)
+        up0 = _up_at(camera, X)
+        # Better: the lowest pixel is the foot on the floor (z = 0).
+        h = pix @ up0
+        low = pix[h <= np.quantile(h, 0.002) + 0.5].mean(0)
+        r_low = camera.rays(low)
+        if r_low[2] < -0.05:
+            t = -c[2] / r_low[2]
+            foot = c + t * r_low
+            cand = foot + np.array([0.0, 0.0, z0])
+            # The subject stands on that spot: keep the centroid's ray, at that depth.
+            depth = float(camera.world_to_camera(cand)[2])
+            if depth > 0.2:
+                dc = float(camera.world_to_camera(c + ray)[2])
+                X = c + ray * depth / max(dc, 1e-6)
+    up = _up_at(camera, X)
+    depth = float(camera.world_to_camera(X)[2])
+    return X, up, fx / max(depth, 1e-3)
+
+
+def _up_at(camera: Camera, X: np.ndarray) -> np.ndarray:
+    a = camera.project(X)
+    b = camera.project(X + np.array([0.0, 0.0, 0.5]))
+    d = b - a
+    n = float(np.linalg.norm(d))
+    return d / n if n > 1e-9 and np.all(np.isfinite(d)) else np.array([0.0, -1.0])
+
+
+# -- skeleton graph -----------------------------------------------------------------------------------
+
+def _skeleton(crop: np.ndarray, factor: float, spur_px: float) -> Skeleton | None:
+    if factor < 1.0:
+        small = cv2.resize(crop.astype(np.uint8) * 255, None, fx=factor, fy=factor, interpolation=cv2.INTER_AREA) > 127
+    else:
+        small = crop
+    skel = skeletonize(small)
+    if skel.sum() < 3:
+        return None
+    sk = Skeleton(skel)
+    for _ in range(2):
+        if sk.n_paths <= 1:
+            break
+        summ = summarize(sk, separator="_")
+        spurs = summ[(summ["branch_type"] == 1) & (summ["branch_distance"] < spur_px * factor)]
+        if len(spurs) == 0:
+            break
+        img = sk.skeleton_image.astype(bool).copy()
+        deg = sk.degrees
+        for i in spurs.index:
+            idx = sk.path(int(i))
+            keep = deg[idx] > 2
+            rc = sk.coordinates[idx[~keep]].astype(int)
+            img[rc[:, 0], rc[:, 1]] = False
+        img = skeletonize(img)
+        if img.sum() < 3:
+            break
+        sk = Skeleton(img)
+    return sk
+
+
+def _trace(pred: np.ndarray, start: int, stop: int) -> np.ndarray:
+    out = [start]
+    i = start
+    while i != stop and i >= 0:
+        i = int(pred[i])
+        out.append(i)
+    return np.array(out if out[-1] == stop else out[:-1], dtype=int)
+
+
+# -- lines on the full-resolution mask -------------------------------------------------------------
+
+def _sample(mask: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    h, w = mask.shape
+    c = np.rint(pts[..., 0]).astype(int)
+    r = np.rint(pts[..., 1]).astype(int)
+    ok = (c >= 0) & (c < w) & (r >= 0) & (r < h)
+    out = np.zeros(pts.shape[:-1], bool)
+    out[ok] = mask[r[ok], c[ok]]
+    return out
+
+
+def _sections(mask: np.ndarray, p0: np.ndarray, d: np.ndarray, s: np.ndarray, half_w: float) -> tuple[np.ndarray, np.ndarray]:
+    """Midpoints (S, 2) and widths (S,) of the mask's cross-sections at stations ``s`` along p0 + s d.
+
+    NaN where the section's run around the line is not closed within ``half_w`` pixels.
+    """
+    n = np.array([-d[1], d[0]])
+    step = 0.25
+    k = int(np.ceil(half_w / step))
+    o = np.arange(-k, k + 1) * step
+    pts = p0[None, None] + s[:, None, None] * d + o[None, :, None] * n
+    inside = _sample(mask, pts)
+    c0 = k
+    left = inside[:, c0::-1]
+    right = inside[:, c0:]
+    ok = inside[:, c0] & ~left.all(1) & ~right.all(1)
+    nl = np.argmin(left, axis=1)   # index of first outside sample going left
+    nr = np.argmin(right, axis=1)
+    lo = -(nl - 0.5) * step
+    hi = (nr - 0.5) * step
+    mid = (lo + hi) / 2.0
+    width = hi - lo
+    mids = p0[None] + s[:, None] * d + mid[:, None] * n
+    mids[~ok] = np.nan
+    width = np.where(ok, width, np.nan)
+    return mids, width
+
+
+def fit_segment_line(mask: np.ndarray, a: np.ndarray, b: np.ndarray, radius_px: float,
+                     config: CenterlineConfig) -> tuple[np.ndarray, np.ndarray, float, int, str]:
+    """Refit the centre line of the part of ``mask`` between image points a, b (distal, proximal).
+
+    Returns the line's two points (the projections of a and b), a confidence in [0, 1], the
+    number of cross-sections used, and a reason ("" if the line is good).
+    """
+    d = b - a
+    L = float(np.linalg.norm(d))
+    if not np.isfinite(L) or L < 2.0:
+        return NAN2, NAN2, 0.0, 0, "too short in this view"
+    d = d / L
+    p0 = a
+    half_w = 3.0 * max(radius_px, 1.0) + 3.0
+    n_used = 0
+    for _ in range(2):
+        s = np.arange(0.0, L + 1e-9, 1.0)
+        mids, width = _sections(mask, p0, d, s, half_w)
+        good = np.isfinite(width)
+        if good.sum() < config.min_sections:
+            return NAN2, NAN2, 0.0, int(good.sum()), "no clean cross-sections (touches another part)"
+        med = float(np.median(width[good]))
+        good &= np.abs(width - med) <= config.width_tolerance * med + 1.0
+        if good.sum() < config.min_sections:
+            return NAN2, NAN2, 0.0, int(good.sum()), "no clean cross-sections (touches another part)"
+        m = mids[good]
+        c = m.mean(0)
+        u, sv, vt = np.linalg.svd(m - c, full_matrices=False)
+        nd = vt[0] if vt[0] @ d > 0 else -vt[0]
+        # New station frame: along the refitted line, same extent.
+        ta, tb = (a - c) @ nd, (b - c) @ nd
+        p0 = c + ta * nd
+        L = float(tb - ta)
+        d = nd
+        n_used = int(good.sum())
+        if L < 2.0:
+            return NAN2, NAN2, 0.0, n_used, "too short in this view"
+    resid = float(np.sqrt(np.mean(((m - c) @ np.array([-d[1], d[0]])) ** 2)))
+    start, end = p0, p0 + L * d
+    coverage = n_used / max(L, 1.0)
+    conf = float(np.clip(coverage, 0.0, 1.0) * np.exp(-resid / 2.0) * min(1.0, n_used / (3.0 * config.min_sections)))
+    return start, end, conf, n_used, ""
+
+
+# -- one limb --------------------------------------------------------------------------------------
+
+def _two_line_split(path: np.ndarray, lo: int, hi: int) -> tuple[int, float]:
+    """Index in [lo, hi) splitting ``path`` (N, 2) into two best-fitting lines, and the total residual."""
+    N = len(path)
+    x, y = path[:, 0], path[:, 1]
+    def moments(px: np.ndarray) -> np.ndarray:
+        X, Y = px[:, 0], px[:, 1]
+        return np.cumsum(np.stack([np.ones_like(X), X, Y, X * X, X * Y, Y * Y], -1), axis=0)
+    fwd = moments(path)
+    bwd = moments(path[::-1])[::-1]
+    def resid(m: np.ndarray) -> np.ndarray:
+        n, sx, sy, sxx, sxy, syy = m.T
+        cxx = sxx / n - (sx / n) ** 2
+        cyy = syy / n - (sy / n) ** 2
+        cxy = sxy / n - (sx / n) * (sy / n)
+        tr, det = cxx + cyy, cxx * cyy - cxy ** 2
+        lam = tr / 2 - np.sqrt(np.maximum(tr * tr / 4 - det, 0))
+        return n * np.maximum(lam, 0)
+    del x, y
+    ks = np.arange(max(lo, 2), min(hi, N - 2))
+    if ks.size == 0:
+        return N // 2, np.inf
+    cost = resid(fwd[ks]) + resid(bwd[ks])
+    i = int(np.argmin(cost))
+    return int(ks[i]), float(cost[i])
+
+
+def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body: Body, scale: float,
+          config: CenterlineConfig) -> LimbCandidate:
+    """A limb candidate from its skeleton path (N, 2) tip -> root and the local radii (N,) px."""
+    reasons: list[str] = []
+    lengths = body.limb_lengths()[0 if kind == "arm" else 2]  # (distal, proximal), left side
+    extra = float(body.hand[0]) if kind == "arm" else 0.0
+    N = len(path)
+    seg_len = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))]
+    ankle = None
+    toe = NAN2
+    if kind == "leg" and N >= 8:
+        # A foot at the tip bends the path at the ankle: cut it there (the foot is not the shank).
+        foot_max = config.foot_fraction * lengths[0] * scale
+        n_sub = int(np.searchsorted(seg_len, min(0.6 * seg_len[-1], 2.0 * foot_max)))
+        if n_sub >= 8:
+            ka, _ = _two_line_split(path[:n_sub], 2, n_sub - 2)
+            if 3 <= ka and seg_len[ka] <= foot_max:
+                d1, d2 = _direction(path[:ka + 1]), _direction(path[ka:n_sub])
+                if abs(float(d1 @ d2)) < np.cos(np.radians(config.foot_bend_deg)):
+                    ankle = path[ka].copy()
+                    toe = path[0].copy()
+                    path, radii = path[ka:], radii[ka:]
+                    N = len(path)
+                    seg_len = seg_len[ka:] - seg_len[ka]
+    total = float(seg_len[-1])
+    chord = path[-1] - path[0]
+    cl = float(np.linalg.norm(chord))
+    segs = np.full((2, 2, 2), np.nan)
+    conf = np.zeros(2)
+    if N < 6 or cl < 4:
+        return LimbCandidate(kind, segs, conf, NAN2, 0.0, NAN2, path[-1], False, path, ("path too short",))
+    cn = np.array([-chord[1], chord[0]]) / cl
+    dev = np.abs((path - path[0]) @ cn)
+    straight = float(dev.max()) < config.straight_fraction * cl + 1.0
+    full = (lengths[0] + lengths[1] + extra) * scale
+    # A straight path shorter than the whole limb is a limb whose proximal part is hidden (crosses
+    # the torso, overlaps the other leg): only its distal segment is known.
+    hidden = straight and cl < config.straight_min_fraction * full
+    ratio = (lengths[0] + extra) / (lengths[0] + lengths[1] + extra)
+    if straight:
+        k = int(np.searchsorted(seg_len, ratio * total))
+    else:
+        lo = int(np.searchsorted(seg_len, 0.15 * total))
+        hi = int(np.searchsorted(seg_len, 0.9 * total))
+        k, _ = _two_line_split(path, lo, hi)
+    k = int(np.clip(k, 1, N - 2))
+    bend = path[k]
+    r_bend = float(radii[k])
+    r_tip = float(np.median(radii[: max(2, k // 3)]))
+    trim_joint = config.trim_radii * r_bend
+    # Distal segment: from the tip (its round end skipped) to the bend (trimmed).
+    r_root = float(np.median(radii[k:])) if N - k > 2 else r_bend
+    r_root = min(r_root, 2.0 * r_bend)
+    parts = [(0.0 + r_tip, seg_len[k] - trim_joint), (seg_len[k] + trim_joint, total - config.trim_radii * r_root)]
+    if straight:
+        parts = [(r_tip, total - config.trim_radii * r_root)] * 2
+    if hidden:
+        parts = [(r_tip, total - config.trim_radii * r_root)]
+        reasons.append(f"upper {kind}: hidden (the visible part is straight and short)")
+    min_len = config.min_segment_fraction * lengths * scale
+    for j, (s0, s1) in enumerate(parts):
+        if s1 - s0 < max(3.0, 0.5 * min_len[j]) or (not straight and not hidden and (seg_len[k] if j == 0 else total - seg_len[k]) < min_len[j]):
+            reasons.append(f"{'lower' if j == 0 else 'upper'} {kind} too foreshortened")
+            continue
+        a = _at(path, seg_len, s0)
+        b = _at(path, seg_len, s1)
+        r = float(np.median(radii[max(0, int(np.searchsorted(seg_len, s0))): int(np.searchsorted(seg_len, s1)) + 1]))
+        start, end, c, _, why = fit_segment_line(mask, a, b, r, config)
+        if why:
+            reasons.append(f"{'lower' if j == 0 else 'upper'} {kind}: {why}")
+            continue
+        if straight and not hidden:
+            # Both segments on one line: split it at the bend estimate.
+            d = (end - start) / np.linalg.norm(end - start)
+            t = (bend - start) @ d
+            start, end = (start, start + t * d) if j == 0 else (start + t * d, end)
+            if np.linalg.norm(end - start) < 2.0:
+                reasons.append(f"{'lower' if j == 0 else 'upper'} {kind} too short")
+                continue
+        segs[j] = [start, end]
+        conf[j] = c
+    # The tip: march from the skeleton's end outwards along the distal line to the silhouette's edge.
+    if np.all(np.isfinite(segs[0])):
+        d_out = segs[0, 0] - segs[0, 1]
+        axis_pt = segs[0, 0]
+    else:
+        d_out = path[0] - path[min(k, N - 1)]
+        axis_pt = path[0]
+    d_out = d_out / max(np.linalg.norm(d_out), 1e-9)
+    base = axis_pt + ((path[0] - axis_pt) @ d_out) * d_out
+    steps = np.arange(0.0, 4.0 * r_tip + 6.0, 0.5)
+    ins = _sample(mask, base[None] + steps[:, None] * d_out)
+    n_in = int(np.argmin(ins)) if not ins.all() else len(steps)
+    tip_edge = base + steps[max(n_in - 1, 0)] * d_out
+    elbow = bend if not straight else _at(path, seg_len, ratio * total)
+    if hidden:
+        elbow = _at(path, seg_len, min(total, (lengths[0] + extra) * scale))
+    if kind == "arm":
+        tip = tip_edge + (elbow - tip_edge) * (extra / (extra + lengths[0]))
+    elif ankle is not None:
+        tip = ankle
+    else:
+        # Foot seen end-on (or no foot): the ankle is about a foot's height in from the end.
+        tip = tip_edge - d_out * max(r_tip, config.ankle_fraction * lengths[0] * scale)
+    tip_conf = float(min(1.0, conf[0] + 0.3)) if np.all(np.isfinite(segs[0])) else 0.3
+    return LimbCandidate(kind, segs, conf, tip, tip_conf, elbow, path[-1], bool(straight and not hidden), path,
+                         tuple(reasons), toe)
+
+
+def _direction(pts: np.ndarray) -> np.ndarray:
+    """Unit principal direction (2,) of points (N, 2), pointing from the first to the last."""
+    c = pts.mean(0)
+    _, _, vt = np.linalg.svd(pts - c, full_matrices=False)
+    d = vt[0]
+    return d if (pts[-1] - pts[0]) @ d >= 0 else -d
+
+
+def _at(path: np.ndarray, seg_len: np.ndarray, s: float) -> np.ndarray:
+    s = float(np.clip(s, 0.0, seg_len[-1]))
+    return np.stack([np.interp(s, seg_len, path[:, 0]), np.interp(s, seg_len, path[:, 1])])
+
+
+# -- the view --------------------------------------------------------------------------------------
+
+def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: CenterlineConfig = CenterlineConfig(),
+                 hint_m: np.ndarray | None = None) -> ViewFeatures:
+    """Unlabelled limb candidates, wrist / ankle points and a navel guess of one silhouette.
+
+    Parameters
+    ----------
+    mask : (H, W) bool
+        The subject's silhouette in ``camera``'s raw image.
+    camera : Camera
+    body : Body
+        The subject's dimensions (length ratios, scale-relative thresholds).
+    config : CenterlineConfig
+    hint_m : (3,) float64, optional
+        The subject's rough world position (e.g. the previous frame's pelvis), metres.
+
+    Returns
+    -------
+    ViewFeatures
+        Candidates ``arms`` / ``legs`` (0-2 each), each with its two segment lines (distal
+        first), tip point and confidences; reasons for what this view cannot show.
+    """
+    mask = np.asarray(mask, bool)
+    name = camera.name
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.view(np.uint8), connectivity=8)
+    if n <= 1:
+        return ViewFeatures(name, reasons=("empty silhouette",))
+    k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    x0, y0, w, h = (int(v) for v in stats[k, :4])
+    pad = 3
+    H, W = mask.shape
+    xa, ya, xb, yb = max(0, x0 - pad), max(0, y0 - pad), min(W, x0 + w + pad), min(H, y0 + h + pad)
+    crop = labels[ya:yb, xa:xb] == k
+    fullmask = labels == k
+    offset = np.array([xa, ya], float)
+    rows, cols = np.nonzero(crop[::2, ::2])
+    pix = np.stack([cols * 2 + offset[0], rows * 2 + offset[1]], -1).astype(float)
+    _, up, scale = subject_frame(pix, camera, body, config, hint_m)
+    if max(w, h) < 20:
+        return ViewFeatures(name, up_px=up, scale_px_per_m=scale, reasons=("silhouette too small",))
+    factor = min(1.0, config.skeleton_max_px / float(max(crop.shape)))
+    spur_px = config.spur_fraction * float(body.lower_arm.mean()) * scale
+    sk = _skeleton(crop, factor, spur_px)
+    if sk is None:
+        return ViewFeatures(name, up_px=up, scale_px_per_m=scale, reasons=("no skeleton",))
+    dt = cv2.distanceTransform(crop.view(np.uint8), cv2.DIST_L2, 5)
+    # Skeleton coordinates (row, col) of the small image -> (u, v) of the full image.
+    rc = sk.coordinates.astype(float)
+    uv_crop = (rc[:, ::-1] + 0.5) / factor - 0.5
+    uv = uv_crop + offset
+    ri = np.clip(np.rint(uv_crop[:, 1]).astype(int), 0, crop.shape[0] - 1)
+    ci = np.clip(np.rint(uv_crop[:, 0]).astype(int), 0, crop.shape[1] - 1)
+    radius = dt[ri, ci].astype(float)
+    torso = int(np.argmax(radius))
+    r_torso = float(radius[torso])
+    dist, pred = dijkstra(sk.graph, directed=False, indices=torso, return_predecessors=True)
+    tips = np.nonzero((sk.degrees == 1) & np.isfinite(dist))[0]
+    skeleton_px = tuple(uv[sk.path(i)] for i in range(sk.n_paths))
+    reasons: list[str] = []
+    core = radius >= config.torso_core * r_torso
+
+    def height(i: int | np.ndarray) -> np.ndarray:
+        return ((uv[i] - uv[torso]) @ up) / scale
+
+    paths = {int(t): _trace(pred, int(t), torso) for t in tips}
+    def branch(t: int) -> np.ndarray:
+        p = paths[t]
+        inside = np.nonzero(core[p])[0]
+        end = int(inside[0]) if inside.size else len(p) - 1
+        return p[: end + 1]
+
+    # The torso's axis: principal direction of the core skeleton pixels, pointing up. Limbs
+    # attached below its middle are legs, above are arms (whatever their tips' heights).
+    cpts = uv[core]
+    if len(cpts) >= 3:
+        cc = cpts.mean(0)
+        _, _, vt = np.linalg.svd(cpts - cc, full_matrices=False)
+        axis = vt[0] if vt[0] @ up >= 0 else -vt[0]
+        if abs(float(axis @ up)) < 0.5:
+            axis = up
+    else:
+        cc, axis = uv[torso], up
+    proj = (cpts - cc) @ axis if len(cpts) else np.zeros(1)
+    mid = 0.5 * (float(proj.min()) + float(proj.max()))
+
+    def attach(t: int) -> float:
+        b = branch(t)
+        return float((uv[b[-1]] - cc) @ axis) - mid
+
+    # Head: an upward, thick, short branch attached above the middle.
+    head = None
+    best = 0.5
+    for t in paths:
+        v = uv[t] - uv[torso]
+        cos = float(v @ up / max(np.linalg.norm(v), 1e-9))
+        p = paths[t]
+        # The head is thicker than a hand or a wrist (about a fifth of the shoulder width in
+        # radius, against at most ~0.12 for a wrist or hand), whatever the view.
+        thick_m = float(radius[p[: max(2, len(p) // 3)]].max()) / scale
+        reach = dist[t] / factor / scale
+        if cos > best and thick_m > config.head_radius_fraction * body.shoulder_width \
+                and reach < body.chest_height + body.waist_height + 0.45 and attach(t) > 0:
+            head, best = t, cos
+    rest = [t for t in paths if t != head]
+    low = [t for t in rest if attach(t) < 0]
+    low.sort(key=lambda t: float(height(t)))
+    leg_tips = low[:2]
+    rest = [t for t in rest if t not in leg_tips]
+
+    legs: list[LimbCandidate] = []
+    pelvis = NAN2
+    if len(leg_tips) == 2:
+        pa, pb = paths[leg_tips[0]], paths[leg_tips[1]]
+        common = np.isin(pa, pb)
+        ia = int(np.argmax(common))
+        merge = int(pa[ia])
+        ib = int(np.nonzero(pb == merge)[0][0])
+        pelvis = uv[merge] + up * float(radius[merge])
+        for p, i in ((pa, ia), (pb, ib)):
+            p = p[: i + 1]
+            legs.append(_limb("leg", fullmask, uv[p], radius[p], body, scale, config))
+    elif len(leg_tips) == 1:
+        reasons.append("legs: one leg tip only (legs merged or one behind the other)")
+    else:
+        reasons.append("legs: no leg tips found")
+    arm_tips = sorted(rest, key=lambda t: -len(branch(t)))
+    arm_len = float(body.upper_arm.mean() + body.lower_arm.mean())
+    arms: list[LimbCandidate] = []
+    for t in arm_tips:
+        p = branch(t)
+        seg = uv[p]
+        plen = float(np.linalg.norm(np.diff(seg, axis=0), axis=1).sum()) if len(p) > 1 else 0.0
+        if plen < 0.3 * arm_len * scale:
+            continue
+        if len(arms) == 2:
+            reasons.append("arms: more than two arm-like branches; kept the two longest")
+            break
+        arms.append(_limb("arm", fullmask, seg, radius[p], body, scale, config))
+    if len(arms) < 2:
+        reasons.append(f"arms: {len(arms)} arm branch(es) seen (others cross the torso or are foreshortened)")
+    # Navel guess (rough): between the pelvis and the neck at h2 / (h1 + h2).
+    neck = NAN2
+    if head is not None:
+        p = paths[head]
+        inside = np.nonzero(core[p])[0]
+        neck = uv[p[int(inside[0])]] if inside.size else uv[torso]
+    h1, h2 = body.chest_height, body.waist_height
+    if np.all(np.isfinite(neck)) and np.all(np.isfinite(pelvis)):
+        navel, nconf = pelvis + (neck - pelvis) * h2 / (h1 + h2), 0.8
+    elif np.all(np.isfinite(pelvis)):
+        navel, nconf = pelvis + up * h2 * scale, 0.5
+    elif np.all(np.isfinite(neck)):
+        navel, nconf = neck - up * h1 * scale, 0.5
+    else:
+        navel, nconf = uv[torso], 0.3
+    return ViewFeatures(name, tuple(arms), tuple(legs), navel, nconf, uv[torso], up, scale, skeleton_px, tuple(reasons))
+
+
+__all__ = ["extract_view", "fit_segment_line", "subject_frame"]

@@ -1,0 +1,404 @@
+"""Cross-view left / right labelling of the per-view limb candidates.
+
+In one view a silhouette does not tell the left arm from the right one. Across calibrated views it
+does: the back-projected planes of one 3D segment meet in one line (§2.2.1), and the rays of one
+wrist meet in one point (§2.2.2); planes of different limbs do not. For every combination of
+per-view swaps (exhaustive up to ``max_views_exhaustive`` views, greedy beyond) the labeller fits
+both limbs in 3D and keeps the combination whose planes and rays disagree least (robust sum).
+That fixes the labels up to one global swap, which anatomy and continuity decide:
+- legs: knees bend backwards, so the bends give the body's forward direction f; the left limb's
+  root (hip) lies towards f x up; the previous frame's 3D ankles are the other vote;
+- arms: the shoulders' line agrees with the hips' line (the torso twists < 90 degrees), elbows
+  bend forwards, and the previous frame's wrists.
+Finally a view's segment whose plane misses the 3D axis fitted to the other views, or a tip whose
+ray misses the triangulated point, is dropped (an occluded or mis-detected part).
+"""
+from __future__ import annotations
+
+import itertools
+import logging
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from solver.body import Body
+from solver.camera import Rig
+from solver.names import POINTS, SEGMENTS
+from solver.observations import Observations
+
+from .config import CenterlineConfig
+from .features import FrameObservation, LimbCandidate, ViewFeatures, ViewLabels
+
+log = logging.getLogger(__name__)
+_Z = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass
+class _Cand:
+    """Back-projected geometry of one candidate in one view."""
+
+    view: int
+    index: int
+    planes: np.ndarray      # (2, 4): m (3) and d per segment; NaN if missing
+    orient: np.ndarray      # (2, 3): ray(end) - ray(start) per segment (distal -> proximal in 3D)
+    ray: np.ndarray         # (6,): camera centre, unit direction of the tip; NaN if missing
+    toe: np.ndarray         # (6,): camera centre, unit direction of the toe; NaN if missing
+    weight: np.ndarray      # (3,): confidences of the two segments and the tip
+
+
+@dataclass
+class _Limb3D:
+    tip: np.ndarray         # (3,) or NaN
+    axes: np.ndarray        # (2, 3) distal -> proximal, NaN if unknown
+    root: np.ndarray        # (3,) proximal joint estimate (hip / shoulder), NaN if unknown
+    bend: np.ndarray        # (3,) unit forward estimate from the bend, or zeros
+    cost: float
+    foot: np.ndarray        # (3,) ankle -> toe, or zeros
+
+
+def _triangulate(rays: list[np.ndarray], tau2: float) -> tuple[np.ndarray, float]:
+    """Least-squares point of rays (each (6,): centre, unit direction; NaN = absent) and its robust cost."""
+    R = np.array([r for r in rays if np.all(np.isfinite(r))])
+    if len(R) < 2:
+        return np.full(3, np.nan), 0.0
+    P = np.eye(3)[None] - R[:, 3:, None] * R[:, None, 3:]
+    A = P.sum(0)
+    if np.linalg.eigvalsh(A)[0] <= 1e-6:
+        return np.full(3, np.nan), 0.0
+    x = np.linalg.solve(A, np.einsum("nij,nj->i", P, R[:, :3]))
+    diff = x - R[:, :3]
+    perp = diff - (diff * R[:, 3:]).sum(1, keepdims=True) * R[:, 3:]
+    # Each ray gives 2 constraints on the point's 3 unknowns.
+    return x, _score((perp ** 2).sum(1), tau2, dof=2 * len(R) - 3, weight=2.0)
+
+
+def _score(r2: np.ndarray, tau2: float, *, dof: int, weight: float = 1.0) -> float:
+    """Evidence-style cost of residuals: truncated quadratic per residual, minus half a unit per
+    redundant constraint, so that a consistent match across more views scores *better* than
+    leaving views unmatched (a plain residual sum would prefer fewer, unconstrained matches)."""
+    rho = np.minimum(np.asarray(r2, float) / tau2, 1.0)
+    return float(weight * rho.sum() - 0.5 * max(dof, 0) + 1e-3 * float(np.sum(np.minimum(r2, 4 * tau2))) / tau2)
+
+
+class Labeller:
+    """Labels the candidates of all views of a frame left / right; keeps the previous frame.
+
+    Parameters
+    ----------
+    rig : Rig
+        All cameras; :meth:`label` takes one ``ViewFeatures`` (or None) per rig camera, in order.
+    body : Body
+    config : CenterlineConfig
+    """
+
+    def __init__(self, rig: Rig, body: Body, *, config: CenterlineConfig = CenterlineConfig()) -> None:
+        self.rig = rig
+        self.body = body
+        self.config = config
+        self._prev: dict[str, np.ndarray] = {}
+        self._evidence: dict[str, float] = {}
+        self._prev_frame: int | None = None
+
+    def reset(self) -> None:
+        """Forget the previous frame (e.g. after a cut)."""
+        self._prev.clear()
+        self._evidence.clear()
+        self._prev_frame = None
+
+    # -- geometry -----------------------------------------------------------------------------------
+    def _prepare(self, c: int, j: int, cand: LimbCandidate) -> _Cand:
+        cam = self.rig.cameras[c]
+        planes = np.full((2, 4), np.nan)
+        orient = np.full((2, 3), np.nan)
+        for s in range(2):
+            seg = cand.segments_px[s]
+            if np.all(np.isfinite(seg)):
+                m, d = cam.segment_planes(seg[0], seg[1])
+                planes[s, :3], planes[s, 3] = m, d
+                r = cam.rays(seg)
+                orient[s] = r[1] - r[0]
+        ray = np.full(6, np.nan)
+        if np.all(np.isfinite(cand.tip_px)):
+            ray[:3], ray[3:] = cam.center, cam.rays(cand.tip_px)
+        toe = np.full(6, np.nan)
+        if np.all(np.isfinite(cand.toe_px)):
+            toe[:3], toe[3:] = cam.center, cam.rays(cand.toe_px)
+        w = np.r_[cand.segment_confidence, cand.tip_confidence]
+        return _Cand(c, j, planes, orient, ray, toe, w)
+
+    def _fit(self, cands: list[_Cand], lengths: np.ndarray, *, with_foot: bool = False) -> _Limb3D:
+        """3D limb from the candidates given one label, with its disagreement cost (m^2)."""
+        tau2 = (0.05 * float(lengths[0])) ** 2
+        tau2_ray = (self.config.tip_tolerance * float(lengths[0])) ** 2
+        cost = 0.0
+        tip, c_tip = _triangulate([c.ray for c in cands], tau2_ray)
+        cost += c_tip
+        axes = np.full((2, 3), np.nan)
+        for s in range(2):
+            pl = np.array([c.planes[s] for c in cands if np.all(np.isfinite(c.planes[s]))])
+            if len(pl) >= 2:
+                M = pl[:, :3]
+                w, v = np.linalg.eigh(M.T @ M)
+                a = v[:, 0]
+                o = np.array([c.orient[s] for c in cands if np.all(np.isfinite(c.planes[s]))])
+                if float((o @ a).sum()) < 0:
+                    a = -a
+                axes[s] = a
+                cost += _score((M @ a) ** 2 * float(lengths[s]) ** 2, tau2, dof=len(M) - 2)
+                if s == 0 and np.all(np.isfinite(tip)):
+                    cost += _score((M @ tip - pl[:, 3]) ** 2, tau2_ray, dof=len(M) - 1)
+        root = np.full(3, np.nan)
+        bend = np.zeros(3)
+        ax = np.where(np.isfinite(axes), axes, axes[::-1])  # a missing axis: assume a straight limb
+        if np.all(np.isfinite(tip)) and np.all(np.isfinite(ax)):
+            root = tip + lengths[0] * ax[0] + lengths[1] * ax[1]
+        if np.all(np.isfinite(axes)):
+            bend = axes[0] - axes[1]
+        foot = np.zeros(3)
+        if with_foot and np.all(np.isfinite(tip)):
+            toe, _ = _triangulate([c.toe for c in cands], tau2_ray)
+            if np.all(np.isfinite(toe)):
+                foot = toe - tip
+        return _Limb3D(tip, axes, root, bend, cost, foot)
+
+    def _assign(self, per_view: list[list[_Cand]], lengths: np.ndarray) -> tuple[np.ndarray, float]:
+        """Best per-view swap bits (V,) for views holding candidates, up to a global swap."""
+        V = len(per_view)
+        if V == 0:
+            return np.zeros(0, int), 0.0
+
+        def cost(bits: np.ndarray) -> float:
+            sides: list[list[_Cand]] = [[], []]
+            for b, cs in zip(bits, per_view):
+                for j, c in enumerate(cs):
+                    sides[(j + b) % 2].append(c)
+            return self._fit(sides[0], lengths).cost + self._fit(sides[1], lengths).cost
+
+        if V - 1 <= self.config.max_views_exhaustive:
+            best, best_bits = np.inf, np.zeros(V, int)
+            for rest in itertools.product((0, 1), repeat=V - 1):
+                bits = np.array((0,) + rest)
+                c = cost(bits)
+                if c < best:
+                    best, best_bits = c, bits
+            return best_bits, best
+        bits = np.zeros(V, int)
+        best = cost(bits)
+        for _ in range(3):
+            improved = False
+            for v in range(1, V):
+                bits[v] ^= 1
+                c = cost(bits)
+                if c < best:
+                    best, improved = c, True
+                else:
+                    bits[v] ^= 1
+            if not improved:
+                break
+        return bits, best
+
+    # -- the frame ---------------------------------------------------------------------------------
+    def label(self, frame: int, views: Sequence[ViewFeatures | None]) -> FrameObservation:
+        """Label one frame's candidates; see the module docstring.
+
+        Parameters
+        ----------
+        frame : int
+            The frame index (continuity is used only if the previous call was ``frame - 1``... a few
+            frames back at most).
+        views : sequence of (ViewFeatures or None), (C,)
+            One per rig camera, in rig order; None = no silhouette.
+
+        Returns
+        -------
+        FrameObservation
+        """
+        C = len(self.rig)
+        if len(views) != C:
+            raise ValueError(f"got {len(views)} views for a rig of {C} cameras")
+        seg = np.full((1, C, len(SEGMENTS), 2, 2), np.nan)
+        pts = np.full((1, C, len(POINTS), 2), np.nan)
+        sconf = np.zeros((1, C, len(SEGMENTS)))
+        pconf = np.zeros((1, C, len(POINTS)))
+        seg_reason = [[""] * len(SEGMENTS) for _ in range(C)]
+        labels_out: dict[str, list[list[str]]] = {"arm": [[] for _ in range(C)], "leg": [[] for _ in range(C)]}
+        frame_reasons: list[str] = []
+        continuous = self._prev_frame is not None and 0 < frame - self._prev_frame <= 3
+        points_m = np.full((len(POINTS), 3), np.nan)
+        total_cost = 0.0
+        left_dir: np.ndarray | None = None
+        for kind in ("leg", "arm"):
+            limb0 = 0 if kind == "arm" else 2  # left limb index in LIMBS
+            lengths = self.body.limb_lengths()[limb0]
+            per_view: list[list[_Cand]] = []
+            view_ids: list[int] = []
+            for c, vf in enumerate(views):
+                cands = [] if vf is None else list(vf.arms if kind == "arm" else vf.legs)
+                labels_out[kind][c] = ["dropped"] * len(cands)
+                if cands:
+                    per_view.append([self._prepare(c, j, cd) for j, cd in enumerate(cands)])
+                    view_ids.append(c)
+            if not per_view:
+                frame_reasons.append(f"{kind}s: no candidates in any view")
+                continue
+            bits, cost = self._assign(per_view, lengths)
+            total_cost += cost
+            sides: list[list[_Cand]] = [[], []]
+            for b, cs in zip(bits, per_view):
+                for j, cd in enumerate(cs):
+                    sides[(j + b) % 2].append(cd)
+            fits = [self._fit(sides[0], lengths, with_foot=True), self._fit(sides[1], lengths, with_foot=True)]
+            swap, why = self._global_swap(kind, fits, left_dir, continuous)
+            if why:
+                frame_reasons.append(f"{kind}s: {why}")
+            if swap:
+                sides, fits = sides[::-1], fits[::-1]
+            # sides[0] is now the left limb.
+            if kind == "leg" and all(np.all(np.isfinite(f.root)) for f in fits):
+                left_dir = fits[0].root - fits[1].root
+            for side in range(2):
+                keep = self._inliers(sides[side], fits[side], lengths)
+                limb = limb0 + side
+                for cd, (ks0, ks1, kt) in zip(sides[side], keep):
+                    vf = views[cd.view]
+                    assert vf is not None
+                    cand = (vf.arms if kind == "arm" else vf.legs)[cd.index]
+                    labels_out[kind][cd.view][cd.index] = ("left", "right")[side]
+                    for s, ok in ((0, ks0), (1, ks1)):
+                        si = 2 * limb + s
+                        if np.all(np.isfinite(cand.segments_px[s])):
+                            if ok:
+                                seg[0, cd.view, si] = cand.segments_px[s]
+                                sconf[0, cd.view, si] = cand.segment_confidence[s]
+                            else:
+                                seg_reason[cd.view][si] = "plane disagrees with the other views"
+                    pi = POINTS.index(("left_" if side == 0 else "right_") + ("wrist" if kind == "arm" else "ankle"))
+                    if np.all(np.isfinite(cand.tip_px)) and kt:
+                        pts[0, cd.view, pi] = cand.tip_px
+                        pconf[0, cd.view, pi] = cand.tip_confidence
+                points_m[POINTS.index(("left_" if side == 0 else "right_") + ("wrist" if kind == "arm" else "ankle"))] = fits[side].tip
+            prev = self._prev.get(kind)
+            new = np.stack([f.tip for f in fits])
+            if prev is not None:
+                new = np.where(np.isfinite(new), new, prev)  # keep a side's last known tip
+            self._prev[kind] = new
+        for c, vf in enumerate(views):
+            if vf is not None and np.all(np.isfinite(vf.navel_px)):
+                pts[0, c, POINTS.index("navel")] = vf.navel_px
+                pconf[0, c, POINTS.index("navel")] = vf.navel_confidence
+        navel_m, _, _ = self.rig.triangulate(pts[0, :, POINTS.index("navel")])
+        points_m[POINTS.index("navel")] = navel_m
+        for c in range(C):
+            for si in range(len(SEGMENTS)):
+                if not np.all(np.isfinite(seg[0, c, si])) and not seg_reason[c][si]:
+                    seg_reason[c][si] = "not seen in this view"
+        self._prev_frame = frame
+        obs = Observations(self.rig.names, np.array([frame]), seg, pts, sconf, pconf)
+        labels = tuple(ViewLabels(self.rig.names[c], tuple(labels_out["arm"][c]), tuple(labels_out["leg"][c]),
+                                  tuple(seg_reason[c])) for c in range(C))
+        return FrameObservation(obs, tuple(views), labels, points_m, total_cost, tuple(frame_reasons))
+
+    def _anatomy(self, kind: str, fits: list[_Limb3D], left_dir: np.ndarray | None) -> float:
+        """Signed vote in [-1, 1] that fits[0] (not fits[1]) is the left limb."""
+        fwd = np.zeros(3)
+        if kind == "leg":
+            # Feet point forwards; knees bend backwards (a_lower - a_upper points forwards).
+            for f in fits:
+                n = float(np.linalg.norm(f.foot))
+                if n > 1e-6:
+                    fwd += 2.0 * f.foot / n
+            fwd += fits[0].bend + fits[1].bend
+        else:
+            fwd = -(fits[0].bend + fits[1].bend)     # elbows bend the other way
+        fwd = fwd - (fwd @ _Z) * _Z
+        r0, r1 = fits[0].root, fits[1].root
+        if not (np.all(np.isfinite(r0)) and np.all(np.isfinite(r1))):
+            return 0.0
+        sep = r0 - r1
+        sep = sep - (sep @ _Z) * _Z
+        ns = float(np.linalg.norm(sep))
+        if ns < 1e-6:
+            return 0.0
+        if left_dir is not None:
+            ld = left_dir - (left_dir @ _Z) * _Z
+            return float(np.tanh(3.0 * (sep @ ld) / max(float(np.linalg.norm(ld)) * ns, 1e-9)))
+        nf = float(np.linalg.norm(fwd))
+        if nf < 0.1:
+            return 0.0
+        left = np.cross(fwd, _Z)
+        return float(np.tanh(3.0 * (sep @ left) / (float(np.linalg.norm(left)) * ns))) * min(1.0, nf)
+
+    def _continuity(self, kind: str, fits: list[_Limb3D]) -> float:
+        """Vote in [-1, 1] that the labels keep the previous frames' identities (tips nearest)."""
+        prev = self._prev.get(kind)
+        if prev is None:
+            return 0.0
+        tips = [f.tip for f in fits]
+        D = np.array([[np.linalg.norm(t - p) for p in prev] for t in tips])  # NaN where unknown
+        keep = swap = 0.0
+        fin = np.isfinite(D)
+        for i in range(2):
+            if fin[i, 0] and fin[i, 1]:           # this tip against both previous tips
+                keep, swap = keep + D[i, i], swap + D[i, 1 - i]
+            if fin[0, i] and fin[1, i]:           # both tips against this previous tip
+                keep, swap = keep + D[i, i], swap + D[1 - i, i]
+        if keep + swap == 0.0 and fin.sum() == 1:
+            i, j = np.argwhere(fin)[0]
+            near = D[i, j] < self.config.point_outlier_fraction * float(self.body.limb_lengths()[0 if kind == "arm" else 2, 0])
+            return (1.0 if i == j else -1.0) * 0.5 if near else 0.0
+        return float((swap - keep) / (swap + keep)) if keep + swap > 0 else 0.0
+
+    def _global_swap(self, kind: str, fits: list[_Limb3D], left_dir: np.ndarray | None,
+                     continuous: bool) -> tuple[bool, str]:
+        """Whether fits[1] (not fits[0]) is the left limb, and a note when the cues are weak.
+
+        Continuity with the previous frame decides when it is clear; anatomy votes are summed
+        over frames (decaying) in the continuity-chosen labelling, and flip it when they
+        contradict it persistently (so one early mistake does not last).
+        """
+        anat = self._anatomy(kind, fits, left_dir)
+        cont = self._continuity(kind, fits) if continuous else 0.0
+        ev = self._evidence.get(kind, 0.0)
+        if abs(cont) > 0.2:
+            swapped = cont < 0
+            agree = anat if not swapped else -anat
+            ev = self.config.evidence_decay * ev + agree
+            if ev < -self.config.evidence_flip:
+                swapped, ev = not swapped, -ev
+                self._evidence[kind] = ev
+                return swapped, "left/right re-decided: anatomy contradicted continuity"
+            self._evidence[kind] = ev
+            return swapped, ""
+        swapped = anat < 0
+        self._evidence[kind] = abs(anat)
+        return swapped, "" if abs(anat) > 0.3 else "left/right weakly determined"
+
+    def _inliers(self, cands: list[_Cand], fit: _Limb3D, lengths: np.ndarray) -> list[tuple[bool, bool, bool]]:
+        """Per candidate: keep (distal segment, proximal segment, tip) after leave-one-out checks."""
+        cfg = self.config
+        out = []
+        lim = np.sin(np.radians(cfg.plane_outlier_deg))
+        for i, cd in enumerate(cands):
+            others = [c for j, c in enumerate(cands) if j != i]
+            ks = []
+            for s in range(2):
+                if not np.all(np.isfinite(cd.planes[s])):
+                    ks.append(False)
+                    continue
+                pl = np.array([c.planes[s] for c in others if np.all(np.isfinite(c.planes[s]))])
+                if len(pl) < 2:
+                    ks.append(True)
+                    continue
+                w, v = np.linalg.eigh(pl[:, :3].T @ pl[:, :3])
+                ks.append(bool(abs(float(cd.planes[s, :3] @ v[:, 0])) <= lim or w[0] > len(pl) * lim ** 2))
+            kt = True
+            if np.all(np.isfinite(cd.ray)) and np.all(np.isfinite(fit.tip)):
+                diff = fit.tip - cd.ray[:3]
+                perp = diff - (diff @ cd.ray[3:]) * cd.ray[3:]
+                kt = bool(np.linalg.norm(perp) <= cfg.point_outlier_fraction * float(lengths[0]))
+            out.append((ks[0], ks[1], kt))
+        return out
+
+
+__all__ = ["Labeller"]

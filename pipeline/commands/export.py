@@ -46,7 +46,8 @@ def main(args: argparse.Namespace) -> int:
     contents = read_log(args.log)
     for w in contents.warnings:
         print(f"silmocap export: warning: {w}", file=sys.stderr)
-    text = render(contents.poses, fmt, file_name=Path(str(out)).name, source=str(args.log))
+    name = args.log.with_suffix(f".{fmt}").name if str(out) == "-" else Path(str(out)).name
+    text = render(contents.poses, fmt, file_name=name, source=str(args.log))
     if str(out) == "-":
         sys.stdout.write(text)
         return 0

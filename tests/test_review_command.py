@@ -204,3 +204,39 @@ def test_bad_inputs_exit_2_one_line(tmp_path, capsys, case, known):
 def test_read_log_raises_input_error_for_a_folder(tmp_path):
     with pytest.raises(InputError, match="folder"):
         read_log(tmp_path)
+
+
+def test_truth_from_another_runs_json_export(known, tmp_path, capsys):
+    other = tmp_path / "other.json"
+    assert main(["export", str(known.path), "-o", str(other)]) == 0
+    capsys.readouterr()
+    code, out, _ = _run(["review", str(known.path), "--truth", str(other)], capsys)
+    assert code == 0 and "12 frames in common" in out
+    # The same poses: zero error wherever both have the joint.
+    assert re.search(r"ALL\s+0\.0\s+0\.0\s+0\.0\s+0\.0", out)
+    assert "arms 0" in out
+
+
+def test_log_without_metrics_or_calibration(tmp_path, capsys):
+    k = write_known_log(tmp_path / "bare.mcap", n_frames=8, images=False, metrics=False)
+    code, out, _ = _run(["review", str(k.path)], capsys)
+    assert code == 0 and "metrics (median" not in out and "timings per frame" not in out and "hull check" not in out
+    code, out, _ = _run(["review", str(k.path), "--frame", "12"], capsys)
+    assert code == 0 and "diagnostics" not in out
+
+
+def test_overlay_over_a_session_video(tmp_path, capsys):
+    import cv2
+
+    k = write_known_log(tmp_path / "noimg.mcap", n_frames=8, images=False)
+    (tmp_path / "s" / "videos").mkdir(parents=True)
+    vw = cv2.VideoWriter(str(tmp_path / "s" / "videos" / "cam2.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 30, (640, 480))
+    for i in range(16):
+        vw.write(np.full((480, 640, 3), 10 * i, np.uint8))
+    vw.release()
+    png = tmp_path / "v.png"
+    fr = int(k.frames[2])  # frame 12 of the video: grey 120
+    code, out, _ = _run(["review", str(k.path), "--overlay", "cam2", "--frame", str(fr), "-o", str(png),
+                         "--session", str(tmp_path / "s")], capsys)
+    assert code == 0
+    assert abs(float(np.median(cv2.imread(str(png)))) - 10 * fr) <= 3

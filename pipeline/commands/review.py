@@ -10,6 +10,7 @@
                                                 centre lines, points and labels over the logged image
                                                 (or mask; or the session's video with --session)
   silmocap review OUT.mcap --truth SESSION      errors against a rendered session's truth/joints.json
+                                                (or --truth OTHER.json: another run's JSON export)
 
 A log whose writing was interrupted is read up to where it ends, with a warning.
 """
@@ -37,7 +38,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--session", type=Path, default=None, metavar="SESSION",
                         help="session folder: its video / frames are used when the log has no image")
     parser.add_argument("--truth", type=Path, default=None, metavar="SESSION",
-                        help="compare with SESSION/truth/joints.json (a rendered session)")
+                        help="compare with SESSION/truth/joints.json (a rendered session), or with a joints "
+                             "JSON file of that layout (e.g. another log's 'silmocap export --format json')")
     parser.add_argument("--force", action="store_true", help="overwrite existing PNG files")
 
 
@@ -240,16 +242,27 @@ class TruthComparison:
     posture_agree: float
 
 
+def truth_path(session: Path) -> Path:
+    """``SESSION/truth/joints.json``, or ``session`` itself when it is a JSON file."""
+    session = Path(session)
+    return session if session.suffix.lower() == ".json" else session / "truth" / "joints.json"
+
+
 def read_truth(session: Path):
-    """(frames (T,) int64, joints (T, 15, 3) float64, posture (T,) object) of ``truth/joints.json``."""
+    """(frames (T,) int64, joints (T, 15, 3) float64, posture (T,) object) of ``truth/joints.json``.
+
+    ``session`` may also be a JSON file of that layout, e.g. another log's ``silmocap export
+    --format json`` (null joints become NaN), to compare two runs.
+    """
     import json
 
     from solver.errors import InputError
     from solver.names import JOINTS
 
-    path = Path(session) / "truth" / "joints.json"
+    path = truth_path(session)
     if not path.is_file():
-        raise InputError(str(path), "not found", "--truth takes a session rendered by 'silmocap render' (with truth/)")
+        raise InputError(str(path), "not found", "--truth takes a session rendered by 'silmocap render' (with truth/) "
+                                                 "or a joints JSON file")
     try:
         doc = json.loads(path.read_text())
         frames = np.array([int(f["frame"]) for f in doc["frames"]], np.int64)
@@ -301,7 +314,7 @@ def truth_text(cmp: TruthComparison, session: Path) -> str:
     from solver.names import JOINTS, LIMBS
 
     n = cmp.frames.size
-    lines = [f"truth: {Path(session) / 'truth' / 'joints.json'}: {n} frames in common"]
+    lines = [f"truth: {truth_path(session)}: {n} frames in common"]
     if n == 0:
         return "\n".join(lines + ["  no frame of the log is in the truth: is it the right session?"])
     rows = []

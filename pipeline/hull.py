@@ -145,6 +145,9 @@ def carve_visual_hull(masks: Sequence[np.ndarray | None], rig: Rig, *, voxel_m: 
     masks = [None if m is None else np.asarray(m, bool) for m in masks]
     if len(masks) != len(rig):
         raise ValueError(f"{len(masks)} masks for {len(rig)} cameras")
+    for cam, m in zip(rig.cameras, masks):
+        if m is not None and m.shape != (cam.size[1], cam.size[0]):
+            raise ValueError(f"mask of {cam.name} has shape {m.shape}, its camera is {cam.size[0]}x{cam.size[1]}")
     if bounds_m is None:
         bounds_m = hull_bounds(masks, rig)
         if bounds_m is None:

@@ -66,10 +66,10 @@ def plot_log(contents: LogContents, path: Path, *, force: bool = False) -> None:
     # Status and posture as two coloured rows; a frame's cell spans half-way to its neighbours.
     ax_s = fig.add_subplot(gs[3], sharex=ax_z)
     edges = _cell_edges(t)
-    for row, (values, table) in enumerate(((p.status, _STATUS_COLOURS), (p.posture, _POSTURE_COLOURS))):
-        for i, v in enumerate(values):
-            ax_s.axvspan(edges[i], edges[i + 1], ymin=(1 - row) * 0.5, ymax=(2 - row) * 0.5,
-                         color=table.get(v, (0.5, 0.5, 0.5)), lw=0)
+    # One mesh of F x 2 cells (not F patches), so hour-long logs plot in a moment.
+    rgb = np.array([[_POSTURE_COLOURS.get(v, (0.5, 0.5, 0.5)) for v in p.posture],
+                    [_STATUS_COLOURS.get(v, (0.5, 0.5, 0.5)) for v in p.status]], float)
+    ax_s.pcolormesh(edges, np.array([0.0, 0.5, 1.0]), rgb, shading="flat")
     ax_s.set_yticks([0.75, 0.25], ["status", "posture"])
     ax_s.set_ylim(0, 1)
     handles = [Patch(color=c, label=k) for k, c in _STATUS_COLOURS.items()]

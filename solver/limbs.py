@@ -37,23 +37,18 @@ class LimbOptions:
         An elbow / knee plane system whose eigenvalue ratio ``lambda_min / lambda_max`` is below
         this is "straight" (§2.2.3): the planes of both segments nearly share one line.
         Default ``sin^2(2 deg)``: the ratio is about ``sin^2`` of the bend angle for a bent limb.
-    root_prior_weight : float
-        Weight, in "planes", of ``middle + len_up a_up`` in the root's fusion (see :func:`solve_limbs`).
-    fuse_root_planes : bool
-        Fuse the proximal segment's planes into the shoulder / hip (default); False is the paper's
-        ``shoulder = elbow + len_up a_up``.
-    length_prior_weight : float
-        Weight, in "planes", of the length prior ``elbow ~ wrist + lower_len * a_lower`` added to
-        the least-squares plane intersection of the elbow / knee. 0 gives the paper's literal
-        estimate (planes only; the prior is then used only as the straight-limb fallback).
+    fusion : str
+        ``"covariance"`` (default): the elbow / knee fuses the planes of both segments with the length
+        prior ``end + len_lo a_lo``, and the shoulder / hip the proximal planes with
+        ``middle + len_up a_up``, each weighted by its first-order covariance estimated from the
+        frame's own residuals. ``"paper"``: the paper's plane least squares with the straight-limb
+        fallback, and ``root = middle + len_up a_up``.
     """
 
     min_plane_angle: float = float(np.deg2rad(1.0))
     min_ray_angle: float = float(np.deg2rad(1.0))
     straight_condition: float = float(np.sin(np.deg2rad(2.0)) ** 2)
-    length_prior_weight: float = 1.0
-    root_prior_weight: float = 1.0
-    fuse_root_planes: bool = True
+    fusion: str = "covariance"
 
 
 @dataclass(frozen=True, eq=False)
@@ -76,6 +71,9 @@ class LimbSolution:
         Its rms distance to its rays, metres (a measure of how rough the guess is).
     diagnostics : dict of str to (F, ...) arrays
         See :func:`solve_limbs`.
+    root_cov_m2 : (F, 4, 3, 3) float64
+        Approximate covariance of the shoulders and hips (:data:`solver.names.LIMBS` order), m^2;
+        see :func:`_root_covariance`.
     """
 
     joints_m: np.ndarray
@@ -85,6 +83,7 @@ class LimbSolution:
     navel_guess_m: np.ndarray
     navel_guess_rms_m: np.ndarray
     diagnostics: dict
+    root_cov_m2: np.ndarray = None  # type: ignore[assignment]
 
 
 # -- geometry helpers (vectorised) -----------------------------------------------------------------
@@ -123,7 +122,7 @@ def segment_planes(rig: Rig, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def triangulate(rays: np.ndarray, centers: np.ndarray, min_ray_angle: float,
-                weights: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                weights: np.ndarray | None = None, *, return_info: bool = False) -> tuple:
     """Point nearest its viewing rays (§2.2.2), as :meth:`solver.camera.Rig.triangulate`.
 
     Parameters
@@ -139,7 +138,9 @@ def triangulate(rays: np.ndarray, centers: np.ndarray, min_ray_angle: float,
 
     Returns
     -------
-    points : (F, P, 3) metres, NaN where undetermined; views : (F, P) int; rms_m : (F, P) float.
+    points : (F, P, 3) metres, NaN where undetermined; views : (F, P) int; rms_m : (F, P) float;
+    and with ``return_info`` the normal matrix ``sum w (I - r r^T)`` (F, P, 3, 3) (its inverse times
+    the rays' distance variance is the point's covariance).
     """
     seen = np.all(np.isfinite(rays), axis=-1)
     r = np.where(seen[..., None], rays, 0.0)
@@ -158,6 +159,8 @@ def triangulate(rays: np.ndarray, centers: np.ndarray, min_ray_angle: float,
     perp = diff - np.einsum("fcpi,fcpi->fcp", diff, r)[..., None] * r
     d2 = np.where(seen, np.einsum("fcpi,fcpi->fcp", perp, perp), 0.0)
     rms = np.where(ok, np.sqrt(d2.sum(axis=1) / np.maximum(views, 1)), np.nan)
+    if return_info:
+        return x, views, rms, A
     return x, views, rms
 
 
@@ -178,6 +181,52 @@ def _depth_weights(points: np.ndarray, rig: Rig, focal: np.ndarray) -> np.ndarra
     with np.errstate(invalid="ignore"):
         w = w / np.mean(w, axis=1, keepdims=True)
     return np.where(np.isfinite(w), w, 1.0)
+
+
+def _safe_inv(A: np.ndarray) -> np.ndarray:
+    """Inverses of (..., 3, 3) matrices; NaN where singular or not finite."""
+    good = np.all(np.isfinite(A), axis=(-1, -2))
+    good &= np.abs(np.linalg.det(np.where(good[..., None, None], A, np.eye(3)))) > 0
+    inv = np.linalg.inv(np.where(good[..., None, None], A, np.eye(3)))
+    return np.where(good[..., None, None], inv, np.nan)
+
+
+def _noise(ax: dict, views: np.ndarray, rms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The frame's own noise estimates (F,): rays' / planes' distance variance sd2 (m^2) and the
+    planes' angular variance sm2 (rad^2).
+
+    ``sd2`` pools the triangulations' squared rms with their degrees of freedom (``2n - 3`` of
+    ``2n`` distances); ``sm2`` pools the segments' ``sum (a^T m)^2`` over their ``n - 2``. Floors
+    (1e-4 m, 1e-5 rad) keep exact data finite; a frame without redundancy takes ``sm2 = sd2 / (0.3
+    m)^2`` (a joint's error over a segment's length).
+    """
+    n = views.astype(float)
+    dof_t = np.where(np.isfinite(rms) & (views >= 2), 2 * n - 3, 0.0)
+    num_t = np.where(dof_t > 0, np.nan_to_num(rms) ** 2 * n, 0.0).sum(axis=1)
+    den_t = dof_t.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sd2 = np.where(den_t > 0, num_t / np.maximum(den_t, 1e-300), np.nan)
+    sd2 = np.maximum(np.nan_to_num(sd2, nan=1e-4**2), 1e-4**2)
+    sv, resid = ax["views"], ax["eigen_residual"]
+    dof = np.where(sv >= 3, sv - 2, 0)
+    num = np.where(dof > 0, np.nan_to_num(resid), 0.0).sum(axis=1)
+    den = dof.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sm2 = np.where(den > 0, num / np.maximum(den, 1), np.nan)
+    sm2 = np.maximum(np.where(np.isfinite(sm2), sm2, sd2 / 0.3**2), 1e-5**2)
+    return sd2, sm2
+
+
+def _axis_cov(ax: dict, s: int, sm2: np.ndarray) -> np.ndarray:
+    """Covariance (F, 3, 3) of segment ``s``'s unit axis: ``sm2 (v1 v1^T / lambda_1 + v2 v2^T / lambda_2)``
+    with the eigenpairs of its unweighted ``A`` (planes spanning a narrow angle: a large lambda_1^-1)."""
+    w, v = ax["eigenvalues"][:, s], ax["eigenvectors"][:, s]
+    w = np.where(np.isfinite(w), w, 1.0)
+    v = np.where(np.isfinite(v), v, np.eye(3))
+    lam1, lam2 = np.maximum(w[:, 1], 1e-12), np.maximum(w[:, 2], 1e-12)
+    v1, v2 = v[:, :, 1], v[:, :, 2]
+    return sm2[:, None, None] * (v1[:, :, None] * v1[:, None, :] / lam1[:, None, None]
+                                 + v2[:, :, None] * v2[:, None, :] / lam2[:, None, None])
 
 
 # -- the limb stage -------------------------------------------------------------------------------
@@ -223,7 +272,8 @@ def segment_axes(rig: Rig, xy: np.ndarray, normals: np.ndarray, options: LimbOpt
     a = np.where(ok[..., None], a, np.nan)
     resid = np.where(seen, np.einsum("fcsi,fsi->fcs", m, np.nan_to_num(a)) ** 2, 0.0).sum(axis=1)
     return {"axes": a, "views": views, "eigen_residual": np.where(views >= 2, resid, np.nan),
-            "plane_ratio": np.where(views >= 2, ratio, np.nan), "ok": ok, "parallel": parallel}
+            "plane_ratio": np.where(views >= 2, ratio, np.nan), "ok": ok, "parallel": parallel,
+            "eigenvalues": w, "eigenvectors": v}
 
 
 def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: Body,
@@ -247,19 +297,21 @@ def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: 
     Per limb (distal segment ``lo``, proximal ``up``):
 
     - end point (wrist / ankle): triangulated from its image points (§2.2.2);
-    - middle joint (elbow / knee): minimises ``sum (m^T x - d)^2`` over the planes of both segments
-      plus ``w |x - (end + len_lo a_lo)|^2`` (the length prior, ``w`` =
-      ``options.length_prior_weight``). With ``w = 0`` this is the paper's least squares; when the
-      planes nearly share one line (straight limb, eigenvalue ratio below
-      ``options.straight_condition``) the joint is ``end + len_lo a_lo`` (§2.2.3 fallback) in
-      either case. The prior keeps the estimate smooth through that transition. When the end point
-      is not triangulated but the middle joint is, the end point is ``middle - len_lo a_lo``.
-    - root (shoulder / hip): ``middle + len_up a_up`` (§2.2.3). With ``options.fuse_root_planes``
-      the root also has to lie on the proximal segment's planes: the point minimising
-      ``sum (m^T x - d)^2 + w_r |x - (middle + len_up a_up)|^2`` gives the direction, and the root is
-      put at ``len_up`` from the middle joint along it (so lengths stay the model's). The planes'
-      offsets carry information about the axis' position at the root that the eigenvector (which
-      uses the normals only) does not.
+    - middle joint (elbow / knee), ``options.fusion == "covariance"`` (default): the point
+      minimising ``sum w (m^T x - d)^2 / sd2`` over the planes of both segments (``w = (f / z)^2``
+      depth weights, mean 1) plus the length prior ``|x - (end + len_lo a_lo)|^2`` in the metric of
+      its covariance ``cov(end) + len_lo^2 cov(a_lo)`` (see :func:`_axis_cov`, :func:`_noise`: all
+      from the frame's own residuals). Where the planes nearly share one line (straight limb,
+      eigenvalue ratio below ``options.straight_condition``) the prior supplies the missing
+      direction by itself: the §2.2.3 fallback, reached smoothly. ``"paper"``: the planes' least
+      squares, and ``end + len_lo a_lo`` for a straight limb.
+    - When the end point is not triangulated but the middle joint is, the end point is
+      ``middle - len_lo a_lo``.
+    - root (shoulder / hip): ``middle + len_up a_up`` (§2.2.3). With ``"covariance"`` the root also
+      has to lie on the proximal segment's planes (their offsets locate the axis at the root; the
+      eigenvector uses only the normals): the same information-weighted fusion gives the direction,
+      and the root is put at ``len_up`` from the middle joint along it (lengths stay the model's).
+      Its covariance is returned (``root_cov_m2``) for the torso.
 
     Diagnostics (keys, shapes): ``segment_views (F, 8)`` int; ``segment_eigen_residual (F, 8)``
     (smallest eigenvalue of ``A``, sum of squared sines); ``segment_plane_ratio (F, 8)``
@@ -269,6 +321,8 @@ def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: 
     (F, 4)`` (lambda_min/lambda_max of the middle joint's plane system); ``limb_straight (F, 4)``
     bool; ``limb_end_inferred (F, 4)`` bool (wrist / ankle from the middle joint).
     """
+    if options.fusion not in ("covariance", "paper"):
+        raise ValueError(f"LimbOptions.fusion is {options.fusion!r}; choose 'covariance' or 'paper'")
     F, C = segments_px.shape[:2]
     xy_seg = undistorted(rig, segments_px)
     xy_pts = undistorted(rig, points_px)
@@ -280,8 +334,10 @@ def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: 
     # the camera (a pixel's error in metres grows with depth), normalised per point.
     rays_pts = world_rays(rig, xy_pts)
     pts0, _, _ = triangulate(rays_pts, rig.centers, options.min_ray_angle)
-    pts, pviews, prms = triangulate(rays_pts, rig.centers, options.min_ray_angle,
-                                    weights=_depth_weights(pts0, rig, focal))
+    pts, pviews, prms, tri_info = triangulate(rays_pts, rig.centers, options.min_ray_angle,
+                                              weights=_depth_weights(pts0, rig, focal), return_info=True)
+    limb_pts = [POINT_INDEX[LIMB_JOINTS[l][0]] for l in LIMBS]  # not the navel guess: it is rough by design
+    sd2, sm2 = _noise(ax, pviews[:, limb_pts], prms[:, limb_pts])
 
     joints = np.full((F, len(JOINTS), 3), np.nan)
     reasons = np.full((F, len(JOINTS)), "", dtype=object)
@@ -309,6 +365,8 @@ def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: 
     cond_all = np.full((F, 4), np.nan)
     straight_all = np.zeros((F, 4), bool)
     inferred_all = np.zeros((F, 4), bool)
+    root_cov = np.full((F, 4, 3, 3), np.nan)
+    eye = np.eye(3)
     for k, limb in enumerate(LIMBS):
         end_n, mid_n, root_n = LIMB_JOINTS[limb]
         lo, up = 2 * k, 2 * k + 1
@@ -324,15 +382,24 @@ def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: 
         planes_ok = (n_planes >= 3) & (cond >= options.straight_condition)
         prior = end + L_lo * a_lo  # NaN when the end or the lower axis is unknown
         prior_ok = np.all(np.isfinite(prior), axis=-1)
-        wgt = options.length_prior_weight
-        wgt_r = options.root_prior_weight
-        # Fused least squares where the planes fix the joint; the prior alone where they do not.
-        Mf = M + wgt * prior_ok[:, None, None] * np.eye(3)
-        bf = b + wgt * np.where(prior_ok[:, None], prior, 0.0)
-        use_ls = planes_ok
-        Msafe = np.where(use_ls[:, None, None], Mf, np.eye(3))
-        x_ls = np.linalg.solve(Msafe, np.where(use_ls[:, None], bf, 0.0)[..., None])[..., 0]
-        mid = np.where(use_ls[:, None], x_ls, np.where(prior_ok[:, None], prior, np.nan))
+        # Covariances (first order): the end point's from its rays, the axes' from their planes.
+        cov_end = sd2[:, None, None] * _safe_inv(tri_info[:, POINT_INDEX[end_n]])
+        cov_prior = cov_end + L_lo**2 * _axis_cov(ax, lo, sm2)
+        info_prior = np.where(prior_ok[:, None, None], _safe_inv(cov_prior), 0.0)
+        info_planes = M / sd2[:, None, None]
+        info = info_planes + info_prior
+        rhs = b / sd2[:, None] + np.einsum("fij,fj->fi", info_prior, np.nan_to_num(prior))
+        if options.fusion == "covariance":
+            # Planes and length prior, each by its information: smooth through straight limbs.
+            solvable = planes_ok | prior_ok
+            mid = np.linalg.solve(np.where(solvable[:, None, None], info, eye), np.where(solvable[:, None], rhs, 0.0)[..., None])[..., 0]
+            mid = np.where(solvable[:, None], mid, np.nan)
+        else:
+            # The paper: planes' least squares; the length fallback where they share one line.
+            Msafe = np.where(planes_ok[:, None, None], M, eye)
+            x_ls = np.linalg.solve(Msafe, np.where(planes_ok[:, None], b, 0.0)[..., None])[..., 0]
+            mid = np.where(planes_ok[:, None], x_ls, np.where(prior_ok[:, None], prior, np.nan))
+        cov_mid = _safe_inv(np.where(planes_ok[:, None, None], info, info + np.where(prior_ok[:, None, None], 0.0, eye)))
         straight = ~planes_ok & (n_planes >= 2)
         mid_ok = np.all(np.isfinite(mid), axis=-1)
         # End point from the middle joint when its own triangulation failed.
@@ -340,16 +407,19 @@ def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: 
         infer = ~end_ok & mid_ok & np.all(np.isfinite(a_lo), axis=-1)
         end = np.where(infer[:, None], mid - L_lo * np.nan_to_num(a_lo), end)
         root = mid + L_up * a_up
-        if options.fuse_root_planes and wgt_r > 0:
-            # The root also lies on every plane of the proximal segment: fuse those planes (they fix
-            # it across the axis) with mid + len_up a_up (which alone fixes it along the axis).
-            root_ok0 = np.all(np.isfinite(root), axis=-1)
-            Mr = Ms[:, up] + wgt_r * np.eye(3)
-            br = bs[:, up] + wgt_r * np.where(root_ok0[:, None], root, 0.0)
-            xr = np.linalg.solve(Mr, br[..., None])[..., 0]
-            # Keep the model's length: only the direction mid -> root is taken from the fusion.
+        root_ok0 = np.all(np.isfinite(root), axis=-1)
+        cov_rp = cov_mid + L_up**2 * _axis_cov(ax, up, sm2)
+        info_rp = _safe_inv(cov_rp)
+        info_r = info_rp + Ms[:, up] / sd2[:, None, None]
+        if options.fusion == "covariance":
+            # The root also lies on every plane of the proximal segment: their offsets fix it across
+            # the axis (the eigenvector used only the normals). The model's length is kept: only
+            # the direction middle -> root is taken from the fusion.
+            rhs_r = np.einsum("fij,fj->fi", info_rp, np.nan_to_num(root)) + bs[:, up] / sd2[:, None]
+            xr = np.linalg.solve(np.where(root_ok0[:, None, None], info_r, eye), np.where(root_ok0[:, None], rhs_r, 0.0)[..., None])[..., 0]
             xr = mid + L_up * (xr - mid) / np.linalg.norm(xr - mid, axis=-1, keepdims=True)
             root = np.where(root_ok0[:, None], xr, np.nan)
+        root_cov[:, k] = _safe_inv(info_r)
         J = JOINT_INDEX
         joints[:, J[end_n]], joints[:, J[mid_n]], joints[:, J[root_n]] = end, mid, root
         cond_all[:, k], straight_all[:, k], inferred_all[:, k] = cond, straight & mid_ok, infer
@@ -389,7 +459,7 @@ def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: 
         "limb_joint_condition": cond_all, "limb_straight": straight_all, "limb_end_inferred": inferred_all,
     }
     navel = POINT_INDEX["navel"]
-    return LimbSolution(joints, reasons, axes, axis_reasons, pts[:, navel], prms[:, navel], diagnostics)
+    return LimbSolution(joints, reasons, axes, axis_reasons, pts[:, navel], prms[:, navel], diagnostics, root_cov)
 
 
 __all__ = ["LimbOptions", "LimbSolution", "solve_limbs", "segment_axes", "segment_planes", "triangulate",

@@ -109,7 +109,7 @@ def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = S
         navel_views = limbs.diagnostics["point_views"][:, -1]
         torso = solve_torso_robust(limbs.joints_m, limbs.reasons, limbs.navel_guess_m, body, options.torso_options,
                                    joint_sigma_m=sigma, navel_guess_rms_m=limbs.navel_guess_rms_m,
-                                   navel_guess_views=navel_views)
+                                   navel_guess_views=navel_views, root_cov_m2=limbs.root_cov_m2)
     joints = torso.joints_m
     finite = np.all(np.isfinite(joints), axis=-1)
     joints = np.where(finite[..., None], joints, np.nan)

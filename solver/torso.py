@@ -60,9 +60,15 @@ class TorsoOptions:
     forward_bow_prior : bool
         Robust torso: break the front / back tie of the lateral and upright cases also by anatomy
         (trunks bend forward much more than backward), not by the rough guess alone.
+    max_backward_bow, backward_bow_sigma : float
+        Radians. Backward bows (trunk extension) up to ``max_backward_bow`` (20 deg; typical lumbar
+        extension ranges are 20-30 deg) are free, beyond it penalised with this angular scale (5 deg).
     adaptive_labels : bool
         Robust torso: a posture test counts as "zero" below ``max(threshold, 3 sigma)`` with sigma
         the test's expected noise from the frame's joint noise (else the fixed thresholds).
+    width_constraint : bool
+        Robust torso with root covariances: first move the shoulders / hips to the model's widths
+        (covariance-weighted), see ``_width_constraint``.
     soft_spheres_steps : int
         Robust torso: Gauss-Newton steps from the circle solution with the spheres as soft
         constraints (0 = keep the navel on the circle); see ``_soft_sphere_refine``.
@@ -75,7 +81,11 @@ class TorsoOptions:
     samples: int = 64
     newton_steps: int = 30
     soft_spheres_steps: int = 5
+    width_constraint: bool = True
+    corrections_move_limbs: bool = False
     forward_bow_prior: bool = True
+    max_backward_bow: float = float(np.deg2rad(20.0))
+    backward_bow_sigma: float = float(np.deg2rad(5.0))
     adaptive_labels: bool = True
 
 
@@ -178,11 +188,12 @@ def _base_reasons(joints: np.ndarray, reasons: np.ndarray) -> tuple[np.ndarray, 
 
 
 def _apply_corrections(joints: np.ndarray, fr: _Frame, body: Body, n1_new: np.ndarray, n2_new: np.ndarray,
-                       d_upper: np.ndarray, d_lower: np.ndarray, sel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                       d_upper: np.ndarray, d_lower: np.ndarray, sel: np.ndarray, *,
+                       move_limbs: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Shoulders ``p1 + d_upper +- l n1_new``, hips ``p2 + d_lower +- w n2_new`` where ``sel``.
 
-    Each arm (leg) is translated by its shoulder's (hip's) displacement, neck and pelvis by
-    ``d_upper`` / ``d_lower`` (§2.3.2, §2.3.4). Returns the joints and the largest shoulder and
+    Each arm (leg) is translated by its shoulder's (hip's) displacement (only the root itself when
+    ``move_limbs`` is False), neck and pelvis by ``d_upper`` / ``d_lower`` (§2.3.2, §2.3.4). Returns the joints and the largest shoulder and
     hip displacement (F,), metres (0 where not ``sel``).
     """
     out = joints.copy()
@@ -195,7 +206,8 @@ def _apply_corrections(joints: np.ndarray, fr: _Frame, body: Body, n1_new: np.nd
     for root, chain in chains.items():
         delta = np.where(sel[:, None], targets[root] - joints[:, J[root]], 0.0)
         delta = np.where(np.isfinite(delta), delta, 0.0)
-        out[:, chain] = joints[:, chain] + delta[:, None]
+        moving = chain if move_limbs else [J[root]]
+        out[:, moving] = joints[:, moving] + delta[:, None]
         moved[root] = np.linalg.norm(delta, axis=-1)
     out[:, J["neck"]] = np.where(sel[:, None], p1n, joints[:, J["neck"]])
     out[:, J["pelvis"]] = np.where(sel[:, None], p2n, joints[:, J["pelvis"]])
@@ -336,19 +348,18 @@ def solve_torso_paper(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.n
 
 # -- robust ---------------------------------------------------------------------------------------
 
-def _soft_sphere_refine(x: np.ndarray, fr: _Frame, body: Body, s: np.ndarray, s1: np.ndarray, s2: np.ndarray,
-                        guess: np.ndarray, sg: np.ndarray, steps: int) -> np.ndarray:
+def _soft_sphere_refine(x: np.ndarray, fr: _Frame, body: Body, sr1: np.ndarray, sr2: np.ndarray, s1: np.ndarray,
+                        s2: np.ndarray, guess: np.ndarray, sg: np.ndarray, steps: int) -> np.ndarray:
     """Gauss-Newton steps (fixed count) on the navel with the spheres soft.
 
     Minimises ``sum_k (r_k / sigma_k)^2`` over x in R^3 with ``r`` = the two mid-plane distances
-    (sigmas s1, s2), ``|x - p1| - h1`` and ``|x - p2| - h2`` (sigma ``s / sqrt 2``: p1, p2 are means
-    of two joints) and ``x - g`` (sigma sg, where the guess is known), starting from the circle
+    (sigmas s1, s2), ``|x - p1| - h1`` and ``|x - p2| - h2`` (sigmas sr1, sr2: the uncertainty of
+    p1, p2 along the torso) and ``x - g`` (sigma sg, where the guess is known), starting from the circle
     solution ``x`` (F, 3). With the spheres hard, a torso measured a few millimetres short of
     h1 + h2 would push the navel ``sqrt``-far off the line p1p2; soft, the shortfall is shared.
     A step is kept only where it lowers the cost.
     """
     h1, h2 = body.h1, body.h2
-    sr = s / np.sqrt(2.0)
     has_g = np.all(np.isfinite(guess), axis=-1)
     g = np.where(has_g[:, None], guess, 0.0)
     wg = np.where(has_g, 1.0 / sg, 0.0)
@@ -356,12 +367,12 @@ def _soft_sphere_refine(x: np.ndarray, fr: _Frame, body: Body, s: np.ndarray, s1
     def residuals(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         v1, v2 = x - fr.p1, x - fr.p2
         d1, d2 = np.linalg.norm(v1, axis=-1), np.linalg.norm(v2, axis=-1)
-        r = np.stack([_dot(fr.n1, v1) / s1, _dot(fr.n2, v2) / s2, (d1 - h1) / sr, (d2 - h2) / sr], -1)
+        r = np.stack([_dot(fr.n1, v1) / s1, _dot(fr.n2, v2) / s2, (d1 - h1) / sr1, (d2 - h2) / sr2], -1)
         r = np.concatenate([r, (x - g) * wg[:, None]], -1)  # (F, 7)
         with np.errstate(invalid="ignore", divide="ignore"):
             u1 = np.where((d1 > 0)[:, None], v1 / d1[:, None], 0.0)
             u2 = np.where((d2 > 0)[:, None], v2 / d2[:, None], 0.0)
-        Jm = np.stack([fr.n1 / s1[:, None], fr.n2 / s2[:, None], u1 / sr[:, None], u2 / sr[:, None]], 1)
+        Jm = np.stack([fr.n1 / s1[:, None], fr.n2 / s2[:, None], u1 / sr1[:, None], u2 / sr2[:, None]], 1)
         Jm = np.concatenate([Jm, np.eye(3)[None] * wg[:, None, None]], 1)  # (F, 7, 3)
         return r, Jm
 
@@ -382,6 +393,66 @@ def _soft_sphere_refine(x: np.ndarray, fr: _Frame, body: Body, s: np.ndarray, s1
     return x
 
 
+def _width_constraint(joints: np.ndarray, cov: np.ndarray, body: Body) -> tuple[np.ndarray, np.ndarray, tuple]:
+    """Shoulders 2l apart and hips ``hip_width`` apart, by the covariance-weighted least change.
+
+    For a pair (a, b) with covariances (Sa, Sb) and ``g = |a - b| - width``: with ``u = unit(a - b)``,
+    ``a -= Sa u g / s``, ``b += Sb u g / s``, ``s = u^T (Sa + Sb) u`` (the linearised constrained
+    least squares; two steps). The covariances are conditioned on the constraint likewise. Only the
+    roots move (elbows, wrists, knees, ankles are better determined than the roots that hang off
+    them). Returns the joints, the conditioned covariances and the largest shoulder / hip move (F,).
+    """
+    out = joints.copy()
+    cov = cov.copy()
+    moved = []
+    for (ia, ib), (ka, kb), width in (((J["left_shoulder"], J["right_shoulder"]), (0, 1), body.shoulder_width),
+                                      ((J["left_hip"], J["right_hip"]), (2, 3), body.hip_width)):
+        a0, b0 = joints[:, ia], joints[:, ib]
+        a, b = a0.copy(), b0.copy()
+        Sa, Sb = cov[:, ka], cov[:, kb]
+        good = np.all(np.isfinite(np.concatenate([a, b], -1)), -1) & np.all(np.isfinite(Sa + Sb), axis=(1, 2))
+        for _ in range(2):
+            diff = a - b
+            dist = np.linalg.norm(diff, axis=-1)
+            u = _unit(diff)
+            g = dist - width
+            su = np.einsum("fij,fj->fi", Sa + Sb, u)
+            sq = _dot(u, su)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                lam = np.where(good & (sq > 0), g / sq, 0.0)
+            a = a - np.nan_to_num(np.einsum("fij,fj->fi", Sa, u) * lam[:, None])
+            b = b + np.nan_to_num(np.einsum("fij,fj->fi", Sb, u) * lam[:, None])
+        u = _unit(a - b)
+        sa, sb = np.einsum("fij,fj->fi", Sa, u), np.einsum("fij,fj->fi", Sb, u)
+        sq = np.where(good, _dot(u, sa + sb), 1.0)
+        cov[:, ka] = np.where(good[:, None, None], Sa - sa[:, :, None] * sa[:, None, :] / sq[:, None, None], Sa)
+        cov[:, kb] = np.where(good[:, None, None], Sb - sb[:, :, None] * sb[:, None, :] / sq[:, None, None], Sb)
+        out[:, ia] = np.where(good[:, None], a, a0)
+        out[:, ib] = np.where(good[:, None], b, b0)
+        moved.append(np.where(good, np.maximum(np.linalg.norm(a - a0, axis=-1), np.linalg.norm(b - b0, axis=-1)), 0.0))
+    return out, cov, (moved[0], moved[1])
+
+
+def _plane_sigmas(Sa: np.ndarray, Sb: np.ndarray, n: np.ndarray, towards: np.ndarray, h: float, half: float,
+                  floor: float) -> tuple[np.ndarray, np.ndarray]:
+    """Std of a mid-plane's distance at the navel, and of the base point along the torso, metres.
+
+    The base point ``p = (a + b) / 2`` has covariance ``(Sa + Sb) / 4``; the line ``n = unit(a - b)``
+    turns by ``P (da - db) / (2 half)`` (P = projector orthogonal to n), which moves the plane at the
+    navel (about ``y = h unit(towards)`` from p) by ``y . P (da - db) / (2 half)``.
+    """
+    Sp = (Sa + Sb) / 4.0
+    y = h * _unit(towards)
+    P = np.eye(3) - n[:, :, None] * n[:, None, :]
+    Py = np.einsum("fij,fj->fi", P, y)
+    var_plane = np.einsum("fi,fij,fj->f", n, Sp, n) + np.einsum("fi,fij,fj->f", Py, Sa + Sb, Py) / (4 * half**2)
+    u = _unit(towards)
+    var_along = np.einsum("fi,fij,fj->f", u, Sp, u)
+    fl = floor**2 / 2.0
+    return (np.sqrt(np.maximum(np.nan_to_num(var_plane, nan=fl), fl)),
+            np.sqrt(np.maximum(np.nan_to_num(var_along, nan=fl), fl)))
+
+
 def _circle_basis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two unit vectors (F, 3) orthogonal to unit ``axis`` (F, 3) and to each other."""
     helper = np.where((np.abs(axis[:, 0]) < 0.9)[:, None], np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]))
@@ -392,7 +463,8 @@ def _circle_basis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.ndarray, body: Body,
                        options: TorsoOptions = TorsoOptions(), *, joint_sigma_m: np.ndarray | None = None,
                        navel_guess_rms_m: np.ndarray | None = None,
-                       navel_guess_views: np.ndarray | None = None) -> TorsoSolution:
+                       navel_guess_views: np.ndarray | None = None,
+                       root_cov_m2: np.ndarray | None = None) -> TorsoSolution:
     """The navel as the model-consistent point best supported by both mid-planes and the guess.
 
     Parameters
@@ -404,6 +476,12 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
         limbs); floored at ``options.min_joint_sigma_m``.
     navel_guess_rms_m, navel_guess_views : (F,) optional
         The guess' triangulation rms (metres) and number of views, for its uncertainty.
+    root_cov_m2 : (F, 4, 3, 3) float64, optional
+        Covariances of left/right shoulder, left/right hip (:attr:`solver.limbs.LimbSolution.root_cov_m2`).
+        When given, (a) the shoulders (hips) are first moved to the model's width ``2l`` (hip width)
+        by the covariance-weighted least change (the worse-determined joint moves more; two
+        linearised steps), and (b) the mid-plane and sphere uncertainties below are propagated from
+        them instead of the isotropic ``joint_sigma_m``.
 
     Notes
     -----
@@ -433,11 +511,17 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
     the paper's two tests applied to the corrected, model-consistent torso, thresholds as in
     ``options``.
     """
-    joints, reasons = _base_reasons(joints, reasons)
-    fr = _frame(joints, body)
     F = len(joints)
     h1, h2 = body.h1, body.h2
     l, w = body.shoulder_half, body.hip_half
+    width_moved = (np.zeros(F), np.zeros(F))
+    cov = None
+    if root_cov_m2 is not None and options.width_constraint:
+        joints, cov, width_moved = _width_constraint(joints, root_cov_m2, body)
+    elif root_cov_m2 is not None:
+        cov = root_cov_m2
+    joints, reasons = _base_reasons(joints, reasons)
+    fr = _frame(joints, body)
     ok = fr.ok & np.isfinite(fr.p0).all(-1)
     axis = _unit(np.where(ok[:, None], fr.conn_normal, np.array([0.0, 0.0, 1.0])))
     e1, e2 = _circle_basis(axis)
@@ -448,6 +532,10 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
         np.maximum(np.nan_to_num(joint_sigma_m, nan=options.min_joint_sigma_m), options.min_joint_sigma_m)
     s1 = np.sqrt(s**2 / 2.0 * (1.0 + (h1 / l) ** 2))
     s2 = np.sqrt(s**2 / 2.0 * (1.0 + (h2 / w) ** 2))
+    sr1 = sr2 = s / np.sqrt(2.0)
+    if cov is not None:
+        s1, sr1 = _plane_sigmas(cov[:, 0], cov[:, 1], fr.n1, fr.p2 - fr.p1, h1, l, options.min_joint_sigma_m)
+        s2, sr2 = _plane_sigmas(cov[:, 2], cov[:, 3], fr.n2, fr.p1 - fr.p2, h2, w, options.min_joint_sigma_m)
     guess_ok = np.all(np.isfinite(navel_guess), axis=-1)
     sg = np.full(F, options.navel_guess_sigma * (h1 + h2))
     if navel_guess_rms_m is not None and navel_guess_views is not None:
@@ -483,23 +571,30 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
         if bow_prior:
             o = bx[:, None] * ct + by[:, None] * st  # navel offset along "forward"
             do = -bx[:, None] * st + by[:, None] * ct
-            op = np.maximum(o, 0.0)
-            E += wb[:, None] * op * op
-            dE += 2 * wb[:, None] * op * do
-            d2E += 2 * wb[:, None] * ((o > 0) * do * do + op * (-o))
+            ex = o - o_max
+            op = np.maximum(ex, 0.0)
+            E += wb * op * op
+            dE += 2 * wb * op * do
+            d2E += 2 * wb * ((ex > 0) * do * do + op * (-o))
         lin = -2.0 * (np.nan_to_num(gx)[:, None] * ct + np.nan_to_num(gy)[:, None] * st) * wg[:, None]
         E += lin
         dE += -2.0 * (-np.nan_to_num(gx)[:, None] * st + np.nan_to_num(gy)[:, None] * ct) * wg[:, None]
         d2E += -lin
         return E, dE, d2E
 
-    # Anatomical tie-break (robust torso only): the trunk bends forward far more than backward, and a
-    # forward bow puts the navel behind the line p1p2 (forward = up x left). A one-sided penalty on
-    # the navel being in front of that line, as uncertain as the guess; it only chooses the basin
-    # (the soft-sphere refinement below does not include it, so exact data stay exact).
+    # Anatomical tie-break (robust torso only): a forward bow by beta puts the navel behind the line
+    # p1p2 by h1 h2 sin(beta) / D (forward = up x left, D = |p1 - p2|), a backward bow in front of it,
+    # and trunks extend backward much less than they flex forward. So a navel more than the offset of
+    # a ``max_backward_bow`` extension in front of p1p2 is penalised (one-sided, angular scale
+    # ``backward_bow_sigma``); within it the guess alone decides. The penalty only chooses the basin:
+    # the soft-sphere refinement below leaves it out, so exact data stay exact.
     fwd = _unit(np.cross(fr.p1 - fr.p2, fr.n1))
     bx, by = np.nan_to_num(rho * _dot(fwd, e1)), np.nan_to_num(rho * _dot(fwd, e2))
-    wb = np.full(F, 1.0 / (options.navel_guess_sigma * (h1 + h2)) ** 2)
+    bmax = options.max_backward_bow
+    d_model = np.sqrt(h1**2 + h2**2 + 2 * h1 * h2 * np.cos(bmax))
+    o_max = h1 * h2 * np.sin(bmax) / d_model
+    sigma_o = h1 * h2 * np.cos(bmax) / d_model * options.backward_bow_sigma
+    wb = 1.0 / sigma_o**2
     bow_prior = options.forward_bow_prior
 
     K = options.samples
@@ -516,7 +611,7 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
     t = t[:, 0]
     x = fr.p0 + rho[:, None] * (np.cos(t)[:, None] * e1 + np.sin(t)[:, None] * e2)
     if options.soft_spheres_steps > 0:
-        x = _soft_sphere_refine(x, fr, body, s, s1, s2, np.where(guess_ok[:, None], navel_guess, np.nan), sg,
+        x = _soft_sphere_refine(x, fr, body, sr1, sr2, s1, s2, np.where(guess_ok[:, None], navel_guess, np.nan), sg,
                                 options.soft_spheres_steps)
     navel = np.where(ok[:, None], x, np.nan)
 
@@ -528,7 +623,8 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
 
     n1_new, n2_new = turned(fr.n1, fr.p1), turned(fr.n2, fr.p2)
     zero3 = np.zeros((F, 3))
-    joints, cc, cw = _apply_corrections(joints, fr, body, n1_new, n2_new, zero3, zero3, ok)
+    joints, cc, cw = _apply_corrections(joints, fr, body, n1_new, n2_new, zero3, zero3, ok,
+                                        move_limbs=options.corrections_move_limbs)
 
     m_new = np.cross(n1_new, n2_new)
     sin_new = np.linalg.norm(m_new, axis=-1)

@@ -46,19 +46,20 @@ bodies = st.builds(
 
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 2**31), n_cameras=st.integers(4, 8), body=bodies,
-       posture=st.sampled_from(["twisted", "lateral", "upright", "mixed"]), torso=st.sampled_from(TORSOS))
-def test_exact_property(seed, n_cameras, body, posture, torso):
+       posture=st.sampled_from(["twisted", "lateral", "upright", "mixed"]), torso=st.sampled_from(TORSOS),
+       fusion=st.sampled_from(["covariance", "paper"]))
+def test_exact_property(seed, n_cameras, body, posture, torso, fusion):
     rig, obs, truth, labels = _case(seed, n_cameras, posture, body=body, n=10, straight_limbs=0.2)
-    poses = solve(obs, rig, body, options=SolverOptions(torso=torso))
+    poses = solve(obs, rig, body, options=SolverOptions(torso=torso, limbs=LimbOptions(fusion=fusion)))
     err = np.linalg.norm(poses.joints_m - truth, axis=-1)
     assert err.max() < 1e-6
     assert list(poses.posture) == list(labels)
 
 
-@pytest.mark.parametrize("prior", [0.0, 1.0])
-def test_straight_limbs_use_the_length_fallback(prior):
+@pytest.mark.parametrize("fusion", ["covariance", "paper"])
+def test_straight_limbs_use_the_length_fallback(fusion):
     rig, obs, truth, _ = _case(3, 5, "mixed", n=30, straight_limbs=1.0)
-    poses = solve(obs, rig, DEFAULT_BODY, options=SolverOptions(limbs=LimbOptions(length_prior_weight=prior)))
+    poses = solve(obs, rig, DEFAULT_BODY, options=SolverOptions(limbs=LimbOptions(fusion=fusion)))
     assert np.linalg.norm(poses.joints_m - truth, axis=-1).max() < 1e-6
     assert poses.diagnostics["limb_straight"].all()
 

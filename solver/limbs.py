@@ -139,8 +139,8 @@ def triangulate(rays: np.ndarray, centers: np.ndarray, min_ray_angle: float,
     Returns
     -------
     points : (F, P, 3) metres, NaN where undetermined; views : (F, P) int; rms_m : (F, P) float;
-    and with ``return_info`` the normal matrix ``sum w (I - r r^T)`` (F, P, 3, 3) (its inverse times
-    the rays' distance variance is the point's covariance).
+    and with ``return_info`` the normal equations ``A (F, P, 3, 3)``, ``b (F, P, 3)`` (``A x = b``;
+    ``A^-1`` times the rays' distance variance is the point's covariance).
     """
     seen = np.all(np.isfinite(rays), axis=-1)
     r = np.where(seen[..., None], rays, 0.0)
@@ -160,7 +160,7 @@ def triangulate(rays: np.ndarray, centers: np.ndarray, min_ray_angle: float,
     d2 = np.where(seen, np.einsum("fcpi,fcpi->fcp", perp, perp), 0.0)
     rms = np.where(ok, np.sqrt(d2.sum(axis=1) / np.maximum(views, 1)), np.nan)
     if return_info:
-        return x, views, rms, A
+        return x, views, rms, A, b
     return x, views, rms
 
 
@@ -296,7 +296,8 @@ def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: 
     -----
     Per limb (distal segment ``lo``, proximal ``up``):
 
-    - end point (wrist / ankle): triangulated from its image points (§2.2.2);
+    - end point (wrist / ankle): triangulated from its image points (§2.2.2); with
+      ``"covariance"`` the distal segment's planes (which contain it) join the rays' least squares;
     - middle joint (elbow / knee), ``options.fusion == "covariance"`` (default): the point
       minimising ``sum w (m^T x - d)^2 / sd2`` over the planes of both segments (``w = (f / z)^2``
       depth weights, mean 1) plus the length prior ``|x - (end + len_lo a_lo)|^2`` in the metric of
@@ -334,7 +335,7 @@ def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: 
     # the camera (a pixel's error in metres grows with depth), normalised per point.
     rays_pts = world_rays(rig, xy_pts)
     pts0, _, _ = triangulate(rays_pts, rig.centers, options.min_ray_angle)
-    pts, pviews, prms, tri_info = triangulate(rays_pts, rig.centers, options.min_ray_angle,
+    pts, pviews, prms, tri_info, tri_rhs = triangulate(rays_pts, rig.centers, options.min_ray_angle,
                                               weights=_depth_weights(pts0, rig, focal), return_info=True)
     limb_pts = [POINT_INDEX[LIMB_JOINTS[l][0]] for l in LIMBS]  # not the navel guess: it is rough by design
     sd2, sm2 = _noise(ax, pviews[:, limb_pts], prms[:, limb_pts])
@@ -372,7 +373,16 @@ def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: 
         lo, up = 2 * k, 2 * k + 1
         a_lo, a_up = axes[:, lo], axes[:, up]
         end = pts[:, POINT_INDEX[end_n]]
+        end_info = tri_info[:, POINT_INDEX[end_n]]
         L_lo, L_up = lengths[k]
+        if options.fusion == "covariance":
+            # The end point lies on the distal segment's axis, so on all its planes too.
+            tri_ok = np.all(np.isfinite(end), axis=-1)
+            fused_info = end_info + Ms[:, lo]
+            end = np.linalg.solve(np.where(tri_ok[:, None, None], fused_info, eye),
+                                  np.where(tri_ok[:, None], tri_rhs[:, POINT_INDEX[end_n]] + bs[:, lo], 0.0)[..., None])[..., 0]
+            end = np.where(tri_ok[:, None], end, np.nan)
+            end_info = np.where(tri_ok[:, None, None], fused_info, end_info)
         M = Ms[:, lo] + Ms[:, up]
         b = bs[:, lo] + bs[:, up]
         w, _ = _sym_eig(M)
@@ -383,7 +393,7 @@ def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: 
         prior = end + L_lo * a_lo  # NaN when the end or the lower axis is unknown
         prior_ok = np.all(np.isfinite(prior), axis=-1)
         # Covariances (first order): the end point's from its rays, the axes' from their planes.
-        cov_end = sd2[:, None, None] * _safe_inv(tri_info[:, POINT_INDEX[end_n]])
+        cov_end = sd2[:, None, None] * _safe_inv(end_info)
         cov_prior = cov_end + L_lo**2 * _axis_cov(ax, lo, sm2)
         info_prior = np.where(prior_ok[:, None, None], _safe_inv(cov_prior), 0.0)
         info_planes = M / sd2[:, None, None]

@@ -183,6 +183,16 @@ def _depth_weights(points: np.ndarray, rig: Rig, focal: np.ndarray) -> np.ndarra
     return np.where(np.isfinite(w), w, 1.0)
 
 
+_LIMB_JOINT_IDX = np.array([[JOINT_INDEX[n] for n in LIMB_JOINTS[l]] for l in LIMBS])  # (4, 3)
+
+
+def _largest_sigma(cov: np.ndarray) -> np.ndarray:
+    """sqrt of the largest eigenvalue of covariances (F, 3, 3): the worst-direction std, metres."""
+    good = np.all(np.isfinite(cov), axis=(-1, -2))
+    w = np.linalg.eigvalsh(np.where(good[:, None, None], cov, np.eye(3)))[:, -1]
+    return np.where(good, np.sqrt(np.maximum(w, 0.0)), np.nan)
+
+
 def _safe_inv(A: np.ndarray) -> np.ndarray:
     """Inverses of (..., 3, 3) matrices; NaN where singular or not finite."""
     good = np.all(np.isfinite(A), axis=(-1, -2))
@@ -319,7 +329,9 @@ def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: 
     (lambda_1/lambda_2 of the unweighted ``A``, small = parallel planes); ``segment_plane_rms_m (F, 8)`` (rms
     distance of the solved end joints of the segment to its planes, metres); ``point_views (F, 5)``,
     ``point_rms_m (F, 5)`` (triangulation of :data:`solver.names.POINTS`); ``limb_joint_condition
-    (F, 4)`` (lambda_min/lambda_max of the middle joint's plane system); ``limb_straight (F, 4)``
+    (F, 4)`` (lambda_min/lambda_max of the middle joint's plane system); ``limb_joint_sigma_m (F, 4,
+    3)`` (predicted std in the worst direction of end, middle, root joint per limb, metres, from the
+    first-order covariances: a large value flags a joint the views hardly determine); ``limb_straight (F, 4)``
     bool; ``limb_end_inferred (F, 4)`` bool (wrist / ankle from the middle joint).
     """
     if options.fusion not in ("covariance", "paper"):
@@ -367,6 +379,7 @@ def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: 
     straight_all = np.zeros((F, 4), bool)
     inferred_all = np.zeros((F, 4), bool)
     root_cov = np.full((F, 4, 3, 3), np.nan)
+    sig_all = np.full((F, 4, 3), np.nan)
     eye = np.eye(3)
     for k, limb in enumerate(LIMBS):
         end_n, mid_n, root_n = LIMB_JOINTS[limb]
@@ -430,6 +443,9 @@ def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: 
             xr = mid + L_up * (xr - mid) / np.linalg.norm(xr - mid, axis=-1, keepdims=True)
             root = np.where(root_ok0[:, None], xr, np.nan)
         root_cov[:, k] = _safe_inv(info_r)
+        sig_all[:, k, 0] = _largest_sigma(cov_end)
+        sig_all[:, k, 1] = _largest_sigma(cov_mid)
+        sig_all[:, k, 2] = _largest_sigma(root_cov[:, k])
         J = JOINT_INDEX
         joints[:, J[end_n]], joints[:, J[mid_n]], joints[:, J[root_n]] = end, mid, root
         cond_all[:, k], straight_all[:, k], inferred_all[:, k] = cond, straight & mid_ok, infer
@@ -466,7 +482,8 @@ def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: 
         "segment_views": ax["views"], "segment_eigen_residual": ax["eigen_residual"],
         "segment_plane_ratio": ax["plane_ratio"], "segment_plane_rms_m": plane_rms,
         "point_views": pviews, "point_rms_m": prms,
-        "limb_joint_condition": cond_all, "limb_straight": straight_all, "limb_end_inferred": inferred_all,
+        "limb_joint_condition": cond_all,
+        "limb_joint_sigma_m": np.where(np.isfinite(joints[:, _LIMB_JOINT_IDX]).all(-1), sig_all, np.nan), "limb_straight": straight_all, "limb_end_inferred": inferred_all,
     }
     navel = POINT_INDEX["navel"]
     return LimbSolution(joints, reasons, axes, axis_reasons, pts[:, navel], prms[:, navel], diagnostics, root_cov)

@@ -111,6 +111,53 @@ def _tracked(contours: list, outer: np.ndarray, areas: np.ndarray, boxes: np.nda
     return best
 
 
+def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigma: float,
+                    config: SegmentationConfig) -> np.ndarray:
+    """Drop the boundary pixels of ``mask`` that are less than half person.
+
+    The threshold test flags a pixel as soon as it differs from the plate by a few noise sigmas,
+    so a pixel covered by the person for a tenth (lens blur, pixel footprint, a codec's chroma
+    subsampling and ringing) is flagged too: the silhouette comes out a pixel or two too fat.
+    For each pixel of the ``config.boundary_ring_px`` wide ring just inside the boundary, the
+    person's local colour ``F`` is the mean of the silhouette's interior nearby; the pixel's
+    share of person is the projection ``f = (I - B).(F - B) / |F - B|^2`` and the pixel stays
+    if ``f >= 0.5``, or if ``F`` and ``B`` differ by less than ``config.boundary_contrast_k``
+    sigma (too little contrast to tell). Parts thinner than the ring have no interior and stay.
+
+    Parameters
+    ----------
+    mask : (h, w) bool
+    image, plate : (h, w, 3) float32
+        Grey levels, plate gain-compensated.
+    sigma : float
+        Noise, grey levels per channel.
+
+    Returns
+    -------
+    (h, w) bool
+    """
+    r = int(config.boundary_ring_px)
+    if r <= 0 or not mask.any():
+        return mask
+    m8 = mask.astype(np.uint8)
+    ring = mask & ~cv2.erode(m8, _disk(2 * r + 1)).astype(bool)
+    inner = cv2.erode(m8, _disk(2 * r + 3)).astype(np.float32)
+    win = (4 * r + 5, 4 * r + 5)
+    count = cv2.blur(inner, win)
+    ys, xs = np.nonzero(ring & (count > 0))
+    if ys.size == 0:
+        return mask
+    local = cv2.blur(image * inner[..., None], win)[ys, xs] / count[ys, xs, None]
+    b = plate[ys, xs]
+    fb = local - b
+    c2 = np.sum(fb * fb, axis=1)
+    share = np.sum((image[ys, xs] - b) * fb, axis=1) / np.maximum(c2, 1e-6)
+    drop = (share < 0.5) & (c2 > (config.boundary_contrast_k * sigma) ** 2)
+    out = mask.copy()
+    out[ys[drop], xs[drop]] = False
+    return out
+
+
 def fill_holes(mask: np.ndarray, max_frac: float) -> np.ndarray:
     """``mask`` with its holes up to ``max_frac`` of its area filled.
 
@@ -139,4 +186,4 @@ def fill_holes(mask: np.ndarray, max_frac: float) -> np.ndarray:
     return mask | fill[labels[1:-1, 1:-1]]
 
 
-__all__ = ["clean", "fill_holes", "kernel_sizes"]
+__all__ = ["clean", "refine_boundary", "fill_holes", "kernel_sizes"]

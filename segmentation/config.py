@@ -36,16 +36,22 @@ class SegmentationConfig:
         Classify darkened background of unchanged chromaticity (and unchanged texture) as
         background (plate and median models); for mog2 / knn, OpenCV's ``detectShadows``.
     shadow_ratio : (float, float)
-        Brightness ratio (image / plate along the plate colour) a shadow may have.
+        Brightness ratio (image / plate along the plate colour) a shadow may have: down to
+        ambient / (ambient + direct) light, about 0.25-0.5 indoors under one strong lamp.
     shadow_chroma_tol : float
         Chromaticity change a shadow may have, relative to its brightness (coloured ambient
         light makes shadows slightly bluer), on top of the noise allowance.
     shadow_texture_ncc : float
-        On textured background, a shadow keeps the texture: the local normalised
-        cross-correlation of image and plate must exceed this; uniform clothing does not.
-    shadow_texture_k : float
-        The background counts as textured where its local standard deviation exceeds
-        ``shadow_texture_k`` noise sigmas.
+        Through a shadow the plate's texture stays visible: the local normalised
+        cross-correlation of image and plate must reach this fraction of what the texture's
+        contrast against the noise allows (see :func:`segmentation.difference.classify`); a
+        uniform garment of a shadow's colour shows no correlation.
+    shadow_texture_min_rho : float
+        Where the plate's texture allows a correlation below this (a flat wall), the texture
+        cannot tell a shadow from a garment and the colour test decides alone.
+    shadow_texture_regions : bool
+        Decide the texture test once per connected region of shadow candidates, pooling its
+        pixels' evidence (else per pixel).
     texture_window_frac : float
         Side of the texture window, fraction of the image diagonal (odd, at least 5 pixels).
     open_frac, close_frac : float
@@ -60,6 +66,13 @@ class SegmentationConfig:
     hole_max_frac : float
         Fill holes up to this fraction of the silhouette's area; larger holes are real (an arm
         akimbo encloses background) and are kept.
+    boundary_ring_px : int
+        Width of the boundary ring whose pixels must be at least half person to stay (see
+        :func:`segmentation.cleanup.refine_boundary`); 0 disables. In pixels, not a fraction:
+        it is the reach of the optics' and the codec's blur, which does not scale with the person.
+    boundary_contrast_k : float
+        The half-person test only applies where person and background differ by more than this
+        many noise sigmas.
     use_roi : bool
         Process only a region around the person (coarse grid detection, previous box), falling
         back to the full frame when the silhouette reaches the region's edge.
@@ -101,16 +114,19 @@ class SegmentationConfig:
     gain_compensation: bool = True
     gain_limits: tuple[float, float] = (0.5, 2.0)
     shadow: bool = True
-    shadow_ratio: tuple[float, float] = (0.4, 0.95)
+    shadow_ratio: tuple[float, float] = (0.25, 0.95)
     shadow_chroma_tol: float = 0.05
-    shadow_texture_ncc: float = 0.5
-    shadow_texture_k: float = 2.0
-    texture_window_frac: float = 0.01
+    shadow_texture_ncc: float = 0.3
+    shadow_texture_min_rho: float = 0.3
+    shadow_texture_regions: bool = True
+    texture_window_frac: float = 0.03
     open_frac: float = 0.01
     close_frac: float = 0.02
     component_min_frac: float = 0.002
     component_gap_frac: float = 0.25
     hole_max_frac: float = 0.03
+    boundary_ring_px: int = 2
+    boundary_contrast_k: float = 4.0
     use_roi: bool = True
     roi_margin_frac: float = 0.05
     adaptation_rate: float = 0.002

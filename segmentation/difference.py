@@ -162,7 +162,7 @@ def classify(image: np.ndarray, plate: np.ndarray, sigma: float, config: Segment
         tol2 = np.float32(config.shadow_chroma_tol ** 2) * alpha * alpha * bb
         shadow = changed & (alpha >= lo) & (alpha <= hi) & (cd2 <= np.maximum(t2, tol2))
         if texture and not flat and shadow.any():
-            shadow &= _keeps_texture(image, plate, shadow, sigma, config)
+            shadow &= _keeps_texture(image, plate, alpha, shadow, sigma, config)
         foreground = changed & ~shadow
     else:
         shadow = np.zeros_like(changed)
@@ -172,13 +172,17 @@ def classify(image: np.ndarray, plate: np.ndarray, sigma: float, config: Segment
     return foreground, shadow
 
 
-def _keeps_texture(image: np.ndarray, plate: np.ndarray, candidates: np.ndarray,
+def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, candidates: np.ndarray,
                    sigma: float, config: SegmentationConfig) -> np.ndarray:
     """(h, w) bool: True where a shadow candidate still shows the plate's local texture.
 
-    On textured background a shadow only scales the texture (high local normalised
-    cross-correlation between image and plate); a uniformly coloured garment of a similar hue
-    does not. Where the plate has no texture the test cannot tell and says True.
+    A shadow only scales the background: through it the plate's texture stays visible, so the
+    local normalised cross-correlation (NCC) of image and plate over a window is what the
+    texture's contrast against the noise allows: ``rho = alpha sd_B / sqrt(alpha^2 var_B +
+    sigma_g^2)`` (``sd_B`` the plate's local standard deviation, ``sigma_g`` the noise of the grey
+    image). A garment of a shadow's colour shows none of it (NCC near 0). A candidate stays a
+    shadow if its NCC reaches ``config.shadow_texture_ncc * rho``; where ``rho`` is below
+    ``config.shadow_texture_min_rho`` the plate has too little texture to tell, and it stays too.
     """
     h, w = candidates.shape
     ok = np.ones((h, w), bool)
@@ -206,9 +210,33 @@ def _keeps_texture(image: np.ndarray, plate: np.ndarray, candidates: np.ndarray,
     vi = cv2.blur(gi * gi, box) / n - mi * mi
     vb = cv2.blur(gb * gb, box) / n - mb * mb
     cov = cv2.blur(gi * gb, box) / n - mi * mb
-    textured = vb > np.float32((config.shadow_texture_k * sigma) ** 2)
+    vb = np.maximum(vb, 0.0)
     ncc = cov / np.sqrt(np.maximum(vi * vb, 1e-6))
-    ok[y0:y1, x0:x1] = ~textured | (ncc > config.shadow_texture_ncc)
+    a = alpha[y0:y1, x0:x1]
+    # Grey = mean of 3 channels: its noise is sigma / sqrt(3) for independent channel noise.
+    rho = a * np.sqrt(vb) / np.sqrt(a * a * vb + np.float32(sigma * sigma / 3.0))
+    if not config.shadow_texture_regions:
+        ok[y0:y1, x0:x1] = (rho < config.shadow_texture_min_rho) | (ncc >= config.shadow_texture_ncc * rho)
+        return ok
+    # One decision per connected candidate region, pooling the evidence of its pixels where the
+    # texture is informative: single windows fail at a shadow's own edges and on thin shadows.
+    # A region whose pixels disagree (a shadow touching a garment of a shadow's colour) keeps
+    # the per-pixel decisions.
+    pixel_says = (rho < config.shadow_texture_min_rho) | (ncc >= config.shadow_texture_ncc * rho)
+    n_lab, labels = cv2.connectedComponents(bulk[y0:y1, x0:x1], connectivity=8)
+    informative = (rho >= config.shadow_texture_min_rho) & (labels > 0)
+    lab = labels[informative]
+    count = np.bincount(lab, minlength=n_lab).astype(np.float64)
+    votes = np.bincount(lab, weights=pixel_says[informative].astype(np.float64), minlength=n_lab)
+    size = np.bincount(labels.ravel(), minlength=n_lab).astype(np.float64)
+    share = votes / np.maximum(count, 1.0)
+    judged = count >= 0.2 * np.maximum(size, 1.0)
+    region = np.full(n_lab, -1, np.int8)        # -1: per pixel, 0: not shadow, 1: shadow
+    region[~judged | (share >= 0.7)] = 1
+    region[judged & (share <= 0.3)] = 0
+    region[0] = 1  # candidates outside the bulk: isolated noise
+    decision = region[labels]
+    ok[y0:y1, x0:x1] = np.where(decision < 0, pixel_says, decision > 0)
     return ok
 
 

@@ -14,7 +14,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from .cleanup import clean
+from .cleanup import clean, refine_boundary
 from .config import SegmentationConfig
 from .difference import Grid, classify, estimate_gain_noise
 from .silhouette import Silhouette, assess, iou, mask_bbox
@@ -174,6 +174,7 @@ class PlateModel(_Tracked):
         fg, shadow = classify(img, plate, sigma, self.config)
         previous = self._prev_mask[y0:y1, x0:x1] if self._prev_area else None
         sub, n_comp, self._discarded_px = clean(fg, height, self.config, previous=previous)
+        sub = refine_boundary(sub, img, plate, sigma, self.config)
         mask = np.zeros(self.shape, bool)
         mask[y0:y1, x0:x1] = sub
         shadow &= ~sub

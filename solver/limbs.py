@@ -217,7 +217,7 @@ def _noise(ax: dict, views: np.ndarray, rms: np.ndarray) -> tuple[np.ndarray, np
     with np.errstate(invalid="ignore", divide="ignore"):
         sd2 = np.where(den_t > 0, num_t / np.maximum(den_t, 1e-300), np.nan)
     sd2 = np.maximum(np.nan_to_num(sd2, nan=1e-4**2), 1e-4**2)
-    sv, resid = ax["views"], ax["eigen_residual"]
+    sv, resid = ax["views"], ax["weighted_residual"]
     dof = np.where(sv >= 3, sv - 2, 0)
     num = np.where(dof > 0, np.nan_to_num(resid), 0.0).sum(axis=1)
     den = dof.sum(axis=1)
@@ -246,9 +246,10 @@ def segment_axes(rig: Rig, xy: np.ndarray, normals: np.ndarray, options: LimbOpt
     """Axis directions of the 8 segments (§2.2.1) with the distal -> proximal sign (§2.2.3).
 
     ``a`` = eigenvector of ``A = sum_i w_i m_i m_i^T`` with the smallest eigenvalue; ``weights``
-    ``w_i (F, C, 8)`` (default 1) should be ``1 / var(a^T m_i)`` when known (:func:`solve_limbs`
-    uses 1: weighting by the image length squared measured worse). The parallel test uses the
-    unweighted ``A``. The sign: per view,
+    ``w_i (F, C, 8)`` (default 1) should be ``1 / var(a^T m_i)``: :func:`solve_limbs` passes the
+    depth weights ``(f / z)^2`` (the tilt of a plane about the axis under pixel noise is about
+    ``sigma z / (f L)`` however foreshortened the segment is; weighting by the image length squared
+    measured worse). The parallel test uses the unweighted ``A``. The sign: per view,
     the image of the 3D line ``X_distal + s a`` leaves the distal point in the image direction
     ``a_c[:2] - x_distal * a_c[2]`` (``a_c`` = a in camera coordinates); its dot product with the 2D
     segment (distal -> proximal, undistorted) is summed over the views, so that one view seeing the
@@ -263,9 +264,11 @@ def segment_axes(rig: Rig, xy: np.ndarray, normals: np.ndarray, options: LimbOpt
     A = np.einsum("fcsi,fcsj->fsij", m, m)
     views = seen.sum(axis=1)
     w, v = _sym_eig(A)
+    ww = np.where(seen, 1.0 if weights is None else weights, 0.0)
     if weights is not None:
-        wm = m * np.where(seen, weights, 0.0)[..., None]
-        _, v = _sym_eig(np.einsum("fcsi,fcsj->fsij", wm, m))
+        ww_eig, v = _sym_eig(np.einsum("fcsi,fcsj,fcs->fsij", m, m, ww))
+    else:
+        ww_eig = w
     a = v[..., :, 0]
     with np.errstate(invalid="ignore", divide="ignore"):
         ratio = np.where(w[..., 2] > 0, w[..., 1] / w[..., 2], 0.0)
@@ -280,10 +283,11 @@ def segment_axes(rig: Rig, xy: np.ndarray, normals: np.ndarray, options: LimbOpt
     s = np.where(seen, dots, 0.0).sum(axis=1)
     a = np.where((s < 0)[..., None], -a, a)
     a = np.where(ok[..., None], a, np.nan)
-    resid = np.where(seen, np.einsum("fcsi,fsi->fcs", m, np.nan_to_num(a)) ** 2, 0.0).sum(axis=1)
+    sq = np.where(seen, np.einsum("fcsi,fsi->fcs", m, np.nan_to_num(a)) ** 2, 0.0)
+    resid, wresid = sq.sum(axis=1), (sq * ww).sum(axis=1)
     return {"axes": a, "views": views, "eigen_residual": np.where(views >= 2, resid, np.nan),
             "plane_ratio": np.where(views >= 2, ratio, np.nan), "ok": ok, "parallel": parallel,
-            "eigenvalues": w, "eigenvectors": v}
+            "eigenvalues": ww_eig, "eigenvectors": v, "weighted_residual": np.where(views >= 2, wresid, np.nan)}
 
 
 def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: Body,
@@ -341,14 +345,25 @@ def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: 
     xy_pts = undistorted(rig, points_px)
     normals, offsets = segment_planes(rig, xy_seg)
     focal = np.array([c.matrix[0, 0] for c in rig.cameras])  # (C,) pixels
-    ax = segment_axes(rig, xy_seg, normals, options)
-    axes = ax["axes"]
     # Two passes: unweighted, then each ray weighted by (f / z)^2 with z its point's distance from
     # the camera (a pixel's error in metres grows with depth), normalised per point.
     rays_pts = world_rays(rig, xy_pts)
     pts0, _, _ = triangulate(rays_pts, rig.centers, options.min_ray_angle)
     pts, pviews, prms, tri_info, tri_rhs = triangulate(rays_pts, rig.centers, options.min_ray_angle,
                                               weights=_depth_weights(pts0, rig, focal), return_info=True)
+    # Plane weights: (f / z)^2, z from the limb's triangulated end (the elbow is within a forearm of
+    # it), else the body's centre, else 1. A plane's distance error at the joint grows with z; so does
+    # its tilt about the axis (the part that moves a): sigma_px z / (f L) whatever the foreshortening.
+    known = np.all(np.isfinite(pts0), axis=-1)  # (F, 5)
+    n_known = known.sum(axis=1)
+    centre = np.where(known[..., None], pts0, 0.0).sum(axis=1) / np.maximum(n_known, 1)[:, None]
+    centre = np.where((n_known > 0)[:, None], centre, np.nan)
+    limb_ref = pts0[:, [POINT_INDEX[LIMB_JOINTS[l][0]] for l in LIMBS]]  # (F, 4, 3)
+    limb_ref = np.where(np.isfinite(limb_ref), limb_ref, centre[:, None])
+    wlimb = _depth_weights(limb_ref, rig, focal)  # (F, C, 4)
+    wseg = np.repeat(wlimb, 2, axis=-1)  # (F, C, 8)
+    ax = segment_axes(rig, xy_seg, normals, options, weights=wseg if options.fusion == "covariance" else None)
+    axes = ax["axes"]
     limb_pts = [POINT_INDEX[LIMB_JOINTS[l][0]] for l in LIMBS]  # not the navel guess: it is rough by design
     sd2, sm2 = _noise(ax, pviews[:, limb_pts], prms[:, limb_pts])
 
@@ -362,16 +377,6 @@ def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: 
     seen = np.all(np.isfinite(normals), axis=-1)
     m = np.where(seen[..., None], normals, 0.0)
     dd = np.where(seen, offsets, 0.0)
-    # Plane weights of the joint least squares: (f / z)^2, z from the limb's triangulated end
-    # (the elbow is within a forearm of it), else the body's centre, else 1.
-    known = np.all(np.isfinite(pts0), axis=-1)  # (F, 5)
-    n_known = known.sum(axis=1)
-    centre = np.where(known[..., None], pts0, 0.0).sum(axis=1) / np.maximum(n_known, 1)[:, None]
-    centre = np.where((n_known > 0)[:, None], centre, np.nan)
-    limb_ref = pts0[:, [POINT_INDEX[LIMB_JOINTS[l][0]] for l in LIMBS]]  # (F, 4, 3)
-    limb_ref = np.where(np.isfinite(limb_ref), limb_ref, centre[:, None])
-    wlimb = _depth_weights(limb_ref, rig, focal)  # (F, C, 4)
-    wseg = np.repeat(wlimb, 2, axis=-1)  # (F, C, 8)
     Ms = np.einsum("fcsi,fcsj,fcs->fsij", m, m, wseg)  # (F, 8, 3, 3)
     bs = np.einsum("fcsi,fcs,fcs->fsi", m, dd, wseg)
     lengths = body.limb_lengths()  # (4, 2)

@@ -64,8 +64,19 @@ class TorsoOptions:
         Radians. Backward bows (trunk extension) up to ``max_backward_bow`` (20 deg; typical lumbar
         extension ranges are 20-30 deg) are free, beyond it penalised with this angular scale (5 deg).
     adaptive_labels : bool
-        Robust torso: a posture test counts as "zero" below ``max(threshold, 3 sigma)`` with sigma
-        the test's expected noise from the frame's joint noise (else the fixed thresholds).
+        Robust torso: a posture test counts as "zero" below ``max(threshold, k sigma)`` with sigma
+        the test's expected noise, propagated from the shoulders' / hips' covariances (else the
+        fixed thresholds).
+    label_k_sin, label_k_cos : float
+        The ``k`` of those tests: 1 % significance (Rayleigh 3.03 for ``|sin theta|``, Gaussian 2.58
+        for ``cos phi``); 1 % rather than 5 % because the propagated covariances come out about 1.4x
+        too small in variance (measured), as the same planes inform both an axis and its root.
+    corrections_move_limbs : bool
+        Robust torso: translate each arm / leg with its corrected shoulder / hip (as the paper does).
+        Default False: only the roots move; the wrists / ankles (triangulated) and elbows / knees
+        (plane intersections) are better determined than the roots that hang off them, and moving
+        them measured worse (1 px: mean 7.52 -> 7.35 mm without moving). Limb lengths then change by
+        the correction's size (millimetres).
     width_constraint : bool
         Robust torso with root covariances: first move the shoulders / hips to the model's widths
         (covariance-weighted), see ``_width_constraint``.
@@ -83,6 +94,8 @@ class TorsoOptions:
     soft_spheres_steps: int = 5
     width_constraint: bool = True
     corrections_move_limbs: bool = False
+    label_k_sin: float = 3.03
+    label_k_cos: float = 2.58
     forward_bow_prior: bool = True
     max_backward_bow: float = float(np.deg2rad(20.0))
     backward_bow_sigma: float = float(np.deg2rad(5.0))
@@ -636,8 +649,18 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
         # Noise of the shoulder / hip line directions (radians, per axis), hence of sin(theta); the
         # direction of m = n1 x n2, hence cos(phi), is as uncertain as sin(theta) relative to |m|.
         s_theta = np.sqrt((s / (np.sqrt(2.0) * l)) ** 2 + (s / (np.sqrt(2.0) * w)) ** 2)
-        thr_sin = np.maximum(thr_sin, 3.0 * s_theta)
-        thr_cos = np.maximum(thr_cos, 3.0 * s_theta / np.maximum(sin_new, s_theta))
+        if cov is not None:
+            # From the (width-conditioned) root covariances: a line a - b of length 2 half turns by
+            # P (da - db) / (2 half); per axis orthogonal to it, tr(P (Sa + Sb) P) / 2 / (2 half)^2.
+            def line_var(Sa: np.ndarray, Sb: np.ndarray, n: np.ndarray, half: float) -> np.ndarray:
+                P = np.eye(3) - n[:, :, None] * n[:, None, :]
+                return np.trace(P @ (Sa + Sb) @ P, axis1=1, axis2=2) / 2.0 / (2.0 * half) ** 2
+            s_theta = np.sqrt(np.nan_to_num(line_var(cov[:, 0], cov[:, 1], fr.n1, l) + line_var(cov[:, 2], cov[:, 3], fr.n2, w),
+                                            nan=0.0))
+        # Tests at the 1 % level: |m| of two noisy unit vectors that are parallel is Rayleigh
+        # (1 % beyond 3.03 sigma); cos(phi) about Gaussian (1 % beyond 2.58 sigma).
+        thr_sin = np.maximum(thr_sin, options.label_k_sin * s_theta)
+        thr_cos = np.maximum(thr_cos, options.label_k_cos * s_theta / np.maximum(sin_new, s_theta))
     label = np.where(sin_new < thr_sin, "upright",
                      np.where(np.abs(cos_new) < thr_cos, "lateral", "twisted")).astype(object)
     sol = _finish(joints, reasons, fr, navel, label, cc, cw, navel_guess, body)

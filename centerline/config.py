@@ -46,12 +46,24 @@ class CenterlineConfig:
     min_segment_fraction : float
         A segment whose image length is below this fraction of its body length times the image
         scale is too foreshortened for a reliable direction and is dropped.
+    upper_arm_from_edge : bool
+        Recover an upper arm lying against the torso from the silhouette's outer edge.
+    upper_arm_taper : float
+        The upper arm's radius growth per unit length (elbow -> shoulder), a human-anatomy
+        prior (about 0.05) used to turn the outer edge into the centre line's direction.
     foot_fraction : float
         A bend of a leg's path within this fraction of the lower leg's image length from the tip
         is the ankle (the foot at a right angle to the shank), if sharper than ``foot_bend_deg``.
     foot_bend_deg : float
+    foot_widening : float
+        Without a foot bend, the ankle is where the silhouette becomes this much wider than the
+        shank (the foot seen end-on).
     ankle_fraction : float
         Without a visible foot bend, the ankle lies this fraction of the lower leg in from the tip.
+    leg_merge_fraction : float
+        The two legs' paths meeting within this fraction of the upper leg's length below the
+        torso core means the legs are apart up to the hips (a straight leg is then whole, not
+        partly hidden).
     leg_drop_fraction : float
         Leg tips must lie at least this fraction of the leg length below the torso centre.
     tip_tolerance : float
@@ -78,15 +90,19 @@ class CenterlineConfig:
     spur_fraction: float = 0.35
     torso_core: float = 0.55
     head_radius_fraction: float = 0.15
-    straight_fraction: float = 0.07
+    straight_fraction: float = 0.035
     straight_min_fraction: float = 0.75
     trim_radii: float = 1.6
     width_tolerance: float = 0.35
     min_sections: int = 4
     min_segment_fraction: float = 0.3
+    upper_arm_from_edge: bool = True
+    upper_arm_taper: float = 0.05
     foot_fraction: float = 0.6
     foot_bend_deg: float = 40.0
+    foot_widening: float = 1.3
     ankle_fraction: float = 0.18
+    leg_merge_fraction: float = 0.35
     leg_drop_fraction: float = 0.4
     tip_tolerance: float = 0.12
     max_views_exhaustive: int = 8

@@ -20,7 +20,7 @@ import logging
 import cv2
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
-from skan import Skeleton, summarize
+from skan import Skeleton
 from skimage.morphology import skeletonize
 
 from solver.body import Body
@@ -94,14 +94,20 @@ def _skeleton(crop: np.ndarray, factor: float, spur_px: float) -> Skeleton | Non
     for _ in range(2):
         if sk.n_paths <= 1:
             break
-        summ = summarize(sk, separator="_")
-        spurs = summ[(summ["branch_type"] == 1) & (summ["branch_distance"] < spur_px * factor)]
-        if len(spurs) == 0:
+        # Spurs: paths from a tip to a junction, short (skan's branch type 1; computed here
+        # rather than with skan.summarize, which needs pandas and is slower).
+        deg = sk.degrees
+        lengths = sk.path_lengths()
+        spurs = []
+        for i in range(sk.n_paths):
+            idx = sk.path(i)
+            ends = deg[idx[[0, -1]]]
+            if min(ends) == 1 and max(ends) >= 3 and lengths[i] < spur_px * factor:
+                spurs.append(idx)
+        if not spurs:
             break
         img = sk.skeleton_image.astype(bool).copy()
-        deg = sk.degrees
-        for i in spurs.index:
-            idx = sk.path(int(i))
+        for idx in spurs:
             keep = deg[idx] > 2
             rc = sk.coordinates[idx[~keep]].astype(int)
             img[rc[:, 0], rc[:, 1]] = False
@@ -232,8 +238,78 @@ def _two_line_split(path: np.ndarray, lo: int, hi: int) -> tuple[int, float]:
     return int(ks[i]), float(cost[i])
 
 
+def _outer_upper_arm(cand: LimbCandidate, contour: np.ndarray, cc: np.ndarray, axis: np.ndarray, top: np.ndarray,
+                     r_elbow: float, body: Body, scale: float, config: CenterlineConfig) -> LimbCandidate:
+    """Recover a hidden upper arm from the silhouette's outer edge (the arm alongside the torso).
+
+    When the upper arm lies against the torso its inner edge is lost in the silhouette but its
+    outer edge is still the silhouette's contour, from the elbow up to the shoulder. The centre
+    line is that edge moved inwards by the arm's radius (measured on the lower arm at the
+    elbow) and turned by the upper arm's taper (``config.upper_arm_taper``).
+    """
+    lower = cand.segments_px[0]
+    if not np.all(np.isfinite(lower)) or np.all(np.isfinite(cand.segments_px[1])) or len(contour) < 20:
+        return cand
+    e = lower[1]
+    dl = (lower[1] - lower[0]) / np.linalg.norm(lower[1] - lower[0])
+    n = np.array([-dl[1], dl[0]])
+    off = lambda q: abs(float((q - cc) @ np.array([-axis[1], axis[0]])))  # distance to the torso axis
+    if off(e + n * r_elbow) < off(e - n * r_elbow):
+        n = -n
+    i0 = int(np.argmin(np.linalg.norm(contour - (e + n * r_elbow), axis=1)))
+    if np.linalg.norm(contour[i0] - (e + n * r_elbow)) > 2.0 * r_elbow + 2.0:
+        return cand
+    span = int(1.3 * float(body.upper_arm.mean()) * scale) + 2
+    M = len(contour)
+    best = None
+    for step in (1, -1):
+        idx = (i0 + step * np.arange(span)) % M
+        w = contour[idx].astype(float)
+        if float(np.linalg.norm(w[-1] - top)) >= float(np.linalg.norm(w[0] - top)):
+            continue  # this way goes down the forearm, not up to the shoulder
+        best = w
+    if best is None:
+        return cand
+    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(best, axis=0), axis=1))]
+    s0 = config.trim_radii * r_elbow
+    L_up = float(body.upper_arm.mean()) * scale
+    for frac in (0.7, 0.55, 0.4):
+        sel = (arc >= s0) & (arc <= s0 + frac * L_up)
+        pts = best[sel]
+        if len(pts) < 2 * config.min_sections:
+            continue
+        c = pts.mean(0)
+        _, sv, vt = np.linalg.svd(pts - c, full_matrices=False)
+        d = vt[0] if (pts[-1] - pts[0]) @ vt[0] > 0 else -vt[0]
+        rms = float(sv[1] / np.sqrt(len(pts)))
+        if rms > 1.0:
+            continue
+        if float(d @ dl) > np.cos(np.radians(10.0)) and not cand.straight:
+            pass  # nearly collinear with the forearm: a straight arm, still the upper arm's edge
+        ne = np.array([-d[1], d[0]])
+        if (e - c) @ ne > 0:  # ne points from the edge into the arm
+            pass
+        else:
+            ne = -ne
+        # The centre line: the edge moved inwards by the radius, turned inwards by the taper
+        # (the arm is thicker at the shoulder, so its edge diverges from the axis).
+        t = config.upper_arm_taper
+        dc = d + t * ne
+        dc = dc / np.linalg.norm(dc)
+        start = pts[0] + ne * r_elbow
+        end = start + dc * float((pts[-1] - pts[0]) @ d)
+        segs = cand.segments_px.copy()
+        segs[1] = [start, end]
+        conf = cand.segment_confidence.copy()
+        conf[1] = 0.5 * float(np.exp(-rms))
+        reasons = tuple(r for r in cand.reasons if not r.startswith("upper arm")) + ("upper arm: from the outer edge",)
+        return LimbCandidate(cand.kind, segs, conf, cand.tip_px, cand.tip_confidence, cand.bend_px, cand.root_px,
+                             cand.straight, cand.path_px, reasons, cand.toe_px)
+    return cand
+
+
 def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body: Body, scale: float,
-          config: CenterlineConfig) -> LimbCandidate:
+          config: CenterlineConfig, *, reaches_root: bool = False) -> LimbCandidate:
     """A limb candidate from its skeleton path (N, 2) tip -> root and the local radii (N,) px."""
     reasons: list[str] = []
     lengths = body.limb_lengths()[0 if kind == "arm" else 2]  # (distal, proximal), left side
@@ -263,20 +339,28 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
     conf = np.zeros(2)
     if N < 6 or cl < 4:
         return LimbCandidate(kind, segs, conf, NAN2, 0.0, NAN2, path[-1], False, path, ("path too short",))
-    cn = np.array([-chord[1], chord[0]]) / cl
-    dev = np.abs((path - path[0]) @ cn)
-    straight = float(dev.max()) < config.straight_fraction * cl + 1.0
+    # Bend analysis on the path without its root end, where the skeleton curves into the
+    # junction with the torso or the other leg (about two radii).
+    r_end = float(np.median(radii[-max(3, N // 5):]))
+    n_eff = int(np.searchsorted(seg_len, total - 2.0 * min(r_end, 3.0 * float(np.median(radii)))))
+    n_eff = int(np.clip(n_eff, min(N, 6), N))
+    sub = path[:n_eff]
+    chord_e = sub[-1] - sub[0]
+    cl_e = max(float(np.linalg.norm(chord_e)), 1e-9)
+    cn = np.array([-chord_e[1], chord_e[0]]) / cl_e
+    dev = np.abs((sub - sub[0]) @ cn)
+    straight = float(dev.max()) < config.straight_fraction * cl_e + 1.0
     full = (lengths[0] + lengths[1] + extra) * scale
     # A straight path shorter than the whole limb is a limb whose proximal part is hidden (crosses
     # the torso, overlaps the other leg): only its distal segment is known.
-    hidden = straight and cl < config.straight_min_fraction * full
+    hidden = straight and cl < config.straight_min_fraction * full and not reaches_root
     ratio = (lengths[0] + extra) / (lengths[0] + lengths[1] + extra)
     if straight:
         k = int(np.searchsorted(seg_len, ratio * total))
     else:
-        lo = int(np.searchsorted(seg_len, 0.15 * total))
-        hi = int(np.searchsorted(seg_len, 0.9 * total))
-        k, _ = _two_line_split(path, lo, hi)
+        lo = int(np.searchsorted(seg_len, 0.15 * seg_len[n_eff - 1]))
+        hi = int(np.searchsorted(seg_len, 0.9 * seg_len[n_eff - 1]))
+        k, _ = _two_line_split(sub, lo, hi)
     k = int(np.clip(k, 1, N - 2))
     bend = path[k]
     r_bend = float(radii[k])
@@ -285,11 +369,14 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
     # Distal segment: from the tip (its round end skipped) to the bend (trimmed).
     r_root = float(np.median(radii[k:])) if N - k > 2 else r_bend
     r_root = min(r_root, 2.0 * r_bend)
-    parts = [(0.0 + r_tip, seg_len[k] - trim_joint), (seg_len[k] + trim_joint, total - config.trim_radii * r_root)]
+    # The root end is not a joint (the path stops where it meets the torso or the other leg):
+    # sections there that touch the torso fail the width test anyway, so trim little.
+    root_trim = config.trim_radii * r_root
+    parts = [(0.0 + r_tip, seg_len[k] - trim_joint), (seg_len[k] + trim_joint, total - root_trim)]
     if straight:
-        parts = [(r_tip, total - config.trim_radii * r_root)] * 2
+        parts = [(r_tip, total - root_trim)] * 2
     if hidden:
-        parts = [(r_tip, total - config.trim_radii * r_root)]
+        parts = [(r_tip, total - root_trim)]
         reasons.append(f"upper {kind}: hidden (the visible part is straight and short)")
     min_len = config.min_segment_fraction * lengths * scale
     for j, (s0, s1) in enumerate(parts):
@@ -334,8 +421,22 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
     elif ankle is not None:
         tip = ankle
     else:
-        # Foot seen end-on (or no foot): the ankle is about a foot's height in from the end.
+        # Foot seen end-on (or no foot): the ankle is about a foot's height in from the end, or
+        # where the silhouette widens from the shank into the foot, if it does.
         tip = tip_edge - d_out * max(r_tip, config.ankle_fraction * lengths[0] * scale)
+        if np.all(np.isfinite(segs[0])):
+            a0, a1 = segs[0, 1], tip_edge
+            L = float(np.linalg.norm(a1 - a0))
+            if L > 6.0:
+                d = (a1 - a0) / L
+                st = np.arange(0.0, L, 1.0)
+                _, width = _sections(mask, a0, d, st, 4.0 * r_tip + 4.0)
+                half = st < 0.6 * L
+                w0 = float(np.nanmedian(width[half])) if np.isfinite(width[half]).any() else np.nan
+                if np.isfinite(w0):
+                    wide = (~np.isfinite(width) | (width > config.foot_widening * w0)) & ~half
+                    if wide.any():
+                        tip = a0 + d * float(st[int(np.argmax(wide))])
     tip_conf = float(min(1.0, conf[0] + 0.3)) if np.all(np.isfinite(segs[0])) else 0.3
     return LimbCandidate(kind, segs, conf, tip, tip_conf, elbow, path[-1], bool(straight and not hidden), path,
                          tuple(reasons), toe)
@@ -473,9 +574,11 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
         merge = int(pa[ia])
         ib = int(np.nonzero(pb == merge)[0][0])
         pelvis = uv[merge] + up * float(radius[merge])
+        # The legs part at the torso (not lower down, overlapping): each path is a whole leg.
+        separate = float((uv[merge] - cc) @ axis) - float(proj.min()) < config.leg_merge_fraction * float(body.upper_leg.mean()) * scale
         for p, i in ((pa, ia), (pb, ib)):
             p = p[: i + 1]
-            legs.append(_limb("leg", fullmask, uv[p], radius[p], body, scale, config))
+            legs.append(_limb("leg", fullmask, uv[p], radius[p], body, scale, config, reaches_root=separate))
     elif len(leg_tips) == 1:
         reasons.append("legs: one leg tip only (legs merged or one behind the other)")
     else:
@@ -493,6 +596,14 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
             reasons.append("arms: more than two arm-like branches; kept the two longest")
             break
         arms.append(_limb("arm", fullmask, seg, radius[p], body, scale, config))
+    if arms and config.upper_arm_from_edge:
+        cs, _ = cv2.findContours(crop.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        contour = max(cs, key=len)[:, 0, :].astype(float) + offset
+        top = cc + axis * float(proj.max())
+        for i, a in enumerate(arms):
+            k_el = len(a.path_px) // 2
+            r_el = float(np.median(radius[[int(np.argmin(np.linalg.norm(uv - q, axis=1))) for q in a.path_px[: max(3, k_el)]]]))
+            arms[i] = _outer_upper_arm(a, contour, cc, axis, top, r_el, body, scale, config)
     if len(arms) < 2:
         reasons.append(f"arms: {len(arms)} arm branch(es) seen (others cross the torso or are foreshortened)")
     # Navel guess (rough): between the pelvis and the neck at h2 / (h1 + h2).

@@ -227,7 +227,7 @@ class Labeller:
         continuous = self._prev_frame is not None and 0 < frame - self._prev_frame <= 3
         points_m = np.full((len(POINTS), 3), np.nan)
         total_cost = 0.0
-        left_dir: np.ndarray | None = None
+        body_cues: dict[str, np.ndarray] = {}
         for kind in ("leg", "arm"):
             limb0 = 0 if kind == "arm" else 2  # left limb index in LIMBS
             lengths = self.body.limb_lengths()[limb0]
@@ -249,14 +249,20 @@ class Labeller:
                 for j, cd in enumerate(cs):
                     sides[(j + b) % 2].append(cd)
             fits = [self._fit(sides[0], lengths, with_foot=True), self._fit(sides[1], lengths, with_foot=True)]
-            swap, why = self._global_swap(kind, fits, left_dir, continuous)
+            swap, why = self._global_swap(kind, fits, body_cues, continuous)
             if why:
                 frame_reasons.append(f"{kind}s: {why}")
             if swap:
                 sides, fits = sides[::-1], fits[::-1]
             # sides[0] is now the left limb.
-            if kind == "leg" and all(np.all(np.isfinite(f.root)) for f in fits):
-                left_dir = fits[0].root - fits[1].root
+            if kind == "leg":
+                body_cues["forward"] = self._forward(kind, fits)
+                if all(np.all(np.isfinite(f.root)) for f in fits):
+                    ld = fits[0].root - fits[1].root
+                    ld = ld - (ld @ _Z) * _Z
+                    # Only hips about a hip width apart are a trustworthy left direction.
+                    if 0.5 * self.body.hip_width < float(np.linalg.norm(ld)) < 2.0 * self.body.hip_width:
+                        body_cues["left"] = ld
             for side in range(2):
                 keep = self._inliers(sides[side], fits[side], lengths)
                 limb = limb0 + side
@@ -299,8 +305,9 @@ class Labeller:
                                   tuple(seg_reason[c])) for c in range(C))
         return FrameObservation(obs, tuple(views), labels, points_m, total_cost, tuple(frame_reasons))
 
-    def _anatomy(self, kind: str, fits: list[_Limb3D], left_dir: np.ndarray | None) -> float:
-        """Signed vote in [-1, 1] that fits[0] (not fits[1]) is the left limb."""
+    @staticmethod
+    def _forward(kind: str, fits: list[_Limb3D]) -> np.ndarray:
+        """Horizontal body-forward estimate (unnormalised; ~0 when there is no cue)."""
         fwd = np.zeros(3)
         if kind == "leg":
             # Feet point forwards; knees bend backwards (a_lower - a_upper points forwards).
@@ -311,7 +318,15 @@ class Labeller:
             fwd += fits[0].bend + fits[1].bend
         else:
             fwd = -(fits[0].bend + fits[1].bend)     # elbows bend the other way
-        fwd = fwd - (fwd @ _Z) * _Z
+        return fwd - (fwd @ _Z) * _Z
+
+    def _anatomy(self, kind: str, fits: list[_Limb3D], body_cues: dict[str, np.ndarray]) -> float:
+        """Signed vote in [-1, 1] that fits[0] (not fits[1]) is the left limb.
+
+        The roots (hips / shoulders) lie on the body's left / right: left = forward x up, with
+        forward from these limbs and (for the arms) from the legs; for the arms also the hips'
+        left direction (the torso twists well under 90 degrees).
+        """
         r0, r1 = fits[0].root, fits[1].root
         if not (np.all(np.isfinite(r0)) and np.all(np.isfinite(r1))):
             return 0.0
@@ -320,14 +335,16 @@ class Labeller:
         ns = float(np.linalg.norm(sep))
         if ns < 1e-6:
             return 0.0
-        if left_dir is not None:
-            ld = left_dir - (left_dir @ _Z) * _Z
-            return float(np.tanh(3.0 * (sep @ ld) / max(float(np.linalg.norm(ld)) * ns, 1e-9)))
+        vote = 0.0
+        fwd = self._forward(kind, fits) + body_cues.get("forward", np.zeros(3))
         nf = float(np.linalg.norm(fwd))
-        if nf < 0.1:
-            return 0.0
-        left = np.cross(fwd, _Z)
-        return float(np.tanh(3.0 * (sep @ left) / (float(np.linalg.norm(left)) * ns))) * min(1.0, nf)
+        if nf > 0.1:
+            left = np.cross(fwd, _Z)
+            vote += float(np.tanh(3.0 * (sep @ left) / (float(np.linalg.norm(left)) * ns))) * min(1.0, nf)
+        ld = body_cues.get("left")
+        if ld is not None:
+            vote += 2.0 * float(np.tanh(3.0 * (sep @ ld) / (float(np.linalg.norm(ld)) * ns)))
+        return float(np.clip(vote, -1.0, 1.0))
 
     def _continuity(self, kind: str, fits: list[_Limb3D]) -> float:
         """Vote in [-1, 1] that the labels keep the previous frames' identities (tips nearest)."""
@@ -349,7 +366,7 @@ class Labeller:
             return (1.0 if i == j else -1.0) * 0.5 if near else 0.0
         return float((swap - keep) / (swap + keep)) if keep + swap > 0 else 0.0
 
-    def _global_swap(self, kind: str, fits: list[_Limb3D], left_dir: np.ndarray | None,
+    def _global_swap(self, kind: str, fits: list[_Limb3D], body_cues: dict[str, np.ndarray],
                      continuous: bool) -> tuple[bool, str]:
         """Whether fits[1] (not fits[0]) is the left limb, and a note when the cues are weak.
 
@@ -357,7 +374,7 @@ class Labeller:
         over frames (decaying) in the continuity-chosen labelling, and flip it when they
         contradict it persistently (so one early mistake does not last).
         """
-        anat = self._anatomy(kind, fits, left_dir)
+        anat = self._anatomy(kind, fits, body_cues)
         cont = self._continuity(kind, fits) if continuous else 0.0
         ev = self._evidence.get(kind, 0.0)
         if abs(cont) > 0.2:

@@ -1,0 +1,108 @@
+"""centerline.Labeller: left/right across views on synthetic multi-view frames."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from centerline import Labeller, extract_view
+from data_tools.kinematics import forward, sample_poses
+from data_tools.synthetic import DEFAULT_BODY, exact_observations, random_rig
+from solver.names import POINTS, SEGMENTS
+
+from centerline_synth import render_rig
+from test_centerline_extract import pose
+
+BODY = DEFAULT_BODY
+
+
+def _line_dist(seg, truth):
+    d = truth[1] - truth[0]
+    n = np.array([-d[1], d[0]]) / np.linalg.norm(d)
+    return float(np.mean(np.abs((seg - truth[0]) @ n)))
+
+
+def _views(rig, p, f=0):
+    joints = forward(BODY, p)[f]
+    masks = render_rig(rig, joints, BODY, chest_rot=p.chest_rot[f], waist_rot=p.waist_rot[f])
+    return joints, [extract_view(m, cam, BODY) for m, cam in zip(masks, rig.cameras)]
+
+
+def _swapped_views(views, rng):
+    """The same features with each view's candidate order shuffled (as a view cannot tell)."""
+    out = []
+    for v in views:
+        arms, legs = list(v.arms), list(v.legs)
+        if rng.random() < 0.5:
+            arms = arms[::-1]
+        if rng.random() < 0.5:
+            legs = legs[::-1]
+        out.append(dataclasses.replace(v, arms=tuple(arms), legs=tuple(legs)))
+    return out
+
+
+def _check_sides(fo, rig, joints):
+    truth = exact_observations(rig, joints[None])
+    n_ok = n_bad = 0
+    for c in range(len(rig)):
+        for s in range(8):
+            seg = fo.observations.segments_px[0, c, s]
+            if not np.all(np.isfinite(seg)):
+                continue
+            own, other = truth.segments_px[0, c, s], truth.segments_px[0, c, s ^ 2]
+            if _line_dist(seg, other) + 2.0 < _line_dist(seg, own):
+                n_bad += 1
+            else:
+                n_ok += 1
+    return n_ok, n_bad
+
+
+def test_swaps_are_resolved_across_views():
+    rng = np.random.default_rng(5)
+    rig = random_rig(rng, 5, distortion=True)
+    p = pose(arms=(20.0, 50.0, 60.0, 70.0), legs=(25.0, 12.0, 0.0, 45.0), yaw_deg=30.0)
+    joints, views = _views(rig, p)
+    fo = Labeller(rig, BODY).label(0, _swapped_views(views, rng))
+    n_ok, n_bad = _check_sides(fo, rig, joints)
+    assert n_bad == 0 and n_ok >= 12
+    # Triangulated wrists / ankles near the truth.
+    from solver.names import JOINT_INDEX
+
+    # Wrists within 6 cm, ankles within 15 cm (a foot seen end-on hides the ankle's height).
+    for name, tol in (("left_wrist", 0.06), ("right_wrist", 0.06), ("left_ankle", 0.15), ("right_ankle", 0.15)):
+        i = POINTS.index(name)
+        assert np.linalg.norm(fo.points_m[i] - joints[JOINT_INDEX[name]]) < tol, name
+
+
+def test_observations_layout_and_reasons():
+    rng = np.random.default_rng(2)
+    rig = random_rig(rng, 4)
+    p = pose()
+    _, views = _views(rig, p)
+    views[1] = None  # a camera without a silhouette
+    fo = Labeller(rig, BODY).label(7, views)
+    obs = fo.observations
+    assert obs.cameras == rig.names and list(obs.frames) == [7]
+    assert obs.segments_px.shape == (1, 4, len(SEGMENTS), 2, 2)
+    assert np.all(np.isnan(obs.segments_px[0, 1]))
+    for c, lab in enumerate(fo.labels):
+        assert len(lab.segment_reasons) == len(SEGMENTS)
+        for s in range(8):
+            seen = np.all(np.isfinite(obs.segments_px[0, c, s]))
+            assert seen == (lab.segment_reasons[s] == "")
+            assert (obs.segment_confidence[0, c, s] > 0) == seen
+
+
+def test_random_frames_rarely_swap():
+    """Random human poses (independent frames, no continuity): left/right mostly right."""
+    rng = np.random.default_rng(11)
+    rig = random_rig(rng, 6)
+    params, _ = sample_poses(BODY, 6, rng)
+    ok = bad = 0
+    for f in range(6):
+        joints, views = _views(rig, params, f)
+        lab = Labeller(rig, BODY)
+        fo = lab.label(f, _swapped_views(views, rng))
+        a, b = _check_sides(fo, rig, joints)
+        ok, bad = ok + a, bad + b
+    assert bad <= 0.1 * (ok + bad), (ok, bad)

@@ -365,7 +365,9 @@ class Overlay:
     Attributes
     ----------
     lines : sequence of ((N, 2) float64, rgba)
-        Polylines (line strips), e.g. skeleton branches and fitted centre lines.
+        Polylines (line strips), e.g. skeleton branches.
+    line_lists : sequence of ((2K, 2) float64, rgba)
+        Separate segments, consecutive point pairs (e.g. fitted centre lines, a reprojection).
     points : sequence of ((N, 2) float64, rgba)
         Point sets, e.g. wrists, ankles, navel.
     texts : sequence of ((2,) float64, str, rgba)
@@ -373,6 +375,7 @@ class Overlay:
     """
 
     lines: Sequence[tuple[np.ndarray, Sequence[float]]] = ()
+    line_lists: Sequence[tuple[np.ndarray, Sequence[float]]] = ()
     points: Sequence[tuple[np.ndarray, Sequence[float]]] = ()
     texts: Sequence[tuple[np.ndarray, str, Sequence[float]]] = ()
 
@@ -386,12 +389,17 @@ def annotations_message(overlay: Overlay, t_ns: int):
 
     msg = ImageAnnotations()
     ts = _ts(t_ns)
-    for kind, items, thickness in ((PointsAnnotation.Type.LINE_STRIP, overlay.lines, 2.0),
+    for kind, items, thickness in ((PointsAnnotation.Type.LINE_STRIP, overlay.lines, 1.5),
+                                   (PointsAnnotation.Type.LINE_LIST, overlay.line_lists, 3.0),
                                    (PointsAnnotation.Type.POINTS, overlay.points, 8.0)):
         for pts, rgba in items:
             pts = np.asarray(pts, float).reshape(-1, 2)
-            pts = pts[np.all(np.isfinite(pts), axis=1)]
-            if len(pts) == 0 or (kind == PointsAnnotation.Type.LINE_STRIP and len(pts) < 2):
+            if kind == PointsAnnotation.Type.LINE_LIST:
+                pairs = pts[: len(pts) // 2 * 2].reshape(-1, 2, 2)
+                pts = pairs[np.all(np.isfinite(pairs), axis=(1, 2))].reshape(-1, 2)
+            else:
+                pts = pts[np.all(np.isfinite(pts), axis=1)]
+            if len(pts) == 0 or (kind != PointsAnnotation.Type.POINTS and len(pts) < 2):
                 continue
             msg.points.append(PointsAnnotation(timestamp=ts, type=kind, thickness=thickness, outline_color=_color(rgba),
                                                points=[Point2(x=float(u), y=float(v)) for u, v in pts]))

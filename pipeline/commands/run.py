@@ -1,14 +1,153 @@
-"""silmocap run: (being written)."""
+"""silmocap run: the automatic pipeline on a session folder, videos in, an MCAP log out.
+
+Loads and checks the session (calibration.toml, body.toml, videos/ or frames/, background/),
+then for every frame: decodes every camera, segments the subject, extracts and labels the limb
+centre lines, solves the 15 joints in closed form and writes the log: /pose (the contract's
+message), /skeleton, /tf, calibrations, /<camera>/mask, /<camera>/annotations, /metrics (and
+/<camera>/image with --images, /hull with --hull-check). Open the log in Foxglove, or read it
+with 'silmocap review'.
+
+Ctrl-C (or SIGTERM) stops the run and leaves a finished log of every frame done so far; a
+killed run leaves a log readable up to about its last second.
+
+Examples:
+  silmocap run data/sample -o sample.mcap
+  silmocap run session --frames 100:400 --cameras cam0,cam2,cam3 --images --force
+"""
 from __future__ import annotations
 
 import argparse
+import importlib.util
+from pathlib import Path
+
+
+AUTO_WORKERS_MIN_FRAMES = 150
+"""Below this many frames one process is faster: each worker process pays its imports and the
+JIT compilation of the skeleton code (several seconds) before its first frame."""
+
+
+def _has_hull() -> bool:
+    try:
+        return importlib.util.find_spec("pipeline.hull") is not None
+    except (ImportError, ValueError):  # pragma: no cover
+        return False
+
+
+def add_session_arguments(parser: argparse.ArgumentParser, *, output_help: str) -> None:
+    """Options shared by 'run' and 'observe'."""
+    parser.add_argument("session", metavar="SESSION", help="the session folder")
+    parser.add_argument("-o", "--output", help=output_help)
+    parser.add_argument("--frames", metavar="START:STOP", help="frames to process (Python slice; default: all)")
+    parser.add_argument("--cameras", metavar="A,B,...", help="cameras to use (default: every camera of calibration.toml)")
+    parser.add_argument("--background", choices=("plate", "median", "mog2", "knn"),
+                        help="background model (default: plate when background/ has every camera, else median)")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="processes for segmentation + centre lines (1 = all in this process; default: 2 "
+                             f"for runs of {AUTO_WORKERS_MIN_FRAMES} frames or more, else 1: starting a worker costs seconds)")
+    parser.add_argument("--force", action="store_true", help="replace the output if it exists")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    pass
+    add_session_arguments(parser, output_help="the log to write (default: ./<session name>.mcap)")
+    parser.add_argument("--torso", choices=("robust", "paper"), default="robust",
+                        help="torso method: robust (default) or the paper's exact closed form")
+    parser.add_argument("--images", action="store_true", help="also log every camera image as JPEG (large)")
+    if _has_hull():
+        parser.add_argument("--hull-check", action="store_true",
+                            help="carve a visual hull from the masks (open3d) and score the skeleton against it")
+    parser.add_argument("--fps", type=float, default=None, help="frame rate for log times (default: the videos')")
+    parser.add_argument("--batch", type=int, default=8, help="frames solved together (vectorised solver)")
+
+
+def prepare(args: argparse.Namespace):
+    """Session, frame range and background kind of 'run' / 'observe' options (all checked)."""
+    from solver.errors import InputError
+
+    from ..session import load_session, parse_frame_range
+
+    cameras = None
+    if args.cameras:
+        cameras = tuple(c.strip() for c in args.cameras.split(",") if c.strip())
+        if len(set(cameras)) != len(cameras):
+            raise InputError("--cameras", f"{args.cameras!r} names a camera twice", "name each camera once")
+    session = load_session(args.session, cameras=cameras)
+    frames = parse_frame_range(args.frames, session.n_frames)
+    background = args.background
+    missing = [c for c in session.cameras if c not in session.backgrounds]
+    if background is None:
+        background = "median" if missing else "plate"
+    elif background == "plate" and missing:
+        raise InputError(str(Path(args.session) / "background"), f"no background image of camera {missing[0]!r}",
+                         f"add background/{missing[0]}.png (the empty scene), or choose --background median")
+    if args.workers is None:
+        args.workers = 2 if len(frames) >= AUTO_WORKERS_MIN_FRAMES else 1
+    elif args.workers < 1:
+        raise InputError("--workers", f"{args.workers} workers", "give 1 or more")
+    return session, frames, background
+
+
+def centerline_api():
+    """``(CenterlineConfig, Labeller)``, or a one-line error if this build lacks the labeller."""
+    from solver.errors import SilmocapError
+
+    try:
+        from centerline import CenterlineConfig, Labeller  # type: ignore[attr-defined]
+    except ImportError:
+        try:
+            from centerline import CenterlineConfig
+            from centerline.label import Labeller  # type: ignore[no-redef]
+        except ImportError:
+            raise SilmocapError("the centre-line labeller (centerline.Labeller) is not available in this build") from None
+    return CenterlineConfig, Labeller
 
 
 def main(args: argparse.Namespace) -> int:
-    from solver.errors import SilmocapError
+    import logging
+    import time
 
-    raise SilmocapError("'silmocap run' is not available in this build yet")
+    from ..log import LogWriter, check_output
+    from ..process import progress, sigterm_as_interrupt, solver_api
+    from ..stages import ViewSettings, iter_views
+    from ..runner import FrameWriter
+
+    logger = logging.getLogger("silmocap.run")
+    session, frames, background = prepare(args)
+    out_path = Path(args.output) if args.output else Path.cwd() / f"{Path(args.session).resolve().name}.mcap"
+    check_output(out_path, force=args.force)
+    hull_check = bool(getattr(args, "hull_check", False))
+    solve, SolverOptions = solver_api()
+    CenterlineConfig, Labeller = centerline_api()
+    fps = args.fps or session.fps
+    cl_config = CenterlineConfig()
+    labeller = Labeller(session.rig, session.body, config=cl_config)
+    settings = ViewSettings(background=background, images=args.images, masks=hull_check, centerline_config=cl_config)
+    meta = {"command": "run", "session": str(Path(args.session).resolve()), "frames": f"{frames.start}:{frames.stop}",
+            "cameras": ",".join(session.cameras), "background": background, "torso": args.torso, "fps": f"{fps:g}",
+            "images": str(bool(args.images)).lower(), "hull_check": str(hull_check).lower(), "workers": str(args.workers)}
+    for i, w in enumerate(session.warnings):
+        meta[f"warning_{i}"] = w
+    t_start = time.perf_counter()
+    with sigterm_as_interrupt(), \
+            LogWriter(out_path, rig=session.rig, force=args.force, metadata=meta,
+                      attachments={"calibration.toml": session.calibration_text, "body.toml": session.body_text}) as out, \
+            progress(len(frames), quiet=args.quiet, desc="run") as bar:
+        writer = FrameWriter(out, session, fps, solve=solve, options=SolverOptions(torso=args.torso),
+                             hull_check=hull_check, progress=bar)
+        try:
+            for frame, views in iter_views(session, frames, settings, workers=args.workers):
+                t0 = time.perf_counter()
+                fo = labeller.label(frame, [v.features for v in views])
+                writer.add(frame, views, fo, label_s=time.perf_counter() - t0)
+                if len(writer.pending) >= max(1, args.batch):
+                    writer.flush()
+            writer.flush()
+        except KeyboardInterrupt:
+            writer.flush()
+            logger.warning("interrupted: %s holds the %d frames done so far", out_path, out.frames_written)
+            raise
+    elapsed = time.perf_counter() - t_start
+    if not args.quiet:
+        n = out.frames_written
+        print(f"silmocap run: {n} frames -> {out_path} ({elapsed:.1f} s, {n / max(elapsed, 1e-9):.1f} frames/s)")
+        print("  " + writer.summary())
+    return 0

@@ -1,0 +1,151 @@
+"""The per-frame part of 'silmocap run' (main process): batch solving and everything a frame logs."""
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, is_dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from solver.names import BONES, JOINT_INDEX, POINTS, SEGMENTS
+from solver.observations import Observations
+
+from .log import REPROJECTION_RGBA, LogWriter, Overlay, side_color
+from .process import frame_delay_hook, frame_diagnostics
+from .session import Session, frame_time_ns
+
+_SKELETON_RGBA = (0.7, 0.7, 0.7, 0.8)
+_BONE_INDEX = np.array([(JOINT_INDEX[a], JOINT_INDEX[b]) for a, b in BONES])
+
+
+def overlay_of(camera_index: int, obs: Observations, features: Any, reprojected_px: "np.ndarray | None") -> Overlay:
+    """What to draw over one view: skeleton branches, the labelled centre lines and points, the reprojection.
+
+    Parameters
+    ----------
+    camera_index : int
+        The view's index in ``obs.cameras``.
+    obs : Observations
+        One frame (the labeller's output).
+    features : ViewFeatures or None
+        The view's unlabelled features (skeleton branches).
+    reprojected_px : (15, 2) float64 or None
+        The solved joints projected into the view.
+    """
+    lines = [(np.asarray(b, float), _SKELETON_RGBA) for b in (getattr(features, "skeleton_px", ()) or ())]
+    line_lists, points, texts = [], [], []
+    seg = obs.segments_px[0, camera_index]  # (8, 2, 2)
+    for s, name in enumerate(SEGMENTS):
+        if np.all(np.isfinite(seg[s])):
+            line_lists.append((seg[s], side_color(name)))
+            texts.append((seg[s].mean(axis=0), name, side_color(name)))
+    pts = obs.points_px[0, camera_index]
+    for p, name in enumerate(POINTS):
+        if np.all(np.isfinite(pts[p])):
+            points.append((pts[p][None], side_color(name)))
+            texts.append((pts[p] + (6.0, -6.0), name, side_color(name)))
+    if reprojected_px is not None:
+        line_lists.append((reprojected_px[_BONE_INDEX].reshape(-1, 2), REPROJECTION_RGBA))
+    return Overlay(lines=lines, line_lists=line_lists, points=points, texts=texts)
+
+
+def _score_dict(score: Any) -> dict:
+    if hasattr(score, "to_dict"):
+        return dict(score.to_dict())
+    if is_dataclass(score):
+        return {k: v for k, v in asdict(score).items() if isinstance(v, (int, float, str, bool, np.floating, np.integer))}
+    if isinstance(score, dict):
+        return dict(score)
+    return {"score": score}
+
+
+class FrameWriter:
+    """Collects labelled frames, solves them in batches and writes each frame's topics.
+
+    Parameters
+    ----------
+    out : LogWriter
+    session : Session
+    fps : float
+    solve : callable
+        ``solver.solve``.
+    options : SolverOptions
+    hull_check : bool
+        Carve a visual hull (``pipeline.hull``) per frame and score the skeleton against it.
+    progress : tqdm or None
+    """
+
+    def __init__(self, out: LogWriter, session: Session, fps: float, *, solve: Callable, options: Any,
+                 hull_check: bool = False, progress: Any = None) -> None:
+        self.out = out
+        self.session = session
+        self.fps = fps
+        self.solve = solve
+        self.options = options
+        self.hull_check = hull_check
+        self.progress = progress
+        self.pending: list[tuple[int, list, Any, float]] = []
+        self.totals: dict[str, float] = {}
+        self.status: dict[str, int] = {"ok": 0, "partial": 0, "failed": 0}
+
+    def add(self, frame: int, views: list, fo: Any, *, label_s: float) -> None:
+        self.pending.append((frame, views, fo, label_s))
+
+    def flush(self) -> None:
+        """Solve the pending frames together and write them, in order."""
+        if not self.pending:
+            return
+        batch, self.pending = self.pending, []
+        obs = Observations.concatenate([fo.observations for _, _, fo, _ in batch])
+        t0 = time.perf_counter()
+        poses = self.solve(obs, self.session.rig, self.session.body, options=self.options)
+        solve_s = (time.perf_counter() - t0) / len(batch)
+        for i, (frame, views, fo, label_s) in enumerate(batch):
+            self._write(i, frame, views, fo, poses, {"label": label_s, "solve": solve_s})
+
+    def _write(self, i: int, frame: int, views: list, fo: Any, poses: Any, timings: dict) -> None:
+        out, rig = self.out, self.session.rig
+        t_ns = frame_time_ns(frame, self.fps)
+        t0 = time.perf_counter()
+        joints = poses.joints_m[i]
+        doc = out.write_pose(frame, t_ns, joints, poses.reasons[i], poses.posture[i])
+        self.status[doc["status"]] += 1
+        frame_obs = fo.observations
+        reproj = rig.project(joints)  # (C, 15, 2)
+        for c, v in enumerate(views):
+            out.write_mask(v.camera, t_ns, v.mask_png)
+            if v.jpeg is not None:
+                out.write_image(v.camera, t_ns, v.jpeg)
+            out.write_annotations(v.camera, t_ns, overlay_of(c, frame_obs, v.features, reproj[c]))
+        stage = {k: float(sum(v.timings_s.get(k, 0.0) for v in views)) for k in ("decode", "segmentation", "centerline", "encode")}
+        stage.update(timings)
+        figures: dict[str, Any] = {
+            "timings_s": stage,
+            "solver": frame_diagnostics(poses.diagnostics, i),
+            "views": {v.camera: {"area_px": v.area_px, "quality": v.quality, "reason": v.reason} for v in views},
+            "labelling": {"cost": float(getattr(fo, "cost", float("nan"))), "reasons": list(getattr(fo, "reasons", ()))},
+        }
+        if self.hull_check:
+            from . import hull
+
+            th = time.perf_counter()
+            masks = [v.mask(rig[v.camera].size[0]) for v in views]
+            points = hull.carve_visual_hull(masks, rig)
+            score = _score_dict(hull.score_skeleton(points, joints, self.session.body))
+            figures["hull"] = score
+            stage["hull"] = time.perf_counter() - th
+            out.write_hull(frame, t_ns, points, score)
+        stage["log"] = time.perf_counter() - t0
+        out.write_metrics(frame, t_ns, figures)
+        out.end_frame()
+        for k, v in stage.items():
+            self.totals[k] = self.totals.get(k, 0.0) + v
+        if self.progress is not None:
+            self.progress.update(1)
+        frame_delay_hook(frame)
+
+    def summary(self) -> str:
+        n = sum(self.status.values())
+        parts = ", ".join(f"{k} {v}" for k, v in self.status.items())
+        per = ", ".join(f"{k} {1000 * v / max(n, 1):.1f}" for k, v in self.totals.items())
+        return f"frames: {parts}; ms per frame (summed over cameras, across processes): {per}"

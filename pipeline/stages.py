@@ -1,0 +1,322 @@
+"""Scheduling the per-view stages (decode, segmentation, centre-line extraction) over frames and cameras.
+
+The per-view work is independent across cameras, so the cameras are split into ``workers``
+groups; each group is one :class:`ViewWorker`, running in its own process
+(``ProcessPoolExecutor(max_workers=1)`` per group, so a camera's stateful background model
+always lives in the same process) or, with one worker, in the main process. A worker decodes
+its own cameras (threads, :func:`pipeline.video.read_in_step`), segments each image, extracts the
+view's features (:func:`centerline.extract_view`) and encodes what the log needs (mask PNG,
+optional JPEG), so only small results cross process boundaries. :func:`iter_views` yields
+frames strictly in order with a bounded number of blocks in flight: memory is constant in the
+video's length. The stateful cross-view labelling and the solver stay in the main process.
+"""
+from __future__ import annotations
+
+import logging
+import multiprocessing as mp
+import signal
+import time
+from concurrent.futures import Future, ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import Any, Iterator, Sequence
+
+import numpy as np
+
+from solver.errors import InputError, SilmocapError
+
+from .session import Session
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ViewSettings:
+    """What every worker needs to know (picklable).
+
+    Attributes
+    ----------
+    background : str
+        ``plate``, ``median``, ``mog2`` or ``knn``.
+    images : bool
+        Also return each image as JPEG (for ``/<camera>/image``).
+    masks : bool
+        Return the mask bits (for the hull check).
+    extract : bool
+        Run the centre-line extraction (False: segmentation only).
+    segmentation_config, centerline_config : frozen configs or None (the defaults)
+    """
+
+    background: str
+    images: bool = False
+    masks: bool = False
+    extract: bool = True
+    segmentation_config: Any = None
+    centerline_config: Any = None
+
+
+@dataclass(frozen=True, eq=False)
+class ViewResult:
+    """One camera's output for one frame.
+
+    Attributes
+    ----------
+    camera : str
+    features : ViewFeatures or None
+        None when the silhouette is empty or the extraction found nothing.
+    area_px : int
+    quality : float
+        The silhouette's quality in [0, 1].
+    reason : str
+        Why the quality is low / the view is missing.
+    mask_png : bytes
+        The silhouette, PNG 0 / 255.
+    mask_bits : (H, ceil(W / 8)) uint8 or None
+        ``np.packbits`` of the mask rows (only when :attr:`ViewSettings.masks`).
+    jpeg : bytes or None
+        The image (only when :attr:`ViewSettings.images`).
+    timings_s : dict of str to float
+        ``decode``, ``segmentation``, ``centerline``, ``encode`` seconds.
+    """
+
+    camera: str
+    features: Any
+    area_px: int
+    quality: float
+    reason: str
+    mask_png: bytes
+    mask_bits: "np.ndarray | None"
+    jpeg: "bytes | None"
+    timings_s: dict
+
+    def mask(self, width: int) -> np.ndarray:
+        """The mask (H, W) bool from :attr:`mask_bits`."""
+        if self.mask_bits is None:
+            raise ValueError("masks were not requested")
+        return np.unpackbits(self.mask_bits, axis=1, count=width).astype(bool)
+
+
+class _WorkerError(Exception):
+    """A worker's failure, made picklable (InputError's constructor takes three arguments)."""
+
+    def __init__(self, kind: str, source: str, problem: str, fix: str) -> None:
+        super().__init__(kind, source, problem, fix)
+        self.kind, self.source, self.problem, self.fix = kind, source, problem, fix
+
+    def reraise(self) -> None:
+        if self.kind == "input":
+            raise InputError(self.source, self.problem, self.fix)
+        raise SilmocapError(self.problem)
+
+
+class ViewWorker:
+    """Decode, segment and extract the views of some cameras over a frame range, in order.
+
+    Parameters
+    ----------
+    session : Session
+    cameras : sequence of str
+        This worker's cameras.
+    frames : range
+        Frames to process, in order; :meth:`next_block` walks through them.
+    settings : ViewSettings
+    threads : bool
+        Decode each camera in a thread.
+    """
+
+    def __init__(self, session: Session, cameras: Sequence[str], frames: range, settings: ViewSettings, *,
+                 threads: bool = True) -> None:
+        from segmentation import SegmentationConfig
+
+        from .video import read_in_step
+
+        self.session = session
+        self.cameras = list(cameras)
+        self.settings = settings
+        self.seg_config = settings.segmentation_config or SegmentationConfig()
+        if settings.extract:
+            from centerline import CenterlineConfig
+
+            self.cl_config = settings.centerline_config or CenterlineConfig()
+        self.models = [self._model(c, frames) for c in self.cameras]
+        self._frames = read_in_step(session, frames, self.cameras, threads=threads)
+
+    def _model(self, camera: str, frames: range):
+        import cv2
+        from segmentation import make_background_model
+
+        from .video import read_frames
+
+        kind = self.settings.background
+        plate = None
+        if camera in self.session.backgrounds and kind in ("plate", "mog2", "knn"):
+            plate = cv2.imread(str(self.session.backgrounds[camera]), cv2.IMREAD_COLOR)
+        sample = None
+        if kind == "median":
+            n = min(len(frames), int(getattr(self.seg_config, "median_max_frames", 31)))
+            idx = np.unique(np.linspace(frames.start, frames.stop - 1, n).round().astype(int))
+            sample = read_frames(self.session.source(camera), idx.tolist())
+        try:
+            return make_background_model(kind, plate=plate, frames=sample, config=self.seg_config)
+        except ValueError as exc:
+            raise InputError(str(self.session.root), f"camera {camera!r}: {exc}",
+                             "add background/<camera>.png or choose --background median") from None
+
+    def next_block(self, n: int) -> list[tuple[int, list[ViewResult]]]:
+        """The next ``n`` frames (fewer at the end): ``[(frame, [ViewResult per camera])]``."""
+        out = []
+        for _ in range(n):
+            t0 = time.perf_counter()
+            try:
+                frame, images = next(self._frames)
+            except StopIteration:
+                break
+            decode_s = (time.perf_counter() - t0) / max(1, len(images))
+            out.append((frame, [self._view(c, m, img, decode_s) for c, m, img in zip(self.cameras, self.models, images)]))
+        return out
+
+    def _view(self, camera: str, model, image: np.ndarray, decode_s: float) -> ViewResult:
+        from .log import encode_jpeg, encode_mask
+
+        t0 = time.perf_counter()
+        sil = model.segment(image)
+        t1 = time.perf_counter()
+        features = None
+        reason = sil.reason
+        if self.settings.extract and not sil.empty:
+            from centerline import extract_view
+
+            features = extract_view(sil.mask, self.session.rig[camera], self.session.body, config=self.cl_config)
+        elif sil.empty:
+            reason = reason or "empty silhouette"
+        t2 = time.perf_counter()
+        png = encode_mask(sil.mask)
+        bits = np.packbits(sil.mask, axis=1) if self.settings.masks else None
+        jpeg = encode_jpeg(image) if self.settings.images else None
+        t3 = time.perf_counter()
+        return ViewResult(camera, features, int(sil.area_px), float(sil.quality), reason, png, bits, jpeg,
+                          {"decode": decode_s, "segmentation": t1 - t0, "centerline": t2 - t1, "encode": t3 - t2})
+
+
+# -- process workers ----------------------------------------------------------------------------------
+_WORKER: ViewWorker | None = None
+
+
+def _init_worker(session: Session, cameras: list[str], frames: range, settings: ViewSettings) -> None:
+    # Ctrl-C is the main process's to handle: it finishes the log and stops the workers.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    import cv2
+
+    # One OpenCV thread per worker process: the workers already share the cores.
+    cv2.setNumThreads(1)
+    global _WORKER
+    try:
+        _WORKER = ViewWorker(session, cameras, frames, settings)
+        if settings.extract:
+            # The JIT compilation of the skeleton code (skan's numba jitclass, not cacheable on
+            # disk) happens here, while the main process starts up, not on the first frame.
+            warm_up(session)
+    except InputError as exc:
+        _WORKER = _WorkerError("input", exc.source, exc.problem, exc.fix)  # type: ignore[assignment]
+
+
+def _run_block(n: int) -> "list[tuple[int, list[ViewResult]]] | _WorkerError":
+    if isinstance(_WORKER, _WorkerError):
+        return _WORKER
+    try:
+        return _WORKER.next_block(n)  # type: ignore[union-attr]
+    except InputError as exc:
+        return _WorkerError("input", exc.source, exc.problem, exc.fix)
+    except Exception as exc:  # noqa: BLE001 - reported in one line by the main process
+        log.exception("worker failed")
+        return _WorkerError("other", "", f"a worker failed: {type(exc).__name__}: {exc}", "")
+
+
+def warm_up(session: Session) -> None:
+    """Run the centre-line extraction once on a drawn stick figure, so its JIT compilation happens here."""
+    import cv2
+
+    try:
+        from centerline import extract_view
+
+        cam = session.rig.cameras[0]
+        w, h = cam.size
+        mask = np.zeros((h, w), np.uint8)
+        cx, s = w // 2, h / 10.0
+        pts = {"head": (cx, 1.2 * s), "neck": (cx, 2.5 * s), "hip": (cx, 5.0 * s), "lh": (cx - 2 * s, 4.5 * s),
+               "rh": (cx + 2 * s, 4.5 * s), "lf": (cx - 1.2 * s, 9 * s), "rf": (cx + 1.2 * s, 9 * s)}
+        p = {k: (int(x), int(y)) for k, (x, y) in pts.items()}
+        for a, b in (("neck", "hip"), ("neck", "lh"), ("neck", "rh"), ("hip", "lf"), ("hip", "rf")):
+            cv2.line(mask, p[a], p[b], 255, max(2, int(s * 0.4)))
+        cv2.circle(mask, p["head"], max(2, int(s * 0.6)), 255, -1)
+        extract_view(mask > 0, cam, session.body)
+    except Exception as exc:  # noqa: BLE001 - only a speed-up; the real frames report real problems
+        log.debug("warm-up of the centre-line extraction failed: %s", exc)
+
+
+def split_cameras(cameras: Sequence[str], workers: int) -> list[list[str]]:
+    """Cameras dealt round-robin into ``min(workers, len(cameras))`` non-empty groups."""
+    k = max(1, min(int(workers), len(cameras)))
+    return [list(cameras[i::k]) for i in range(k)]
+
+
+def iter_views(session: Session, frames: range, settings: ViewSettings, *, workers: int = 2,
+               block: int = 4, in_flight: int = 2) -> Iterator[tuple[int, list[ViewResult]]]:
+    """Every frame's per-view results, in frame order, all of the session's cameras in rig order.
+
+    Parameters
+    ----------
+    workers : int
+        Processes for the per-view work (1: in the main process, decoding in threads).
+    block : int
+        Frames per task.
+    in_flight : int
+        Tasks queued per worker (bounds memory).
+    """
+    cameras = list(session.cameras)
+    if workers <= 1:
+        worker = ViewWorker(session, cameras, frames, settings)
+        while True:
+            got = worker.next_block(block)
+            if not got:
+                return
+            yield from got
+        return
+    groups = split_cameras(cameras, workers)
+    order = {c: i for i, c in enumerate(cameras)}
+    # spawn, not fork: a forked child deadlocks in OpenCV's thread pool once the parent has used it.
+    ctx = mp.get_context("spawn")
+    pools = [ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_init_worker,
+                                 initargs=(session, g, frames, settings)) for g in groups]
+    pending: list[list[Future]] = [[] for _ in groups]
+    try:
+        remaining = len(frames)
+        queued = 0
+
+        def top_up() -> None:
+            nonlocal queued
+            while queued < remaining and len(pending[0]) < in_flight:
+                n = min(block, remaining - queued)
+                for p, q in zip(pools, pending):
+                    q.append(p.submit(_run_block, n))
+                queued += n
+
+        top_up()
+        while pending[0]:
+            parts = []
+            for q in pending:
+                res = q.pop(0).result()
+                if isinstance(res, _WorkerError):
+                    res.reraise()
+                parts.append(res)
+            top_up()
+            for rows in zip(*parts):
+                frame = rows[0][0]
+                views = [v for _, vs in rows for v in vs]
+                views.sort(key=lambda v: order[v.camera])
+                yield frame, views
+    finally:
+        for p in pools:
+            p.shutdown(wait=False, cancel_futures=True)
+
+
+__all__ = ["ViewSettings", "ViewResult", "ViewWorker", "iter_views", "split_cameras"]

@@ -288,12 +288,12 @@ def load_session(root: "str | os.PathLike[str]", *, cameras: "tuple[str, ...] | 
     cal_path, body_path = root / "calibration.toml", root / "body.toml"
     rig, cal_text = load_rig(cal_path)
     body, body_text = load_body(body_path)
+    _check_extra_sources(root, rig)
     if cameras is not None:
         unknown = [c for c in cameras if c not in rig.names]
         if unknown:
             raise InputError(str(cal_path), f"no camera named {unknown[0]!r}", f"choose among {', '.join(rig.names)}")
         rig = rig.subset(list(cameras))
-    _check_extra_sources(root, rig)
     sources = []
     for cam in rig.cameras:
         src = find_source(root, cam.name)

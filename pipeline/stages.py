@@ -152,8 +152,11 @@ class ViewWorker:
             plate = cv2.imread(str(self.session.backgrounds[camera]), cv2.IMREAD_COLOR)
         sample = None
         if kind == "median":
-            n = min(len(frames), int(getattr(self.seg_config, "median_max_frames", 31)))
-            idx = np.unique(np.linspace(frames.start, frames.stop - 1, n).round().astype(int))
+            # Spread over the whole session, not only the frames processed: the more the subject
+            # moves between the samples, the cleaner the median (segmentation's requirement).
+            total = self.session.n_frames
+            n = min(total, int(getattr(self.seg_config, "median_max_frames", 31)))
+            idx = np.unique(np.linspace(0, total - 1, n).round().astype(int))
             sample = read_frames(self.session.source(camera), idx.tolist())
         try:
             return make_background_model(kind, plate=plate, frames=sample, config=self.seg_config)

@@ -1,14 +1,54 @@
-"""silmocap demo: (being written)."""
+"""silmocap demo: the whole pipeline on the sample session shipped with silmocap.
+
+Runs 'silmocap run' on data/sample (a short rendered session with ground truth), writes
+./out/demo.mcap (replaced on every run) and prints the review of the log, compared with the
+sample's ground truth. Open out/demo.mcap in Foxglove to see the cameras, masks, centre lines and
+the 3D skeleton.
+"""
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
+
+
+def sample_session() -> Path:
+    """The shipped sample session: ``data/sample`` of the source tree (or $SILMOCAP_SAMPLE)."""
+    import os
+
+    env = os.environ.get("SILMOCAP_SAMPLE")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parents[2] / "data" / "sample"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    pass
+    parser.add_argument("-o", "--output", default="out/demo.mcap", help="the log to write (default: out/demo.mcap, replaced)")
+    parser.add_argument("--session", default=None, help="another session folder instead of the sample")
+    parser.add_argument("--workers", type=int, default=None, help=argparse.SUPPRESS)
 
 
 def main(args: argparse.Namespace) -> int:
-    from solver.errors import SilmocapError
+    from solver.errors import InputError
 
-    raise SilmocapError("'silmocap demo' is not available in this build yet")
+    from ..cli import build_parser
+
+    session = Path(args.session) if args.session else sample_session()
+    if not (session / "calibration.toml").is_file():
+        raise InputError(str(session), "the sample session is missing", "run 'make sample' to render it (or pass --session)")
+    out = Path(args.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    parser = build_parser()
+    flags = ["-q"] if args.quiet else []
+    run_argv = [*flags, "run", str(session), "-o", str(out), "--force"]
+    if args.workers:
+        run_argv += ["--workers", str(args.workers)]
+    run_args = parser.parse_args(run_argv)
+    rc = int(run_args._module.main(run_args) or 0)
+    if rc:
+        return rc
+    review_argv = ["review", str(out)]
+    if (session / "truth" / "joints.json").is_file():
+        review_argv += ["--truth", str(session)]
+    review_args = parser.parse_args(review_argv)
+    print()
+    return int(review_args._module.main(review_args) or 0)

@@ -1,14 +1,68 @@
-"""silmocap observe: (being written)."""
+"""silmocap observe: segmentation + centre lines only, a session folder in, observations JSON out.
+
+Runs the automatic stages of 'silmocap run' up to the labelled 2D centre lines, without the
+solver, and writes them in the contract's format ("Given centre lines"), which
+'silmocap solve' reads and a person can correct by hand. The file is written atomically
+(a temporary file renamed over the output): a failed or interrupted run never leaves half a
+JSON document. Ctrl-C writes the frames done so far.
+
+Example:
+  silmocap observe session -o observations.json
+  silmocap solve --calibration session/calibration.toml --body session/body.toml observations.json
+"""
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    pass
+    from .run import add_session_arguments
+
+    add_session_arguments(parser, output_help="the JSON file to write (default: ./<session name>.observations.json)")
 
 
 def main(args: argparse.Namespace) -> int:
-    from solver.errors import SilmocapError
+    import logging
 
-    raise SilmocapError("'silmocap observe' is not available in this build yet")
+    from solver.errors import InputError
+    from solver.observations import Observations, observations_to_json
+
+    from ..process import progress, sigterm_as_interrupt, write_json_atomic
+    from ..stages import ViewSettings, iter_views
+    from .run import centerline_api, prepare
+
+    logger = logging.getLogger("silmocap.observe")
+    session, frames, background = prepare(args)
+    out_path = Path(args.output) if args.output else Path.cwd() / f"{Path(args.session).resolve().name}.observations.json"
+    if out_path.is_dir() or (out_path.exists() and not args.force):
+        raise InputError(str(out_path), "already exists" if out_path.exists() else "is a folder",
+                         "pass --force to replace it, or choose another name with -o")
+    if not out_path.parent.is_dir():
+        raise InputError(str(out_path), f"folder {out_path.parent} does not exist", "create it first, or choose another -o")
+    CenterlineConfig, Labeller = centerline_api()
+    cl_config = CenterlineConfig()
+    labeller = Labeller(session.rig, session.body, config=cl_config)
+    settings = ViewSettings(background=background, centerline_config=cl_config)
+    parts: list[Observations] = []
+
+    def write() -> None:
+        if not parts:
+            return
+        doc = observations_to_json(Observations.concatenate(parts))
+        doc["fps"] = session.fps
+        write_json_atomic(out_path, doc)
+
+    with sigterm_as_interrupt(), progress(len(frames), quiet=args.quiet, desc="observe") as bar:
+        try:
+            for frame, views in iter_views(session, frames, settings, workers=args.workers):
+                parts.append(labeller.label(frame, [v.features for v in views]).observations)
+                bar.update(1)
+        except KeyboardInterrupt:
+            write()
+            logger.warning("interrupted: %s holds the %d frames done so far", out_path, len(parts))
+            raise
+    write()
+    if not args.quiet:
+        print(f"silmocap observe: {len(parts)} frames -> {out_path}")
+    return 0

@@ -15,11 +15,16 @@ import numpy as np
 
 from data_tools.kinematics import forward, sample_poses
 from data_tools.synthetic import DEFAULT_BODY, add_noise, exact_observations, random_rig
-from solver import SolverOptions, solve
+from solver import LimbOptions, SolverOptions, solve
 from solver.names import JOINT_INDEX
 from solver.observations import Observations
 
 NOISE_PX = (0.0, 0.5, 1.0, 2.0)
+CONFIGS = {
+    "robust": SolverOptions(torso="robust"),
+    "paper": SolverOptions(torso="paper"),
+    "paper, paper limbs": SolverOptions(torso="paper", limbs=LimbOptions(fusion="paper")),
+}
 
 
 def _dataset(rng: np.random.Generator, frames: int, rigs: int):
@@ -44,15 +49,15 @@ def main(argv: list[str]) -> None:
     navel = JOINT_INDEX["navel"]
     print(f"{args.frames} frames (mixed postures), {args.rigs} random 5-camera rigs, 640x480, 3-5 m, distorted lenses; "
           "navel guess noise 10 px. Errors in mm over all 15 joints; label = posture label correct.\n")
-    print("| noise (px) | torso | mean | p99 | worst | worst of the 14 others | navel mean | navel worst | label ok | NaN joints |")
+    print("| noise (px) | torso (limbs: covariance fusion unless said) | mean | p99 | worst | worst of the 14 others | navel mean | navel worst | label ok | NaN joints |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for sigma in NOISE_PX:
         noisy = [(rig, add_noise(obs, np.random.default_rng([args.seed, int(sigma * 10), k]), sigma), truth, labels)
                  for k, (rig, obs, truth, labels) in enumerate(data)]
-        for torso in ("robust", "paper"):
+        for torso, opts in CONFIGS.items():
             errs, labels_ok = [], []
             for rig, obs, truth, labels in noisy:
-                poses = solve(obs, rig, DEFAULT_BODY, options=SolverOptions(torso=torso))
+                poses = solve(obs, rig, DEFAULT_BODY, options=opts)
                 errs.append(np.linalg.norm(poses.joints_m - truth, axis=-1))
                 labels_ok.append(poses.posture == labels)
             e = np.concatenate(errs) * 1000.0
@@ -69,11 +74,11 @@ def main(argv: list[str]) -> None:
     print(f"\nSolve speed, {big.n_frames} frames x 5 cameras in one call (median of 3):\n")
     print("| torso | seconds | frames/s |")
     print("| --- | --- | --- |")
-    for torso in ("robust", "paper"):
+    for torso, opts in CONFIGS.items():
         times = []
         for _ in range(3):
             t0 = time.perf_counter()
-            solve(big, rig, DEFAULT_BODY, options=SolverOptions(torso=torso))
+            solve(big, rig, DEFAULT_BODY, options=opts)
             times.append(time.perf_counter() - t0)
         t = float(np.median(times))
         print(f"| {torso} | {t:.2f} | {big.n_frames / t:,.0f} |")

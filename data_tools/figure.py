@@ -105,6 +105,9 @@ class Figure:
         Vertex indices, counter-clockwise seen from outside.
     colour_index : (T,) int64
         Index into :data:`COLOUR_KEYS` per triangle.
+    part_starts : (P + 1,) int64
+        Vertex index ranges of the convex pieces (torso parts, tubes, spheres, hands, feet): piece
+        ``k`` is ``local[part_starts[k]:part_starts[k + 1]]`` (for conservative image coverage).
     """
 
     body: Body
@@ -114,6 +117,7 @@ class Figure:
     driver: np.ndarray
     triangles: np.ndarray
     colour_index: np.ndarray
+    part_starts: np.ndarray
 
     @property
     def n_vertices(self) -> int:
@@ -240,8 +244,9 @@ def build_figure(body: Body, look: Look) -> Figure:
         drv.append(np.full(len(v), d))
         col.append(c_tri)
         offset += len(v)
+    starts = np.cumsum([0] + [len(v) for v in verts])
     return Figure(body, look, np.concatenate(verts), np.concatenate(norms), np.concatenate(drv),
-                  np.concatenate(tris).astype(np.uint32), np.concatenate(col))
+                  np.concatenate(tris).astype(np.uint32), np.concatenate(col), starts)
 
 
 __all__ = ["Figure", "build_figure", "superellipsoid", "tube", "COLOUR_KEYS"]

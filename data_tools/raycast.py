@@ -35,6 +35,7 @@ class Effects:
     noise_sigma: float = 2.0      # grey levels, per channel
     flicker_amount: float = 0.02  # relative exposure change
     supersample: int = 2          # background plate: n x n rays per pixel
+    plate_blur_px: float = 0.9    # background plate: Gaussian blur, pixels
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,9 +75,9 @@ class StageTimes:
 def pixel_rays(camera: Camera, offsets: np.ndarray | None = None) -> np.ndarray:
     """Unit world ray directions (H, W, 3) float64 of the raw pixel centres of ``camera``.
 
-    With ``offsets`` (S, 2) pixel offsets, (S, H, W, 3): the normalised coordinates are
-    undistorted exactly at the centres and moved by the local Jacobian to the offsets (the
-    distortion is smooth at sub-pixel scale).
+    With ``offsets`` (S, 2) pixel offsets, (S + 1, H, W, 3): first the centres, then the offsets;
+    the normalised coordinates are undistorted exactly at the centres and moved by the local
+    Jacobian to the offsets (the distortion is smooth at sub-pixel scale).
     """
     w, h = camera.size
     u, v = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
@@ -84,6 +85,7 @@ def pixel_rays(camera: Camera, offsets: np.ndarray | None = None) -> np.ndarray:
     if offsets is None:
         stack = xy[None]
     else:
+        offsets = np.concatenate([np.zeros((1, 2)), np.asarray(offsets, float)])
         dx = np.gradient(xy, axis=1)  # d(xy)/du
         dy = np.gradient(xy, axis=0)  # d(xy)/dv
         stack = np.stack([xy + o[0] * dx + o[1] * dy for o in np.asarray(offsets, float)])
@@ -114,8 +116,8 @@ def make_view(camera: Camera, room: Room, effects: Effects, scene=None, kinds=No
     n = max(1, effects.supersample)
     grid = (np.arange(n) + 0.5) / n - 0.5
     offsets = np.array([[a, b] for b in grid for a in grid])
-    dirs_all = pixel_rays(camera, offsets)            # (S, H, W, 3)
-    centre = pixel_rays(camera)                       # (H, W, 3)
+    both = pixel_rays(camera, offsets)                # (1 + S, H, W, 3)
+    centre, dirs_all = both[0], both[1:]
     lit = np.zeros(centre.shape, np.float64)
     amb = np.zeros(centre.shape, np.float64)
     lut = np.full(max(kinds) + 1, -1, np.int64)
@@ -142,8 +144,12 @@ def make_view(camera: Camera, room: Room, effects: Effects, scene=None, kinds=No
         lit += alb * f[..., None]
         amb += alb * light.ambient
     S = len(dirs_all)
-    plate = np.clip(lit / S * 255.0, 0, 255).round().astype(np.uint8)
-    shadowed = np.clip(amb / S * 255.0, 0, 255).round().astype(np.uint8)
+    # A slight optical blur of the room (lenses are not perfectly sharp; it also keeps fine
+    # texture from aliasing and from costing the video encoder most of its bits).
+    lit = cv2.GaussianBlur((lit / S).astype(np.float32), (0, 0), effects.plate_blur_px) if effects.plate_blur_px > 0 else lit / S
+    amb = cv2.GaussianBlur((amb / S).astype(np.float32), (0, 0), effects.plate_blur_px) if effects.plate_blur_px > 0 else amb / S
+    plate = np.clip(lit * 255.0, 0, 255).round().astype(np.uint8)
+    shadowed = np.clip(amb * 255.0, 0, 255).round().astype(np.uint8)
     return View(camera, centre.astype(np.float32), plate, shadowed, floor_pts)
 
 
@@ -207,8 +213,31 @@ class Renderer:
             self._noise[key] = (np.maximum(n, 0).astype(np.uint8), np.maximum(-n, 0).astype(np.uint8))
         return self._noise[key]
 
+    @staticmethod
+    def _coverage(camera: Camera, points: np.ndarray, starts: np.ndarray, pad: int) -> np.ndarray:
+        """(H, W) bool: a superset of the image of the mesh pieces ``points[starts[k]:starts[k+1]]``.
+
+        Each piece is convex, so its image lies in the convex hull of its projected vertices
+        (distortion bends edges by far less than ``pad`` pixels, which the dilation covers).
+        """
+        w, h = camera.size
+        cov = np.zeros((h, w), np.uint8)
+        px = camera.project(points)
+        hulls = []
+        for a, b in zip(starts[:-1], starts[1:]):
+            q = px[a:b]
+            q = q[np.all(np.isfinite(q), -1)]
+            if len(q) < 3:
+                continue
+            hull = cv2.convexHull(np.clip(q, -4 * w, 4 * w).astype(np.float32))
+            hulls.append(np.rint(hull * 16).astype(np.int32))
+        if hulls:
+            cv2.fillPoly(cov, hulls, 1, lineType=cv2.LINE_8, shift=4)
+            cov = cv2.dilate(cov, np.ones((2 * pad + 1, 2 * pad + 1), np.uint8))
+        return cov.astype(bool)
+
     def render(self, vertices: np.ndarray, normals: np.ndarray, triangles: np.ndarray,
-               colours: np.ndarray) -> list[RenderedView]:
+               colours: np.ndarray, part_starts: np.ndarray | None = None) -> list[RenderedView]:
         """One frame in every camera.
 
         Parameters
@@ -218,102 +247,105 @@ class Renderer:
         triangles : (T, 3) uint32
         colours : (T, 3) float64
             BGR albedo in [0, 1] per triangle.
+        part_starts : (P + 1,) int, optional
+            Vertex ranges of convex pieces (:attr:`data_tools.figure.Figure.part_starts`): only
+            rays inside their projected hulls are cast. Default: the whole mesh's bounding box.
         """
+        eff, light = self.effects, self.room.light
+        if part_starts is None:
+            part_starts = np.array([0, len(vertices)])
         t0 = time.perf_counter()
         scene = o3d.t.geometry.RaycastingScene()
         scene.add_triangles(_O3C.Tensor(vertices.astype(np.float32)), _O3C.Tensor(triangles))
-        light = self.room.light
-        # The shadow's footprint on the floor: the mesh projected from the light onto z = 0.
+        t1 = time.perf_counter()
+        # Primary rays of every camera in one batch, only where the subject can be.
+        idx, rays = [], []
+        for view in self.views:
+            cov = self._coverage(view.camera, vertices, part_starts, 2)
+            i = np.flatnonzero(cov)
+            idx.append(i)
+            d = view.dirs.reshape(-1, 3)[i]
+            rays.append(np.concatenate([np.broadcast_to(view.camera.center.astype(np.float32), d.shape), d], -1))
+        t2 = time.perf_counter()
+        res = scene.cast_rays(_O3C.Tensor(np.concatenate(rays)))
+        t_hit, prim_all, uv_all = res["t_hit"].numpy(), res["primitive_ids"].numpy(), res["primitive_uvs"].numpy()
+        t3 = time.perf_counter()
+        # Shading, and the shadow rays (self-shadow and the floor) of every camera.
+        splits = np.cumsum([0] + [len(i) for i in idx])
+        per_view, shadow_rays = [], []
         Lz = light.position[2]
         below = vertices[:, 2] < Lz - 1e-3
-        scale = Lz / (Lz - vertices[below, 2])
-        footprint = light.position + (vertices[below] - light.position) * scale[:, None]
-        self.times.raycast += time.perf_counter() - t0
-        out = []
+        footprint = light.position + (vertices - light.position) * (Lz / np.where(below, Lz - vertices[:, 2], 1.0))[:, None]
         for ci, view in enumerate(self.views):
-            out.append(self._render_view(ci, view, scene, vertices, normals, triangles, colours, footprint))
-        self._frame += 1
-        self.times.calls += 1
-        return out
-
-    def _bbox(self, camera: Camera, pts: np.ndarray, pad: int) -> tuple[int, int, int, int] | None:
-        px = camera.project(pts)
-        px = px[np.all(np.isfinite(px), -1)]
-        if px.size == 0:
-            return None
-        w, h = camera.size
-        u0, v0 = np.floor(px.min(0)).astype(int) - pad
-        u1, v1 = np.ceil(px.max(0)).astype(int) + pad + 1
-        u0, v0, u1, v1 = max(u0, 0), max(v0, 0), min(u1, w), min(v1, h)
-        return None if u0 >= u1 or v0 >= v1 else (u0, v0, u1, v1)
-
-    def _render_view(self, ci: int, view: View, scene, vertices, normals, triangles, colours, footprint) -> RenderedView:
-        cam, eff, light = view.camera, self.effects, self.room.light
-        w, h = cam.size
-        t0 = time.perf_counter()
-        image = view.plate.copy()
-        mask = np.zeros((h, w), bool)
-        shadow = np.zeros((h, w), bool)
-        box = self._bbox(cam, vertices, 3)
-        hit_info = None
-        if box is not None:
-            u0, v0, u1, v1 = box
-            dirs = view.dirs[v0:v1, u0:u1]
-            res = scene.cast_rays(_rays_tensor(cam.center, dirs))
-            t = res["t_hit"].numpy()
-            m = np.isfinite(t)
-            mask[v0:v1, u0:u1] = m
-            hit_info = (m, t[m], res["primitive_ids"].numpy()[m], res["primitive_uvs"].numpy()[m], dirs[m])
-        t1 = time.perf_counter()
-        self.times.raycast += t1 - t0
-        if hit_info is not None:
-            m, t, prim, uv, d = hit_info
+            cam = view.camera
+            sl = slice(splits[ci], splits[ci + 1])
+            hit = np.isfinite(t_hit[sl])
+            pix = idx[ci][hit]
+            prim = prim_all[sl][hit]
+            uv = uv_all[sl][hit].astype(np.float64)
             tri = triangles[prim]
             w0 = (1.0 - uv[:, 0] - uv[:, 1])[:, None]
             n = w0 * normals[tri[:, 0]] + uv[:, :1] * normals[tri[:, 1]] + uv[:, 1:] * normals[tri[:, 2]]
             n /= np.linalg.norm(n, axis=-1, keepdims=True)
-            p = cam.center + d.astype(np.float64) * t[:, None].astype(np.float64)
+            d = view.dirs.reshape(-1, 3)[pix].astype(np.float64)
+            p = cam.center + d * t_hit[sl][hit][:, None].astype(np.float64)
             f = light.shade(p, n)
-            if eff.shadows:  # self-shadowing: is the light blocked by another part of the body?
-                t2 = time.perf_counter()
-                o = p + n * 2e-3
-                rays = np.concatenate([o, light.position - o], -1).astype(np.float32)
-                occ = scene.test_occlusions(_O3C.Tensor(rays), tnear=0.0, tfar=1.0).numpy()
-                self.times.raycast += time.perf_counter() - t2
-                f = np.where(occ, light.ambient, f)
-            rgb = np.clip(colours[prim] * f[:, None] * 255.0, 0, 255).round().astype(np.uint8)
-            image[v0:v1, u0:u1][m] = rgb
-        t2 = time.perf_counter()
-        self.times.shading += t2 - t1
-        if eff.shadows and footprint.size:
-            sbox = self._bbox(cam, footprint, 2)
-            if sbox is not None:
-                a0, b0, a1, b1 = sbox
-                fp = view.floor_points[b0:b1, a0:a1]
-                cand = np.isfinite(fp[..., 0]) & ~mask[b0:b1, a0:a1]
-                if np.any(cand):
-                    o = fp[cand].astype(np.float64)
-                    rays = np.concatenate([o, light.position - o], -1).astype(np.float32)
-                    t3 = time.perf_counter()
-                    occ = scene.test_occlusions(_O3C.Tensor(rays), tnear=1e-4, tfar=1.0).numpy()
-                    self.times.raycast += time.perf_counter() - t3
-                    sh = np.zeros(cand.shape, bool)
-                    sh[cand] = occ
-                    shadow[b0:b1, a0:a1] = sh
-                    image[shadow] = view.plate_shadowed[shadow]
-        t3 = time.perf_counter()
-        self.times.shading += t3 - t2
-        if eff.flicker:
-            g = 1.0 + eff.flicker_amount * (0.7 * np.sin(2 * np.pi * self._flicker_freq[ci] * self._frame / self.fps
-                                                          + self._flicker_phase[ci]) + 0.3 * self._rng.uniform(-1, 1))
-            lut = np.clip(np.arange(256) * g, 0, 255).round().astype(np.uint8)
-            image = cv2.LUT(image, lut)
-        if eff.noise and eff.noise_sigma > 0:
-            pos, neg = self._noise_pool(h, w)
-            y, x = self._rng.integers(0, 48, 2)
-            image = cv2.subtract(cv2.add(image, pos[y:y + h, x:x + w]), neg[y:y + h, x:x + w])
-        self.times.compose += time.perf_counter() - t3
-        return RenderedView(image, mask, shadow)
+            lit = f > light.ambient + 1e-6
+            item = {"pix": pix, "prim": prim, "f": f, "lit": np.flatnonzero(lit), "floor": None}
+            if eff.shadows:
+                o = p[lit] + n[lit] * 2e-3
+                shadow_rays.append(np.concatenate([o, light.position - o], -1))
+                w, h = cam.size
+                body = np.zeros(h * w, bool)
+                body[pix] = True
+                cand = self._coverage(cam, footprint, part_starts, 1).ravel()
+                cand &= np.isfinite(view.floor_points.reshape(-1, 3)[:, 0]) & ~body
+                fi = np.flatnonzero(cand)
+                fo = view.floor_points.reshape(-1, 3)[fi].astype(np.float64)
+                shadow_rays.append(np.concatenate([fo, light.position - fo], -1))
+                item["floor"] = fi
+            per_view.append(item)
+        t4 = time.perf_counter()
+        occ_all = None
+        if shadow_rays:
+            occ_all = scene.test_occlusions(_O3C.Tensor(np.concatenate(shadow_rays).astype(np.float32)),
+                                            tnear=1e-4, tfar=1.0).numpy()
+        t5 = time.perf_counter()
+        out, k = [], 0
+        for ci, (view, item) in enumerate(zip(self.views, per_view)):
+            cam = view.camera
+            w, h = cam.size
+            f = item["f"]
+            shadow = np.zeros(h * w, bool)
+            if occ_all is not None:
+                nl = len(item["lit"])
+                f[item["lit"][occ_all[k:k + nl]]] = light.ambient  # the light is blocked by the body
+                k += nl
+                nf = len(item["floor"])
+                shadow[item["floor"][occ_all[k:k + nf]]] = True
+                k += nf
+            image = view.plate.reshape(-1, 3).copy()
+            image[shadow] = view.plate_shadowed.reshape(-1, 3)[shadow]
+            image[item["pix"]] = np.clip(colours[item["prim"]] * f[:, None] * 255.0, 0, 255).round().astype(np.uint8)
+            image = image.reshape(h, w, 3)
+            mask = np.zeros(h * w, bool)
+            mask[item["pix"]] = True
+            if eff.flicker:
+                g = 1.0 + eff.flicker_amount * (0.7 * np.sin(2 * np.pi * self._flicker_freq[ci] * self._frame / self.fps
+                                                              + self._flicker_phase[ci]) + 0.3 * self._rng.uniform(-1, 1))
+                image = cv2.LUT(image, np.clip(np.arange(256) * g, 0, 255).round().astype(np.uint8))
+            if eff.noise and eff.noise_sigma > 0:
+                pos, neg = self._noise_pool(h, w)
+                y, x = self._rng.integers(0, 48, 2)
+                image = cv2.subtract(cv2.add(image, pos[y:y + h, x:x + w]), neg[y:y + h, x:x + w])
+            out.append(RenderedView(image, mask.reshape(h, w), shadow.reshape(h, w)))
+        t6 = time.perf_counter()
+        self.times.raycast += (t1 - t0) + (t3 - t2) + (t5 - t4)
+        self.times.shading += (t2 - t1) + (t4 - t3)
+        self.times.compose += t6 - t5
+        self.times.calls += 1
+        self._frame += 1
+        return out
 
 
 __all__ = ["Effects", "View", "RenderedView", "Renderer", "StageTimes", "pixel_rays", "make_view", "room_scene"]

@@ -117,9 +117,10 @@ def _sample(tex: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return tex[vi, ui].astype(np.float32) / 255.0
 
 
-def _blotches(rng: np.random.Generator, shape: tuple[int, int], scale_px: float, amount: float) -> np.ndarray:
+def _blotches(rng: np.random.Generator, shape: tuple[int, int], scale_px: float, amount: float,
+              scale_y_px: float | None = None) -> np.ndarray:
     noise = rng.normal(0, 1, shape).astype(np.float32)
-    noise = cv2.GaussianBlur(noise, (0, 0), scale_px)
+    noise = cv2.GaussianBlur(noise, (0, 0), scale_px, sigmaY=scale_px if scale_y_px is None else scale_y_px)
     noise /= noise.std() + 1e-9
     return 1.0 + amount * noise
 
@@ -130,15 +131,15 @@ def _floor_texture(rng: np.random.Generator, size_m: np.ndarray, texel_m: float 
         base = np.array([0.32, 0.48, 0.62]) * rng.uniform(0.7, 1.15)
         img = np.empty((H, W, 3), np.float32)
         width = int(rng.uniform(0.12, 0.2) / texel_m)
-        grain = _blotches(rng, (H, W), 1.0, 0.06) * (1 + 0.05 * np.sin(np.arange(H)[:, None] * 0.9 + rng.uniform(0, 6)))
+        grain = _blotches(rng, (H, W), 14.0, 0.035, scale_y_px=2.0)  # streaks along the planks * (1 + 0.05 * np.sin(np.arange(H)[:, None] * 0.9 + rng.uniform(0, 6)))
         for r0 in range(0, H, width):
             x = -int(rng.uniform(0, 1.5) / texel_m)
             while x < W:
                 length = int(rng.uniform(0.8, 2.0) / texel_m)
-                img[r0:r0 + width, max(x, 0):x + length] = base * rng.uniform(0.8, 1.2)
-                img[r0:r0 + width, max(x, 0):max(x, 0) + 1] *= 0.6
+                img[r0:r0 + width, max(x, 0):x + length] = base * rng.uniform(0.88, 1.12)
+                img[r0:r0 + width, max(x, 0):max(x, 0) + 1] *= 0.75
                 x += length
-            img[r0:r0 + 1] *= 0.55
+            img[r0:r0 + 1] *= 0.72
         img *= grain[..., None]
     else:  # tiles with grout
         tile = int(rng.uniform(0.3, 0.6) / texel_m)
@@ -146,9 +147,9 @@ def _floor_texture(rng: np.random.Generator, size_m: np.ndarray, texel_m: float 
         ty, tx = np.meshgrid(np.arange(H) // tile, np.arange(W) // tile, indexing="ij")
         shade = rng.uniform(0.88, 1.12, (ty.max() + 1, tx.max() + 1))
         img = base[None, None] * shade[ty, tx][..., None]
-        img *= _blotches(rng, (H, W), 2.0, 0.04)[..., None]
+        img *= _blotches(rng, (H, W), 4.0, 0.04)[..., None]
         grout = ((np.arange(H) % tile) < 2)[:, None] | ((np.arange(W) % tile) < 2)[None, :]
-        img[grout] = base * 0.55
+        img[grout] = base * 0.7
     return np.clip(img * 255, 0, 255).astype(np.uint8)
 
 
@@ -156,7 +157,7 @@ def _wall_texture(rng: np.random.Generator, length_m: float, height_m: float, te
     W, H = int(length_m / texel_m), int(height_m / texel_m)
     base = rng.uniform(0.5, 0.85, 3)
     img = np.broadcast_to(base, (H, W, 3)).astype(np.float32).copy()
-    img *= _blotches(rng, (H, W), 25.0, 0.05)[..., None] * _blotches(rng, (H, W), 1.0, 0.02)[..., None]
+    img *= _blotches(rng, (H, W), 25.0, 0.05)[..., None] * _blotches(rng, (H, W), 3.0, 0.015)[..., None]
     if rng.random() < 0.5:  # wallpaper stripes
         period = int(rng.uniform(0.08, 0.25) / texel_m)
         img[:, (np.arange(W) % period) < period // 3] *= 0.93
@@ -202,10 +203,11 @@ def _wall_texture(rng: np.random.Generator, length_m: float, height_m: float, te
     return np.clip(img * 255, 0, 255).astype(np.uint8)
 
 
-def make_room(rng: np.random.Generator, centre: np.ndarray, min_half_m: np.ndarray) -> Room:
-    """A room around ``centre`` (x, y) at least ``min_half_m`` (2,) from it to each wall."""
+def make_room(rng: np.random.Generator, centre: np.ndarray, min_half_m: np.ndarray, *, min_height_m: float = 0.0) -> Room:
+    """A room around ``centre`` (x, y) at least ``min_half_m`` (2,) from it to each wall and at
+    least ``min_height_m`` high (above the cameras)."""
     half = np.asarray(min_half_m, float) + rng.uniform(1.2, 2.5, 2)
-    height = float(rng.uniform(2.9, 3.6))
+    height = max(float(rng.uniform(2.9, 3.6)), min_height_m)
     corners = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * half
     walls = [_wall_texture(rng, float(np.linalg.norm(corners[(i + 1) % 4] - corners[i])), height) for i in range(4)]
     boxes, colours = [], []

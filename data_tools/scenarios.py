@@ -48,12 +48,16 @@ class Motion:
         The scenario each frame belongs to (``mixed`` names its parts).
     torso_deg : (F, 3) float64
         The chest's twist, lean and bow relative to the waist, degrees.
+    transition : (F,) bool
+        The frame blends one part of ``mixed`` into the next (its torso may sit near the border
+        between two of the paper's cases, where the closed form is ill-conditioned).
     """
 
     params: PoseParams
     posture: np.ndarray
     phase: np.ndarray
     torso_deg: np.ndarray
+    transition: np.ndarray
 
 
 def _u(rng: np.random.Generator, lo: float, hi: float) -> float:
@@ -173,7 +177,7 @@ def _part(style: str, n: int, fps: float, rng: np.random.Generator, body: Body) 
     return _walk_part(n, fps, rng, body) if style == "walk" else _posed_part(style, n, fps, rng)
 
 
-def _mixed(n: int, fps: float, rng: np.random.Generator, body: Body) -> tuple[np.ndarray, np.ndarray]:
+def _mixed(n: int, fps: float, rng: np.random.Generator, body: Body) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Parts of at least ~0.67 s each; the first three cover the three posture cases."""
     first = [str(rng.choice(["upright", "tpose", "walk"])), "lateral", "twisted"]
     rng.shuffle(first)
@@ -183,7 +187,7 @@ def _mixed(n: int, fps: float, rng: np.random.Generator, body: Body) -> tuple[np
     k = int(np.clip(n // int(round(0.67 * fps)), 1, len(order)))
     order = order[:k]
     bounds = np.linspace(0, n, k + 1).round().astype(int)
-    series, phase = [], []
+    series, phase, blend = [], [], []
     for i, style in enumerate(order):
         m = bounds[i + 1] - bounds[i]
         part = _part(style, m, fps, rng, body)
@@ -194,13 +198,16 @@ def _mixed(n: int, fps: float, rng: np.random.Generator, body: Body) -> tuple[np
             part[:, [X, Y]] += prev[[X, Y]] - part[0, [X, Y]] if style == "walk" else 0.0
             # Smooth transition over the first frames of the part (at most 0.4 s).
             b = int(min(round(0.4 * fps), m // 2))
+            blend.append(np.arange(m) < b)
             if b >= 1:
                 s = np.arange(b) / b
                 s = (s * s * (3 - 2 * s))[:, None]
                 part[:b] = prev[None] * (1 - s) + part[b][None] * s
+        else:
+            blend.append(np.zeros(m, bool))
         series.append(part)
         phase += [style] * m
-    return np.concatenate(series), np.array(phase, dtype=object)
+    return np.concatenate(series), np.array(phase, dtype=object), np.concatenate(blend)
 
 
 def _labels(p: np.ndarray) -> np.ndarray:
@@ -227,17 +234,18 @@ def make_motion(scenario: str, figure: Figure, n_frames: int, fps: float, rng: n
     if scenario not in SCENARIOS:
         raise ValueError(f"unknown scenario {scenario!r}; choose from {', '.join(SCENARIOS)}")
     if scenario == "mixed":
-        p, phase = _mixed(n_frames, fps, rng, figure.body)
+        p, phase, transition = _mixed(n_frames, fps, rng, figure.body)
     else:
         p = _part(scenario, n_frames, fps, rng, figure.body)
         phase = np.full(n_frames, scenario, dtype=object)
+        transition = np.zeros(n_frames, bool)
     # Pelvis height: the lowest point of the body (a foot, usually) just touches the floor.
     params0 = to_pose_params(p, 0.0)
     z = FLOOR_CLEARANCE_M - figure.lowest_z(params0)
     params = PoseParams(np.concatenate([params0.pelvis_m[:, :2], z[:, None]], 1), params0.waist_rot,
                         params0.chest_rot, params0.axes)
     torso = np.stack([p[:, TWIST], p[:, LEAN], p[:, BOW]], -1) / DEG
-    return Motion(params, _labels(p), phase, torso)
+    return Motion(params, _labels(p), phase, torso, transition)
 
 
 __all__ = ["SCENARIOS", "Motion", "make_motion", "to_pose_params"]

@@ -89,11 +89,13 @@ def check_target(out: Path, force: bool) -> None:
 
 def _json(path: Path, doc: object) -> None:
     with open(path, "w") as fh:
-        json.dump(doc, fh)
+        json.dump(doc, fh, separators=(",", ":"))
 
 
-def _imwrite(path: Path, img: np.ndarray) -> None:
-    if not cv2.imwrite(str(path), img, [cv2.IMWRITE_PNG_COMPRESSION, 1]):
+def _imwrite(path: Path, img: np.ndarray, *, mask: bool = False) -> None:
+    # Masks as 1-bit PNGs (they decode to 0 / 255 in 8 bits): a tenth of the size.
+    params = [cv2.IMWRITE_PNG_BILEVEL, 1, cv2.IMWRITE_PNG_COMPRESSION, 9] if mask else [cv2.IMWRITE_PNG_COMPRESSION, 6]
+    if not cv2.imwrite(str(path), img, params):
         raise SilmocapError(f"{path}: could not write the image")
 
 
@@ -167,7 +169,7 @@ def plan_session(o: RenderOptions, *, with_room: bool = True) -> Plan:
     rig = make_rig(rng_rig, o.n_cameras, pts, kind=o.rig, size=o.size, distortion=o.distortion)
     centre = (pts.min(0)[:2] + pts.max(0)[:2]) / 2.0
     reach = np.max(np.abs(np.concatenate([rig.centers[:, :2], pts[:, :2]]) - centre), axis=0)
-    room = make_room(rng_room, centre, reach + 0.8) if with_room else None
+    room = make_room(rng_room, centre, reach + 0.8, min_height_m=float(rig.centers[:, 2].max()) + 0.4) if with_room else None
     return Plan(o, body, figure, motion, joints, rig, room, R, org, rng_noise)
 
 
@@ -181,7 +183,7 @@ def _render_into(root: Path, o: RenderOptions, progress: Callable[[int], None] |
         (root / sub).mkdir(parents=True)
     writers = {}
     for cam, view in zip(rig.cameras, renderer.views):
-        _imwrite(root / "background" / f"{cam.name}.png", view.plate)
+        cv2.imwrite(str(root / "background" / f"{cam.name}.png"), view.plate, [cv2.IMWRITE_PNG_COMPRESSION, 9])
         (root / "truth" / "masks" / cam.name).mkdir()
         if o.frames_format == "mp4":
             wr = cv2.VideoWriter(str(root / "videos" / f"{cam.name}.mp4"), cv2.VideoWriter_fourcc(*FOURCC), o.fps, cam.size)
@@ -194,13 +196,13 @@ def _render_into(root: Path, o: RenderOptions, progress: Callable[[int], None] |
     try:
         for f in range(o.n_frames):
             v, n = figure.vertices(R[f], org[f])
-            views = renderer.render(v, n, figure.triangles, colours)
+            views = renderer.render(v, n, figure.triangles, colours, figure.part_starts)
             for cam, rv in zip(rig.cameras, views):
                 if o.frames_format == "mp4":
                     writers[cam.name].write(rv.image)
                 else:
                     _imwrite(root / "frames" / cam.name / f"{f:06d}.png", rv.image)
-                _imwrite(root / "truth" / "masks" / cam.name / f"{f:06d}.png", rv.mask.astype(np.uint8) * 255)
+                _imwrite(root / "truth" / "masks" / cam.name / f"{f:06d}.png", rv.mask.astype(np.uint8) * 255, mask=True)
             if progress is not None:
                 progress(1)
     finally:
@@ -217,6 +219,7 @@ def _render_into(root: Path, o: RenderOptions, progress: Callable[[int], None] |
     for f in range(o.n_frames):
         frames.append({"frame": f, "joints": {name: joints[f, j].tolist() for j, name in enumerate(JOINTS)},
                        "posture": str(motion.posture[f]), "phase": str(motion.phase[f]),
+                       "transition": bool(motion.transition[f]),
                        "torso_deg": dict(zip(("twist", "lean", "bow"), motion.torso_deg[f].round(6).tolist()))})
     _json(root / "truth" / "joints.json", {"joints": list(JOINTS), "fps": float(o.fps), "scenario": o.scenario, "frames": frames})
     obs = plan.observations()

@@ -223,17 +223,15 @@ class Renderer:
         w, h = camera.size
         cov = np.zeros((h, w), np.uint8)
         px = camera.project(points)
-        hulls = []
         for a, b in zip(starts[:-1], starts[1:]):
             q = px[a:b]
             q = q[np.all(np.isfinite(q), -1)]
             if len(q) < 3:
                 continue
             hull = cv2.convexHull(np.clip(q, -4 * w, 4 * w).astype(np.float32))
-            hulls.append(np.rint(hull * 16).astype(np.int32))
-        if hulls:
-            cv2.fillPoly(cov, hulls, 1, lineType=cv2.LINE_8, shift=4)
-            cov = cv2.dilate(cov, np.ones((2 * pad + 1, 2 * pad + 1), np.uint8))
+            # One polygon per call: fillPoly of several overlapping polygons leaves holes.
+            cv2.fillConvexPoly(cov, np.rint(hull * 16).astype(np.int32), 1, lineType=cv2.LINE_8, shift=4)
+        cov = cv2.dilate(cov, np.ones((2 * pad + 1, 2 * pad + 1), np.uint8))
         return cov.astype(bool)
 
     def render(self, vertices: np.ndarray, normals: np.ndarray, triangles: np.ndarray,

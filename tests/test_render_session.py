@@ -143,3 +143,23 @@ def test_command_refuses_a_non_empty_folder_and_replaces_it_with_force(tmp_path,
     assert not (out / "keep.txt").exists() and (out / "truth" / "joints.json").is_file()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s"]
     assert cli(["-q", "render", "tpose", "-o", str(tmp_path / "t"), "--cameras", "1"]) == 2
+
+
+def test_masks_are_the_whole_body_not_just_where_rays_were_cast():
+    """Casting rays only inside the convex pieces' hulls gives the same images as casting everywhere."""
+    plan = plan_session(RenderOptions(scenario="twisted", n_cameras=2, n_frames=3, size=(200, 150), seed=8))
+    eff = Effects(noise=False, flicker=False)
+    fig = plan.figure
+    colours = fig.palette()[fig.colour_index]
+    fast = Renderer(plan.rig, plan.room, eff, np.random.default_rng(0))
+    full = Renderer(plan.rig, plan.room, eff, np.random.default_rng(0))
+    for f in range(3):
+        v, n = fig.vertices(plan.driver_rot[f], plan.driver_origin[f])
+        a = fast.render(v, n, fig.triangles, colours, fig.part_starts)
+        # One piece = every vertex: the hull of the whole mesh (no ray missed inside it).
+        b = full.render(v, n, fig.triangles, colours, np.array([0, len(v)]))
+        for ra, rb in zip(a, b):
+            np.testing.assert_array_equal(ra.mask, rb.mask)
+            np.testing.assert_array_equal(ra.shadow, rb.shadow)
+            np.testing.assert_array_equal(ra.image, rb.image)
+            assert ra.mask.sum() > 100

@@ -163,3 +163,26 @@ def test_frames_without_any_point_do_not_warn():
     pts = np.full_like(obs.points_px, np.nan)
     poses = solve(_with(obs, pts=pts), rig, DEFAULT_BODY)
     assert np.all((poses.reasons != "") == ~poses.determined)
+
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31), p_seg=st.floats(0.0, 0.9), p_pt=st.floats(0.0, 0.9),
+       torso=st.sampled_from(["robust", "paper"]), noise=st.sampled_from([0.0, 1.0, 5.0]))
+def test_random_holes_never_raise_and_every_nan_has_a_reason(seed, p_seg, p_pt, torso, noise):
+    from data_tools.synthetic import add_noise
+    rng = np.random.default_rng(seed)
+    rig, obs, truth = _obs(seed=seed % 1000, n=8, cams=int(rng.integers(2, 7)))
+    if noise:
+        obs = add_noise(obs, rng, noise)
+    seg, pts = obs.segments_px.copy(), obs.points_px.copy()
+    seg[rng.random(seg.shape[:3]) < p_seg] = np.nan
+    pts[rng.random(pts.shape[:3]) < p_pt] = np.nan
+    poses = solve(_with(obs, seg, pts), rig, DEFAULT_BODY, options=SolverOptions(torso=torso))
+    assert np.all((poses.reasons != "") == ~poses.determined)
+    navel_ok = poses.determined[:, J["navel"]]
+    assert all((p is None) == (not ok) for p, ok in zip(poses.posture, navel_ok))
+    for key, value in poses.diagnostics.items():
+        assert len(value) == obs.n_frames, key

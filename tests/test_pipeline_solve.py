@@ -115,3 +115,60 @@ def test_solve_writes_the_contract_log(tmp_path):
         if m["status"] == "ok":
             got = np.array([[m["joints"][j][k] for k in "xyz"] for j in JOINTS])
             assert np.abs(got - truth[m["frame"]]).max() < 1e-3
+
+
+def _start_solve(tmp_path, delay_s):
+    import os
+    import subprocess
+    import sys
+
+    repo = str(__import__("pathlib").Path(__file__).resolve().parents[1])
+    env = dict(os.environ, PYTHONPATH=repo, SILMOCAP_TEST_FRAME_DELAY_S=str(delay_s))
+    cmd = [sys.executable, "-m", "pipeline.cli", "-q", "solve", "--calibration", str(tmp_path / "calibration.toml"),
+           "--body", str(tmp_path / "body.toml"), str(tmp_path / "obs.json"), "-o", str(tmp_path / "out.mcap"), "--batch", "16"]
+    return subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env)
+
+
+def _wait_for_frame(proc, n):
+    last = -1
+    for line in proc.stderr:
+        if line.startswith("wrote frame "):
+            last = int(line.split()[-1])
+            if last >= n:
+                break
+    return last
+
+
+@needs_solver
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGKILL"])
+def test_a_signalled_solve_keeps_its_frames(tmp_path, sig):
+    """Ctrl-C finishes the log; SIGKILL leaves all but about the last flush interval (1 s) readable."""
+    import signal
+
+    from pipeline.logread import read_log
+
+    solve_inputs(tmp_path, 400, n_cameras=3)
+    delay = 0.01
+    proc = _start_solve(tmp_path, delay)
+    try:
+        last = _wait_for_frame(proc, 250 if sig == "SIGKILL" else 40)
+        proc.send_signal(getattr(signal, sig))
+        rest = proc.stderr.read()
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stderr.close()
+    done = [int(line.split()[-1]) for line in rest.splitlines() if line.startswith("wrote frame ")]
+    last = max([last, *done])
+    contents = read_log(tmp_path / "out.mcap")
+    frames = contents.poses.frames.tolist()
+    assert frames == list(range(len(frames)))
+    if sig == "SIGINT":
+        assert proc.returncode == 130 and not contents.truncated
+        assert len(frames) == last + 1
+    else:
+        assert contents.truncated
+        # Flushed about once a second: at most ~1 s of frames (at >= 10 ms each) is lost.
+        assert last >= 250 and last + 1 - len(frames) <= 1.2 / delay

@@ -1,0 +1,153 @@
+import json
+import shutil
+
+import cv2
+import jsonschema
+import numpy as np
+import pytest
+
+from pipeline.cli import main
+from pipeline.log import POSE_SCHEMA
+from pipeline.logread import read_log
+from pipeline.session import load_session
+from pipeline.stages import ViewSettings, iter_views, split_cameras
+from pipeline_helpers import read_messages
+from pipeline_session import make_session
+from solver.names import JOINTS
+
+try:
+    from centerline import Labeller  # noqa: F401
+    HAVE_LABELLER = True
+except ImportError:
+    try:
+        from centerline.label import Labeller  # noqa: F401
+        HAVE_LABELLER = True
+    except ImportError:
+        HAVE_LABELLER = False
+needs_labeller = pytest.mark.skipif(not HAVE_LABELLER, reason="centerline.Labeller (task 'centerline') has not landed yet")
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    root, truth = make_session(tmp_path_factory.mktemp("run") / "sess", 4, n_cameras=3, video=False)
+    return root
+
+
+def _run(*argv):
+    return main(["-q", "run", *map(str, argv)])
+
+
+@needs_labeller
+def test_run_writes_every_topic(session, tmp_path):
+    out = tmp_path / "run.mcap"
+    assert _run(session, "-o", out, "--images", "--workers", "1") == 0
+    msgs, schemas = read_messages(out)
+    cams = ("cam0", "cam1", "cam2")
+    for c in cams:
+        assert len(msgs[f"/{c}/mask"]) == 4 and len(msgs[f"/{c}/image"]) == 4 and len(msgs[f"/{c}/annotations"]) == 4
+        assert msgs[f"/{c}/calibration"][0][1].width == 320
+        mask = cv2.imdecode(np.frombuffer(msgs[f"/{c}/mask"][0][1].data, np.uint8), cv2.IMREAD_UNCHANGED)
+        assert mask.shape == (240, 320) and set(np.unique(mask)) <= {0, 255} and (mask > 0).sum() > 200
+    assert [t for t, _ in msgs["/pose"]] == [0, 33_333_333, 66_666_667, 100_000_000]
+    for t, m in msgs["/pose"]:
+        jsonschema.validate(m, POSE_SCHEMA)
+        assert list(m["joints"]) == list(JOINTS)
+        assert {k for k, v in m["joints"].items() if v is None} == set(m["reasons"])
+    # Every frame's topics share the frame's log time.
+    times = {t for t, _ in msgs["/pose"]}
+    assert {t for t, _ in msgs["/metrics"]} == times and {t for t, _ in msgs["/cam1/mask"]} == times
+    metrics = msgs["/metrics"][0][1]
+    assert {"segmentation", "centerline", "label", "solve"} <= set(metrics["timings_s"])
+    assert set(metrics["views"]) == set(cams)
+    contents = read_log(out)
+    assert contents.metadata["silmocap"]["background"] == "plate"
+    assert "calibration.toml" in contents.attachments
+
+
+@needs_labeller
+def test_an_interrupted_run_leaves_a_finished_log(session, tmp_path, monkeypatch, capsys):
+    import pipeline.runner
+
+    def interrupt(frame):
+        if frame == 1:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(pipeline.runner, "frame_delay_hook", interrupt)
+    out = tmp_path / "cut.mcap"
+    assert _run(session, "-o", out, "--workers", "1", "--batch", "1") == 130
+    assert "interrupted" in capsys.readouterr().err
+    contents = read_log(out)
+    assert not contents.truncated and contents.poses.frames.tolist() == [0, 1]
+
+
+@needs_labeller
+def test_observe_then_solve(session, tmp_path, capsys):
+    obs = tmp_path / "obs.json"
+    assert main(["-q", "observe", str(session), "-o", str(obs), "--frames", "1:3", "--workers", "1"]) == 0
+    doc = json.loads(obs.read_text())
+    assert [f["frame"] for f in doc["frames"]] == [1, 2] and doc["fps"] == pytest.approx(30.0)
+    out = tmp_path / "obs.mcap"
+    assert main(["-q", "solve", "--calibration", str(session / "calibration.toml"), "--body", str(session / "body.toml"),
+                 str(obs), "-o", str(out)]) == 0
+    assert read_log(out).poses.frames.tolist() == [1, 2]
+    assert main(["-q", "observe", str(session), "-o", str(obs)]) == 2
+    assert "already exists" in capsys.readouterr().err
+
+
+@needs_labeller
+def test_demo_runs_twice(session, tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("SILMOCAP_SAMPLE", str(session))
+    monkeypatch.chdir(tmp_path)
+    for _ in range(2):
+        assert main(["demo"]) == 0
+    text = capsys.readouterr().out
+    assert (tmp_path / "out" / "demo.mcap").is_file() and "frames: 4" in text
+
+
+def test_views_in_worker_processes_match_one_process(session):
+    s = load_session(session)
+    settings = ViewSettings(background="plate", extract=False, masks=True)
+    one = list(iter_views(s, range(1, 4), settings, workers=1))
+    two = list(iter_views(s, range(1, 4), settings, workers=2, block=2))
+    assert [f for f, _ in two] == [1, 2, 3] == [f for f, _ in one]
+    for (_, a), (_, b) in zip(one, two):
+        assert [v.camera for v in b] == ["cam0", "cam1", "cam2"]
+        for va, vb in zip(a, b):
+            assert np.array_equal(va.mask(320), vb.mask(320)) and va.area_px > 200
+
+
+def test_split_cameras():
+    assert split_cameras(["a", "b", "c", "d", "e"], 2) == [["a", "c", "e"], ["b", "d"]]
+    assert split_cameras(["a"], 4) == [["a"]]
+
+
+def _no_video(root):
+    shutil.rmtree(root / "frames" / "cam2")
+
+
+def _no_background(root):
+    (root / "background" / "cam1.png").unlink()
+
+
+@pytest.mark.parametrize("breaker, extra, words", [
+    (_no_video, [], "camera 'cam2' of calibration.toml has no video or images"),
+    (_no_background, ["--background", "plate"], "no background image of camera 'cam1'"),
+    (None, ["--frames", "10:20"], "selects no frame of the 4"),
+    (None, ["--cameras", "cam0,cam9"], "no camera named 'cam9'"),
+])
+def test_run_bad_input_is_one_line(session, tmp_path, capsys, breaker, extra, words):
+    root = tmp_path / "s"
+    shutil.copytree(session, root)
+    if breaker:
+        breaker(root)
+    out = tmp_path / "x.mcap"
+    assert _run(root, "-o", out, *extra) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and words in err and not out.exists()
+
+
+def test_run_refuses_an_existing_output(session, tmp_path, capsys):
+    out = tmp_path / "x.mcap"
+    out.write_bytes(b"old")
+    assert _run(session, "-o", out) == 2
+    assert "already exists" in capsys.readouterr().err and out.read_bytes() == b"old"

@@ -142,17 +142,25 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
     m8 = mask.astype(np.uint8)
     ring = mask & ~cv2.erode(m8, _disk(2 * r + 1)).astype(bool)
     inner = cv2.erode(m8, _disk(2 * r + 3)).astype(np.float32)
-    win = (4 * r + 5, 4 * r + 5)
-    count = cv2.blur(inner, win)
-    ys, xs = np.nonzero(ring & (count > 0))
-    if ys.size == 0:
+    ys, xs = np.nonzero(ring)
+    # Window sums at the ring pixels only, from integral images (cheaper than blurring it all).
+    h, w = mask.shape
+    half = int(config.boundary_window_px) // 2
+    ya, yb = np.maximum(ys - half, 0), np.minimum(ys + half + 1, h)
+    xa, xb = np.maximum(xs - half, 0), np.minimum(xs + half + 1, w)
+    sat_n = cv2.integral(inner, sdepth=cv2.CV_64F)
+    sat_c = cv2.integral(image * inner[..., None], sdepth=cv2.CV_64F)
+    count = sat_n[yb, xb] - sat_n[ya, xb] - sat_n[yb, xa] + sat_n[ya, xa]
+    has = count > 0
+    if not has.any():
         return mask
-    local = cv2.blur(image * inner[..., None], win)[ys, xs] / count[ys, xs, None]
+    ys, xs, ya, yb, xa, xb, count = ys[has], xs[has], ya[has], yb[has], xa[has], xb[has], count[has]
+    local = ((sat_c[yb, xb] - sat_c[ya, xb] - sat_c[yb, xa] + sat_c[ya, xa]) / count[:, None]).astype(np.float32)
     b = plate[ys, xs]
     fb = local - b
     c2 = np.sum(fb * fb, axis=1)
     share = np.sum((image[ys, xs] - b) * fb, axis=1) / np.maximum(c2, 1e-6)
-    drop = (share < 0.5) & (c2 > (config.boundary_contrast_k * sigma) ** 2)
+    drop = (share < config.boundary_share) & (c2 > (config.boundary_contrast_k * sigma) ** 2)
     out = mask.copy()
     out[ys[drop], xs[drop]] = False
     return out

@@ -73,6 +73,10 @@ class SegmentationConfig:
     boundary_contrast_k : float
         The half-person test only applies where person and background differ by more than this
         many noise sigmas.
+    boundary_window_px : int
+        Window (pixels) over which the person's local colour is averaged for that test.
+    boundary_share : float
+        Share of person a boundary pixel needs to stay.
     use_roi : bool
         Process only a region around the person (coarse grid detection, previous box), falling
         back to the full frame when the silhouette reaches the region's edge.
@@ -110,7 +114,7 @@ class SegmentationConfig:
 
     noise_k: float = 4.0
     min_noise_sigma: float = 1.0
-    grid_samples: int = 6000
+    grid_samples: int = 4000
     gain_compensation: bool = True
     gain_limits: tuple[float, float] = (0.5, 2.0)
     shadow: bool = True
@@ -127,6 +131,8 @@ class SegmentationConfig:
     hole_max_frac: float = 0.03
     boundary_ring_px: int = 2
     boundary_contrast_k: float = 4.0
+    boundary_window_px: int = 13
+    boundary_share: float = 0.5
     use_roi: bool = True
     roi_margin_frac: float = 0.05
     adaptation_rate: float = 0.002

@@ -80,6 +80,66 @@ def estimate_gain_noise(image_s: np.ndarray, plate_s: np.ndarray, background: np
     return gain, max(sigma, config.min_noise_sigma)
 
 
+def plate_gradient(plate: np.ndarray) -> np.ndarray:
+    """(H, W) float32: local grey-level variation of the plate, grey levels per pixel.
+
+    Sobel gradient magnitude of the grey plate, spread to the 3 x 3 neighbourhood: a codec, a
+    lens or a camera that moves by a fraction of a pixel changes a pixel near an edge by about
+    this much times the displacement, far more than the sensor noise.
+    """
+    grey = cv2.cvtColor(np.clip(plate, 0, 255).astype(np.uint8), cv2.COLOR_BGR2GRAY).astype(np.float32)
+    gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)
+    return cv2.dilate(cv2.magnitude(gx, gy) / 8.0, np.ones((3, 3), np.uint8))
+
+
+def estimate_edge_noise(image_s: np.ndarray, plate_s: np.ndarray, gradient_s: np.ndarray, background: np.ndarray,
+                        gain: np.ndarray, sigma: float) -> float:
+    """Extra noise per unit of plate gradient, ``beta``: ``sigma(x)^2 = sigma0^2 + (beta g(x))^2``.
+
+    Fitted on background samples in four bins of plate gradient ``g`` (quartiles), each bin's
+    sigma by median absolute deviation; least squares of ``sigma_b^2 - sigma0^2`` on ``g_b^2``
+    (non-negative).
+
+    Parameters
+    ----------
+    image_s, plate_s : (N, 3) float32
+    gradient_s : (N,) float32
+        :func:`plate_gradient` at the samples.
+    background : (N,) bool
+    gain : (3,)
+    sigma : float
+        sigma0, the noise where the plate is flat.
+
+    Returns
+    -------
+    float, unitless (grey levels of noise per grey level per pixel of gradient)
+    """
+    bg = background
+    if np.count_nonzero(bg) < 200:
+        return 0.0
+    g = gradient_s[bg]
+    diff = image_s[bg] - plate_s[bg] * gain.astype(np.float32)
+    n = len(g)
+    ks = [n // 4, n // 2, (3 * n) // 4]
+    edges = np.partition(g, ks)[ks]
+    which = np.searchsorted(edges, g)
+    num = den = 0.0
+    for b in range(4):
+        sel = which == b
+        d = diff[sel]
+        if len(d) < 30:
+            continue
+        gs = g[sel]
+        gb = float(np.partition(gs, len(gs) // 2)[len(gs) // 2])
+        dt = np.ascontiguousarray(d.T)
+        mad = _median_rows(np.abs(dt - _median_rows(dt)[:, None]))
+        s2 = float(np.mean((_MAD_TO_SIGMA * mad) ** 2))
+        num += (s2 - sigma * sigma) * gb * gb
+        den += gb ** 4
+    return float(np.sqrt(max(num / den, 0.0))) if den > 0 else 0.0
+
+
 def _gain_noise(img: np.ndarray, pl: np.ndarray, config: SegmentationConfig) -> tuple[np.ndarray, float]:
     """Gain (3,) and sigma from channel-major (3, N) samples of image and plate."""
     gain = np.ones(3)
@@ -132,7 +192,7 @@ def distortions(image: np.ndarray, plate: np.ndarray, plate_sq: np.ndarray | Non
     return alpha, cd2, bd2, bb
 
 
-def classify(image: np.ndarray, plate: np.ndarray, sigma: float, config: SegmentationConfig, *,
+def classify(image: np.ndarray, plate: np.ndarray, sigma: float | np.ndarray, config: SegmentationConfig, *,
              texture: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Foreground and shadow pixels of ``image`` against ``plate``.
 
@@ -140,8 +200,9 @@ def classify(image: np.ndarray, plate: np.ndarray, sigma: float, config: Segment
     ----------
     image, plate : (h, w, 3) or (N, 3) float32
         Grey levels, plate gain-compensated.
-    sigma : float
-        Noise level, grey levels per channel.
+    sigma : float, or (h, w) (or (N,)) float32
+        Noise level, grey levels per channel; an array gives it per pixel (see
+        :func:`noise_map`).
     texture : bool
         Apply the texture test to shadow candidates (needs 2-D images; off for sparse samples).
 
@@ -152,17 +213,19 @@ def classify(image: np.ndarray, plate: np.ndarray, sigma: float, config: Segment
         in ``foreground``.
     """
     flat = image.ndim == 2
+    var = np.square(np.asarray(sigma, np.float32))
     if flat:
         image, plate = image[:, None, :], plate[:, None, :]
+        var = var[:, None] if var.ndim else var
     alpha, cd2, bd2, bb = distortions(image, plate)
-    t2 = np.float32((config.noise_k * sigma) ** 2)
+    t2 = np.float32(config.noise_k ** 2) * var
     changed = (cd2 > t2) | (bd2 > t2)
     if config.shadow:
         lo, hi = config.shadow_ratio
         tol2 = np.float32(config.shadow_chroma_tol ** 2) * alpha * alpha * bb
         shadow = changed & (alpha >= lo) & (alpha <= hi) & (cd2 <= np.maximum(t2, tol2))
         if texture and not flat and shadow.any():
-            shadow &= _keeps_texture(image, plate, alpha, shadow, sigma, config)
+            shadow &= _keeps_texture(image, plate, alpha, shadow, var, config)
         foreground = changed & ~shadow
     else:
         shadow = np.zeros_like(changed)
@@ -173,7 +236,7 @@ def classify(image: np.ndarray, plate: np.ndarray, sigma: float, config: Segment
 
 
 def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, candidates: np.ndarray,
-                   sigma: float, config: SegmentationConfig) -> np.ndarray:
+                   var: np.ndarray, config: SegmentationConfig) -> np.ndarray:
     """(h, w) bool: True where a shadow candidate still shows the plate's local texture.
 
     A shadow only scales the background: through it the plate's texture stays visible, so the
@@ -199,30 +262,41 @@ def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, cand
     x0, x1 = max(cols[0] - r, 0), min(cols[-1] + r + 1, w)
     gi = cv2.transform(image[y0:y1, x0:x1], _SUM3 / 3.0)
     gb = cv2.transform(plate[y0:y1, x0:x1], _SUM3 / 3.0)
-    # Statistics over the candidate pixels of each window only: near a garment's edge the window
-    # must not borrow the texture of the unchanged background next to it.
     wgt = candidates[y0:y1, x0:x1].astype(np.float32)
+    a = alpha[y0:y1, x0:x1]
+    v = var[y0:y1, x0:x1] if var.ndim else var
+    # The windows are large and the statistics smooth: compute them at half resolution (4x
+    # less work). Averaging 2 x 2 pixels divides independent noise variance by 4.
+    size = (x1 - x0, y1 - y0)
+    if min(size) >= 4 * 5:
+        half = ((x1 - x0 + 1) // 2, (y1 - y0 + 1) // 2)
+        gi, gb, wgt, a = (cv2.resize(x, half, interpolation=cv2.INTER_AREA) for x in (gi, gb, wgt, a))
+        v = (cv2.resize(v, half, interpolation=cv2.INTER_AREA) if np.ndim(v) else v) / np.float32(4.0)
+        win = max(5, (win // 2) | 1)
+    # Statistics over the candidate pixels of each window only (weighted by the share of
+    # candidates): near a garment's edge the window must not borrow the texture of the
+    # unchanged background next to it.
     box = (win, win)
     n = np.maximum(cv2.blur(wgt, box), 1e-3)
-    gi *= wgt
-    gb *= wgt
-    mi, mb = cv2.blur(gi, box) / n, cv2.blur(gb, box) / n
-    vi = cv2.blur(gi * gi, box) / n - mi * mi
-    vb = cv2.blur(gb * gb, box) / n - mb * mb
-    cov = cv2.blur(gi * gb, box) / n - mi * mb
-    vb = np.maximum(vb, 0.0)
+    wi, wb = gi * wgt, gb * wgt
+    mi, mb = cv2.blur(wi, box) / n, cv2.blur(wb, box) / n
+    vi = cv2.blur(wi * gi, box) / n - mi * mi
+    vb = np.maximum(cv2.blur(wb * gb, box) / n - mb * mb, 0.0)
+    cov = cv2.blur(wi * gb, box) / n - mi * mb
     ncc = cov / np.sqrt(np.maximum(vi * vb, 1e-6))
-    a = alpha[y0:y1, x0:x1]
     # Grey = mean of 3 channels: its noise is sigma / sqrt(3) for independent channel noise.
-    rho = a * np.sqrt(vb) / np.sqrt(a * a * vb + np.float32(sigma * sigma / 3.0))
+    rho = a * np.sqrt(vb) / np.sqrt(a * a * vb + v / np.float32(3.0))
+    pixel_says = (rho < config.shadow_texture_min_rho) | (ncc >= config.shadow_texture_ncc * rho)
+    if pixel_says.shape != (y1 - y0, x1 - x0):
+        up = lambda x: cv2.resize(x.astype(np.float32), size, interpolation=cv2.INTER_NEAREST)  # noqa: E731
+        pixel_says, rho, ncc = up(pixel_says) > 0.5, up(rho), up(ncc)
     if not config.shadow_texture_regions:
-        ok[y0:y1, x0:x1] = (rho < config.shadow_texture_min_rho) | (ncc >= config.shadow_texture_ncc * rho)
+        ok[y0:y1, x0:x1] = pixel_says
         return ok
     # One decision per connected candidate region, pooling the evidence of its pixels where the
     # texture is informative: single windows fail at a shadow's own edges and on thin shadows.
     # A region whose pixels disagree (a shadow touching a garment of a shadow's colour) keeps
     # the per-pixel decisions.
-    pixel_says = (rho < config.shadow_texture_min_rho) | (ncc >= config.shadow_texture_ncc * rho)
     n_lab, labels = cv2.connectedComponents(bulk[y0:y1, x0:x1], connectivity=8)
     informative = (rho >= config.shadow_texture_min_rho) & (labels > 0)
     lab = labels[informative]
@@ -240,4 +314,4 @@ def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, cand
     return ok
 
 
-__all__ = ["Grid", "estimate_gain_noise", "distortions", "classify"]
+__all__ = ["Grid", "estimate_gain_noise", "estimate_edge_noise", "plate_gradient", "distortions", "classify"]

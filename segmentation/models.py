@@ -16,7 +16,7 @@ import numpy as np
 
 from .cleanup import clean, refine_boundary
 from .config import SegmentationConfig
-from .difference import Grid, classify, estimate_gain_noise
+from .difference import Grid, classify, estimate_edge_noise, estimate_gain_noise, plate_gradient
 from .silhouette import Silhouette, assess, iou, mask_bbox
 
 log = logging.getLogger(__name__)
@@ -98,7 +98,14 @@ class PlateModel(_Tracked):
     def reset(self) -> None:
         super().reset()
         self._plate = self._plate0.astype(np.float32)
+        self._beta = 0.0
+        self._sampled()
+
+    def _sampled(self) -> None:
+        """Refresh what is derived from the plate: grid samples, gradient map."""
         self._plate_s = self._grid.take(self._plate).reshape(-1, 3)
+        self._grad = plate_gradient(self._plate)
+        self._grad_s = self._grid.take(self._grad).ravel()
 
     @property
     def plate(self) -> np.ndarray:
@@ -110,7 +117,7 @@ class PlateModel(_Tracked):
         _check_image(image_bgr, self.shape)
         cfg = self.config
         H, W = self.shape
-        gain, sigma, coarse = self._global_estimates(image_bgr)
+        gain, sigma, beta, coarse = self._global_estimates(image_bgr)
         extra: list[tuple[float, str]] = []
         if cfg.gain_compensation and np.any((gain <= cfg.gain_limits[0] + 1e-9) | (gain >= cfg.gain_limits[1] - 1e-9)):
             extra.append((0.5, f"exposure changed beyond the gain limits (gain {np.round(gain, 2).tolist()})"))
@@ -120,39 +127,65 @@ class PlateModel(_Tracked):
         roi: Box = (0, 0, W, H)
         if cfg.use_roi and coarse is not None:
             roi = self._region(coarse)
-        mask, n_comp, shadow_px = self._segment_region(image_bgr, roi, gain, sigma, height)
+        mask, n_comp, shadow_px = self._segment_region(image_bgr, roi, gain, sigma, beta, height)
         if roi != (0, 0, W, H) and _reaches_inner_edge(mask, roi, (H, W)):
             roi = (0, 0, W, H)
-            mask, n_comp, shadow_px = self._segment_region(image_bgr, roi, gain, sigma, height)
+            mask, n_comp, shadow_px = self._segment_region(image_bgr, roi, gain, sigma, beta, height)
         self._adapt(image_bgr, mask, gain)
         extra.extend(_elsewhere(self._discarded_px, mask))
         return self._finish(mask, n_comp, shadow_px, sigma=sigma, gain=float(np.mean(gain)), extra=tuple(extra))
 
-    def _global_estimates(self, image: np.ndarray) -> tuple[np.ndarray, float, Box | None]:
-        """Gain (3,), sigma, and the coarse box of the person on the sparse grid (None if nothing)."""
+    def _global_estimates(self, image: np.ndarray) -> tuple[np.ndarray, float, float, Box | None]:
+        """Gain (3,), sigma0, beta (edge noise), and the coarse box of the person on the grid (None if nothing)."""
         cfg = self.config
         grid = self._grid
         img_s = grid.take(image).reshape(-1, 3).astype(np.float32)
         plate_s = self._plate_s
         gshape = (len(grid.ys), len(grid.xs))
-        background = np.ones(len(img_s), bool)
-        for _ in range(2):
+        if self._prev_area:
+            # Background = away from the previous silhouette: one pass is enough (the estimator
+            # itself drops what differs by more than 4 sigma, shadows included).
+            prev = cv2.dilate(grid.take(self._prev_mask).astype(np.uint8), np.ones((3, 3), np.uint8))
+            passes, background = (True,), ~prev.astype(bool).ravel()
+        else:
+            # First pass on everything, the second without what the first found.
+            passes, background = (False, True), np.ones(len(img_s), bool)
+        beta = self._beta
+        for last in passes:
             gain, sigma = estimate_gain_noise(img_s, plate_s, background, cfg)
-            fg, shadow = classify(img_s, plate_s * gain.astype(np.float32), sigma, cfg, texture=False)
-            changed = (fg | shadow).reshape(gshape).astype(np.uint8)
-            background = ~cv2.dilate(changed, np.ones((3, 3), np.uint8)).astype(bool).ravel()
-        # Isolated grid hits are noise: a person covers several neighbouring samples.
-        g = fg.reshape(gshape).astype(np.uint8)
+            if last:
+                beta = self._beta = estimate_edge_noise(img_s, plate_s, self._grad_s, background, gain, sigma)
+            sigma_s = np.sqrt(sigma * sigma + (beta * self._grad_s) ** 2)
+            fg, shadow = classify(img_s, plate_s * gain.astype(np.float32), sigma_s, cfg, texture=False)
+            if not last:
+                changed = (fg | shadow).reshape(gshape).astype(np.uint8)
+                background = ~cv2.dilate(changed, np.ones((3, 3), np.uint8)).astype(bool).ravel()
+        # Isolated grid hits are noise: a person covers several neighbouring samples. Shadow
+        # candidates count too: the dense pass decides which of them are shadows.
+        g = (fg | shadow).reshape(gshape).astype(np.uint8)
         neighbours = cv2.filter2D(g, -1, np.ones((3, 3), np.float32), borderType=cv2.BORDER_CONSTANT)
         hits = (g > 0) & (neighbours >= 2)
         if not hits.any():
-            return gain, sigma, None
-        rows, cols = np.flatnonzero(hits.any(axis=1)), np.flatnonzero(hits.any(axis=0))
+            return gain, sigma, beta, None
+        # The person is the biggest cluster of hits, plus clusters near it (a part split off by
+        # a garment of the background's colour); far, small clusters are other changes.
+        n, _, stats, _ = cv2.connectedComponentsWithStats(hits.astype(np.uint8), connectivity=8)
+        stats = stats[1:]
+        big = int(np.argmax(stats[:, cv2.CC_STAT_AREA]))
+        bx, by, bw, bh = (int(v) for v in stats[big, :4])
+        gx = np.maximum.reduce([bx - (stats[:, 0] + stats[:, 2]), stats[:, 0] - (bx + bw), np.zeros(n - 1, int)])
+        gy = np.maximum.reduce([by - (stats[:, 1] + stats[:, 3]), stats[:, 1] - (by + bh), np.zeros(n - 1, int)])
+        near = (np.maximum(gx, gy) <= max(2, bh // 2)) & (stats[:, cv2.CC_STAT_AREA] >= 3)
+        near[big] = True
+        c0 = int(stats[near, 0].min())
+        r0 = int(stats[near, 1].min())
+        c1 = int((stats[near, 0] + stats[near, 2]).max()) - 1
+        r1 = int((stats[near, 1] + stats[near, 3]).max()) - 1
         s = grid.step
         H, W = self.shape
-        box = (max(int(grid.xs[cols[0]]) - s, 0), max(int(grid.ys[rows[0]]) - s, 0),
-               min(int(grid.xs[cols[-1]]) + s + 1, W), min(int(grid.ys[rows[-1]]) + s + 1, H))
-        return gain, sigma, box
+        box = (max(int(grid.xs[c0]) - s, 0), max(int(grid.ys[r0]) - s, 0),
+               min(int(grid.xs[c1]) + s + 1, W), min(int(grid.ys[r1]) + s + 1, H))
+        return gain, sigma, beta, box
 
     def _region(self, coarse: Box) -> Box:
         """Region of interest: the coarse box joined with the previous silhouette's, plus a margin."""
@@ -164,14 +197,16 @@ class PlateModel(_Tracked):
         m = int(self.config.roi_margin_frac * max(x1 - x0, y1 - y0)) + 2 * self._grid.step
         return (max(x0 - m, 0), max(y0 - m, 0), min(x1 + m, W), min(y1 + m, H))
 
-    def _segment_region(self, image: np.ndarray, roi: Box, gain: np.ndarray, sigma: float,
+    def _segment_region(self, image: np.ndarray, roi: Box, gain: np.ndarray, sigma: float, beta: float,
                         height: float) -> tuple[np.ndarray, int, int]:
         x0, y0, x1, y1 = roi
         img = image[y0:y1, x0:x1].astype(np.float32)
         plate = self._plate[y0:y1, x0:x1]
         if self.config.gain_compensation:
             plate = cv2.multiply(plate, (float(gain[0]), float(gain[1]), float(gain[2]), 0.0))
-        fg, shadow = classify(img, plate, sigma, self.config)
+        # Noise per pixel: the sensor's, plus what edges of the plate add (codec, blur, jitter).
+        sigma_map = sigma if beta <= 0 else np.sqrt(sigma * sigma + np.square(beta * self._grad[y0:y1, x0:x1]))
+        fg, shadow = classify(img, plate, sigma_map, self.config)
         previous = self._prev_mask[y0:y1, x0:x1] if self._prev_area else None
         sub, n_comp, self._discarded_px = clean(fg, height, self.config, previous=previous)
         sub = refine_boundary(sub, img, plate, sigma, self.config)
@@ -200,7 +235,7 @@ class PlateModel(_Tracked):
         frame = cv2.multiply(image.astype(np.float32), tuple((1.0 / gain).tolist()) + (0.0,))
         cv2.accumulateWeighted(frame, self._plate, cfg.adaptation_rate * max(cfg.adaptation_every, 1),
                                mask=(near == 0).astype(np.uint8))
-        self._plate_s = self._grid.take(self._plate).reshape(-1, 3)
+        self._sampled()
 
 
 def _elsewhere(discarded_px: int, mask: np.ndarray) -> list[tuple[float, str]]:

@@ -563,9 +563,11 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
     def affine(nv: np.ndarray, base: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return _dot(nv, fr.p0 - base), rho * _dot(nv, e1), rho * _dot(nv, e2)
 
-    terms = [affine(fr.n1, fr.p1) + (1.0 / s1**2,), affine(fr.n2, fr.p2) + (1.0 / s2**2,)]
+    terms = [tuple(np.nan_to_num(v)[:, None] for v in affine(fr.n1, fr.p1) + (1.0 / s1**2,)),
+             tuple(np.nan_to_num(v)[:, None] for v in affine(fr.n2, fr.p2) + (1.0 / s2**2,))]
     # |x - g|^2 = |p0 - g|^2 + rho^2 - 2 rho (cos t (g - p0).e1 + sin t (g - p0).e2): linear part only.
-    gx, gy = rho * _dot(g - fr.p0, e1), rho * _dot(g - fr.p0, e2)
+    gx = np.nan_to_num(rho * _dot(g - fr.p0, e1) * wg)[:, None]
+    gy = np.nan_to_num(rho * _dot(g - fr.p0, e2) * wg)[:, None]
 
     def energy(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """E, dE/dt, d2E/dt2 at angles t (F, K) (up to a constant)."""
@@ -574,7 +576,6 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
         dE = np.zeros_like(t)
         d2E = np.zeros_like(t)
         for a, b, c, wt in terms:
-            a, b, c, wt = (np.nan_to_num(v)[:, None] for v in (a, b, c, wt))
             r = a + b * ct + c * st
             dr = -b * st + c * ct
             d2r = -b * ct - c * st
@@ -589,9 +590,9 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
             E += wb * op * op
             dE += 2 * wb * op * do
             d2E += 2 * wb * ((ex > 0) * do * do + op * (-o))
-        lin = -2.0 * (np.nan_to_num(gx)[:, None] * ct + np.nan_to_num(gy)[:, None] * st) * wg[:, None]
+        lin = -2.0 * (gx * ct + gy * st)
         E += lin
-        dE += -2.0 * (-np.nan_to_num(gx)[:, None] * st + np.nan_to_num(gy)[:, None] * ct) * wg[:, None]
+        dE += -2.0 * (-gx * st + gy * ct)
         d2E += -lin
         return E, dE, d2E
 
@@ -620,7 +621,10 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
         step = np.where(d2E > 0, -dE / np.where(d2E > 0, d2E, 1.0), -np.sign(dE) * step_max)
         t_new = t + np.clip(step, -step_max, step_max)
         E_new, _, _ = energy(t_new)
-        t = np.where(E_new <= E, t_new, t)
+        accept = E_new <= E
+        if not np.any(accept & (np.abs(t_new - t) > 1e-15)):
+            break  # converged everywhere (at most newton_steps steps)
+        t = np.where(accept, t_new, t)
     t = t[:, 0]
     x = fr.p0 + rho[:, None] * (np.cos(t)[:, None] * e1 + np.sin(t)[:, None] * e2)
     if options.soft_spheres_steps > 0:

@@ -498,39 +498,43 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
 
     Notes
     -----
-    Model: the navel ``x`` is at ``h1`` from p1 and ``h2`` from p2, so it lies on the circle
-    ``x(t) = p0 + rho (cos t e1 + sin t e2)`` in the connection plane (3), ``rho^2 = h1^2 -
-    |p0 - p1|^2``. (If the spheres do not meet, the torso is stretched or squashed beyond the model
-    and ``x = p0``, the point nearest both spheres on p1p2.) On the circle ``t`` minimises
+    1. With ``root_cov_m2``: shoulders to the model width 2l, hips to hip_width, by the
+       covariance-weighted least change (``_width_constraint``).
+    2. Model: the navel ``x`` is at ``h1`` from p1 and ``h2`` from p2, so it lies on the circle
+       ``x(t) = p0 + rho (cos t e1 + sin t e2)`` in the connection plane (3), ``rho^2 = h1^2 -
+       |p0 - p1|^2`` (if the spheres do not meet, the torso is stretched or squashed beyond the
+       model and ``x = p0``, the point nearest both spheres on p1p2). On the circle ``t`` minimises
+       ``E(t) = r1^2 / s1^2 + r2^2 / s2^2 + |x - g|^2 / sg^2`` with ``r1 = n1.(x - p1)``,
+       ``r2 = n2.(x - p2)`` (mid-plane distances (1), (2); g the triangulated guess), plus the
+       one-sided anatomical term (``forward_bow_prior``). ``E`` is a trigonometric polynomial of
+       degree 2 in ``t``: evaluated at ``options.samples`` angles (global), refined by at most
+       ``options.newton_steps`` safeguarded Newton steps. This holds the paper's three cases at
+       once: twisted (the mid-planes pick one point of the circle), lateral and upright (both
+       mid-planes pass through two mirror points; the guess picks one: the paper's ``+-`` rule).
+    3. ``options.soft_spheres_steps`` Gauss-Newton steps with the spheres soft
+       (``_soft_sphere_refine``; without the anatomical term, so exact data stay exact).
+    4. Correction: each mid-plane is turned about its base point by the smallest rotation that
+       makes it pass through ``x`` (``n' = unit(n - (n.r) r)``, r = unit(x - p)); shoulders become
+       ``p1 +- l n1'``, hips ``p2 +- w n2'`` (the limbs follow only with
+       ``options.corrections_move_limbs``).
+    5. Posture label: the paper's two tests applied to the corrected torso, "zero" when not
+       significant given the propagated noise (``adaptive_labels``), never below the paper's
+       thresholds.
 
-    ``E(t) = r1^2 / s1^2 + r2^2 / s2^2 + |x - g|^2 / sg^2``,  ``r1 = n1.(x - p1)``, ``r2 = n2.(x - p2)``
-
-    (mid-plane distances (1), (2); g the triangulated guess). ``E`` is a trigonometric polynomial of
-    degree 2 in ``t``: it is evaluated at ``options.samples`` angles (global) and refined by
-    ``options.newton_steps`` safeguarded Newton steps (closed form, fixed count). This holds the paper's three cases at
-    once: twisted (the mid-planes pick one point of the circle), lateral and upright (both
-    mid-planes pass through two mirror points; the guess picks one: the paper's ``+-`` rule).
-
-    Uncertainties: with joint noise ``s``, p1 is off the chest mid-plane by ``s / sqrt 2`` and the
-    shoulder line turns by ``s / l`` (per ``sqrt 2``), which moves the mid-plane by ``h1 s / l`` at
-    the navel: ``s1^2 = s^2 / 2 (1 + (h1 / l)^2)``, likewise ``s2`` with h2 and the hip half-width.
-    ``sg`` = the guess' triangulation error estimated from its ray rms (``rms sqrt(3 / (2 n - 3))``),
-    but at least ``options.navel_guess_sigma (h1 + h2)``.
-
-    Correction: each mid-plane is turned about its base point by the smallest rotation that makes
-    it pass through ``x`` (``n' = unit(n - (n.r) r)``, r = unit(x - p)); shoulders become
-    ``p1 +- l n1'``, hips ``p2 +- w n2'``, each limb translated with its root (as §2.3.2 does for
-    the one part it corrects; here both parts share the correction by the weights). Posture label:
-    the paper's two tests applied to the corrected, model-consistent torso, thresholds as in
-    ``options``.
+    Uncertainties: from ``root_cov_m2`` (``_plane_sigmas``), else isotropic: with joint noise
+    ``s``, ``s1^2 = s^2 / 2 (1 + (h1 / l)^2)`` (p1 off the plane by ``s / sqrt 2``, the shoulder line
+    turned by ``s / (sqrt 2 l)``, moving the plane at the navel by ``h1`` times that), likewise ``s2``
+    with h2 and the hip half-width. ``sg``: the guess' triangulation error from its ray rms
+    (``rms sqrt(3 / (2 (2 n - 3)))`` per axis), but at least ``options.navel_guess_sigma (h1 + h2)``.
+    Diagnostics' correction sizes count the width step and the turn together.
     """
     F = len(joints)
     h1, h2 = body.h1, body.h2
     l, w = body.shoulder_half, body.hip_half
-    width_moved = (np.zeros(F), np.zeros(F))
+    limb_joints = joints
     cov = None
     if root_cov_m2 is not None and options.width_constraint:
-        joints, cov, width_moved = _width_constraint(joints, root_cov_m2, body)
+        joints, cov, _ = _width_constraint(joints, root_cov_m2, body)
     elif root_cov_m2 is not None:
         cov = root_cov_m2
     joints, reasons = _base_reasons(joints, reasons)
@@ -554,7 +558,7 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
     if navel_guess_rms_m is not None and navel_guess_views is not None:
         n = np.asarray(navel_guess_views, float)
         with np.errstate(invalid="ignore", divide="ignore"):
-            est = np.asarray(navel_guess_rms_m) * np.sqrt(3.0 / np.maximum(2.0 * n - 3.0, 1.0))
+            est = np.asarray(navel_guess_rms_m) * np.sqrt(3.0 / (2.0 * np.maximum(2.0 * n - 3.0, 1.0)))
         sg = np.maximum(sg, np.nan_to_num(est, nan=0.0))
     wg = np.where(guess_ok, 1.0 / sg**2, 0.0)
     g = np.where(guess_ok[:, None], navel_guess, 0.0)
@@ -640,8 +644,12 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
 
     n1_new, n2_new = turned(fr.n1, fr.p1), turned(fr.n2, fr.p2)
     zero3 = np.zeros((F, 3))
-    joints, cc, cw = _apply_corrections(joints, fr, body, n1_new, n2_new, zero3, zero3, ok,
-                                        move_limbs=options.corrections_move_limbs)
+    joints, _, _ = _apply_corrections(joints, fr, body, n1_new, n2_new, zero3, zero3, ok,
+                                      move_limbs=options.corrections_move_limbs)
+    # Correction sizes: width step and turn together, against the limb stage's roots.
+    moved = np.nan_to_num(np.linalg.norm(joints - limb_joints, axis=-1))
+    cc = np.where(ok, np.maximum(moved[:, J["left_shoulder"]], moved[:, J["right_shoulder"]]), 0.0)
+    cw = np.where(ok, np.maximum(moved[:, J["left_hip"]], moved[:, J["right_hip"]]), 0.0)
 
     m_new = np.cross(n1_new, n2_new)
     sin_new = np.linalg.norm(m_new, axis=-1)

@@ -59,6 +59,10 @@ class View:
     plate: np.ndarray
     plate_shadowed: np.ndarray
     floor_points: np.ndarray
+    floor_valid: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "floor_valid", np.isfinite(self.floor_points[..., 0]).ravel())
 
 
 @dataclass
@@ -223,12 +227,14 @@ class Renderer:
         w, h = camera.size
         cov = np.zeros((h, w), np.uint8)
         px = camera.project(points)
+        finite = np.isfinite(px[:, 0]) & np.isfinite(px[:, 1])
+        all_finite = bool(finite.all())
+        px = np.clip(np.where(finite[:, None], px, 0.0), -4 * w, 4 * w).astype(np.float32)
         for a, b in zip(starts[:-1], starts[1:]):
-            q = px[a:b]
-            q = q[np.all(np.isfinite(q), -1)]
+            q = px[a:b] if all_finite else px[a:b][finite[a:b]]
             if len(q) < 3:
                 continue
-            hull = cv2.convexHull(np.clip(q, -4 * w, 4 * w).astype(np.float32))
+            hull = cv2.convexHull(q)
             # One polygon per call: fillPoly of several overlapping polygons leaves holes.
             cv2.fillConvexPoly(cov, np.rint(hull * 16).astype(np.int32), 1, lineType=cv2.LINE_8, shift=4)
         cov = cv2.dilate(cov, np.ones((2 * pad + 1, 2 * pad + 1), np.uint8))
@@ -297,7 +303,7 @@ class Renderer:
                 body = np.zeros(h * w, bool)
                 body[pix] = True
                 cand = self._coverage(cam, footprint, part_starts, 1).ravel()
-                cand &= np.isfinite(view.floor_points.reshape(-1, 3)[:, 0]) & ~body
+                cand &= view.floor_valid & ~body
                 fi = np.flatnonzero(cand)
                 fo = view.floor_points.reshape(-1, 3)[fi].astype(np.float64)
                 shadow_rays.append(np.concatenate([fo, light.position - fo], -1))

@@ -8,7 +8,7 @@ truth masks (``truth/masks``), so this stage is measured alone.
 
 Per session it prints: the median angle error of the labelled 2D centre lines against the projected
 truth axes; the share of (view, segment) found where the truth segment is visible (not too
-foreshortened and clear of the torso's image); left/right swaps in the observations (views whose
+foreshortened, clear of the torso's image and of the other limbs' images: see ``_visible``); left/right swaps in the observations (views whose
 segment is nearer the other side's truth); and, through :func:`solver.solve`, the mean / 95th
 percentile joint error, the share of frames x joints determined and frames with a left/right swap
 in 3D; the median time of :func:`centerline.extract_view` per view (one core).
@@ -56,34 +56,53 @@ def _render(scenario: str, n_cameras: int, n_frames: int, cache: Path) -> Path:
     return out
 
 
-def _torso_polygon(cam, joints: np.ndarray, scale: float) -> np.ndarray:
-    pts = cam.project(joints[[J["left_shoulder"], J["right_shoulder"], J["right_hip"], J["left_hip"]]])
-    return pts
+# Rough part radii (metres) for deciding, from the truth, whether a segment is separable in the
+# image: the bench's criterion only (the method itself does not use them).
+_R_ARM, _R_LEG, _R_TORSO = 0.05, 0.07, 0.12
 
 
-def _visible(cam, joints: np.ndarray, body: Body, scale: float, mask: np.ndarray) -> np.ndarray:
-    """(8,) bool: the truth segment is long enough in the image and clear of the torso's image."""
+def _seg_dist(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    d = b - a
+    t = np.clip(((p - a) @ d) / max(float(d @ d), 1e-9), 0.0, 1.0)
+    return np.linalg.norm(p - (a + t[:, None] * d), axis=1)
+
+
+def _visible(cam, joints: np.ndarray, body: Body, scale: float) -> np.ndarray:
+    """(8,) bool: the truth segment is visible and separable in this view.
+
+    Its middle 60 % lies inside the image, its image length is at least half its 3D length,
+    and it is clear of the torso's image (joint polygon grown by a torso radius) and of every
+    other limb segment's image (not the adjoining one) by the sum of their radii.
+    """
     out = np.zeros(8, bool)
-    torso = cam.project(joints[[J["left_shoulder"], J["right_shoulder"], J["right_hip"], J["left_hip"],
-                                J["neck"], J["pelvis"], J["navel"]]])
-    if not np.all(np.isfinite(torso)):
+    px = cam.project(joints)
+    if not np.all(np.isfinite(px)):
         return out
+    torso = px[[J["left_shoulder"], J["right_shoulder"], J["right_hip"], J["left_hip"]]]
     hull = cv2.convexHull(torso.astype(np.float32))
-    margin = 0.12 * scale  # about the torso's half depth beyond the joint polygon
     lengths = body.segment_lengths()
+    w, h = cam.size
     for s, (a, b) in enumerate(SEGMENT_JOINT_INDEX):
-        pa, pb = cam.project(joints[a]), cam.project(joints[b])
-        if not (np.all(np.isfinite(pa)) and np.all(np.isfinite(pb))):
-            continue
+        pa, pb = px[a], px[b]
         if np.linalg.norm(pb - pa) < 0.5 * lengths[s] * scale:
             continue
         t = np.linspace(0.2, 0.8, 7)
         pts = pa + t[:, None] * (pb - pa)
-        w, h = cam.size
         if np.any((pts < 0) | (pts >= [w, h])):
             continue
-        d = [cv2.pointPolygonTest(hull, (float(p[0]), float(p[1])), True) for p in pts]
-        out[s] = bool(np.all(np.array(d) < -margin))
+        r_s = _R_ARM if s < 4 else _R_LEG
+        d = np.array([cv2.pointPolygonTest(hull, (float(p[0]), float(p[1])), True) for p in pts])
+        if np.any(d > -(_R_TORSO + r_s) * scale):
+            continue
+        clear = True
+        for s2, (a2, b2) in enumerate(SEGMENT_JOINT_INDEX):
+            if s2 == s or s2 // 2 == s // 2:
+                continue
+            r2 = _R_ARM if s2 < 4 else _R_LEG
+            if np.any(_seg_dist(pts, px[a2], px[b2]) < (r_s + r2) * scale):
+                clear = False
+                break
+        out[s] = clear
     return out
 
 
@@ -129,7 +148,7 @@ def evaluate(root: Path, n_frames: int | None, mask_dir: str = "truth/masks",
         for c, cam in enumerate(rig.cameras):
             if feats[c] is None:
                 continue
-            vis = _visible(cam, joints[fi], body, feats[c].scale_px_per_m, None)
+            vis = _visible(cam, joints[fi], body, float(cam.matrix[0, 0] / cam.world_to_camera(joints[fi, J["pelvis"]])[2]))
             for s in range(8):
                 seg = fo.observations.segments_px[0, c, s]
                 tr = truth.segments_px[fi, c, s]

@@ -41,6 +41,9 @@ class CenterlineConfig:
     width_tolerance : float
         Cross-sections whose width differs from the segment's median width by more than this
         fraction are rejected (another body part touches or crosses the segment there).
+    taper_tolerance : float
+        Cross-sections whose width departs from the linear taper fitted to the segment's central
+        sections by more than this fraction (plus a pixel) are rejected.
     min_sections : int
         A segment line needs at least this many accepted cross-sections.
     min_segment_fraction : float
@@ -94,6 +97,7 @@ class CenterlineConfig:
     straight_min_fraction: float = 0.75
     trim_radii: float = 1.6
     width_tolerance: float = 0.35
+    taper_tolerance: float = 0.12
     min_sections: int = 4
     min_segment_fraction: float = 0.3
     upper_arm_from_edge: bool = True
@@ -106,7 +110,7 @@ class CenterlineConfig:
     leg_drop_fraction: float = 0.4
     tip_tolerance: float = 0.12
     max_views_exhaustive: int = 8
-    plane_outlier_deg: float = 4.0
+    plane_outlier_deg: float = 6.0
     point_outlier_fraction: float = 0.25
     evidence_decay: float = 0.85
     evidence_flip: float = 2.0

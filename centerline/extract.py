@@ -16,9 +16,11 @@ Steps (all in pixels of the full image unless said):
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 from skan import Skeleton
 from skimage.morphology import skeletonize
@@ -82,40 +84,46 @@ def _up_at(camera: Camera, X: np.ndarray) -> np.ndarray:
 
 # -- skeleton graph -----------------------------------------------------------------------------------
 
-def _skeleton(crop: np.ndarray, factor: float, spur_px: float) -> Skeleton | None:
+@dataclass(frozen=True, eq=False)
+class _Graph:
+    """The pruned skeleton as a pixel graph (skan's csgraph with the spur pixels removed)."""
+
+    graph: csr_matrix          # (P, P) edge lengths, pixels of the small image
+    coordinates: np.ndarray    # (P, 2) row, col of the small image
+    degrees: np.ndarray        # (P,) int
+    paths: tuple[np.ndarray, ...]  # kept branches (pixel indices), for overlays
+
+
+def _skeleton(crop: np.ndarray, factor: float, spur_px: float) -> _Graph | None:
+    """Skeleton graph of the (downscaled) crop, with short tip-to-junction branches (spurs) pruned."""
     if factor < 1.0:
-        small = cv2.resize(crop.astype(np.uint8) * 255, None, fx=factor, fy=factor, interpolation=cv2.INTER_AREA) > 127
+        small = cv2.resize(crop.view(np.uint8) * 255, None, fx=factor, fy=factor, interpolation=cv2.INTER_AREA) > 127
     else:
         small = crop
     skel = skeletonize(small)
     if skel.sum() < 3:
         return None
     sk = Skeleton(skel)
-    for _ in range(2):
-        if sk.n_paths <= 1:
-            break
-        # Spurs: paths from a tip to a junction, short (skan's branch type 1; computed here
-        # rather than with skan.summarize, which needs pandas and is slower).
-        deg = sk.degrees
-        lengths = sk.path_lengths()
-        spurs = []
-        for i in range(sk.n_paths):
-            idx = sk.path(i)
-            ends = deg[idx[[0, -1]]]
-            if min(ends) == 1 and max(ends) >= 3 and lengths[i] < spur_px * factor:
-                spurs.append(idx)
-        if not spurs:
-            break
-        img = sk.skeleton_image.astype(bool).copy()
-        for idx in spurs:
-            keep = deg[idx] > 2
-            rc = sk.coordinates[idx[~keep]].astype(int)
-            img[rc[:, 0], rc[:, 1]] = False
-        img = skeletonize(img)
-        if img.sum() < 3:
-            break
-        sk = Skeleton(img)
-    return sk
+    deg = sk.degrees
+    lengths = sk.path_lengths()
+    keep = np.ones(len(deg), bool)
+    paths = []
+    # Spurs: paths from a tip to a junction, short (skan's branch type 1; computed here rather
+    # than with skan.summarize, which needs pandas and is slower). One pass, on the graph.
+    for i in range(sk.n_paths):
+        idx = sk.path(i)
+        ends = deg[idx[[0, -1]]]
+        if sk.n_paths > 1 and min(ends) == 1 and max(ends) >= 3 and lengths[i] < spur_px * factor:
+            keep[idx[deg[idx] <= 2]] = False
+        else:
+            paths.append(idx)
+    G = sk.graph.tocsr()
+    if not keep.all():
+        new_index = np.cumsum(keep) - 1
+        G = G[keep][:, keep]
+        paths = [new_index[p[keep[p]]] for p in paths]
+    degrees = np.diff(G.indptr)
+    return _Graph(G, sk.coordinates[keep], degrees, tuple(paths))
 
 
 def _trace(pred: np.ndarray, start: int, stop: int) -> np.ndarray:
@@ -191,6 +199,17 @@ def fit_segment_line(mask: np.ndarray, a: np.ndarray, b: np.ndarray, radius_px: 
         good &= np.abs(width - med) <= config.width_tolerance * med + 1.0
         if good.sum() < config.min_sections:
             return NAN2, NAN2, 0.0, int(good.sum()), "no clean cross-sections (touches another part)"
+        # Limbs taper linearly; where another part touches, the width departs from that line
+        # (and the midpoints are pulled towards the other part): keep sections near the line
+        # fitted to the central sections.
+        si = np.nonzero(good)[0]
+        core = si[(si >= si[0] + 0.2 * (si[-1] - si[0])) & (si <= si[0] + 0.8 * (si[-1] - si[0]))]
+        if core.size >= 3:
+            coef = np.polyfit(s[core], width[core], 1)
+            pred = np.polyval(coef, s)
+            good &= np.abs(width - pred) <= config.taper_tolerance * pred + 1.0
+            if good.sum() < config.min_sections:
+                return NAN2, NAN2, 0.0, int(good.sum()), "no clean cross-sections (touches another part)"
         m = mids[good]
         c = m.mean(0)
         u, sv, vt = np.linalg.svd(m - c, full_matrices=False)
@@ -480,16 +499,21 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
     """
     mask = np.asarray(mask, bool)
     name = camera.name
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.view(np.uint8), connectivity=8)
-    if n <= 1:
+    H, W = mask.shape
+    rows, cols = np.nonzero(np.any(mask, axis=1))[0], np.nonzero(np.any(mask, axis=0))[0]
+    if rows.size == 0:
         return ViewFeatures(name, reasons=("empty silhouette",))
+    pad = 3
+    xa, ya = max(0, int(cols[0]) - pad), max(0, int(rows[0]) - pad)
+    xb, yb = min(W, int(cols[-1]) + 1 + pad), min(H, int(rows[-1]) + 1 + pad)
+    # The largest component (the subject), within the foreground's bounding box.
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(np.ascontiguousarray(mask[ya:yb, xa:xb]).view(np.uint8), connectivity=8)
     k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
     x0, y0, w, h = (int(v) for v in stats[k, :4])
-    pad = 3
-    H, W = mask.shape
-    xa, ya, xb, yb = max(0, x0 - pad), max(0, y0 - pad), min(W, x0 + w + pad), min(H, y0 + h + pad)
-    crop = labels[ya:yb, xa:xb] == k
-    fullmask = labels == k
+    crop = labels[max(0, y0 - pad):y0 + h + pad, max(0, x0 - pad):x0 + w + pad] == k
+    xa, ya = xa + max(0, x0 - pad), ya + max(0, y0 - pad)
+    fullmask = np.zeros_like(mask)
+    fullmask[ya:ya + crop.shape[0], xa:xa + crop.shape[1]] = crop
     offset = np.array([xa, ya], float)
     rows, cols = np.nonzero(crop[::2, ::2])
     pix = np.stack([cols * 2 + offset[0], rows * 2 + offset[1]], -1).astype(float)
@@ -513,7 +537,7 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
     r_torso = float(radius[torso])
     dist, pred = dijkstra(sk.graph, directed=False, indices=torso, return_predecessors=True)
     tips = np.nonzero((sk.degrees == 1) & np.isfinite(dist))[0]
-    skeleton_px = tuple(uv[sk.path(i)] for i in range(sk.n_paths))
+    skeleton_px = tuple(uv[p] for p in sk.paths if len(p) > 1)
     reasons: list[str] = []
     core = radius >= config.torso_core * r_torso
 

@@ -408,7 +408,10 @@ class Labeller:
                     ks.append(True)
                     continue
                 w, v = np.linalg.eigh(pl[:, :3].T @ pl[:, :3])
-                ks.append(bool(abs(float(cd.planes[s, :3] @ v[:, 0])) <= lim or w[0] > len(pl) * lim ** 2))
+                # Judge only against a well-conditioned axis of the others (planes from
+                # well-separated views) that agree among themselves.
+                weak = w[1] < np.sin(np.radians(20.0)) ** 2 or w[0] > len(pl) * lim ** 2
+                ks.append(bool(weak or abs(float(cd.planes[s, :3] @ v[:, 0])) <= lim))
             kt = True
             if np.all(np.isfinite(cd.ray)) and np.all(np.isfinite(fit.tip)):
                 diff = fit.tip - cd.ray[:3]

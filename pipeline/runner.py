@@ -135,7 +135,7 @@ class FrameWriter:
             figures["hull"] = score
             stage["hull"] = time.perf_counter() - th
             out.write_hull(frame, t_ns, points, score)
-        stage["log"] = time.perf_counter() - t0
+        stage["log"] = time.perf_counter() - t0 - stage.get("hull", 0.0)
         out.write_metrics(frame, t_ns, figures)
         out.end_frame()
         for k, v in stage.items():

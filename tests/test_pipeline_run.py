@@ -65,6 +65,16 @@ def test_run_writes_every_topic(session, tmp_path):
 
 
 @needs_labeller
+def test_hull_check(session, tmp_path):
+    out = tmp_path / "hull.mcap"
+    assert _run(session, "-o", out, "--frames", "0:2", "--hull-check", "--workers", "1") == 0
+    msgs, _ = read_messages(out)
+    assert len(msgs["/hull"]) == 2 and len(msgs["/hull"][0][1].data) > 0
+    assert {"axis_inside", "hull_near", "flagged"} <= set(msgs["/hull/score"][0][1])
+    assert read_log(out).hull is not None
+
+
+@needs_labeller
 def test_an_interrupted_run_leaves_a_finished_log(session, tmp_path, monkeypatch, capsys):
     import pipeline.runner
 

@@ -1,0 +1,149 @@
+"""Segmentation: speed per 640x480 view and IoU, on synthetic frames and on rendered sessions.
+
+``python -m bench segmentation [--sessions DIR,DIR] [--frames N] [--kinds plate,median,mog2,knn]``
+
+1. Synthetic frames (:mod:`segmentation.synthetic`: textured background, a person-like blob, a cast
+   shadow, sensor noise 3 grey levels, a single noisy plate), once with steady exposure and once
+   with +-8 % exposure flicker: IoU against the known mask, shadow pixels wrongly kept, and the
+   median time of ``segment`` per view on one core (wall clock and CPU time; the CPU time is the
+   one to read when other work shares the machine).
+2. Rendered sessions (``silmocap render``: a room, a ray-cast subject with cast and self shadows,
+   exposure flicker, sensor noise, lens distortion, MPEG-4 video): mean IoU against
+   ``truth/masks`` per model kind, read the way the pipeline reads a session (``cv2.VideoCapture``
+   on ``videos/<camera>.mp4``, plates from ``background/<camera>.png``). Without ``--sessions``
+   three sessions are rendered once and cached under ``$TMPDIR/silmocap_bench_segmentation``.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import tempfile
+import time
+import tomllib
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from segmentation import KINDS, iou, make_background_model, mask_bbox
+from segmentation.synthetic import make_scene, noisy_plate, render_frame
+
+# (scenario, cameras, frames, seed, rig): different rooms, subjects, garments and lights.
+RENDERED = (("mixed", 4, 40, 7, "ring"), ("walk", 4, 40, 3, "ring"), ("twisted", 3, 40, 5, "scattered"))
+
+
+def _time(model, images: list[np.ndarray]) -> tuple[list, float, float]:
+    sils, wall, cpu = [], [], []
+    for img in images:
+        t0, c0 = time.perf_counter(), time.process_time()
+        sils.append(model.segment(img))
+        cpu.append(time.process_time() - c0)
+        wall.append(time.perf_counter() - t0)
+    return sils, 1e3 * float(np.median(wall)), 1e3 * float(np.median(cpu))
+
+
+def _synthetic(kinds: list[str], n_frames: int) -> None:
+    print("### Synthetic frames (640x480)\n")
+    print("| model | flicker | IoU mean | IoU min | shadow kept | holes filled | ms / view (wall) | ms / view (CPU) |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    for flicker in (0.0, 0.08):
+        rng = np.random.default_rng(1)
+        scene = make_scene(rng)
+        plate = noisy_plate(scene, rng)
+        frames = [render_frame(scene, t, rng, travel=(0.12, 0.88),
+                               gain=rng.uniform(1 - flicker, 1 + flicker) * rng.uniform(1 - flicker / 4, 1 + flicker / 4, 3))
+                  for t in np.linspace(0.0, 1.0, n_frames)]
+        for kind in kinds:
+            model = make_background_model(kind, plate=None if kind == "median" else plate,
+                                          frames=[f.image for f in frames] if kind == "median" else None)
+            sils, wall, cpu = _time(model, [f.image for f in frames])
+            ious = [iou(s.mask, f.mask, s.bbox, mask_bbox(f.mask)) for s, f in zip(sils, frames)]
+            kept = sum(int(np.count_nonzero(s.mask & f.shadow)) for s, f in zip(sils, frames))
+            shadow = sum(int(np.count_nonzero(f.shadow)) for f in frames)
+            holes = np.mean([np.mean(s.mask[f.hole]) for s, f in zip(sils, frames)])
+            print(f"| {kind} | +-{100 * flicker:.0f} % | {np.mean(ious):.4f} | {np.min(ious):.4f} | "
+                  f"{100 * kept / shadow:.1f} % | {100 * holes:.0f} % | {wall:.2f} | {cpu:.2f} |")
+    print()
+
+
+def _render(cache: Path) -> list[Path]:
+    from data_tools.session_render import RenderOptions, render_session
+
+    out = []
+    for scenario, cams, frames, seed, rig in RENDERED:
+        path = cache / f"{scenario}_{cams}cams_{frames}f_seed{seed}_{rig}"
+        if not (path / "truth" / "masks").is_dir():
+            print(f"(rendering {path.name} ...)", flush=True)
+            render_session(path, RenderOptions(scenario=scenario, n_cameras=cams, n_frames=frames, seed=seed, rig=rig),
+                           force=True)
+        out.append(path)
+    return out
+
+
+def _read_video(path: Path, limit: int) -> list[np.ndarray]:
+    cap = cv2.VideoCapture(str(path))
+    frames = []
+    while len(frames) < limit:
+        ok, img = cap.read()
+        if not ok:
+            break
+        frames.append(img)
+    cap.release()
+    return frames
+
+
+def _rendered(sessions: list[Path], kinds: list[str], limit: int) -> None:
+    print("### Rendered sessions: mean IoU against truth/masks\n")
+    header = " | ".join(f"{k} IoU" for k in kinds)
+    print(f"| session | camera | frames | silhouette px | {header} | plate ms / view (CPU) | median plate: px with support < 0.6 |")
+    print("| --- | --- | --- | --- | " + " | ".join("---" for _ in kinds) + " | --- | --- |")
+    per_kind: dict[str, list[float]] = {k: [] for k in kinds}
+    for root in sessions:
+        calib = tomllib.loads((root / "calibration.toml").read_text())
+        cams = [v["name"] for k, v in calib.items() if isinstance(v, dict) and "name" in v]
+        for cam in cams:
+            frames = _read_video(root / "videos" / f"{cam}.mp4", limit)
+            plate = cv2.imread(str(root / "background" / f"{cam}.png"))
+            truth = [cv2.imread(str(root / "truth" / "masks" / cam / f"{i:06d}.png"), cv2.IMREAD_GRAYSCALE) > 127
+                     for i in range(len(frames))]
+            row, cpu_plate, weak = [], float("nan"), float("nan")
+            for kind in kinds:
+                model = make_background_model(kind, plate=None if kind == "median" else plate,
+                                              frames=frames if kind == "median" else None)
+                sils, _, cpu = _time(model, frames)
+                if kind == "plate":
+                    cpu_plate = cpu
+                if kind == "median":
+                    weak = float(np.mean(model.plate_support < 0.6))
+                v = float(np.nanmean([iou(s.mask, t, s.bbox, mask_bbox(t)) for s, t in zip(sils, truth)]))
+                per_kind[kind].append(v)
+                row.append(f"{v:.3f}")
+            area = int(np.mean([t.sum() for t in truth]))
+            print(f"| {root.name} | {cam} | {len(frames)} | {area} | " + " | ".join(row)
+                  + f" | {cpu_plate:.2f} | {100 * weak:.1f} % |")
+    print("| **mean over views** | | | | " + " | ".join(f"**{np.mean(v):.3f}**" for v in per_kind.values()) + " | | |")
+    print()
+
+
+def main(argv: list[str]) -> None:
+    ap = argparse.ArgumentParser(prog="python -m bench segmentation")
+    ap.add_argument("--sessions", default="", help="comma-separated rendered session folders (default: render 3)")
+    ap.add_argument("--frames", type=int, default=40, help="frames per view (default 40)")
+    ap.add_argument("--kinds", default=",".join(KINDS), help="model kinds (default all)")
+    ap.add_argument("--no-rendered", action="store_true", help="synthetic frames only")
+    args = ap.parse_args(argv)
+    kinds = [k for k in args.kinds.split(",") if k]
+    cv2.setNumThreads(1)  # one core, as the budget says
+    # The median model warns when its plate is a close vote; the table has a column for it.
+    logging.getLogger("segmentation").setLevel(logging.ERROR)
+    print(f"One core (cv2.setNumThreads(1)); os.cpu_count() = {os.cpu_count()}, load average "
+          f"{os.getloadavg()[0]:.1f} at start (timings grow with the load; CPU time less so).\n")
+    _synthetic(kinds, args.frames)
+    if args.no_rendered:
+        return
+    if args.sessions:
+        sessions = [Path(s) for s in args.sessions.split(",") if s]
+    else:
+        sessions = _render(Path(tempfile.gettempdir()) / "silmocap_bench_segmentation")
+    _rendered(sessions, kinds, args.frames)

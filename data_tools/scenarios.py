@@ -201,8 +201,18 @@ def _mixed(n: int, fps: float, rng: np.random.Generator, body: Body) -> tuple[np
             blend.append(np.arange(m) < b)
             if b >= 1:
                 s = np.arange(b) / b
-                s = (s * s * (3 - 2 * s))[:, None]
-                part[:b] = prev[None] * (1 - s) + part[b][None] * s
+                ss = (s * s * (3 - 2 * s))[:, None]
+                target = part[b].copy()
+                part[:b] = prev[None] * (1 - ss) + target[None] * ss
+                torso = [TWIST, LEAN, BOW]
+                if _labels(prev[None])[0] != _labels(target[None])[0] or np.any(prev[torso] * target[torso] < 0):
+                    # Between two torso cases: unwind the chest to straight (exactly upright at
+                    # mid-transition), then wind it into the new case, so that frames do not mix
+                    # the cases (e.g. lean and bow together) more than they must.
+                    down = np.clip(1 - 2 * s, 0, 1)
+                    up = np.clip(2 * s - 1, 0, 1)
+                    down, up = down * down * (3 - 2 * down), up * up * (3 - 2 * up)
+                    part[:b, torso] = prev[torso][None] * down[:, None] + target[torso][None] * up[:, None]
         else:
             blend.append(np.zeros(m, bool))
         series.append(part)

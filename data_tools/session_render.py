@@ -210,7 +210,7 @@ def _render_into(root: Path, o: RenderOptions, progress: Callable[[int], None] |
             wr.release()
 
     cal = rig.to_dict()
-    cal["metadata"] = {"generator": "silmocap render", "scenario": o.scenario, "seed": int(o.seed)}
+    cal["metadata"] = {"generator": "silmocap render", "scenario": o.scenario, "seed": int(o.seed), "fps": float(o.fps)}
     with open(root / "calibration.toml", "wb") as fh:
         tomli_w.dump(cal, fh)
     with open(root / "body.toml", "wb") as fh:

@@ -22,9 +22,6 @@ def test_solving_the_truth_observations_reproduces_the_truth_joints(scenario):
     poses = solve(obs, plan.rig, plan.body)
     err = np.linalg.norm(poses.joints_m - plan.joints_m, axis=-1)
     assert np.all(np.isfinite(err)), "some joints were not solved"
-    # Frames blending one part of `mixed` into the next may sit on the border between two of the
-    # paper's torso cases (e.g. a 0.3 degree lean while bowing), where the solver's case decision
-    # is ill-posed; every other frame must come out exact.
-    steady = ~plan.motion.transition
-    assert steady.sum() >= 0.6 * len(steady)
-    assert err[steady].max() < 1e-6, f"max joint error {err[steady].max():.3g} m"
+    # Including the frames that blend one part of `mixed` into the next: they pass from one torso
+    # case to another through the exactly upright pose, never mixing two cases' parameters.
+    assert err.max() < 1e-6, f"max joint error {err.max():.3g} m in frame {int(np.argmax(err.max(1)))}"

@@ -139,31 +139,47 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
     r = int(config.boundary_ring_px)
     if r <= 0 or not mask.any():
         return mask
-    m8 = mask.astype(np.uint8)
-    ring = mask & ~cv2.erode(m8, _disk(2 * r + 1)).astype(bool)
+    # Work on the silhouette's box (plus the window) only.
+    half = int(config.boundary_window_px) // 2
+    H, W = mask.shape
+    bx0, by0, bx1, by1 = _box(mask)
+    bx0, by0, bx1, by1 = max(bx0 - half, 0), max(by0 - half, 0), min(bx1 + half, W), min(by1 + half, H)
+    m8 = mask[by0:by1, bx0:bx1].astype(np.uint8)
+    img = np.ascontiguousarray(image[by0:by1, bx0:bx1])
+    ring = m8.astype(bool) & ~cv2.erode(m8, _disk(2 * r + 1)).astype(bool)
     inner = cv2.erode(m8, _disk(2 * r + 3)).astype(np.float32)
     ys, xs = np.nonzero(ring)
     # Window sums at the ring pixels only, from integral images (cheaper than blurring it all).
-    h, w = mask.shape
-    half = int(config.boundary_window_px) // 2
+    h, w = m8.shape
     ya, yb = np.maximum(ys - half, 0), np.minimum(ys + half + 1, h)
     xa, xb = np.maximum(xs - half, 0), np.minimum(xs + half + 1, w)
-    sat_n = cv2.integral(inner, sdepth=cv2.CV_64F)
-    sat_c = cv2.integral(image * inner[..., None], sdepth=cv2.CV_64F)
-    count = sat_n[yb, xb] - sat_n[ya, xb] - sat_n[yb, xa] + sat_n[ya, xa]
-    has = count > 0
+    sat_n = cv2.integral(inner, sdepth=cv2.CV_32F).ravel()
+    sat_c = cv2.integral(img * inner[..., None], sdepth=cv2.CV_32F).reshape(-1, 3)
+    w1 = w + 1
+    i11, i01, i10, i00 = yb * w1 + xb, ya * w1 + xb, yb * w1 + xa, ya * w1 + xa
+    count = sat_n[i11] - sat_n[i01] - sat_n[i10] + sat_n[i00]
+    has = count > 0.5
     if not has.any():
         return mask
-    ys, xs, ya, yb, xa, xb, count = ys[has], xs[has], ya[has], yb[has], xa[has], xb[has], count[has]
-    local = ((sat_c[yb, xb] - sat_c[ya, xb] - sat_c[yb, xa] + sat_c[ya, xa]) / count[:, None]).astype(np.float32)
-    b = plate[ys, xs]
+    ys, xs, count = ys[has], xs[has], count[has]
+    i11, i01, i10, i00 = i11[has], i01[has], i10[has], i00[has]
+    local = (sat_c[i11] - sat_c[i01] - sat_c[i10] + sat_c[i00]) / count[:, None]
+    flat = ys * w + xs
+    b = plate[by0:by1, bx0:bx1].reshape(-1, 3)[flat] if plate[by0:by1, bx0:bx1].flags.c_contiguous else \
+        np.ascontiguousarray(plate[by0:by1, bx0:bx1]).reshape(-1, 3)[flat]
     fb = local - b
-    c2 = np.sum(fb * fb, axis=1)
-    share = np.sum((image[ys, xs] - b) * fb, axis=1) / np.maximum(c2, 1e-6)
+    c2 = np.einsum("ij,ij->i", fb, fb)
+    share = np.einsum("ij,ij->i", img.reshape(-1, 3)[flat] - b, fb) / np.maximum(c2, 1e-6)
     drop = (share < config.boundary_share) & (c2 > (config.boundary_contrast_k * sigma) ** 2)
     out = mask.copy()
-    out[ys[drop], xs[drop]] = False
+    out[by0 + ys[drop], bx0 + xs[drop]] = False
     return out
+
+
+def _box(mask: np.ndarray) -> tuple[int, int, int, int]:
+    rows = np.flatnonzero(mask.any(axis=1))
+    cols = np.flatnonzero(mask.any(axis=0))
+    return int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1
 
 
 def fill_holes(mask: np.ndarray, max_frac: float) -> np.ndarray:

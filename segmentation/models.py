@@ -153,7 +153,8 @@ class PlateModel(_Tracked):
         beta = self._beta
         for last in passes:
             gain, sigma = estimate_gain_noise(img_s, plate_s, background, cfg)
-            if last:
+            if last and self._n_frames % 10 == 0:
+                # The codec's / optics' share changes slowly: refit it every 10 frames.
                 beta = self._beta = estimate_edge_noise(img_s, plate_s, self._grad_s, background, gain, sigma)
             sigma_s = np.sqrt(sigma * sigma + (beta * self._grad_s) ** 2)
             fg, shadow = classify(img_s, plate_s * gain.astype(np.float32), sigma_s, cfg, texture=False)

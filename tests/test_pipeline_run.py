@@ -109,7 +109,7 @@ def test_demo_runs_twice(session, tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("SILMOCAP_SAMPLE", str(session))
     monkeypatch.chdir(tmp_path)
     for _ in range(2):
-        assert main(["demo"]) == 0
+        assert main(["demo", "--workers", "1"]) == 0
     text = capsys.readouterr().out
     assert (tmp_path / "out" / "demo.mcap").is_file() and "frames: 4" in text
 

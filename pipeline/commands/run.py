@@ -21,11 +21,6 @@ import importlib.util
 from pathlib import Path
 
 
-AUTO_WORKERS_MIN_FRAMES = 150
-"""Below this many frames one process is faster: each worker process pays its imports and the
-JIT compilation of the skeleton code (several seconds) before its first frame."""
-
-
 def _has_hull() -> bool:
     try:
         return importlib.util.find_spec("pipeline.hull") is not None
@@ -41,9 +36,9 @@ def add_session_arguments(parser: argparse.ArgumentParser, *, output_help: str) 
     parser.add_argument("--cameras", metavar="A,B,...", help="cameras to use (default: every camera of calibration.toml)")
     parser.add_argument("--background", choices=("plate", "median", "mog2", "knn"),
                         help="background model (default: plate when background/ has every camera, else median)")
-    parser.add_argument("--workers", type=int, default=None,
-                        help="processes for segmentation + centre lines (1 = all in this process; default: 2 "
-                             f"for runs of {AUTO_WORKERS_MIN_FRAMES} frames or more, else 1: starting a worker costs seconds)")
+    parser.add_argument("--workers", type=int, default=2,
+                        help="processes for decoding, segmentation and centre lines (default 2, one per core; "
+                             "1 = everything in this process, quicker for very short runs)")
     parser.add_argument("--force", action="store_true", help="replace the output if it exists")
 
 
@@ -79,9 +74,7 @@ def prepare(args: argparse.Namespace):
     elif background == "plate" and missing:
         raise InputError(str(Path(args.session) / "background"), f"no background image of camera {missing[0]!r}",
                          f"add background/{missing[0]}.png (the empty scene), or choose --background median")
-    if args.workers is None:
-        args.workers = 2 if len(frames) >= AUTO_WORKERS_MIN_FRAMES else 1
-    elif args.workers < 1:
+    if args.workers < 1:
         raise InputError("--workers", f"{args.workers} workers", "give 1 or more")
     return session, frames, background
 

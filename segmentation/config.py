@@ -41,14 +41,14 @@ class SegmentationConfig:
     shadow_chroma_tol : float
         Chromaticity change a shadow may have, relative to its brightness (coloured ambient
         light makes shadows slightly bluer), on top of the noise allowance.
-    shadow_texture_ncc : float
-        Through a shadow the plate's texture stays visible: the local normalised
-        cross-correlation of image and plate must reach this fraction of what the texture's
-        contrast against the noise allows (see :func:`segmentation.difference.classify`); a
-        uniform garment of a shadow's colour shows no correlation.
+    shadow_texture_slope : float
+        Through a shadow the plate's texture stays visible: over a window, the regression slope
+        of the image on the plate must reach this fraction of the brightness ratio (see
+        :func:`segmentation.difference.classify`); a uniform garment of a shadow's colour shows
+        no slope.
     shadow_texture_min_rho : float
-        Where the plate's texture allows a correlation below this (a flat wall), the texture
-        cannot tell a shadow from a garment and the colour test decides alone.
+        Where the plate's texture allows an image-plate correlation below this (a flat wall),
+        the texture cannot tell a shadow from a garment and the colour test decides alone.
     shadow_texture_regions : bool
         Decide the texture test once per connected region of shadow candidates, pooling its
         pixels' evidence (else per pixel).
@@ -120,10 +120,10 @@ class SegmentationConfig:
     shadow: bool = True
     shadow_ratio: tuple[float, float] = (0.25, 0.95)
     shadow_chroma_tol: float = 0.05
-    shadow_texture_ncc: float = 0.3
+    shadow_texture_slope: float = 0.5
     shadow_texture_min_rho: float = 0.3
     shadow_texture_regions: bool = True
-    texture_window_frac: float = 0.03
+    texture_window_frac: float = 0.015
     open_frac: float = 0.01
     close_frac: float = 0.02
     component_min_frac: float = 0.002

@@ -239,13 +239,14 @@ def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, cand
                    var: np.ndarray, config: SegmentationConfig) -> np.ndarray:
     """(h, w) bool: True where a shadow candidate still shows the plate's local texture.
 
-    A shadow only scales the background: through it the plate's texture stays visible, so the
-    local normalised cross-correlation (NCC) of image and plate over a window is what the
-    texture's contrast against the noise allows: ``rho = alpha sd_B / sqrt(alpha^2 var_B +
-    sigma_g^2)`` (``sd_B`` the plate's local standard deviation, ``sigma_g`` the noise of the grey
-    image). A garment of a shadow's colour shows none of it (NCC near 0). A candidate stays a
-    shadow if its NCC reaches ``config.shadow_texture_ncc * rho``; where ``rho`` is below
-    ``config.shadow_texture_min_rho`` the plate has too little texture to tell, and it stays too.
+    A shadow only scales the background (``I = alpha B``): through it the plate's texture stays
+    visible, so over a window the regression slope of the image's grey levels on the plate's is
+    ``alpha``; a garment of a shadow's colour shows none of the plate's texture (slope near 0).
+    A candidate keeps the shadow label if the slope reaches ``config.shadow_texture_slope *
+    alpha``. The test is informative only where the texture stands out of the noise: the
+    correlation the texture allows, ``rho = alpha sd_B / sqrt(alpha^2 var_B + sigma_g^2)``
+    (``sd_B`` the plate's local standard deviation, ``sigma_g`` the grey image's noise), must
+    reach ``config.shadow_texture_min_rho``; elsewhere (a flat wall) the colour test decides alone.
     """
     h, w = candidates.shape
     ok = np.ones((h, w), bool)
@@ -280,16 +281,18 @@ def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, cand
     n = np.maximum(cv2.blur(wgt, box), 1e-3)
     wi, wb = gi * wgt, gb * wgt
     mi, mb = cv2.blur(wi, box) / n, cv2.blur(wb, box) / n
-    vi = cv2.blur(wi * gi, box) / n - mi * mi
     vb = np.maximum(cv2.blur(wb * gb, box) / n - mb * mb, 0.0)
     cov = cv2.blur(wi * gb, box) / n - mi * mb
-    ncc = cov / np.sqrt(np.maximum(vi * vb, 1e-6))
     # Grey = mean of 3 channels: its noise is sigma / sqrt(3) for independent channel noise.
     rho = a * np.sqrt(vb) / np.sqrt(a * a * vb + v / np.float32(3.0))
-    pixel_says = (rho < config.shadow_texture_min_rho) | (ncc >= config.shadow_texture_ncc * rho)
+    # The regression slope of image on plate, not their correlation: a shadow's own edges add
+    # variance to the image that is uncorrelated with the plate; it lowers a correlation but
+    # leaves the slope unbiased.
+    slope = cov / np.maximum(vb, 1e-6)
+    pixel_says = (rho < config.shadow_texture_min_rho) | (slope >= config.shadow_texture_slope * a)
     if pixel_says.shape != (y1 - y0, x1 - x0):
         up = lambda x: cv2.resize(x.astype(np.float32), size, interpolation=cv2.INTER_NEAREST)  # noqa: E731
-        pixel_says, rho, ncc = up(pixel_says) > 0.5, up(rho), up(ncc)
+        pixel_says, rho = up(pixel_says) > 0.5, up(rho)
     if not config.shadow_texture_regions:
         ok[y0:y1, x0:x1] = pixel_says
         return ok

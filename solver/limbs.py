@@ -37,6 +37,16 @@ class LimbOptions:
         An elbow / knee plane system whose eigenvalue ratio ``lambda_min / lambda_max`` is below
         this is "straight" (§2.2.3): the planes of both segments nearly share one line.
         Default ``sin^2(2 deg)``: the ratio is about ``sin^2`` of the bend angle for a bent limb.
+    reject_outliers : bool
+        Drop the one worst view per segment / point when it is a gross outlier (see :func:`solve_limbs`).
+    outlier_rounds : int
+        Rounds of that test (each drops at most one view per segment / point, and re-solves).
+    outlier_p : float
+        False-alarm probability per plane / ray of that test (1e-6: the residuals' tails are heavier
+        than Gaussian, and a swapped or mislabelled view is off by tens of sigmas anyway).
+    outlier_max_axis_std : float
+        Radians: a segment's view is tested only if the other views fix the axis to this std (the
+        test is linearised; see ``_outliers``).
     fusion : str
         ``"covariance"`` (default): the elbow / knee fuses the planes of both segments with the length
         prior ``end + len_lo a_lo``, and the shoulder / hip the proximal planes with
@@ -49,6 +59,10 @@ class LimbOptions:
     min_ray_angle: float = float(np.deg2rad(1.0))
     straight_condition: float = float(np.sin(np.deg2rad(2.0)) ** 2)
     fusion: str = "covariance"
+    reject_outliers: bool = True
+    outlier_p: float = 1e-6
+    outlier_rounds: int = 2
+    outlier_max_axis_std: float = 0.1
 
 
 @dataclass(frozen=True, eq=False)
@@ -292,7 +306,176 @@ def segment_axes(rig: Rig, xy: np.ndarray, normals: np.ndarray, options: LimbOpt
 
 def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: Body,
                 options: LimbOptions = LimbOptions()) -> LimbSolution:
-    """Wrists, elbows, shoulders, ankles, knees, hips of ``F`` frames (§2.2).
+    """Wrists, elbows, shoulders, ankles, knees, hips of ``F`` frames (§2.2), rejecting gross outliers.
+
+    One pass of :func:`_solve_limbs_once`; then, with ``options.reject_outliers``, per segment the
+    one view whose plane disagrees most with the solution (angle to the axis, distance to the
+    solved joints, standardised by the frame's robust noise estimates) is dropped if its
+    standardised squared residual exceeds the 1-dof chi-square quantile at
+    ``options.outlier_p`` and the segment keeps >= 3 views; likewise the worst ray of a wrist /
+    ankle (2 dof, keeping >= 2 views). The frames concerned are solved again without those views.
+    A view whose left and right labels are swapped, or a segment label given to the wrong limb,
+    is such an outlier. Diagnostics add ``segment_views_rejected (F, 8)`` and
+    ``point_views_rejected (F, 5)`` (int).
+
+    Parameters and notes: as :func:`_solve_limbs_once`.
+    """
+    sol, inner = _solve_limbs_once(segments_px, points_px, rig, body, options)
+    F, C = segments_px.shape[:2]
+    seg_bad = np.zeros((F, C, len(SEGMENTS)), bool)
+    pt_bad = np.zeros((F, C, len(POINTS)), bool)
+    todo = np.arange(F)
+    cur, cur_inner = sol, inner
+    for _ in range(options.outlier_rounds if options.reject_outliers else 0):
+        if todo.size == 0:
+            break
+        sb, pb = _outliers(cur, cur_inner, options)
+        redo = np.any(sb, axis=(1, 2)) | np.any(pb, axis=(1, 2))
+        if not np.any(redo):
+            break
+        seg_bad[todo[redo]] |= sb[redo]
+        pt_bad[todo[redo]] |= pb[redo]
+        todo = todo[redo]
+        seg2 = np.where(seg_bad[todo][..., None, None], np.nan, segments_px[todo])
+        pts2 = np.where(pt_bad[todo][..., None], np.nan, points_px[todo])
+        cur, cur_inner = _solve_limbs_once(seg2, pts2, rig, body, options)
+        sol = _merge(sol, cur, todo)
+    sol.diagnostics["segment_views_rejected"] = seg_bad.sum(axis=1)
+    sol.diagnostics["point_views_rejected"] = pt_bad.sum(axis=1)
+    return sol
+
+
+def _robust_pool(values: np.ndarray, dof: np.ndarray, q: float = 0.25) -> np.ndarray:
+    """Per frame, a robust pooled variance from estimates ``values (F, K)`` with ``dof (F, K)``.
+
+    The ``q``-quantile (default the lower quartile: robust to up to 3/4 of the entries being
+    contaminated) of ``values / (chi2_k quantile / k)``, the Wilson-Hilferty approximation of the
+    quantile making it unbiased for Gaussian data. NaN where no entry has dof > 0.
+    """
+    zq = {0.25: -0.6744897501960817, 0.5: 0.0}[q]
+    k = np.maximum(np.where(dof > 0, dof, 1).astype(float), 1.0)
+    ratio = (1.0 - 2.0 / (9.0 * k) + zq * np.sqrt(2.0 / (9.0 * k))) ** 3
+    v = np.where((dof > 0) & np.isfinite(values), values / np.maximum(ratio, 1e-3), np.nan)
+    ok = np.isfinite(v)
+    n = ok.sum(axis=1)
+    srt = np.sort(np.where(ok, v, np.inf), axis=1)
+    pos = np.clip(q * (n - 1), 0, None)
+    lo = np.floor(pos).astype(int)
+    hi = np.minimum(lo + 1, np.maximum(n - 1, 0))
+    rows = np.arange(len(v))
+    frac = pos - lo
+    val = srt[rows, lo] * (1 - frac) + np.where(frac > 0, srt[rows, hi], 0.0) * frac
+    return np.where(n > 0, val, np.nan)
+
+
+def _outliers(sol: LimbSolution, inner: dict, options: LimbOptions) -> tuple[np.ndarray, np.ndarray]:
+    """Views to reject (F, C, 8) and (F, C, 5), by leave-one-out tests (see :func:`solve_limbs`).
+
+    A gross outlier drags a least-squares fit towards itself and hides among the residuals
+    (masking), so each view is tested against the fit of the *other* views, with the prediction's
+    own variance added (leverage). Noise levels are robust: the lower quartile of the frame's
+    segments' (points') own variance estimates, made unbiased for Gaussian noise.
+    """
+    m, seen, wseg = inner["m"], inner["seen"], inner["wseg"]
+    F, C, S = seen.shape
+    eye = np.eye(3)
+    # Segments: A without view c, its axis, the rest's residual and the test of view c.
+    w = np.where(seen, wseg, 0.0)
+    A = np.einsum("fcsi,fcsj,fcs->fsij", m, m, w)
+    A_lo = A[:, None] - np.einsum("fcsi,fcsj,fcs->fcsij", m, m, w)  # (F, C, 8, 3, 3)
+    good = np.all(np.isfinite(A_lo), axis=(-1, -2))
+    lam, vec = np.linalg.eigh(np.where(good[..., None, None], A_lo, eye))
+    a = vec[..., :, 0]  # (F, C, 8, 3)
+    views = seen.sum(axis=1)  # (F, 8)
+    wsum = w.sum(axis=1)[:, None] - w  # weights of the rest
+    n_rest = views[:, None] - 1
+    # Noise: each segment's full-fit variance (weights of mean 1), then the lower quartile over the frame.
+    dof_s = np.where(views >= 3, views - 2, 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        seg_var = np.nan_to_num(inner["wresid"]) / np.maximum(dof_s, 1) * views / np.maximum(w.sum(axis=1), 1e-300)
+    sm2 = _robust_pool(seg_var, dof_s)
+    sm2 = np.maximum(np.nan_to_num(sm2, nan=np.inf), 1e-5**2)
+    pred = np.einsum("fcsi,fcsi->fcs", a, m)
+    lev = sum(np.einsum("fcsi,fcsi->fcs", vec[..., :, k], m) ** 2 / np.maximum(lam[..., k], 1e-12) for k in (1, 2))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        z = pred**2 / (sm2[:, None, None] * (1.0 / np.where(w > 0, w, np.inf) + lev))
+    # The test is linear only if the other views fix the axis well: its std across their planes,
+    # sqrt(sm2 / lambda_1), at most ``outlier_max_axis_std`` radians. Otherwise removing a view trades
+    # a suspicion for an ill-conditioned axis (nearly parallel planes), so the view stays.
+    keeps_angle = lam[..., 1] >= sm2[:, None, None] / options.outlier_max_axis_std**2
+    z = np.where(seen & (views[:, None] >= 4) & good & keeps_angle, z, -np.inf)
+    worst = np.argmax(z, axis=1)
+    zmax = np.take_along_axis(z, worst[:, None], axis=1)[:, 0]
+    seg_bad = np.zeros(seen.shape, bool)
+    f_idx, s_idx = np.nonzero(zmax > _chi2_1_quantile(options.outlier_p))
+    seg_bad[f_idx, worst[f_idx, s_idx], s_idx] = True
+
+    # Points (wrists, ankles): triangulate without ray c, test ray c's perpendicular distance.
+    lp = inner["limb_pts"]
+    r = inner["rays"][:, :, lp]  # (F, C, 4, 3)
+    wp = inner["wpts"][:, :, lp]
+    seen_p = np.all(np.isfinite(r), axis=-1)
+    r0 = np.where(seen_p[..., None], r, 0.0)
+    Pc = (eye - r0[..., :, None] * r0[..., None, :]) * (np.where(seen_p, wp, 0.0))[..., None, None]
+    cen = inner["centers"][None, :, None, :]
+    bc = np.einsum("fcpij,fcpj->fcpi", Pc, np.broadcast_to(cen, r0.shape))
+    A_p, b_p = Pc.sum(axis=1), bc.sum(axis=1)
+    A_lo_p, b_lo_p = A_p[:, None] - Pc, b_p[:, None] - bc  # (F, C, 4, ...)
+    nv = seen_p.sum(axis=1)
+    ok_p = seen_p & (nv[:, None] >= 3)
+    ok_p &= np.abs(np.linalg.det(np.where(ok_p[..., None, None], A_lo_p, eye))) > 1e-12
+    inv_lo = np.linalg.inv(np.where(ok_p[..., None, None], A_lo_p, eye))
+    x_lo = np.einsum("fcpij,fcpj->fcpi", inv_lo, b_lo_p)
+    diff = x_lo - cen
+    perp = diff - np.einsum("fcpi,fcpi->fcp", diff, r0)[..., None] * r0
+    d2 = (perp**2).sum(-1)
+    # Noise: each point's full-fit variance, then the lower quartile over the frame's points.
+    pv, prms = inner["pviews"][:, lp], inner["prms"][:, lp]
+    dof_p = np.where(np.isfinite(prms) & (pv >= 2), 2 * pv - 3, 0)
+    sd2 = _robust_pool(np.nan_to_num(prms) ** 2 * pv / np.maximum(dof_p, 1), dof_p)
+    sd2 = np.maximum(np.nan_to_num(sd2, nan=np.inf), 1e-4**2)
+    lev_p = np.einsum("fcpij,fcpji->fcp", Pc / np.where(wp > 0, wp, 1.0)[..., None, None], inv_lo) / 2.0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        zp = d2 / (sd2[:, None, None] * (1.0 / np.where(wp > 0, wp, np.inf) + lev_p))
+    zp = np.where(ok_p, zp, -np.inf)
+    worst_p = np.argmax(zp, axis=1)
+    zpmax = np.take_along_axis(zp, worst_p[:, None], axis=1)[:, 0]
+    pt_bad = np.zeros(inner["rays"].shape[:3], bool)
+    f_idx, k_idx = np.nonzero(zpmax > -2.0 * np.log(options.outlier_p))
+    pt_bad[f_idx, worst_p[f_idx, k_idx], np.asarray(lp)[k_idx]] = True
+    return seg_bad, pt_bad
+
+
+def _chi2_1_quantile(p: float) -> float:
+    """x with P(chi2_1 > x) = p: the square of the standard normal's two-sided quantile."""
+    # Inverse of erfc by bisection (numpy only; 60 halvings, exact to double precision).
+    from math import erfc, sqrt
+    lo, hi = 0.0, 40.0
+    for _ in range(60):
+        mid = (lo + hi) / 2.0
+        if erfc(sqrt(mid / 2.0)) > p:
+            lo = mid
+        else:
+            hi = mid
+    return (lo + hi) / 2.0
+
+
+def _merge(sol: LimbSolution, again: LimbSolution, where: np.ndarray) -> LimbSolution:
+    """``sol`` with the frames ``where`` (index or mask) replaced by ``again`` (solved for those only)."""
+    def put(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        out = a.copy()
+        out[where] = b
+        return out
+
+    diag = {k: put(v, again.diagnostics[k]) for k, v in sol.diagnostics.items()}
+    return LimbSolution(put(sol.joints_m, again.joints_m), put(sol.reasons, again.reasons), put(sol.axes, again.axes),
+                        put(sol.axis_reasons, again.axis_reasons), put(sol.navel_guess_m, again.navel_guess_m),
+                        put(sol.navel_guess_rms_m, again.navel_guess_rms_m), diag, put(sol.root_cov_m2, again.root_cov_m2))
+
+
+def _solve_limbs_once(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: Body,
+                      options: LimbOptions) -> tuple[LimbSolution, dict]:
+    """Wrists, elbows, shoulders, ankles, knees, hips of ``F`` frames (§2.2), one pass.
 
     Parameters
     ----------
@@ -491,7 +674,10 @@ def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: 
         "limb_joint_sigma_m": np.where(np.isfinite(joints[:, _LIMB_JOINT_IDX]).all(-1), sig_all, np.nan), "limb_straight": straight_all, "limb_end_inferred": inferred_all,
     }
     navel = POINT_INDEX["navel"]
-    return LimbSolution(joints, reasons, axes, axis_reasons, pts[:, navel], prms[:, navel], diagnostics, root_cov)
+    inner = {"m": m, "dd": dd, "seen": seen, "wseg": wseg, "wresid": ax["weighted_residual"], "pviews": pviews,
+             "prms": prms, "limb_pts": limb_pts, "seg_ends": seg_ends, "rays": rays_pts, "centers": rig.centers,
+             "wpts": _depth_weights(pts0, rig, focal)}
+    return LimbSolution(joints, reasons, axes, axis_reasons, pts[:, navel], prms[:, navel], diagnostics, root_cov), inner
 
 
 __all__ = ["LimbOptions", "LimbSolution", "solve_limbs", "segment_axes", "segment_planes", "triangulate",

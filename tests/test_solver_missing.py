@@ -186,3 +186,28 @@ def test_random_holes_never_raise_and_every_nan_has_a_reason(seed, p_seg, p_pt, 
     assert all((p is None) == (not ok) for p, ok in zip(poses.posture, navel_ok))
     for key, value in poses.diagnostics.items():
         assert len(value) == obs.n_frames, key
+
+
+def test_a_view_with_swapped_arm_labels_is_rejected():
+    """One camera of five labels the left arm right and vice versa: the solver drops those views."""
+    from data_tools.synthetic import add_noise
+    from solver import LimbOptions
+    rig, obs, truth = _obs(seed=4, n=60, cams=5, posture="twisted")
+    noisy = add_noise(obs, np.random.default_rng(2), 0.5)
+    seg, pts = noisy.segments_px.copy(), noisy.points_px.copy()
+    for a, b in (("left_lower_arm", "right_lower_arm"), ("left_upper_arm", "right_upper_arm")):
+        seg[:, 2, [SEGMENT_INDEX[a], SEGMENT_INDEX[b]]] = seg[:, 2, [SEGMENT_INDEX[b], SEGMENT_INDEX[a]]]
+    pts[:, 2, [POINT_INDEX["left_wrist"], POINT_INDEX["right_wrist"]]] = \
+        pts[:, 2, [POINT_INDEX["right_wrist"], POINT_INDEX["left_wrist"]]]
+    bad = _with(noisy, seg, pts)
+    arms = [J[n] for n in ("left_wrist", "left_elbow", "left_shoulder", "right_wrist", "right_elbow", "right_shoulder")]
+    kept = solve(bad, rig, DEFAULT_BODY, options=SolverOptions(limbs=LimbOptions(reject_outliers=False)))
+    robust = solve(bad, rig, DEFAULT_BODY)
+    err_kept = np.linalg.norm(kept.joints_m[:, arms] - truth[:, arms], axis=-1)
+    err_rob = np.linalg.norm(robust.joints_m[:, arms] - truth[:, arms], axis=-1)
+    assert np.median(err_rob) < 0.3 * np.median(err_kept)
+    assert robust.diagnostics["point_views_rejected"][:, POINT_INDEX["left_wrist"]].mean() > 0.8
+    # Clean exact data: nothing is rejected.
+    clean = solve(obs, rig, DEFAULT_BODY)
+    assert clean.diagnostics["segment_views_rejected"].sum() == 0
+    assert clean.diagnostics["point_views_rejected"].sum() == 0

@@ -16,7 +16,7 @@ import numpy as np
 from data_tools.kinematics import forward, sample_poses
 from data_tools.synthetic import DEFAULT_BODY, add_noise, exact_observations, random_rig
 from solver import LimbOptions, SolverOptions, solve
-from solver.names import JOINT_INDEX
+from solver.names import JOINT_INDEX, POINTS, SEGMENTS
 from solver.observations import Observations
 
 NOISE_PX = (0.0, 0.5, 1.0, 2.0)
@@ -66,6 +66,29 @@ def main(argv: list[str]) -> None:
             print(f"| {sigma:g} | {torso} | {fin.mean():.2f} | {np.percentile(fin, 99):.1f} | {fin.max():.1f} | "
                   f"{np.nanmax(np.delete(e, navel, axis=1)):.1f} | {np.nanmean(e[:, navel]):.1f} | {np.nanmax(e[:, navel]):.1f} | {100 * ok.mean():.1f} % | "
                   f"{int(np.isnan(e).sum())} |")
+    # Robustness: at 1 px, one camera of five swaps the left and right arm labels in every frame.
+    print("\nOne camera (of 5) swaps left/right arm labels (segments and wrists) in every frame, 1 px noise:\n")
+    print("| limbs | mean | p99 | worst | arm joints mean | views rejected per frame |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    arms = [JOINT_INDEX[n] for n in ("left_wrist", "left_elbow", "left_shoulder", "right_wrist", "right_elbow", "right_shoulder")]
+    swaps = (("left_lower_arm", "right_lower_arm"), ("left_upper_arm", "right_upper_arm"))
+    for name, opts in (("outlier rejection (default)", SolverOptions()),
+                       ("no rejection", SolverOptions(limbs=LimbOptions(reject_outliers=False)))):
+        errs, rej = [], []
+        for k, (rig, obs, truth, labels) in enumerate(data):
+            o = add_noise(obs, np.random.default_rng([args.seed, 99, k]), 1.0)
+            seg, pts = o.segments_px.copy(), o.points_px.copy()
+            for a, b in swaps:
+                ia, ib = SEGMENTS.index(a), SEGMENTS.index(b)
+                seg[:, 2, [ia, ib]] = seg[:, 2, [ib, ia]]
+            iw, jw = POINTS.index("left_wrist"), POINTS.index("right_wrist")
+            pts[:, 2, [iw, jw]] = pts[:, 2, [jw, iw]]
+            poses = solve(Observations(o.cameras, o.frames, seg, pts), rig, DEFAULT_BODY, options=opts)
+            errs.append(np.linalg.norm(poses.joints_m - truth, axis=-1))
+            rej.append(poses.diagnostics["segment_views_rejected"].sum(1) + poses.diagnostics["point_views_rejected"].sum(1))
+        e = np.concatenate(errs) * 1000.0
+        print(f"| {name} | {np.nanmean(e):.1f} | {np.nanpercentile(e, 99):.0f} | {np.nanmax(e):.0f} | "
+              f"{np.nanmean(e[:, arms]):.1f} | {np.concatenate(rej).mean():.2f} |")
     # Speed: one Observations of --speed-frames frames, median of 3 repeats.
     rig, obs, _, _ = data[0]
     reps = -(-args.speed_frames // obs.n_frames)

@@ -86,6 +86,10 @@ def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = S
         - ``limb_joint_condition (F, 4)``: lambda_min / lambda_max of the elbow / knee plane system;
         - ``limb_straight (F, 4)`` bool: the elbow / knee came from the length fallback (§2.2.3);
         - ``limb_end_inferred (F, 4)`` bool: the wrist / ankle came from the elbow / knee;
+        - ``limb_joint_sigma_m (F, 4, 3)``: predicted worst-direction std of (end, middle, root) joint
+          per limb, m (first-order covariances; large = the views hardly determine the joint);
+        - ``segment_views_rejected (F, 8)``, ``point_views_rejected (F, 5)`` int: views dropped as
+          gross outliers (leave-one-out test, :func:`solver.limbs.solve_limbs`);
         - ``joint_sigma_m (F,)``: the frame's joint-noise estimate (rms of the plane residuals), m;
         - ``navel_guess_m (F, 3)``: the triangulated rough navel;
         - ``torso_*`` and ``navel_guess_distance_m`` (F,): see :class:`solver.torso.TorsoSolution`;

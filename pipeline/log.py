@@ -86,9 +86,10 @@ _TIME = {"type": "object", "required": ["sec", "nsec"], "additionalProperties": 
 
 POSE_SCHEMA: dict[str, Any] = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",
-    "$id": "silmocap.Pose",
+    "$id": "silmocap.Pose.strict",
     "title": "silmocap.Pose",
-    "description": "One frame's 15 joints (CONTRACT.md, 'The log').",
+    "description": ("One frame's 15 joints (CONTRACT.md, 'The log'): the strict schema, for validating "
+                    "messages (the log stores POSE_LOG_SCHEMA, the same shape in Foxglove's subset)."),
     "type": "object",
     "required": ["frame", "timestamp", "status", "posture", "joints", "reasons"],
     "additionalProperties": False,
@@ -106,30 +107,76 @@ POSE_SCHEMA: dict[str, Any] = {
     },
 }
 
-METRICS_SCHEMA: dict[str, Any] = {
+def _foxglove_point(description: str) -> dict[str, Any]:
+    return {"type": "object", "description": description,
+            "properties": {"x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}}}
+
+
+POSE_LOG_SCHEMA: dict[str, Any] = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",
-    "$id": "silmocap.Metrics",
-    "title": "silmocap.Metrics",
-    "description": "Per-frame figures: solver diagnostics (residuals, views used) and per-stage timings (seconds).",
+    "$id": "silmocap.Pose",
+    "title": "silmocap.Pose",
+    "description": ("One frame's 15 joints (CONTRACT.md, 'The log'). Every joint is present: an object "
+                    "{x, y, z} in metres (world, +Z up), or null with its reason under 'reasons'; 'posture' is "
+                    "null when the torso was not solved. Nullability is stated in the descriptions because "
+                    "Foxglove's JSON-schema reader accepts one 'type' per field; the strict schema is "
+                    "pipeline.log.POSE_SCHEMA (docs/pipeline.md)."),
     "type": "object",
-    "required": ["frame", "timestamp"],
     "properties": {
-        "frame": {"type": "integer", "minimum": 0},
-        "timestamp": _TIME,
-        "timings_s": {"type": "object", "additionalProperties": {"type": ["number", "null"]}},
-        "solver": {"type": "object"},
-        "views": {"type": "object"},
+        "frame": {"type": "integer", "description": "frame index, synchronised across cameras"},
+        "timestamp": {"type": "object", "description": "the frame's time from the start of the session",
+                      "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}},
+        "status": {"type": "string", "description": "ok: all 15 joints; partial: some null; failed: none"},
+        "posture": {"type": "string", "description": "twisted, lateral or upright (paper section 2.3); null when the torso was not solved"},
+        "joints": {"type": "object", "properties": {j: _foxglove_point(f"{j}, metres; null when undetermined") for j in JOINTS}},
+        "reasons": {"type": "object", "description": "why each null joint is null (only null joints appear)",
+                    "properties": {j: {"type": "string"} for j in JOINTS}},
     },
 }
+"""The schema stored in the log for ``/pose``: the same message, in the subset of JSON Schema that
+Foxglove reads (one ``type`` per field, every object with ``properties``)."""
+
+
+def infer_schema(doc: Any, title: str, description: str = "") -> dict[str, Any]:
+    """A Foxglove-readable JSON Schema of a JSON document's shape (objects, numbers, strings, arrays).
+
+    ``null`` values are taken for numbers (NaN is written as null); lists take the type of their
+    first non-null item (numbers when empty or all null).
+    """
+    def of(v: Any) -> dict[str, Any]:
+        if isinstance(v, dict):
+            return {"type": "object", "properties": {str(k): of(x) for k, x in v.items()}}
+        if isinstance(v, bool):
+            return {"type": "boolean"}
+        if isinstance(v, int):
+            return {"type": "integer"}
+        if isinstance(v, str):
+            return {"type": "string"}
+        if isinstance(v, list):
+            first = next((x for x in v if x is not None), None)
+            item = of(first) if first is not None else {"type": "number"}
+            if item["type"] == "array":  # Foxglove has no arrays of arrays
+                item = {"type": "number"}
+            return {"type": "array", "items": item}
+        return {"type": "number"}
+
+    schema = of(doc)
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema", "$id": title, "title": title,
+            "description": description, **schema}
+
+
+METRICS_DESCRIPTION = ("Per-frame figures: solver diagnostics ('solver', named by segment / point / limb / joint; "
+                       "see docs/solver.md), per-stage timings in seconds ('timings_s'), per-view silhouette "
+                       "figures ('views'), the labeller's cost and notes ('labelling'). null = not available.")
 
 HULL_SCORE_SCHEMA: dict[str, Any] = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",
     "$id": "silmocap.HullScore",
     "title": "silmocap.HullScore",
+    "description": "The visual-hull check of one frame (pipeline/hull.py); null = not available.",
     "type": "object",
-    "required": ["frame"],
-    "properties": {"frame": {"type": "integer"}, "axis_inside": {"type": ["number", "null"]},
-                   "hull_near": {"type": ["number", "null"]}, "flagged": {"type": "boolean"},
+    "properties": {"frame": {"type": "integer"}, "axis_inside": {"type": "number"},
+                   "hull_near": {"type": "number"}, "flagged": {"type": "boolean"},
                    "reason": {"type": "string"}, "n_points": {"type": "integer"}},
 }
 
@@ -486,6 +533,7 @@ class LogWriter:
         self._last_flush = 0.0
         self._last_static_ns: int | None = None
         self._closed = False
+        self._metrics_schema: dict[str, Any] = {}
 
     # -- lifecycle ---------------------------------------------------------------------------------
     def __enter__(self) -> "LogWriter":
@@ -588,7 +636,7 @@ class LogWriter:
         if self._last_static_ns is None or t_ns - self._last_static_ns >= 1_000_000_000 or t_ns < self._last_static_ns:
             self.write_static(t_ns)
         doc = pose_message(frame, t_ns, joints_m, reasons, posture)
-        self.write_json(POSE_TOPIC, POSE_SCHEMA, doc, t_ns)
+        self.write_json(POSE_TOPIC, POSE_LOG_SCHEMA, doc, t_ns)
         if skeleton:
             self.write_proto(SKELETON_TOPIC, skeleton_message(joints_m, t_ns), t_ns)
         return doc
@@ -596,7 +644,10 @@ class LogWriter:
     def write_metrics(self, frame: int, t_ns: int, figures: Mapping[str, Any]) -> None:
         """``/metrics``: ``{"frame", "timestamp", **figures}`` (NaN written as null)."""
         doc = {"frame": int(frame), "timestamp": timestamp(t_ns), **_json_safe(dict(figures))}
-        self.write_json(METRICS_TOPIC, METRICS_SCHEMA, doc, t_ns)
+        if METRICS_TOPIC not in self._channels:
+            # The figures' names are known once the first frame is solved: the schema is inferred from it.
+            self._metrics_schema = infer_schema(doc, "silmocap.Metrics", METRICS_DESCRIPTION)
+        self.write_json(METRICS_TOPIC, self._metrics_schema, doc, t_ns)
 
     def write_mask(self, camera: str, t_ns: int, mask: "np.ndarray | bytes") -> None:
         data = mask if isinstance(mask, (bytes, bytearray)) else encode_mask(mask)
@@ -683,7 +734,7 @@ def recover(src: "str | os.PathLike[str]", dst: "str | os.PathLike[str]") -> int
     return n
 
 
-__all__ = ["LogWriter", "Overlay", "POSE_SCHEMA", "METRICS_SCHEMA", "pose_message", "check_output", "recover",
+__all__ = ["LogWriter", "Overlay", "POSE_SCHEMA", "POSE_LOG_SCHEMA", "infer_schema", "pose_message", "check_output", "recover",
            "POSE_TOPIC", "METRICS_TOPIC", "SKELETON_TOPIC", "TF_TOPIC", "HULL_TOPIC", "HULL_SCORE_TOPIC",
            "calibration_topic", "mask_topic", "image_topic", "annotations_topic", "encode_mask", "encode_jpeg",
            "side_color", "timestamp"]

@@ -16,6 +16,7 @@ from typing import Any, Iterator, Mapping
 import numpy as np
 
 from solver.errors import InputError, SilmocapError
+from solver.names import JOINTS, LIMBS, POINTS, SEGMENTS
 
 FRAME_DELAY_ENV = "SILMOCAP_TEST_FRAME_DELAY_S"
 """Test hook: seconds to sleep after each logged frame, and a ``wrote frame N`` line on stderr."""
@@ -85,15 +86,46 @@ def progress(total: int, *, quiet: bool, desc: str, unit: str = "frame"):
     return tqdm(total=total, desc=desc, unit=unit, disable=disable, dynamic_ncols=True, leave=False)
 
 
+_AXIS_NAMES = (("segment_", SEGMENTS), ("point_", POINTS), ("limb_", LIMBS), ("joint_", JOINTS))
+
+
+def _named(key: str, value: Any, depth: int = 0) -> Any:
+    """An array as nested objects named after what its axes index, where the key says so.
+
+    ``segment_*`` (8, ...) -> by segment name, ``point_*`` (5, ...) -> by point, ``limb_*`` (4, ...)
+    -> by limb (a second axis of 3 -> the limb's end / middle / root joint), ``joint_*`` (15, ...)
+    -> by joint, a last axis of 3 of a ``*_m`` key -> x, y, z; other axes stay lists. Named
+    fields plot in Foxglove (``/metrics.solver.segment_views.left_lower_arm``) and flatten to
+    dotted names in :mod:`pipeline.logread`.
+    """
+    if not isinstance(value, list):
+        return value
+    n = len(value)
+    names: "tuple[str, ...] | None" = None
+    if depth == 0:
+        names = next((nm for prefix, nm in _AXIS_NAMES if key.startswith(prefix) and len(nm) == n), None)
+    elif depth == 1 and key.startswith("limb_") and n == 3:
+        names = ("end", "middle", "root")
+    if names is None and n == 3 and key.endswith("_m") and all(not isinstance(v, list) for v in value):
+        names = ("x", "y", "z")
+    if names is None:
+        return [_named(key, v, depth + 1) for v in value] if any(isinstance(v, list) for v in value) else value
+    return {nm: _named(key, v, depth + 1) for nm, v in zip(names, value)}
+
+
 def frame_diagnostics(diagnostics: Mapping[str, np.ndarray], i: int) -> dict[str, Any]:
-    """Frame ``i``'s slice of a :class:`solver.pose.Poses` diagnostics mapping (values as lists / numbers)."""
+    """Frame ``i``'s slice of a :class:`solver.pose.Poses` diagnostics mapping, axes named (see :func:`_named`)."""
     out: dict[str, Any] = {}
     for k, v in diagnostics.items():
         try:
             value = np.asarray(v)[i]
-            out[k] = value.tolist() if isinstance(value, np.ndarray) else (value.item() if hasattr(value, "item") else value)
         except (IndexError, TypeError, ValueError):
             continue
+        if isinstance(value, np.ndarray):
+            value = value.tolist()
+        elif hasattr(value, "item"):
+            value = value.item()
+        out[k] = _named(k, value)
     return out
 
 

@@ -52,3 +52,36 @@ def read_messages(path: Path) -> tuple[dict[str, list[tuple[int, Any]]], dict[st
             out[channel.topic].append((message.log_time, decoded))
             schemas[channel.topic] = schema
     return dict(out), schemas
+
+
+def foxglove_schema_problems(schema: dict, path: str = "") -> list[str]:
+    """What Foxglove's JSON-schema reader (``parseJsonSchema`` of foxglove/studio, mcap-support) would reject."""
+    problems = []
+    if schema.get("type") != "object":
+        return [f"{path or 'root'}: expected type object, got {schema.get('type')!r}"]
+    props = schema.get("properties")
+    if not isinstance(props, dict):
+        return [f"{path or 'root'}: an object needs properties"]
+    for name, field in props.items():
+        where = f"{path}.{name}"
+        if "oneOf" in field:
+            if not all(isinstance(alt.get("const"), (int, float)) for alt in field["oneOf"]):
+                problems.append(f"{where}: oneOf alternatives must be numeric consts")
+            continue
+        t = field.get("type")
+        if t in ("boolean", "number", "integer"):
+            continue
+        if t == "string":
+            if field.get("contentEncoding") not in (None, "base64"):
+                problems.append(f"{where}: unsupported contentEncoding")
+        elif t == "object":
+            problems += foxglove_schema_problems(field, where)
+        elif t == "array":
+            item = field.get("items", {})
+            if item.get("type") == "object":
+                problems += foxglove_schema_problems(item, where + "[]")
+            elif item.get("type") not in ("boolean", "string", "number", "integer"):
+                problems.append(f"{where}: unsupported array item type {item.get('type')!r}")
+        else:
+            problems.append(f"{where}: unsupported type {t!r}")
+    return problems

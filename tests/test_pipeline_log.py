@@ -1,3 +1,4 @@
+import json
 import os
 import subprocess
 import sys
@@ -10,9 +11,9 @@ import numpy as np
 import pytest
 
 from data_tools.synthetic import random_rig
-from pipeline.log import (POSE_SCHEMA, LogWriter, Overlay, _quaternion, check_output, pose_message, recover)
+from pipeline.log import (HULL_SCORE_SCHEMA, POSE_LOG_SCHEMA, POSE_SCHEMA, LogWriter, Overlay, _quaternion, check_output, pose_message, recover)
 from pipeline.logread import read_log
-from pipeline_helpers import read_messages
+from pipeline_helpers import foxglove_schema_problems, read_messages
 from solver.camera import rodrigues
 from solver.errors import InputError
 from solver.names import JOINTS
@@ -38,6 +39,25 @@ def test_pose_message_follows_the_contract(missing, status):
     assert set(msg["reasons"]) == set(missing)
     assert all(msg["joints"][n] is None for n in missing)
     assert all(msg["reasons"][n] == "seen in fewer than 2 views" for n in missing)
+
+
+def test_log_schemas_are_readable_by_foxglove():
+    assert foxglove_schema_problems(POSE_LOG_SCHEMA) == []
+    assert foxglove_schema_problems(HULL_SCORE_SCHEMA) == []
+    # The strict schema uses unions, which Foxglove's reader rejects: that is why the log stores the other.
+    assert foxglove_schema_problems(POSE_SCHEMA) != []
+
+
+def test_diagnostics_are_named_by_what_they_index():
+    from pipeline.process import frame_diagnostics
+
+    d = {"segment_views": np.arange(16).reshape(2, 8), "limb_joint_sigma_m": np.ones((2, 4, 3)),
+         "navel_guess_m": np.zeros((2, 3)), "torso_corrected": np.array(["no", "yes"], object), "other": np.ones((2, 8))}
+    got = frame_diagnostics(d, 1)
+    assert got["segment_views"]["left_lower_arm"] == 8 and got["segment_views"]["right_upper_leg"] == 15
+    assert got["limb_joint_sigma_m"]["right_leg"] == {"end": 1.0, "middle": 1.0, "root": 1.0}
+    assert got["navel_guess_m"] == {"x": 0.0, "y": 0.0, "z": 0.0}
+    assert got["torso_corrected"] == "yes" and got["other"] == [1.0] * 8
 
 
 def test_pose_schema_rejects_a_missing_joint():
@@ -97,6 +117,9 @@ def test_every_topic_round_trips(tmp_path):
     assert msgs["/hull"][0][1].point_stride == 12 and len(msgs["/hull"][0][1].data) == 1200
     sk = msgs["/skeleton"][0][1].entities[0]
     assert len(sk.spheres) == 15 and len(sk.triangles) == 2 and len(sk.lines[0].points) == 2 * 14
+    for topic in ("/pose", "/metrics", "/hull/score"):
+        assert foxglove_schema_problems(json.loads(schemas[topic].data)) == [], topic
+    assert msgs["/metrics"][0][1]["solver"]["rms_px"] == [1.0, None]
     contents = read_log(out)
     assert contents.metadata["silmocap"]["torso"] == "robust"
     assert contents.attachment_text("body.toml") == "y = 2"

@@ -11,7 +11,7 @@ from pipeline.log import POSE_SCHEMA
 from pipeline.logread import read_log
 from pipeline.session import load_session
 from pipeline.stages import ViewSettings, iter_views, split_cameras
-from pipeline_helpers import read_messages
+from pipeline_helpers import foxglove_schema_problems, read_messages
 from pipeline_session import make_session
 from solver.names import JOINTS
 
@@ -59,6 +59,8 @@ def test_run_writes_every_topic(session, tmp_path):
     metrics = msgs["/metrics"][0][1]
     assert {"segmentation", "centerline", "label", "solve"} <= set(metrics["timings_s"])
     assert set(metrics["views"]) == set(cams)
+    for topic in ("/pose", "/metrics"):
+        assert foxglove_schema_problems(json.loads(schemas[topic].data)) == [], topic
     contents = read_log(out)
     assert contents.metadata["silmocap"]["background"] == "plate"
     assert "calibration.toml" in contents.attachments

@@ -377,7 +377,6 @@ def _outliers(sol: LimbSolution, inner: dict, options: LimbOptions) -> tuple[np.
     segments' (points') own variance estimates, made unbiased for Gaussian noise.
     """
     m, seen, wseg = inner["m"], inner["seen"], inner["wseg"]
-    F, C, S = seen.shape
     eye = np.eye(3)
     # Segments: A without view c, its axis, the rest's residual and the test of view c.
     w = np.where(seen, wseg, 0.0)
@@ -387,8 +386,6 @@ def _outliers(sol: LimbSolution, inner: dict, options: LimbOptions) -> tuple[np.
     lam, vec = np.linalg.eigh(np.where(good[..., None, None], A_lo, eye))
     a = vec[..., :, 0]  # (F, C, 8, 3)
     views = seen.sum(axis=1)  # (F, 8)
-    wsum = w.sum(axis=1)[:, None] - w  # weights of the rest
-    n_rest = views[:, None] - 1
     # Noise: each segment's full-fit variance (weights of mean 1), then the lower quartile over the frame.
     dof_s = np.where(views >= 3, views - 2, 0)
     with np.errstate(invalid="ignore", divide="ignore"):

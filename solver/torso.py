@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .body import Body
-from .names import JOINT_INDEX, JOINTS
+from .names import JOINT_INDEX
 
 J = JOINT_INDEX
 _LEFT_ARM = [J["left_wrist"], J["left_elbow"], J["left_shoulder"]]

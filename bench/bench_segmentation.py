@@ -29,8 +29,9 @@ import numpy as np
 from segmentation import KINDS, iou, make_background_model, mask_bbox
 from segmentation.synthetic import make_scene, noisy_plate, render_frame
 
-# (scenario, cameras, frames, seed, rig): different rooms, subjects, garments and lights.
-RENDERED = (("mixed", 4, 40, 7, "ring"), ("walk", 4, 40, 3, "ring"), ("twisted", 3, 40, 5, "scattered"))
+# (scenario, cameras, frames, seed, rig): different rooms, subjects, garments and lights. These
+# seeds were not used while developing the method (that used mixed/7, walk/3, twisted/5).
+RENDERED = (("upright", 4, 40, 11, "ring"), ("arms_raised", 4, 40, 12, "scattered"), ("walk", 4, 40, 13, "ring"))
 
 
 def _time(model, images: list[np.ndarray]) -> tuple[list, float, float]:

@@ -52,6 +52,9 @@ class SegmentationConfig:
     shadow_texture_regions : bool
         Decide the texture test once per connected region of shadow candidates, pooling its
         pixels' evidence (else per pixel).
+    shadow_max_enclosure : float
+        A region of shadow candidates whose border is foreground for at least this share is
+        part of the object, not a shadow (a cast shadow lies on the background); 1 disables.
     texture_window_frac : float
         Side of the texture window, fraction of the image diagonal (odd, at least 5 pixels).
     open_frac, close_frac : float
@@ -123,6 +126,7 @@ class SegmentationConfig:
     shadow_texture_slope: float = 0.5
     shadow_texture_min_rho: float = 0.3
     shadow_texture_regions: bool = True
+    shadow_max_enclosure: float = 0.5
     texture_window_frac: float = 0.015
     open_frac: float = 0.01
     close_frac: float = 0.02

@@ -225,7 +225,7 @@ def classify(image: np.ndarray, plate: np.ndarray, sigma: float | np.ndarray, co
         tol2 = np.float32(config.shadow_chroma_tol ** 2) * alpha * alpha * bb
         shadow = changed & (alpha >= lo) & (alpha <= hi) & (cd2 <= np.maximum(t2, tol2))
         if texture and not flat and shadow.any():
-            shadow &= _keeps_texture(image, plate, alpha, shadow, var, config)
+            shadow &= _keeps_texture(image, plate, alpha, shadow, changed & ~shadow, var, config)
         foreground = changed & ~shadow
     else:
         shadow = np.zeros_like(changed)
@@ -236,7 +236,7 @@ def classify(image: np.ndarray, plate: np.ndarray, sigma: float | np.ndarray, co
 
 
 def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, candidates: np.ndarray,
-                   var: np.ndarray, config: SegmentationConfig) -> np.ndarray:
+                   foreground: np.ndarray, var: np.ndarray, config: SegmentationConfig) -> np.ndarray:
     """(h, w) bool: True where a shadow candidate still shows the plate's local texture.
 
     A shadow only scales the background (``I = alpha B``): through it the plate's texture stays
@@ -311,6 +311,18 @@ def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, cand
     region = np.full(n_lab, -1, np.int8)        # -1: per pixel, 0: not shadow, 1: shadow
     region[~judged | (share >= 0.7)] = 1
     region[judged & (share <= 0.3)] = 0
+    # A cast shadow lies on the background: most of its border is unchanged background (or
+    # more shadow). A region bordered mostly by foreground is part of the object (a grey shirt
+    # between head, arms and trousers), whatever its texture says.
+    if config.shadow_max_enclosure < 1.0:
+        lab16 = labels.astype(np.uint16) if n_lab < 65536 else labels.astype(np.float32)
+        grown = cv2.dilate(lab16, np.ones((3, 3), np.uint8)).astype(np.int64)
+        ring = (grown > 0) & (labels == 0)
+        fgo = cv2.morphologyEx(foreground[y0:y1, x0:x1].astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+        around = np.bincount(grown[ring], minlength=n_lab).astype(np.float64)
+        by_fg = np.bincount(grown[ring], weights=(fgo[ring] > 0).astype(np.float64), minlength=n_lab)
+        enclosed = by_fg >= config.shadow_max_enclosure * np.maximum(around, 1.0)
+        region[enclosed & (region > 0)] = 0
     region[0] = 1  # candidates outside the bulk: isolated noise
     decision = region[labels]
     ok[y0:y1, x0:x1] = np.where(decision < 0, pixel_says, decision > 0)

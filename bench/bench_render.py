@@ -30,7 +30,7 @@ def _run(n_frames: int, seed: int, size: tuple[int, int], n_cameras: int) -> dic
     with tempfile.TemporaryDirectory() as tmp:
         writers = [cv2.VideoWriter(str(Path(tmp) / f"{c.name}.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, c.size)
                    for c in plan.rig.cameras]
-        loop0 = time.perf_counter()
+        loop0, cpu0 = time.perf_counter(), time.process_time()
         for f in range(n_frames):
             v, n = fig.vertices(plan.driver_rot[f], plan.driver_origin[f])
             views = ren.render(v, n, fig.triangles, colours, fig.part_starts)
@@ -42,11 +42,12 @@ def _run(n_frames: int, seed: int, size: tuple[int, int], n_cameras: int) -> dic
             encode += time.perf_counter() - e0
         for wr in writers:
             wr.release()
-        loop = time.perf_counter() - loop0
+        loop, cpu = time.perf_counter() - loop0, time.process_time() - cpu0
     t = ren.times
     return {"plan_s": t1 - t0, "plates_s": t2 - t1, "fps": n_frames / loop, "raycast_ms": 1e3 * t.raycast / n_frames,
             "shading_ms": 1e3 * t.shading / n_frames, "compose_ms": 1e3 * t.compose / n_frames,
-            "encode_ms": 1e3 * encode / n_frames, "total_ms": 1e3 * loop / n_frames}
+            "encode_ms": 1e3 * encode / n_frames, "total_ms": 1e3 * loop / n_frames,
+            "cpu_ms": 1e3 * cpu / n_frames}
 
 
 def main(argv: list[str]) -> None:
@@ -57,9 +58,13 @@ def main(argv: list[str]) -> None:
         res = [_run(n_frames, seed, size, cams) for seed in range(runs)]
         rows[(cams, size)] = {k: float(np.median([r[k] for r in res])) for k in res[0]}
     print(f"Median of {runs} runs (seeds 0-{runs - 1}), `mixed`, {n_frames} frames, all effects on, mp4v.\n")
-    print("| cameras | size | sequence frames/s | per frame: ray casting | shading | noise+flicker | encoding | total | set-up: plan | plates |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| cameras | size | sequence frames/s | per frame: ray casting | shading | noise+flicker | encoding | total (wall) | CPU time | set-up: plan | plates |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for (cams, size), r in rows.items():
         print(f"| {cams} | {size[0]}x{size[1]} | {r['fps']:.1f} | {r['raycast_ms']:.0f} ms | {r['shading_ms']:.0f} ms | "
-              f"{r['compose_ms']:.0f} ms | {r['encode_ms']:.0f} ms | {r['total_ms']:.0f} ms | {r['plan_s']:.1f} s | {r['plates_s']:.1f} s |")
+              f"{r['compose_ms']:.0f} ms | {r['encode_ms']:.0f} ms | {r['total_ms']:.0f} ms | {r['cpu_ms']:.0f} ms | "
+              f"{r['plan_s']:.1f} s | {r['plates_s']:.1f} s |")
+    print("\nStage times are wall-clock (ray casting uses both cores); CPU time sums both cores' work per frame."
+          "\nThe machine is shared while this runs: `uptime` load at the start was "
+          f"{__import__('os').getloadavg()[0]:.1f} on {__import__('os').cpu_count()} cores.")
     print("\ncommand: python -m bench render")

@@ -34,6 +34,8 @@ class Effects:
     texture: bool = True
     noise_sigma: float = 2.0      # grey levels, per channel
     flicker_amount: float = 0.02  # relative exposure change
+    antialias: bool = True        # the subject's edge pixels blend with the room (inside the mask only)
+    camera_response: bool = True  # per-camera gain and white balance
     supersample: int = 2          # background plate: n x n rays per pixel
     plate_blur_px: float = 0.9    # background plate: Gaussian blur, pixels
 
@@ -52,6 +54,8 @@ class View:
         The same with the point light blocked (ambient only): the colour of a shadow.
     floor_points : (H, W, 3) float32
         Where each pixel's ray meets the floor; NaN where it meets something else first.
+    gain : (3,) float64
+        The camera's response (exposure x white balance, BGR), already applied to the plates.
     """
 
     camera: Camera
@@ -59,10 +63,15 @@ class View:
     plate: np.ndarray
     plate_shadowed: np.ndarray
     floor_points: np.ndarray
+    gain: np.ndarray = field(default_factory=lambda: np.ones(3))
     floor_valid: np.ndarray = field(init=False, repr=False)
+    ddir: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "floor_valid", np.isfinite(self.floor_points[..., 0]).ravel())
+        # d(direction)/du and /dv per pixel, for sub-pixel rays at the subject's edges.
+        grads = np.stack([np.gradient(self.dirs, axis=1), np.gradient(self.dirs, axis=0)])
+        object.__setattr__(self, "ddir", grads.reshape(2, -1, 3).astype(np.float32))
 
 
 @dataclass
@@ -113,8 +122,10 @@ def room_scene(room: Room) -> tuple["o3d.t.geometry.RaycastingScene", dict[int, 
     return scene, kinds
 
 
-def make_view(camera: Camera, room: Room, effects: Effects, scene=None, kinds=None) -> View:
+def make_view(camera: Camera, room: Room, effects: Effects, scene=None, kinds=None,
+              gain: np.ndarray | None = None) -> View:
     """Cast one camera's view of the empty room: rays, plate, shadow colours, floor points."""
+    gain = np.ones(3) if gain is None else np.asarray(gain, float)
     if scene is None:
         scene, kinds = room_scene(room)
     n = max(1, effects.supersample)
@@ -150,11 +161,12 @@ def make_view(camera: Camera, room: Room, effects: Effects, scene=None, kinds=No
     S = len(dirs_all)
     # A slight optical blur of the room (lenses are not perfectly sharp; it also keeps fine
     # texture from aliasing and from costing the video encoder most of its bits).
+    lit, amb = lit * gain, amb * gain
     lit = cv2.GaussianBlur((lit / S).astype(np.float32), (0, 0), effects.plate_blur_px) if effects.plate_blur_px > 0 else lit / S
     amb = cv2.GaussianBlur((amb / S).astype(np.float32), (0, 0), effects.plate_blur_px) if effects.plate_blur_px > 0 else amb / S
     plate = np.clip(lit * 255.0, 0, 255).round().astype(np.uint8)
     shadowed = np.clip(amb * 255.0, 0, 255).round().astype(np.uint8)
-    return View(camera, centre.astype(np.float32), plate, shadowed, floor_pts)
+    return View(camera, centre.astype(np.float32), plate, shadowed, floor_pts, gain)
 
 
 def _flat_albedo(room: Room, kind: np.ndarray) -> np.ndarray:
@@ -201,7 +213,10 @@ class Renderer:
     def __init__(self, rig: Rig, room: Room, effects: Effects, rng: np.random.Generator, fps: float = 30.0) -> None:
         self.rig, self.room, self.effects, self.fps = rig, room, effects, fps
         scene, kinds = room_scene(room)
-        self.views = [make_view(c, room, effects, scene, kinds) for c in rig.cameras]
+        gains = np.ones((len(rig), 3))
+        if effects.camera_response:
+            gains = rng.uniform(0.9, 1.1, (len(rig), 1)) * rng.uniform(0.95, 1.05, (len(rig), 3))
+        self.views = [make_view(c, room, effects, scene, kinds, g) for c, g in zip(rig.cameras, gains)]
         self.times = StageTimes()
         self._rng = rng
         self._noise: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
@@ -309,13 +324,32 @@ class Renderer:
                 shadow_rays.append(np.concatenate([fo, light.position - fo], -1))
                 item["floor"] = fi
             per_view.append(item)
+        # Edge pixels (in the mask, next to its outside): 4 sub-pixel rays each measure how much
+        # of the pixel the subject covers; the rest of the pixel shows the room.
+        edge_rays = []
+        if eff.antialias:
+            sub = np.array([[-0.25, -0.25], [0.25, -0.25], [-0.25, 0.25], [0.25, 0.25]], np.float32)
+            for view, item in zip(self.views, per_view):
+                w, h = view.camera.size
+                m = np.zeros(h * w, np.uint8)
+                m[item["pix"]] = 1
+                m = m.reshape(h, w)
+                edge = np.flatnonzero((m & ~cv2.erode(m, np.ones((3, 3), np.uint8), borderValue=1)).ravel())
+                item["edge"] = edge
+                d = view.dirs.reshape(-1, 3)[edge]
+                du, dv = view.ddir[0][edge], view.ddir[1][edge]
+                dd = (d[None] + sub[:, 0, None, None] * du[None] + sub[:, 1, None, None] * dv[None]).reshape(-1, 3)
+                edge_rays.append(np.concatenate([np.broadcast_to(view.camera.center.astype(np.float32), dd.shape), dd], -1))
         t4 = time.perf_counter()
+        edge_hit = None
+        if edge_rays:
+            edge_hit = scene.test_occlusions(_O3C.Tensor(np.ascontiguousarray(np.concatenate(edge_rays), np.float32))).numpy()
         occ_all = None
         if shadow_rays:
             occ_all = scene.test_occlusions(_O3C.Tensor(np.concatenate(shadow_rays).astype(np.float32)),
                                             tnear=1e-4, tfar=1.0).numpy()
         t5 = time.perf_counter()
-        out, k = [], 0
+        out, k, ke = [], 0, 0
         for ci, (view, item) in enumerate(zip(self.views, per_view)):
             cam = view.camera
             w, h = cam.size
@@ -330,7 +364,14 @@ class Renderer:
                 k += nf
             image = view.plate.reshape(-1, 3).copy()
             image[shadow] = view.plate_shadowed.reshape(-1, 3)[shadow]
-            image[item["pix"]] = np.clip(colours[item["prim"]] * f[:, None] * 255.0, 0, 255).round().astype(np.uint8)
+            rgb = colours[item["prim"]] * (f[:, None] * 255.0) * view.gain
+            if edge_hit is not None and len(item["edge"]):
+                ne = len(item["edge"])
+                cover = (1.0 + edge_hit[ke:ke + 4 * ne].reshape(4, ne).sum(0)) / 5.0  # centre + 4 sub-rays
+                ke += 4 * ne
+                pos = np.searchsorted(item["pix"], item["edge"])  # pix is sorted (flatnonzero)
+                rgb[pos] = rgb[pos] * cover[:, None] + image[item["edge"]] * (1.0 - cover[:, None])
+            image[item["pix"]] = np.clip(rgb, 0, 255).round().astype(np.uint8)
             image = image.reshape(h, w, 3)
             mask = np.zeros(h * w, bool)
             mask[item["pix"]] = True

@@ -39,6 +39,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-flicker", action="store_true", help="no exposure flicker")
     parser.add_argument("--no-distortion", action="store_true", help="ideal pinhole lenses")
     parser.add_argument("--no-texture", action="store_true", help="flat-coloured room, no textures")
+    parser.add_argument("--no-antialias", action="store_true", help="hard subject edges (no sub-pixel coverage)")
+    parser.add_argument("--no-camera-response", action="store_true", help="same gain and white balance in every camera")
     parser.add_argument("--no-compression", action="store_true", help="lossless PNG frames (same as --frames-format png)")
     parser.add_argument("--noise-sigma", type=float, default=2.0, help="sensor noise, grey levels (default 2)")
     parser.add_argument("--force", action="store_true", help="replace an existing non-empty output folder")
@@ -57,7 +59,8 @@ def main(args: argparse.Namespace) -> int:
     out = Path(args.output)
     check_target(out, args.force)
     effects = Effects(shadows=not args.no_shadows, noise=not args.no_noise, flicker=not args.no_flicker,
-                      texture=not args.no_texture, noise_sigma=args.noise_sigma)
+                      texture=not args.no_texture, antialias=not args.no_antialias,
+                      camera_response=not args.no_camera_response, noise_sigma=args.noise_sigma)
     options = RenderOptions(scenario=args.scenario, n_cameras=args.cameras, n_frames=args.frames, size=args.size,
                             fps=args.fps, seed=args.seed, rig=args.rig, distortion=not args.no_distortion,
                             frames_format="png" if args.no_compression else args.frames_format, effects=effects)

@@ -17,6 +17,7 @@ import multiprocessing as mp
 import signal
 import time
 from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Any, Iterator, Sequence
 
@@ -307,7 +308,11 @@ def iter_views(session: Session, frames: range, settings: ViewSettings, *, worke
         while pending[0]:
             parts = []
             for q in pending:
-                res = q.pop(0).result()
+                try:
+                    res = q.pop(0).result()
+                except BrokenProcessPool:
+                    raise SilmocapError("a worker process died (out of memory?); the log holds the frames done so far; "
+                                        "retry with --workers 1 or fewer frames") from None
                 if isinstance(res, _WorkerError):
                     res.reraise()
                 parts.append(res)

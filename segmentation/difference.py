@@ -315,10 +315,13 @@ def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, cand
     # more shadow). A region bordered mostly by foreground is part of the object (a grey shirt
     # between head, arms and trousers), whatever its texture says.
     if config.shadow_max_enclosure < 1.0:
+        # Padded by one pixel: beyond the image border counts as not foreground.
         lab16 = labels.astype(np.uint16) if n_lab < 65536 else labels.astype(np.float32)
+        lab16 = cv2.copyMakeBorder(lab16, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
         grown = cv2.dilate(lab16, np.ones((3, 3), np.uint8)).astype(np.int64)
-        ring = (grown > 0) & (labels == 0)
+        ring = (grown > 0) & (lab16 == 0)
         fgo = cv2.morphologyEx(foreground[y0:y1, x0:x1].astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+        fgo = cv2.copyMakeBorder(fgo, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
         around = np.bincount(grown[ring], minlength=n_lab).astype(np.float64)
         by_fg = np.bincount(grown[ring], weights=(fgo[ring] > 0).astype(np.float64), minlength=n_lab)
         enclosed = by_fg >= config.shadow_max_enclosure * np.maximum(around, 1.0)

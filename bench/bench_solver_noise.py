@@ -23,7 +23,7 @@ NOISE_PX = (0.0, 0.5, 1.0, 2.0)
 CONFIGS = {
     "robust": SolverOptions(torso="robust"),
     "paper": SolverOptions(torso="paper"),
-    "paper, paper limbs": SolverOptions(torso="paper", limbs=LimbOptions(fusion="paper")),
+    "paper, paper limbs": SolverOptions(torso="paper", limbs=LimbOptions(fusion="paper", reject_outliers=False)),
 }
 
 

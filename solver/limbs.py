@@ -329,7 +329,13 @@ def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: 
     for _ in range(options.outlier_rounds if options.reject_outliers else 0):
         if todo.size == 0:
             break
-        sb, pb = _outliers(cur, cur_inner, options)
+        # Screen cheaply on the full fit (an outlier stays conspicuous there, if less than when left
+        # out), then run the leave-one-out tests on the suspicious frames only.
+        sus = np.nonzero(_suspicious(cur, cur_inner))[0]
+        sb = np.zeros((todo.size, C, len(SEGMENTS)), bool)
+        pb = np.zeros((todo.size, C, len(POINTS)), bool)
+        if sus.size:
+            sb[sus], pb[sus] = _outliers(_take(cur, sus), _take_inner(cur_inner, sus), options)
         redo = np.any(sb, axis=(1, 2)) | np.any(pb, axis=(1, 2))
         if not np.any(redo):
             break
@@ -368,6 +374,54 @@ def _robust_pool(values: np.ndarray, dof: np.ndarray, q: float = 0.25) -> np.nda
     return np.where(n > 0, val, np.nan)
 
 
+def _robust_noise(inner: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Robust per-frame noise (F,): planes' angular variance sm2 and rays' distance variance sd2."""
+    seen, wseg = inner["seen"], inner["wseg"]
+    w = np.where(seen, wseg, 0.0)
+    views = seen.sum(axis=1)
+    dof_s = np.where(views >= 3, views - 2, 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        seg_var = np.nan_to_num(inner["wresid"]) / np.maximum(dof_s, 1) * views / np.maximum(w.sum(axis=1), 1e-300)
+    sm2 = np.maximum(np.nan_to_num(_robust_pool(seg_var, dof_s), nan=np.inf), 1e-5**2)
+    lp = inner["limb_pts"]
+    pv, prms = inner["pviews"][:, lp], inner["prms"][:, lp]
+    dof_p = np.where(np.isfinite(prms) & (pv >= 2), 2 * pv - 3, 0)
+    sd2 = _robust_pool(np.nan_to_num(prms) ** 2 * pv / np.maximum(dof_p, 1), dof_p)
+    sd2 = np.maximum(np.nan_to_num(sd2, nan=np.inf), 1e-4**2)
+    return sm2, sd2
+
+
+def _suspicious(sol: LimbSolution, inner: dict, p: float = 1e-3) -> np.ndarray:
+    """(F,) bool: some plane or wrist / ankle ray misfits the full solution beyond the chi-square
+    quantile at ``p`` (a screen for :func:`_outliers`; ``p`` far looser than its test)."""
+    sm2, sd2 = _robust_noise(inner)
+    m, seen, w = inner["m"], inner["seen"], np.where(inner["seen"], inner["wseg"], 0.0)
+    z = w * np.einsum("fcsi,fsi->fcs", m, np.nan_to_num(sol.axes)) ** 2 / sm2[:, None, None]
+    z = np.where(seen & np.all(np.isfinite(sol.axes), axis=-1)[:, None], z, 0.0)
+    lp = inner["limb_pts"]
+    X = sol.joints_m[:, [JOINT_INDEX[POINTS[k]] for k in lp]]
+    r = inner["rays"][:, :, lp]
+    r0 = np.nan_to_num(r)
+    diff = X[:, None] - inner["centers"][None, :, None]
+    perp = diff - np.einsum("fcpi,fcpi->fcp", diff, r0)[..., None] * r0
+    zp = inner["wpts"][:, :, lp] * (perp**2).sum(-1) / sd2[:, None, None]
+    zp = np.where(np.all(np.isfinite(r), axis=-1) & np.all(np.isfinite(X), axis=-1)[:, None], zp, 0.0)
+    return (z.max(axis=(1, 2)) > _chi2_1_quantile(p)) | (zp.max(axis=(1, 2)) > -2.0 * np.log(p))
+
+
+def _take(sol: LimbSolution, idx: np.ndarray) -> LimbSolution:
+    """The frames ``idx`` of ``sol``."""
+    return LimbSolution(sol.joints_m[idx], sol.reasons[idx], sol.axes[idx], sol.axis_reasons[idx],
+                        sol.navel_guess_m[idx], sol.navel_guess_rms_m[idx],
+                        {k: v[idx] for k, v in sol.diagnostics.items()}, sol.root_cov_m2[idx])
+
+
+def _take_inner(inner: dict, idx: np.ndarray) -> dict:
+    """The frames ``idx`` of the internals of :func:`_solve_limbs_once` (per-frame arrays only)."""
+    shared = ("limb_pts", "seg_ends", "centers")
+    return {k: (v if k in shared else v[idx]) for k, v in inner.items()}
+
+
 def _outliers(sol: LimbSolution, inner: dict, options: LimbOptions) -> tuple[np.ndarray, np.ndarray]:
     """Views to reject (F, C, 8) and (F, C, 5), by leave-one-out tests (see :func:`solve_limbs`).
 
@@ -386,12 +440,7 @@ def _outliers(sol: LimbSolution, inner: dict, options: LimbOptions) -> tuple[np.
     lam, vec = np.linalg.eigh(np.where(good[..., None, None], A_lo, eye))
     a = vec[..., :, 0]  # (F, C, 8, 3)
     views = seen.sum(axis=1)  # (F, 8)
-    # Noise: each segment's full-fit variance (weights of mean 1), then the lower quartile over the frame.
-    dof_s = np.where(views >= 3, views - 2, 0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        seg_var = np.nan_to_num(inner["wresid"]) / np.maximum(dof_s, 1) * views / np.maximum(w.sum(axis=1), 1e-300)
-    sm2 = _robust_pool(seg_var, dof_s)
-    sm2 = np.maximum(np.nan_to_num(sm2, nan=np.inf), 1e-5**2)
+    sm2, sd2 = _robust_noise(inner)
     pred = np.einsum("fcsi,fcsi->fcs", a, m)
     lev = sum(np.einsum("fcsi,fcsi->fcs", vec[..., :, k], m) ** 2 / np.maximum(lam[..., k], 1e-12) for k in (1, 2))
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -426,11 +475,6 @@ def _outliers(sol: LimbSolution, inner: dict, options: LimbOptions) -> tuple[np.
     diff = x_lo - cen
     perp = diff - np.einsum("fcpi,fcpi->fcp", diff, r0)[..., None] * r0
     d2 = (perp**2).sum(-1)
-    # Noise: each point's full-fit variance, then the lower quartile over the frame's points.
-    pv, prms = inner["pviews"][:, lp], inner["prms"][:, lp]
-    dof_p = np.where(np.isfinite(prms) & (pv >= 2), 2 * pv - 3, 0)
-    sd2 = _robust_pool(np.nan_to_num(prms) ** 2 * pv / np.maximum(dof_p, 1), dof_p)
-    sd2 = np.maximum(np.nan_to_num(sd2, nan=np.inf), 1e-4**2)
     lev_p = np.einsum("fcpij,fcpji->fcp", Pc / np.where(wp > 0, wp, 1.0)[..., None, None], inv_lo) / 2.0
     with np.errstate(invalid="ignore", divide="ignore"):
         zp = d2 / (sd2[:, None, None] * (1.0 / np.where(wp > 0, wp, np.inf) + lev_p))

@@ -163,3 +163,10 @@ def test_masks_are_the_whole_body_not_just_where_rays_were_cast():
             np.testing.assert_array_equal(ra.shadow, rb.shadow)
             np.testing.assert_array_equal(ra.image, rb.image)
             assert ra.mask.sum() > 100
+
+
+def test_command_lists_every_scenario():
+    from data_tools.scenarios import SCENARIOS
+    from pipeline.commands import render
+
+    assert render._SCENARIOS == SCENARIOS

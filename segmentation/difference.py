@@ -80,6 +80,24 @@ def estimate_gain_noise(image_s: np.ndarray, plate_s: np.ndarray, background: np
     return gain, max(sigma, config.min_noise_sigma)
 
 
+def image_noise(image: np.ndarray) -> float:
+    """Noise standard deviation of one image, grey levels per channel (Immerkaer 1996, robust form).
+
+    The image filtered by the 3 x 3 kernel ``[[1,-2,1],[-2,4,-2],[1,-2,1]]`` (blind to planes and
+    most smooth shading) is mostly noise, of standard deviation 6 sigma; its median absolute
+    value gives sigma, little affected by the edges of a textured scene. A plate rendered or
+    averaged over many frames scores near 0; a single photograph its sensor noise.
+
+    Parameters
+    ----------
+    image : (H, W, 3) uint8 or float32
+    """
+    kernel = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
+    r = cv2.filter2D(np.asarray(image, np.float32), -1, kernel)[1:-1, 1:-1]
+    mad = np.median(np.abs(r.reshape(-1, r.shape[-1] if r.ndim == 3 else 1)), axis=0)
+    return float(np.sqrt(np.mean((_MAD_TO_SIGMA * mad / 6.0) ** 2)))
+
+
 def plate_gradient(plate: np.ndarray) -> np.ndarray:
     """(H, W) float32: local grey-level variation of the plate, grey levels per pixel.
 
@@ -193,7 +211,7 @@ def distortions(image: np.ndarray, plate: np.ndarray, plate_sq: np.ndarray | Non
 
 
 def classify(image: np.ndarray, plate: np.ndarray, sigma: float | np.ndarray, config: SegmentationConfig, *,
-             texture: bool = True) -> tuple[np.ndarray, np.ndarray]:
+             texture: bool = True, plate_sigma: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Foreground and shadow pixels of ``image`` against ``plate``.
 
     Parameters
@@ -205,6 +223,9 @@ def classify(image: np.ndarray, plate: np.ndarray, sigma: float | np.ndarray, co
         :func:`noise_map`).
     texture : bool
         Apply the texture test to shadow candidates (needs 2-D images; off for sparse samples).
+    plate_sigma : float
+        The plate's own noise (:func:`image_noise`), part of ``sigma``: the texture test must not
+        take it for texture.
 
     Returns
     -------
@@ -225,7 +246,7 @@ def classify(image: np.ndarray, plate: np.ndarray, sigma: float | np.ndarray, co
         tol2 = np.float32(config.shadow_chroma_tol ** 2) * alpha * alpha * bb
         shadow = changed & (alpha >= lo) & (alpha <= hi) & (cd2 <= np.maximum(t2, tol2))
         if texture and not flat and shadow.any():
-            shadow &= _keeps_texture(image, plate, alpha, shadow, changed & ~shadow, var, config)
+            shadow &= _keeps_texture(image, plate, alpha, shadow, changed & ~shadow, var, plate_sigma, config)
         foreground = changed & ~shadow
     else:
         shadow = np.zeros_like(changed)
@@ -236,7 +257,8 @@ def classify(image: np.ndarray, plate: np.ndarray, sigma: float | np.ndarray, co
 
 
 def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, candidates: np.ndarray,
-                   foreground: np.ndarray, var: np.ndarray, config: SegmentationConfig) -> np.ndarray:
+                   foreground: np.ndarray, var: np.ndarray, plate_sigma: float,
+                   config: SegmentationConfig) -> np.ndarray:
     """(h, w) bool: True where a shadow candidate still shows the plate's local texture.
 
     A shadow only scales the background (``I = alpha B``): through it the plate's texture stays
@@ -266,6 +288,9 @@ def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, cand
     wgt = candidates[y0:y1, x0:x1].astype(np.float32)
     a = alpha[y0:y1, x0:x1]
     v = var[y0:y1, x0:x1] if var.ndim else var
+    # Noise variances of the grey plate (its own) and of the grey frame (the rest of ``var``).
+    pv = np.float32(plate_sigma * plate_sigma / 3.0)
+    v = np.maximum(v - np.float32(plate_sigma * plate_sigma), v / np.float32(4.0))
     # The windows are large and the statistics smooth: compute them at half resolution (4x
     # less work). Averaging 2 x 2 pixels divides independent noise variance by 4.
     size = (x1 - x0, y1 - y0)
@@ -273,6 +298,7 @@ def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, cand
         half = ((x1 - x0 + 1) // 2, (y1 - y0 + 1) // 2)
         gi, gb, wgt, a = (cv2.resize(x, half, interpolation=cv2.INTER_AREA) for x in (gi, gb, wgt, a))
         v = (cv2.resize(v, half, interpolation=cv2.INTER_AREA) if np.ndim(v) else v) / np.float32(4.0)
+        pv = pv / np.float32(4.0)
         win = max(5, (win // 2) | 1)
     # Statistics over the candidate pixels of each window only (weighted by the share of
     # candidates): near a garment's edge the window must not borrow the texture of the
@@ -281,7 +307,8 @@ def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, cand
     n = np.maximum(cv2.blur(wgt, box), 1e-3)
     wi, wb = gi * wgt, gb * wgt
     mi, mb = cv2.blur(wi, box) / n, cv2.blur(wb, box) / n
-    vb = np.maximum(cv2.blur(wb * gb, box) / n - mb * mb, 0.0)
+    # The plate's texture: its local variance less its own noise.
+    vb = np.maximum(cv2.blur(wb * gb, box) / n - mb * mb - pv, 0.0)
     cov = cv2.blur(wi * gb, box) / n - mi * mb
     # Grey = mean of 3 channels: its noise is sigma / sqrt(3) for independent channel noise.
     rho = a * np.sqrt(vb) / np.sqrt(a * a * vb + v / np.float32(3.0))

@@ -16,7 +16,7 @@ import numpy as np
 
 from .cleanup import clean, refine_boundary
 from .config import SegmentationConfig
-from .difference import Grid, classify, estimate_edge_noise, estimate_gain_noise, plate_gradient
+from .difference import Grid, classify, estimate_edge_noise, estimate_gain_noise, image_noise, plate_gradient
 from .silhouette import Silhouette, assess, iou, mask_bbox
 
 log = logging.getLogger(__name__)
@@ -90,6 +90,7 @@ class PlateModel(_Tracked):
         _check_image(plate, None, "plate")
         self.kind = kind
         self._plate0 = np.ascontiguousarray(plate)
+        self._plate_sigma = image_noise(plate)
         self.plate_support: np.ndarray | None = None
         """(H, W) float32 for a median plate: fraction of frames agreeing with it (see :func:`plate_support`)."""
         self._grid = Grid.for_shape(plate.shape[:2], config.grid_samples)
@@ -207,7 +208,7 @@ class PlateModel(_Tracked):
             plate = cv2.multiply(plate, (float(gain[0]), float(gain[1]), float(gain[2]), 0.0))
         # Noise per pixel: the sensor's, plus what edges of the plate add (codec, blur, jitter).
         sigma_map = sigma if beta <= 0 else np.sqrt(sigma * sigma + np.square(beta * self._grad[y0:y1, x0:x1]))
-        fg, shadow = classify(img, plate, sigma_map, self.config)
+        fg, shadow = classify(img, plate, sigma_map, self.config, plate_sigma=min(self._plate_sigma, sigma))
         previous = self._prev_mask[y0:y1, x0:x1] if self._prev_area else None
         sub, n_comp, self._discarded_px = clean(fg, height, self.config, previous=previous)
         sub = refine_boundary(sub, img, plate, sigma, self.config)

@@ -79,6 +79,40 @@ def test_dark_uniform_garment_on_texture_is_not_a_shadow():
     assert _iou(sil, truth) >= 0.95
 
 
+def test_grey_shirt_on_a_flat_wall_is_kept_and_the_floor_shadow_removed():
+    """On a flat grey background a grey shirt looks like a shadow; bordered by head, arms and
+    trousers it is part of the person, while the cast shadow on the floor (bordered by floor) is not."""
+    import cv2
+
+    rng = np.random.default_rng(9)
+    plate = np.full((240, 320, 3), 170, np.float32)
+    img = plate.copy()
+    truth = np.zeros((240, 320), np.uint8)
+    shirt = np.zeros_like(truth)
+    cv2.rectangle(shirt, (135, 60), (185, 130), 1, -1)
+    skin = np.zeros_like(truth)
+    cv2.circle(skin, (160, 42), 16, 1, -1)
+    cv2.rectangle(skin, (120, 62), (132, 125), 1, -1)   # arms
+    cv2.rectangle(skin, (188, 62), (200, 125), 1, -1)
+    cv2.rectangle(skin, (133, 62), (134, 110), 1, -1)   # join arms to the shirt
+    cv2.rectangle(skin, (186, 62), (187, 110), 1, -1)
+    legs = np.zeros_like(truth)
+    cv2.rectangle(legs, (138, 131), (182, 215), 1, -1)
+    shadow = np.zeros_like(truth)
+    cv2.ellipse(shadow, (225, 212), (40, 8), 0, 0, 360, 1, -1)
+    shadow &= ~legs
+    img[shadow > 0] *= 0.5
+    img[shirt > 0] = 0.6 * 170                                 # grey: a shadow's colour
+    img[skin > 0] = (90, 130, 200)
+    img[legs > 0] = (150, 60, 30)
+    truth = (shirt | skin | legs) > 0
+    img = np.clip(img + rng.normal(0, 2, img.shape), 0, 255).astype(np.uint8)
+    plate = np.clip(plate + rng.normal(0, 2, plate.shape), 0, 255).astype(np.uint8)
+    sil = make_background_model("plate", plate=plate).segment(img)
+    assert _iou(sil, truth) >= 0.95
+    assert np.count_nonzero(sil.mask & (shadow > 0)) <= 0.05 * np.count_nonzero(shadow)
+
+
 def test_empty_frame_gives_an_empty_mask_and_a_reason(scene):
     sc, plate, _ = scene
     model = make_background_model("plate", plate=plate)

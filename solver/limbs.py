@@ -308,18 +308,25 @@ def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: 
                 options: LimbOptions = LimbOptions()) -> LimbSolution:
     """Wrists, elbows, shoulders, ankles, knees, hips of ``F`` frames (§2.2), rejecting gross outliers.
 
-    One pass of :func:`_solve_limbs_once`; then, with ``options.reject_outliers``, per segment the
-    one view whose plane disagrees most with the solution (angle to the axis, distance to the
-    solved joints, standardised by the frame's robust noise estimates) is dropped if its
-    standardised squared residual exceeds the 1-dof chi-square quantile at
-    ``options.outlier_p`` and the segment keeps >= 3 views; likewise the worst ray of a wrist /
-    ankle (2 dof, keeping >= 2 views). The frames concerned are solved again without those views.
-    A view whose left and right labels are swapped, or a segment label given to the wrong limb,
-    is such an outlier. Diagnostics add ``segment_views_rejected (F, 8)`` and
-    ``point_views_rejected (F, 5)`` (int).
+    One pass of :func:`_solve_limbs_once`; then, with ``options.reject_outliers``, up to
+    ``options.outlier_rounds`` rounds of: per segment, the one view whose plane disagrees most with
+    the axis of the *other* views (leave-one-out, leverage included, standardised by the frame's
+    robust noise) is dropped if that exceeds the 1-dof chi-square quantile at ``options.outlier_p``,
+    the segment keeps >= 3 views and the others fix the axis well; likewise the worst ray of a
+    wrist / ankle (2 dof, keeping >= 2 views); the frames concerned are solved again without those
+    views. Frames are first screened on the full fit, so clean frames cost little. A view whose left
+    and right labels are swapped is such an outlier. Diagnostics add ``segment_views_rejected
+    (F, 8)`` and ``point_views_rejected (F, 5)`` (int).
 
     Parameters and notes: as :func:`_solve_limbs_once`.
     """
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):  # degenerate frames: NaN + reason
+        return _solve_limbs(segments_px, points_px, rig, body, options)
+
+
+def _solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: Body,
+                 options: LimbOptions) -> LimbSolution:
+    """:func:`solve_limbs` without the warning guard."""
     sol, inner = _solve_limbs_once(segments_px, points_px, rig, body, options)
     F, C = segments_px.shape[:2]
     seg_bad = np.zeros((F, C, len(SEGMENTS)), bool)

@@ -17,6 +17,7 @@ of the spheres' circle on segment p1p2.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -128,6 +129,17 @@ class TorsoSolution:
     reasons: np.ndarray
     posture: np.ndarray
     diagnostics: dict
+
+
+def _quiet(fn):
+    """Run ``fn`` with numpy's floating-point warnings silenced: a degenerate frame (e.g. neck and
+    pelvis coinciding) comes out as NaN with a reason, not as a warning (or, under pytest's
+    ``filterwarnings = error``, an exception)."""
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            return fn(*args, **kwargs)
+    return wrapper
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -262,6 +274,7 @@ def _finish(joints: np.ndarray, reasons: np.ndarray, fr: _Frame, navel: np.ndarr
 
 # -- the paper, literally -------------------------------------------------------------------------
 
+@_quiet
 def solve_torso_paper(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.ndarray, body: Body,
                       options: TorsoOptions = TorsoOptions()) -> TorsoSolution:
     """The navel and the torso corrections by the paper's three cases (§2.3), literally.
@@ -473,6 +486,7 @@ def _circle_basis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return e1, np.cross(axis, e1)
 
 
+@_quiet
 def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.ndarray, body: Body,
                        options: TorsoOptions = TorsoOptions(), *, joint_sigma_m: np.ndarray | None = None,
                        navel_guess_rms_m: np.ndarray | None = None,
@@ -675,6 +689,8 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
         thr_cos = np.maximum(thr_cos, options.label_k_cos * s_theta / np.maximum(sin_new, s_theta))
     label = np.where(sin_new < thr_sin, "upright",
                      np.where(np.abs(cos_new) < thr_cos, "lateral", "twisted")).astype(object)
+    reasons = reasons.copy()
+    reasons[:, J["navel"]] = np.where(fr.ok & ~ok, "torso degenerate: neck and pelvis coincide", reasons[:, J["navel"]])
     sol = _finish(joints, reasons, fr, navel, label, cc, cw, navel_guess, body)
     sol.diagnostics["torso_spheres_meet"] = np.where(fr.ok, rho2 > 0, False)
     sol.diagnostics["navel_guess_sigma_m"] = np.where(guess_ok, sg, np.nan)

@@ -211,3 +211,19 @@ def test_a_view_with_swapped_arm_labels_is_rejected():
     clean = solve(obs, rig, DEFAULT_BODY)
     assert clean.diagnostics["segment_views_rejected"].sum() == 0
     assert clean.diagnostics["point_views_rejected"].sum() == 0
+
+
+@pytest.mark.parametrize("torso", ["robust", "paper"])
+def test_degenerate_torso_has_a_reason(torso):
+    """Shoulders and hips sharing their midpoint (nonsense input): NaN navel with a reason, no exception."""
+    from solver.torso import solve_torso_paper, solve_torso_robust
+    joints = np.full((1, 15, 3), np.nan)
+    for name, x in (("left_shoulder", [0.2, 0, 1]), ("right_shoulder", [-0.2, 0, 1]),
+                    ("left_hip", [0.1, 0, 1]), ("right_hip", [-0.1, 0, 1])):
+        joints[0, J[name]] = x
+    reasons = np.full((1, 15), "", dtype=object)
+    fn = solve_torso_robust if torso == "robust" else solve_torso_paper
+    sol = fn(joints, reasons, np.array([[0.0, 0.0, 1.0]]), DEFAULT_BODY)
+    assert np.isnan(sol.joints_m[0, J["navel"]]).all()
+    assert sol.reasons[0, J["navel"]] != ""
+    assert sol.posture[0] is None

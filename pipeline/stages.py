@@ -189,7 +189,15 @@ class ViewWorker:
         if self.settings.extract and not sil.empty:
             from centerline import extract_view
 
-            features = extract_view(sil.mask, self.session.rig[camera], self.session.body, config=self.cl_config)
+            try:
+                features = extract_view(sil.mask, self.session.rig[camera], self.session.body, config=self.cl_config)
+            except Exception as exc:  # noqa: BLE001 - one odd silhouette must not stop a long run
+                # A bug of the extraction, not of the user's input: the view is dropped with its
+                # reason (in /metrics) and the traceback goes to the debug log.
+                log.warning("camera %s: centre-line extraction failed (%s: %s); view dropped", camera,
+                            type(exc).__name__, exc)
+                log.debug("extraction traceback", exc_info=True)
+                reason = f"centre-line extraction failed: {type(exc).__name__}: {exc}"
         elif sil.empty:
             reason = reason or "empty silhouette"
         t2 = time.perf_counter()

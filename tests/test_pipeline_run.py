@@ -163,3 +163,35 @@ def test_run_refuses_an_existing_output(session, tmp_path, capsys):
     out.write_bytes(b"old")
     assert _run(session, "-o", out) == 2
     assert "already exists" in capsys.readouterr().err and out.read_bytes() == b"old"
+
+
+@needs_labeller
+def test_a_failing_view_or_frame_does_not_stop_the_run(session, tmp_path, monkeypatch, caplog):
+    import centerline
+    import pipeline.commands.run as run_cmd
+
+    real = centerline.extract_view
+    calls = {"n": 0}
+
+    def flaky(mask, camera, body, **kw):
+        calls["n"] += 1
+        if camera.name == "cam1":
+            raise RuntimeError("boom")
+        return real(mask, camera, body, **kw)
+
+    monkeypatch.setattr(centerline, "extract_view", flaky)
+    real_label = run_cmd.label_frame
+
+    def label(labeller, s, frame, views, logger):
+        if frame == 2:
+            labeller = None  # AttributeError inside: the frame is left unobserved
+        return real_label(labeller, s, frame, views, logger)
+
+    monkeypatch.setattr(run_cmd, "label_frame", label)
+    out = tmp_path / "flaky.mcap"
+    assert _run(session, "-o", out, "--workers", "1") == 0
+    msgs, _ = read_messages(out)
+    assert [m["frame"] for _, m in msgs["/pose"]] == [0, 1, 2, 3]
+    assert msgs["/pose"][2][1]["status"] == "failed"
+    assert "centre-line extraction failed" in msgs["/metrics"][0][1]["views"]["cam1"]["reason"]
+    assert "labelling failed" in msgs["/metrics"][2][1]["labelling"]["reasons"][0]

@@ -30,7 +30,7 @@ def main(args: argparse.Namespace) -> int:
 
     from ..process import progress, sigterm_as_interrupt, write_json_atomic
     from ..stages import ViewSettings, iter_views
-    from .run import centerline_api, prepare
+    from .run import centerline_api, label_frame, prepare
 
     logger = logging.getLogger("silmocap.observe")
     session, frames, background = prepare(args)
@@ -56,7 +56,7 @@ def main(args: argparse.Namespace) -> int:
     with sigterm_as_interrupt(), progress(len(frames), quiet=args.quiet, desc="observe") as bar:
         try:
             for frame, views in iter_views(session, frames, settings, workers=args.workers):
-                parts.append(labeller.label(frame, [v.features for v in views]).observations)
+                parts.append(label_frame(labeller, session, frame, views, logger).observations)
                 bar.update(1)
         except KeyboardInterrupt:
             write()

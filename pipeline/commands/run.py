@@ -94,6 +94,23 @@ def centerline_api():
     return CenterlineConfig, Labeller
 
 
+def label_frame(labeller, session, frame: int, views, logger):
+    """The labeller's FrameObservation of one frame; a labeller failure drops the frame's views (with a warning)."""
+    try:
+        return labeller.label(frame, [v.features for v in views])
+    except Exception as exc:  # noqa: BLE001 - one odd frame must not stop a long run
+        import types
+
+        import numpy as np
+
+        from solver.observations import Observations
+
+        logger.warning("frame %d: labelling failed (%s: %s); frame left unobserved", frame, type(exc).__name__, exc)
+        logger.debug("labelling traceback", exc_info=True)
+        return types.SimpleNamespace(observations=Observations.empty(session.rig.names, np.array([frame])), views=(),
+                                     labels=(), cost=float("nan"), reasons=(f"labelling failed: {type(exc).__name__}: {exc}",))
+
+
 def main(args: argparse.Namespace) -> int:
     import logging
     import time
@@ -129,7 +146,7 @@ def main(args: argparse.Namespace) -> int:
         try:
             for frame, views in iter_views(session, frames, settings, workers=args.workers):
                 t0 = time.perf_counter()
-                fo = labeller.label(frame, [v.features for v in views])
+                fo = label_frame(labeller, session, frame, views, logger)
                 writer.add(frame, views, fo, label_s=time.perf_counter() - t0)
                 if len(writer.pending) >= max(1, args.batch):
                     writer.flush()

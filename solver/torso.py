@@ -214,15 +214,22 @@ def _base_reasons(joints: np.ndarray, reasons: np.ndarray) -> tuple[np.ndarray, 
 
 def _apply_corrections(joints: np.ndarray, fr: _Frame, body: Body, n1_new: np.ndarray, n2_new: np.ndarray,
                        d_upper: np.ndarray, d_lower: np.ndarray, sel: np.ndarray, *,
-                       move_limbs: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                       move_limbs: bool = True, model_widths: "bool | np.ndarray" = True
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Shoulders ``p1 + d_upper +- l n1_new``, hips ``p2 + d_lower +- w n2_new`` where ``sel``.
 
-    Each arm (leg) is translated by its shoulder's (hip's) displacement (only the root itself when
-    ``move_limbs`` is False), neck and pelvis by ``d_upper`` / ``d_lower`` (§2.3.2, §2.3.4). Returns the joints and the largest shoulder and
-    hip displacement (F,), metres (0 where not ``sel``).
+    ``l``, ``w``: the model's half-widths where ``model_widths`` (bool or (F,) bool), else the
+    measured ones (then a zero turn is a pure translation). Each arm (leg) is translated by its
+    shoulder's (hip's) displacement (only the root itself when ``move_limbs`` is False), neck and
+    pelvis by ``d_upper`` / ``d_lower`` (§2.3.2, §2.3.4). Returns the joints and the largest
+    shoulder and hip displacement (F,), metres (0 where not ``sel``).
     """
     out = joints.copy()
-    l, w = body.shoulder_half, body.hip_half
+    model = np.broadcast_to(np.asarray(model_widths, bool), (len(joints),))
+    l_meas = np.linalg.norm(joints[:, J["left_shoulder"]] - joints[:, J["right_shoulder"]], axis=-1) / 2.0
+    w_meas = np.linalg.norm(joints[:, J["left_hip"]] - joints[:, J["right_hip"]], axis=-1) / 2.0
+    l = np.where(model, body.shoulder_half, l_meas)[:, None]
+    w = np.where(model, body.hip_half, w_meas)[:, None]
     p1n, p2n = fr.p1 + d_upper, fr.p2 + d_lower
     targets = {"left_shoulder": p1n + l * n1_new, "right_shoulder": p1n - l * n1_new,
                "left_hip": p2n + w * n2_new, "right_hip": p2n - w * n2_new}
@@ -302,6 +309,8 @@ def solve_torso_paper(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.n
       (q1 farther: the chest, towards q = q2; else the waist, towards q = q1); ``n' =
       unit(r x (n x r))`` (normalised); shoulders (hips) become ``p +- l n'`` with the model's
       half-width; the line direction stays ``m = n1 x n2`` of the measured planes.
+    - upright: every upper-body joint moves by ``p1' - p1`` and every lower-body joint by
+      ``p2' - p2`` (a pure translation; the measured widths stay).
     - upright: p1' and p2' are both turned about the same p0 (of the measured p1, p2); if
       ``h1 < d1`` the navel is p0.
     - the ``+-`` choice takes the candidate nearer the triangulated navel guess; without a guess the
@@ -358,7 +367,9 @@ def solve_torso_paper(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.n
     n1_new = np.where(lateral[:, None], n1_lat, fr.n1)
     n2_new = np.where(lateral[:, None], n2_lat, fr.n2)
     sel = (lateral | upright) & np.all(np.isfinite(np.concatenate([n1_new, n2_new, d_upper, d_lower], -1)), axis=-1)
-    joints, cc, cw = _apply_corrections(joints, fr, body, n1_new, n2_new, d_upper, d_lower, sel)
+    # Lateral: shoulders (hips) at p +- l n' with the model's l (§2.3.2); upright: a pure translation
+    # of each half (§2.3.4), so the measured widths stay.
+    joints, cc, cw = _apply_corrections(joints, fr, body, n1_new, n2_new, d_upper, d_lower, sel, model_widths=lateral)
 
     navel_ok = np.all(np.isfinite(navel), axis=-1)
     guess_ok = np.all(np.isfinite(navel_guess), axis=-1)

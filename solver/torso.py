@@ -309,10 +309,9 @@ def solve_torso_paper(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.n
       (q1 farther: the chest, towards q = q2; else the waist, towards q = q1); ``n' =
       unit(r x (n x r))`` (normalised); shoulders (hips) become ``p +- l n'`` with the model's
       half-width; the line direction stays ``m = n1 x n2`` of the measured planes.
-    - upright: every upper-body joint moves by ``p1' - p1`` and every lower-body joint by
-      ``p2' - p2`` (a pure translation; the measured widths stay).
-    - upright: p1' and p2' are both turned about the same p0 (of the measured p1, p2); if
-      ``h1 < d1`` the navel is p0.
+    - upright: p1' and p2' are both turned about the same p0 (of the measured p1, p2); every
+      upper-body joint moves by ``p1' - p1`` and every lower-body joint by ``p2' - p2`` (a pure
+      translation; the measured widths stay); if ``h1 < d1`` the navel is p0.
     - the ``+-`` choice takes the candidate nearer the triangulated navel guess; without a guess the
       navel is undetermined (NaN with a reason) unless both candidates coincide.
     """

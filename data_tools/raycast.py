@@ -255,6 +255,23 @@ class Renderer:
         cov = cv2.dilate(cov, np.ones((2 * pad + 1, 2 * pad + 1), np.uint8))
         return cov.astype(bool)
 
+    @staticmethod
+    def _floor_coverage(camera: Camera, floor_points: np.ndarray, starts: np.ndarray, pad: int) -> np.ndarray:
+        """Like :meth:`_coverage` for points on the floor (z = 0): the hull is taken on the floor
+        first (a convex polygon of a plane stays convex in the image), and only its corners are
+        projected."""
+        corners = []
+        for a, b in zip(starts[:-1], starts[1:]):
+            q = floor_points[a:b, :2].astype(np.float32)
+            if len(q) >= 3:
+                corners.append(cv2.convexHull(q)[:, 0])
+        if not corners:
+            return np.zeros(camera.size[::-1], bool)
+        sizes = np.cumsum([0] + [len(c) for c in corners])
+        pts = np.concatenate(corners).astype(np.float64)
+        pts = np.concatenate([pts, np.zeros((len(pts), 1))], 1)
+        return Renderer._coverage(camera, pts, sizes, pad)
+
     def render(self, vertices: np.ndarray, normals: np.ndarray, triangles: np.ndarray,
                colours: np.ndarray, part_starts: np.ndarray | None = None) -> list[RenderedView]:
         """One frame in every camera.
@@ -317,7 +334,7 @@ class Renderer:
                 w, h = cam.size
                 body = np.zeros(h * w, bool)
                 body[pix] = True
-                cand = self._coverage(cam, footprint, part_starts, 1).ravel()
+                cand = self._floor_coverage(cam, footprint, part_starts, 1).ravel()
                 cand &= view.floor_valid & ~body
                 fi = np.flatnonzero(cand)
                 fo = view.floor_points.reshape(-1, 3)[fi].astype(np.float64)
@@ -355,15 +372,16 @@ class Renderer:
             w, h = cam.size
             f = item["f"]
             shadow = np.zeros(h * w, bool)
+            image = view.plate.reshape(-1, 3).copy()
             if occ_all is not None:
                 nl = len(item["lit"])
                 f[item["lit"][occ_all[k:k + nl]]] = light.ambient  # the light is blocked by the body
                 k += nl
                 nf = len(item["floor"])
-                shadow[item["floor"][occ_all[k:k + nf]]] = True
+                dark = item["floor"][occ_all[k:k + nf]]
                 k += nf
-            image = view.plate.reshape(-1, 3).copy()
-            image[shadow] = view.plate_shadowed.reshape(-1, 3)[shadow]
+                shadow[dark] = True
+                image[dark] = view.plate_shadowed.reshape(-1, 3)[dark]
             rgb = colours[item["prim"]] * (f[:, None] * 255.0) * view.gain
             if edge_hit is not None and len(item["edge"]):
                 ne = len(item["edge"])

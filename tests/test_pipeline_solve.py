@@ -53,7 +53,12 @@ def _toml_syntax(tmp_path):
     (tmp_path / "body.toml").write_text("[body]\nupper_arm = 0.3\nlower_arm = = 0.25\n")
 
 
+def _no_frames(tmp_path):
+    (tmp_path / "obs.json").write_text('{"frames": []}')
+
+
 @pytest.mark.parametrize("breaker, words", [
+    (_no_frames, "holds no frames"),
     (_break_calibration, "names camera 'cam3', which the calibration lacks"),
     (_body_missing_key, "lacks upper_leg"),
     (_body_negative, "upper_leg is -0.44"),

@@ -76,6 +76,8 @@ def prepare(args: argparse.Namespace):
                          f"add background/{missing[0]}.png (the empty scene), or choose --background median")
     if args.workers < 1:
         raise InputError("--workers", f"{args.workers} workers", "give 1 or more")
+    if getattr(args, "fps", None) is not None and not args.fps > 0:
+        raise InputError("--fps", f"{args.fps} is not a positive frame rate", "give frames per second, e.g. --fps 30")
     return session, frames, background
 
 

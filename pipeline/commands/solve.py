@@ -52,8 +52,11 @@ def main(args: argparse.Namespace) -> int:
     body, body_text = load_body(Path(args.body))
     doc = read_json(obs_path)
     obs = observations_from_json(doc, source=str(obs_path), cameras=rig.names)
-    fps = args.fps or (doc.get("fps") if isinstance(doc.get("fps"), (int, float)) and doc.get("fps") > 0 else None) \
-        or calibration_fps(Path(args.calibration)) or DEFAULT_FPS
+    if obs.n_frames == 0:
+        raise InputError(str(obs_path), "holds no frames", "write at least one {\"frame\": N, \"views\": {...}}")
+    doc_fps = doc.get("fps") if isinstance(doc, dict) else None
+    doc_fps = float(doc_fps) if isinstance(doc_fps, (int, float)) and not isinstance(doc_fps, bool) and doc_fps > 0 else None
+    fps = args.fps if args.fps is not None else (doc_fps or calibration_fps(Path(args.calibration)) or DEFAULT_FPS)
     if not fps > 0:
         raise InputError("--fps", f"{fps} is not a positive frame rate", "give frames per second, e.g. --fps 30")
     solve, SolverOptions = solver_api()

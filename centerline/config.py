@@ -44,6 +44,11 @@ class CenterlineConfig:
     taper_tolerance : float
         Cross-sections whose width departs from the linear taper fitted to the segment's central
         sections by more than this fraction (plus a pixel) are rejected.
+    min_coverage : float
+        A segment line needs clean cross-sections over at least this fraction of its length.
+    loop_fraction : float
+        A segment whose skeleton pixels lie on a cycle of the skeleton (limbs touching) for more
+        than this fraction is dropped: its path may have gone round the wrong way.
     min_sections : int
         A segment line needs at least this many accepted cross-sections.
     min_segment_fraction : float
@@ -98,6 +103,8 @@ class CenterlineConfig:
     trim_radii: float = 1.6
     width_tolerance: float = 0.35
     taper_tolerance: float = 0.12
+    min_coverage: float = 0.5
+    loop_fraction: float = 0.3
     min_sections: int = 4
     min_segment_fraction: float = 0.3
     upper_arm_from_edge: bool = True

@@ -92,6 +92,7 @@ class _Graph:
     coordinates: np.ndarray    # (P, 2) row, col of the small image
     degrees: np.ndarray        # (P,) int
     paths: tuple[np.ndarray, ...]  # kept branches (pixel indices), for overlays
+    on_loop: np.ndarray        # (P,) bool: pixel on a cycle of the skeleton (parts touching)
 
 
 def _skeleton(crop: np.ndarray, factor: float, spur_px: float) -> _Graph | None:
@@ -123,7 +124,30 @@ def _skeleton(crop: np.ndarray, factor: float, spur_px: float) -> _Graph | None:
         G = G[keep][:, keep]
         paths = [new_index[p[keep[p]]] for p in paths]
     degrees = np.diff(G.indptr)
-    return _Graph(G, sk.coordinates[keep], degrees, tuple(paths))
+    return _Graph(G, sk.coordinates[keep], degrees, tuple(paths), _loop_pixels(paths, len(degrees)))
+
+
+def _loop_pixels(paths: list[np.ndarray], n: int) -> np.ndarray:
+    """Pixels of branches on cycles (the branch graph's 2-core): limbs touching each other or
+    the torso close loops in a silhouette, and a path through a loop may go either way round."""
+    ends = [(int(p[0]), int(p[-1])) for p in paths]
+    alive = [a != b or len(p) > 2 for (a, b), p in zip(ends, paths)]
+    while True:
+        deg: dict[int, int] = {}
+        for (a, b), ok in zip(ends, alive):
+            if ok:
+                deg[a] = deg.get(a, 0) + 1
+                deg[b] = deg.get(b, 0) + 1
+        peel = [i for i, ((a, b), ok) in enumerate(zip(ends, alive)) if ok and (deg[a] == 1 or deg[b] == 1)]
+        if not peel:
+            break
+        for i in peel:
+            alive[i] = False
+    out = np.zeros(n, bool)
+    for p, ok in zip(paths, alive):
+        if ok:
+            out[p] = True
+    return out
 
 
 def _trace(pred: np.ndarray, start: int, stop: int) -> np.ndarray:
@@ -225,6 +249,8 @@ def fit_segment_line(mask: np.ndarray, a: np.ndarray, b: np.ndarray, radius_px: 
     resid = float(np.sqrt(np.mean(((m - c) @ np.array([-d[1], d[0]])) ** 2)))
     start, end = p0, p0 + L * d
     coverage = n_used / max(L, 1.0)
+    if coverage < config.min_coverage:
+        return NAN2, NAN2, 0.0, n_used, "mostly hidden (few clean cross-sections)"
     conf = float(np.clip(coverage, 0.0, 1.0) * np.exp(-resid / 2.0) * min(1.0, n_used / (3.0 * config.min_sections)))
     return start, end, conf, n_used, ""
 
@@ -275,6 +301,10 @@ def _outer_upper_arm(cand: LimbCandidate, contour: np.ndarray, cc: np.ndarray, a
     off = lambda q: abs(float((q - cc) @ np.array([-axis[1], axis[0]])))  # distance to the torso axis
     if off(e + n * r_elbow) < off(e - n * r_elbow):
         n = -n
+    # Only the case this is for: a forearm along the torso (hanging or raised beside it), its
+    # outer side clearly away from the torso's axis.
+    if abs(float(dl @ axis)) < np.cos(np.radians(45.0)) or off(e + n * r_elbow) - off(e - n * r_elbow) < r_elbow:
+        return cand
     i0 = int(np.argmin(np.linalg.norm(contour - (e + n * r_elbow), axis=1)))
     if np.linalg.norm(contour[i0] - (e + n * r_elbow)) > 2.0 * r_elbow + 2.0:
         return cand
@@ -312,6 +342,8 @@ def _outer_upper_arm(cand: LimbCandidate, contour: np.ndarray, cc: np.ndarray, a
             ne = -ne
         # The centre line: the edge moved inwards by the radius, turned inwards by the taper
         # (the arm is thicker at the shoulder, so its edge diverges from the axis).
+        if abs(float(d @ axis)) < np.cos(np.radians(45.0)):
+            return cand  # not alongside the torso: the contour is not the arm's edge
         t = config.upper_arm_taper
         dc = d + t * ne
         dc = dc / np.linalg.norm(dc)
@@ -328,8 +360,14 @@ def _outer_upper_arm(cand: LimbCandidate, contour: np.ndarray, cc: np.ndarray, a
 
 
 def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body: Body, scale: float,
-          config: CenterlineConfig, *, reaches_root: bool = False) -> LimbCandidate:
-    """A limb candidate from its skeleton path (N, 2) tip -> root and the local radii (N,) px."""
+          config: CenterlineConfig, *, reaches_root: bool = False, on_loop: np.ndarray | None = None) -> LimbCandidate:
+    """A limb candidate from its skeleton path (N, 2) tip -> root and the local radii (N,) px.
+
+    ``on_loop`` (N,) bool marks path pixels on a skeleton cycle: a segment running along one is
+    ambiguous (the path may have gone round the wrong way) and is dropped.
+    """
+    if on_loop is None:
+        on_loop = np.zeros(len(path), bool)
     reasons: list[str] = []
     lengths = body.limb_lengths()[0 if kind == "arm" else 2]  # (distal, proximal), left side
     extra = float(body.hand[0]) if kind == "arm" else 0.0
@@ -348,7 +386,7 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
                 if abs(float(d1 @ d2)) < np.cos(np.radians(config.foot_bend_deg)):
                     ankle = path[ka].copy()
                     toe = path[0].copy()
-                    path, radii = path[ka:], radii[ka:]
+                    path, radii, on_loop = path[ka:], radii[ka:], on_loop[ka:]
                     N = len(path)
                     seg_len = seg_len[ka:] - seg_len[ka]
     total = float(seg_len[-1])
@@ -392,15 +430,19 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
     # sections there that touch the torso fail the width test anyway, so trim little.
     root_trim = config.trim_radii * r_root
     parts = [(0.0 + r_tip, seg_len[k] - trim_joint), (seg_len[k] + trim_joint, total - root_trim)]
-    if straight:
-        parts = [(r_tip, total - root_trim)] * 2
+    # A straight-looking limb is still fitted as two lines (split by the length ratio): a limb
+    # bent slightly, or bent towards the camera, has its two segments in different planes.
     if hidden:
         parts = [(r_tip, total - root_trim)]
         reasons.append(f"upper {kind}: hidden (the visible part is straight and short)")
     min_len = config.min_segment_fraction * lengths * scale
     for j, (s0, s1) in enumerate(parts):
-        if s1 - s0 < max(3.0, 0.5 * min_len[j]) or (not straight and not hidden and (seg_len[k] if j == 0 else total - seg_len[k]) < min_len[j]):
+        if s1 - s0 < max(3.0, 0.5 * min_len[j]) or (not hidden and (seg_len[k] if j == 0 else total - seg_len[k]) < min_len[j]):
             reasons.append(f"{'lower' if j == 0 else 'upper'} {kind} too foreshortened")
+            continue
+        i0, i1 = int(np.searchsorted(seg_len, s0)), int(np.searchsorted(seg_len, s1)) + 1
+        if on_loop[i0:i1].mean() > config.loop_fraction if i1 > i0 else False:
+            reasons.append(f"{'lower' if j == 0 else 'upper'} {kind}: on a loop of the silhouette (touches another part)")
             continue
         a = _at(path, seg_len, s0)
         b = _at(path, seg_len, s1)
@@ -409,14 +451,6 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
         if why:
             reasons.append(f"{'lower' if j == 0 else 'upper'} {kind}: {why}")
             continue
-        if straight and not hidden:
-            # Both segments on one line: split it at the bend estimate.
-            d = (end - start) / np.linalg.norm(end - start)
-            t = (bend - start) @ d
-            start, end = (start, start + t * d) if j == 0 else (start + t * d, end)
-            if np.linalg.norm(end - start) < 2.0:
-                reasons.append(f"{'lower' if j == 0 else 'upper'} {kind} too short")
-                continue
         segs[j] = [start, end]
         conf[j] = c
     # The tip: march from the skeleton's end outwards along the distal line to the silhouette's edge.
@@ -602,7 +636,8 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
         separate = float((uv[merge] - cc) @ axis) - float(proj.min()) < config.leg_merge_fraction * float(body.upper_leg.mean()) * scale
         for p, i in ((pa, ia), (pb, ib)):
             p = p[: i + 1]
-            legs.append(_limb("leg", fullmask, uv[p], radius[p], body, scale, config, reaches_root=separate))
+            legs.append(_limb("leg", fullmask, uv[p], radius[p], body, scale, config, reaches_root=separate,
+                              on_loop=sk.on_loop[p]))
     elif len(leg_tips) == 1:
         reasons.append("legs: one leg tip only (legs merged or one behind the other)")
     else:
@@ -619,7 +654,7 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
         if len(arms) == 2:
             reasons.append("arms: more than two arm-like branches; kept the two longest")
             break
-        arms.append(_limb("arm", fullmask, seg, radius[p], body, scale, config))
+        arms.append(_limb("arm", fullmask, seg, radius[p], body, scale, config, on_loop=sk.on_loop[p]))
     if arms and config.upper_arm_from_edge:
         cs, _ = cv2.findContours(crop.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         contour = max(cs, key=len)[:, 0, :].astype(float) + offset

@@ -24,6 +24,12 @@ class SegmentationConfig:
     min_noise_sigma : float
         Floor of the estimated sigma, grey levels: 8-bit quantisation and video codecs leave at
         least this much even on a noise-free (rendered) image.
+    edge_noise : bool
+        Model the extra difference near the plate's edges (codec, lens blur, sub-pixel camera
+        motion) as noise growing with the plate's gradient, fitted on the frames' background
+        (every 10 frames). Off by default: on the rendered sessions it cost as many pixels at
+        low-contrast silhouette edges as it saved at textured background edges (which the
+        opening and the region tests mostly remove anyway); try it on heavily compressed video.
     grid_samples : int
         About this many pixels, on a regular sparse grid over the whole image, estimate the
         exposure gain and the noise and locate the person (region of interest) on each frame.
@@ -117,6 +123,7 @@ class SegmentationConfig:
 
     noise_k: float = 4.0
     min_noise_sigma: float = 1.0
+    edge_noise: bool = False
     grid_samples: int = 4000
     gain_compensation: bool = True
     gain_limits: tuple[float, float] = (0.5, 2.0)

@@ -105,7 +105,10 @@ class PlateModel(_Tracked):
     def _sampled(self) -> None:
         """Refresh what is derived from the plate: grid samples, gradient map."""
         self._plate_s = self._grid.take(self._plate).reshape(-1, 3)
-        self._grad = plate_gradient(self._plate)
+        if self.config.edge_noise:
+            self._grad = plate_gradient(self._plate)
+        else:
+            self._grad = np.zeros(self.shape, np.float32)
         self._grad_s = self._grid.take(self._grad).ravel()
 
     @property
@@ -154,7 +157,7 @@ class PlateModel(_Tracked):
         beta = self._beta
         for last in passes:
             gain, sigma = estimate_gain_noise(img_s, plate_s, background, cfg)
-            if last and self._n_frames % 10 == 0:
+            if last and cfg.edge_noise and self._n_frames % 10 == 0:
                 # The codec's / optics' share changes slowly: refit it every 10 frames.
                 beta = self._beta = estimate_edge_noise(img_s, plate_s, self._grad_s, background, gain, sigma)
             sigma_s = np.sqrt(sigma * sigma + (beta * self._grad_s) ** 2)

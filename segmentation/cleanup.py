@@ -113,7 +113,7 @@ def _tracked(contours: list, outer: np.ndarray, areas: np.ndarray, boxes: np.nda
 
 def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigma: float,
                     config: SegmentationConfig) -> np.ndarray:
-    """Drop the boundary pixels of ``mask`` that are less than half person.
+    """Decide the pixels near the boundary of ``mask`` by whether they are at least half person.
 
     The threshold test flags a pixel as soon as it differs from the plate by a few noise sigmas,
     so a pixel covered by the person for a tenth (lens blur, pixel footprint, a codec's chroma
@@ -123,6 +123,9 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
     share of person is the projection ``f = (I - B).(F - B) / |F - B|^2`` and the pixel stays
     if ``f >= 0.5``, or if ``F`` and ``B`` differ by less than ``config.boundary_contrast_k``
     sigma (too little contrast to tell). Parts thinner than the ring have no interior and stay.
+    With ``config.boundary_grow``, the ring just outside is judged the same way, and its pixels
+    that are more than half person join (edges the colour tests gave away, e.g. mixed pixels of
+    dark trousers on a textured floor, which look like shadow).
 
     Parameters
     ----------
@@ -139,15 +142,19 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
     r = int(config.boundary_ring_px)
     if r <= 0 or not mask.any():
         return mask
-    # Work on the silhouette's box (plus the window) only.
+    # Work on the silhouette's box (plus the ring and the window) only.
     half = int(config.boundary_window_px) // 2
     H, W = mask.shape
     bx0, by0, bx1, by1 = _box(mask)
-    bx0, by0, bx1, by1 = max(bx0 - half, 0), max(by0 - half, 0), min(bx1 + half, W), min(by1 + half, H)
+    pad = half + r + 1
+    bx0, by0, bx1, by1 = max(bx0 - pad, 0), max(by0 - pad, 0), min(bx1 + pad, W), min(by1 + pad, H)
     m8 = mask[by0:by1, bx0:bx1].astype(np.uint8)
     img = np.ascontiguousarray(image[by0:by1, bx0:bx1])
-    ring = m8.astype(bool) & ~cv2.erode(m8, _disk(2 * r + 1)).astype(bool)
+    pl = np.ascontiguousarray(plate[by0:by1, bx0:bx1])
+    inside = m8.astype(bool) & ~cv2.erode(m8, _disk(2 * r + 1)).astype(bool)
+    outside = cv2.dilate(m8, _disk(2 * r + 1)).astype(bool) & ~m8.astype(bool) if config.boundary_grow else None
     inner = cv2.erode(m8, _disk(2 * r + 3)).astype(np.float32)
+    ring = inside if outside is None else inside | outside
     ys, xs = np.nonzero(ring)
     # Window sums at the ring pixels only, from integral images (cheaper than blurring it all).
     h, w = m8.shape
@@ -165,14 +172,21 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
     i11, i01, i10, i00 = i11[has], i01[has], i10[has], i00[has]
     local = (sat_c[i11] - sat_c[i01] - sat_c[i10] + sat_c[i00]) / count[:, None]
     flat = ys * w + xs
-    b = plate[by0:by1, bx0:bx1].reshape(-1, 3)[flat] if plate[by0:by1, bx0:bx1].flags.c_contiguous else \
-        np.ascontiguousarray(plate[by0:by1, bx0:bx1]).reshape(-1, 3)[flat]
+    b = pl.reshape(-1, 3)[flat]
+    d = img.reshape(-1, 3)[flat] - b
     fb = local - b
     c2 = np.einsum("ij,ij->i", fb, fb)
-    share = np.einsum("ij,ij->i", img.reshape(-1, 3)[flat] - b, fb) / np.maximum(c2, 1e-6)
-    drop = (share < config.boundary_share) & (c2 > (config.boundary_contrast_k * sigma) ** 2)
+    share = np.einsum("ij,ij->i", d, fb) / np.maximum(c2, 1e-6)
+    decisive = c2 > (config.boundary_contrast_k * sigma) ** 2
+    was = m8.reshape(-1)[flat] > 0
     out = mask.copy()
+    drop = was & decisive & (share < config.boundary_share)
     out[by0 + ys[drop], bx0 + xs[drop]] = False
+    if outside is not None:
+        # Just outside: pixels that are more than half person (and differ from the plate) join.
+        changed = np.einsum("ij,ij->i", d, d) > (config.noise_k * sigma) ** 2
+        add = ~was & decisive & changed & (share >= config.boundary_share)
+        out[by0 + ys[add], bx0 + xs[add]] = True
     return out
 
 

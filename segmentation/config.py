@@ -85,7 +85,9 @@ class SegmentationConfig:
     boundary_window_px : int
         Window (pixels) over which the person's local colour is averaged for that test.
     boundary_share : float
-        Share of person a boundary pixel needs to stay.
+        Share of person a boundary pixel needs to stay (or, with ``boundary_grow``, to join).
+    boundary_grow : bool
+        Also judge the ring just outside the boundary, adding its pixels that are mostly person.
     use_roi : bool
         Process only a region around the person (coarse grid detection, previous box), falling
         back to the full frame when the silhouette reaches the region's edge.
@@ -144,6 +146,7 @@ class SegmentationConfig:
     boundary_contrast_k: float = 4.0
     boundary_window_px: int = 13
     boundary_share: float = 0.5
+    boundary_grow: bool = True
     use_roi: bool = True
     roi_margin_frac: float = 0.05
     adaptation_rate: float = 0.002

@@ -116,3 +116,22 @@ def test_assess_flags_suspicious_silhouettes():
     q, r = assess(m, 800, (30, 20, 50, 60), 0.3, 300, CFG)
     assert q < 0.5 and "jumped" in r and "IoU" in r
     assert math.isnan(iou(m, m & False, (0, 0, 0, 0), (0, 0, 0, 0)))
+
+
+def test_boundary_refinement_keeps_pixels_that_are_mostly_person():
+    """A blurred edge makes the threshold mask too fat, an eroded one too thin: both come back."""
+    from segmentation import refine_boundary
+
+    rng = np.random.default_rng(4)
+    truth = np.zeros((120, 160), np.uint8)
+    cv2.ellipse(truth, (80, 60), (35, 45), 0, 0, 360, 1, -1)
+    truth = truth.astype(bool)
+    plate = np.full((120, 160, 3), (60, 140, 90), np.float32)
+    img = np.where(truth[..., None], np.float32([200, 80, 40]), plate)
+    img = cv2.GaussianBlur(img, (0, 0), 0.8) + rng.normal(0, 2, img.shape).astype(np.float32)
+    fat = np.sqrt(np.sum((img - plate) ** 2, axis=2)) > 4 * 2.0
+    thin = cv2.erode(truth.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    for start in (fat, thin):
+        before = np.count_nonzero(start ^ truth)
+        after = np.count_nonzero(refine_boundary(start, img, plate, 2.0, CFG) ^ truth)
+        assert after <= 0.3 * before, (before, after)

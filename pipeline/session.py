@@ -221,15 +221,41 @@ def probe_video(path: Path) -> tuple[int, float, tuple[int, int]]:
             raise InputError(str(path), "the video does not say how many frames it has",
                              "re-export it (e.g. ffmpeg -i IN -c:v libx264 OUT.mp4)")
         if n > 1:
-            # A truncated file keeps its header's count but cannot decode its end.
-            cap.set(cv2.CAP_PROP_POS_FRAMES, n - 1)
-            ok, _ = cap.read()
-            if not ok:
-                raise InputError(str(path), f"the video is truncated: its header announces {n} frames but frame {n - 1} cannot be decoded",
-                                 "copy the complete file again, or re-export it")
+            n = _decodable_frames(cap, n, path)
     finally:
         cap.release()
     return n, (fps if fps > 0 else DEFAULT_FPS), size
+
+
+def _decodable_frames(cap, n: int, path: Path) -> int:
+    """The number of frames of a video announcing ``n``: ``n``, or slightly fewer (warning).
+
+    A truncated file keeps its header's count but cannot decode its end: an error. Headers also
+    overstate by a frame or two (B-frames, variable frame rate): an end within the last
+    ``max(2, 1 %)`` frames is accepted, with a warning.
+    """
+    import math
+
+    import cv2
+
+    cap.set(cv2.CAP_PROP_POS_FRAMES, n - 1)
+    ok, _ = cap.read()
+    if ok:
+        return n
+    tolerance = max(2, math.ceil(0.01 * n))
+    start = max(0, n - tolerance - 1)
+    cap.set(cv2.CAP_PROP_POS_FRAMES, start)
+    count = start
+    while count < n:
+        ok, _ = cap.read()
+        if not ok:
+            break
+        count += 1
+    if count > start and count >= n - tolerance:
+        log.warning("%s: the header announces %d frames, %d can be decoded; using %d", path, n, count, count)
+        return count
+    raise InputError(str(path), f"the video is truncated: its header announces {n} frames but frame {n - 1} cannot be decoded",
+                     "copy the complete file again, or re-export it")
 
 
 def _image_size(path: Path) -> tuple[int, int]:

@@ -145,3 +145,25 @@ def test_frame_ranges(text, expected):
 def test_bad_frame_ranges(text):
     with pytest.raises(InputError):
         parse_frame_range(text, 10)
+
+
+def test_a_header_overstating_by_a_frame_is_accepted(video_session, monkeypatch, caplog):
+    import pipeline.video
+
+    real = pipeline.video.open_capture
+
+    class Overstating:
+        def __init__(self, path):
+            self.cap = real(path)
+
+        def get(self, prop):
+            value = self.cap.get(prop)
+            return value + 1 if prop == cv2.CAP_PROP_FRAME_COUNT else value
+
+        def __getattr__(self, name):
+            return getattr(self.cap, name)
+
+    monkeypatch.setattr(pipeline.video, "open_capture", Overstating)
+    with caplog.at_level(logging.WARNING):
+        s = load_session(video_session)
+    assert s.n_frames == 5 and "announces 6 frames, 5 can be decoded" in caplog.text

@@ -1,10 +1,11 @@
 """Centre lines on rendered sessions: accuracy against the truth, end to end through the solver, speed.
 
-``python -m bench observe [--frames N] [--sessions DIR,DIR] [--masks truth|segmented]``
+``python -m bench observe [--frames=N] [--sessions=DIR,DIR] [--masks=truth/masks|segmented]``
 
 Without ``--sessions`` it renders (once, cached under ``$TMPDIR/silmocap_bench_observe``) every
 scenario of :data:`data_tools.scenarios.SCENARIOS` with 4, 6 or 8 cameras at 640x480, and uses the
-truth masks (``truth/masks``), so this stage is measured alone.
+truth masks (``truth/masks``), so this stage is measured alone; ``--masks=segmented`` segments the
+rendered frames with :mod:`segmentation` (plate model from ``background/``) first.
 
 Per session it prints: the median angle error of the labelled 2D centre lines against the projected
 truth axes; the share of (view, segment) found where the truth segment is visible (not too
@@ -129,17 +130,32 @@ def evaluate(root: Path, n_frames: int | None, mask_dir: str = "truth/masks",
         frames, joints = frames[:n_frames], joints[:n_frames]
     truth = exact_observations(rig, joints, np.array(frames))
     labeller = Labeller(rig, body, config=config)
-    times, angles, found, visible, view_swaps, view_total = [], [], 0, 0, 0, 0
+    times, seg_times, angles, found, visible, view_swaps, view_total = [], [], [], 0, 0, 0, 0
     fos = []
+    models = {}
+    if mask_dir == "segmented":
+        from segmentation import make_background_model
+
+        for cam in rig.cameras:
+            plate = cv2.imread(str(root / "background" / f"{cam.name}.png"), cv2.IMREAD_COLOR)
+            models[cam.name] = make_background_model("plate", plate=plate)
     for fi, f in enumerate(frames):
         feats = []
         for c, cam in enumerate(rig.cameras):
-            path = root / mask_dir / cam.name / f"{f:06d}.png"
-            img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-            if img is None:
-                feats.append(None)
-                continue
-            mask = img > 127
+            if models:
+                image = cv2.imread(str(root / "frames" / cam.name / f"{f:06d}.png"), cv2.IMREAD_COLOR)
+                if image is None:
+                    feats.append(None)
+                    continue
+                t0 = time.perf_counter()
+                mask = models[cam.name].segment(image).mask
+                seg_times.append(time.perf_counter() - t0)
+            else:
+                img = cv2.imread(str(root / mask_dir / cam.name / f"{f:06d}.png"), cv2.IMREAD_GRAYSCALE)
+                if img is None:
+                    feats.append(None)
+                    continue
+                mask = img > 127
             t0 = time.perf_counter()
             feats.append(extract_view(mask, cam, body, config=config))
             times.append(time.perf_counter() - t0)
@@ -186,6 +202,7 @@ def evaluate(root: Path, n_frames: int | None, mask_dir: str = "truth/masks",
         "mean_mm": float(np.nanmean(err) * 1000), "p95_mm": float(np.nanpercentile(err, 95) * 1000),
         "determined": float(det.mean()), "swap_frames": float(swaps.mean()),
         "ms_view": float(np.median(times) * 1000),
+        "ms_seg": float(np.median(seg_times) * 1000) if seg_times else float("nan"),
     }
 
 
@@ -209,13 +226,14 @@ def main(argv: list[str]) -> None:
     print(f"command: python -m bench observe {' '.join(argv)}".rstrip())
     print(f"masks: {mask_dir}; frames per session: {n_frames}\n")
     print("| session | cams | frames | line angle med / p90 (deg) | found (visible) | view swaps | "
-          "joint mean / p95 (mm) | determined | swap frames | ms / view |")
+          "joint mean / p95 (mm) | determined | swap frames | ms / view (+ segmentation) |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for root in sessions:
         r = evaluate(root, n_frames, mask_dir)
         print(f"| {root.name} | {r['cameras']} | {r['frames']} | {r['angle_med']:.2f} / {r['angle_p90']:.1f} | "
               f"{100 * r['found']:.0f} % | {100 * r['view_swaps']:.1f} % | {r['mean_mm']:.0f} / {r['p95_mm']:.0f} | "
-              f"{100 * r['determined']:.0f} % | {100 * r['swap_frames']:.1f} % | {r['ms_view']:.1f} |", flush=True)
+              f"{100 * r['determined']:.0f} % | {100 * r['swap_frames']:.1f} % | {r['ms_view']:.1f}"
+              + (f" (+ {r['ms_seg']:.1f})" if np.isfinite(r["ms_seg"]) else "") + " |", flush=True)
 
 
 if __name__ == "__main__":

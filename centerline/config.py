@@ -77,6 +77,9 @@ class CenterlineConfig:
     tip_tolerance : float
         Expected error of a wrist / ankle point in 3D, as a fraction of the lower segment's
         length (the scale of the ray residuals in the labelling cost).
+    track_tolerance : float
+        How far (fraction of the lower segment's length) a tip may move between frames before
+        its ray stops supporting the previous frame's grouping.
     max_views_exhaustive : int
         The labeller tries every per-view swap up to this many views with two candidates;
         beyond, it searches greedily.
@@ -115,7 +118,8 @@ class CenterlineConfig:
     ankle_fraction: float = 0.18
     leg_merge_fraction: float = 0.35
     leg_drop_fraction: float = 0.4
-    tip_tolerance: float = 0.12
+    tip_tolerance: float = 0.25
+    track_tolerance: float = 0.4
     max_views_exhaustive: int = 8
     plane_outlier_deg: float = 6.0
     point_outlier_fraction: float = 0.25

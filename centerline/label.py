@@ -162,18 +162,41 @@ class Labeller:
                 foot = toe - tip
         return _Limb3D(tip, axes, root, bend, cost, foot)
 
-    def _assign(self, per_view: list[list[_Cand]], lengths: np.ndarray) -> tuple[np.ndarray, float]:
-        """Best per-view swap bits (V,) for views holding candidates, up to a global swap."""
+    def _assign(self, per_view: list[list[_Cand]], lengths: np.ndarray,
+                prev: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+        """Best per-view swap bits (V,) for views holding candidates, up to a global swap.
+
+        ``prev`` (2, 3): the previous frame's two tips; a grouping whose tip rays pass near one
+        previous tip each (in either global orientation) costs less, so a limb seen in few views
+        is not split off its own earlier track.
+        """
         V = len(per_view)
         if V == 0:
             return np.zeros(0, int), 0.0
+        tau2 = (self.config.track_tolerance * float(lengths[0])) ** 2
+
+        def track(sides: list[list[_Cand]], order: tuple[int, int]) -> float:
+            total = 0.0
+            for side, k in zip(sides, order):
+                p = prev[k]
+                if not np.all(np.isfinite(p)):
+                    continue
+                for c in side:
+                    if np.all(np.isfinite(c.ray)):
+                        diff = p - c.ray[:3]
+                        perp = diff - (diff @ c.ray[3:]) * c.ray[3:]
+                        total += min(float(perp @ perp) / tau2, 1.0)
+            return total
 
         def cost(bits: np.ndarray) -> float:
             sides: list[list[_Cand]] = [[], []]
             for b, cs in zip(bits, per_view):
                 for j, c in enumerate(cs):
                     sides[(j + b) % 2].append(c)
-            return self._fit(sides[0], lengths).cost + self._fit(sides[1], lengths).cost
+            geo = self._fit(sides[0], lengths).cost + self._fit(sides[1], lengths).cost
+            if prev is not None:
+                geo += min(track(sides, (0, 1)), track(sides, (1, 0)))
+            return geo
 
         if V - 1 <= self.config.max_views_exhaustive:
             best, best_bits = np.inf, np.zeros(V, int)
@@ -242,7 +265,7 @@ class Labeller:
             if not per_view:
                 frame_reasons.append(f"{kind}s: no candidates in any view")
                 continue
-            bits, cost = self._assign(per_view, lengths)
+            bits, cost = self._assign(per_view, lengths, self._prev.get(kind) if continuous else None)
             total_cost += cost
             sides: list[list[_Cand]] = [[], []]
             for b, cs in zip(bits, per_view):
@@ -284,11 +307,11 @@ class Labeller:
                         pts[0, cd.view, pi] = cand.tip_px
                         pconf[0, cd.view, pi] = cand.tip_confidence
                 points_m[POINTS.index(("left_" if side == 0 else "right_") + ("wrist" if kind == "arm" else "ankle"))] = fits[side].tip
-            prev = self._prev.get(kind)
-            new = np.stack([f.tip for f in fits])
-            if prev is not None:
-                new = np.where(np.isfinite(new), new, prev)  # keep a side's last known tip
-            self._prev[kind] = new
+            for key, now in ((kind, np.stack([f.tip for f in fits])), (kind + "_root", np.stack([f.root for f in fits]))):
+                prev = self._prev.get(key)
+                if prev is not None:
+                    now = np.where(np.isfinite(now), now, prev)  # keep a side's last known point
+                self._prev[key] = now
         for c, vf in enumerate(views):
             if vf is not None and np.all(np.isfinite(vf.navel_px)):
                 pts[0, c, POINTS.index("navel")] = vf.navel_px
@@ -351,8 +374,16 @@ class Labeller:
         prev = self._prev.get(kind)
         if prev is None:
             return 0.0
-        tips = [f.tip for f in fits]
-        D = np.array([[np.linalg.norm(t - p) for p in prev] for t in tips])  # NaN where unknown
+        prev_root = self._prev.get(kind + "_root", np.full((2, 3), np.nan))
+        # Distance of each limb to each previous limb: tips and roots (shoulders / hips move
+        # little between frames, even when the hands swing past each other).
+        D = np.full((2, 2), np.nan)
+        for i, f in enumerate(fits):
+            for j in range(2):
+                parts = [float(np.linalg.norm(a - b)) for a, b in ((f.tip, prev[j]), (f.root, prev_root[j]))
+                         if np.all(np.isfinite(a)) and np.all(np.isfinite(b))]
+                if parts:
+                    D[i, j] = float(np.mean(parts))
         keep = swap = 0.0
         fin = np.isfinite(D)
         for i in range(2):

@@ -119,7 +119,7 @@ class FrameWriter:
             overlay = overlay_of(c, frame_obs, v.features, reproj[c])
             note = f"{v.camera}  frame {frame}  silhouette {v.area_px} px, quality {v.quality:.2f}" + (f": {v.reason}" if v.reason else "")
             overlay = Overlay(lines=overlay.lines, line_lists=overlay.line_lists, points=overlay.points,
-                              texts=[*overlay.texts, (np.array([8.0, 16.0]), note, (1.0, 1.0, 1.0, 1.0))])
+                              texts=[*overlay.texts, (np.array([8.0, rig[v.camera].size[1] - 12.0]), note, (1.0, 1.0, 1.0, 1.0))])
             out.write_annotations(v.camera, t_ns, overlay)
         stage = {k: float(sum(v.timings_s.get(k, 0.0) for v in views)) for k in ("decode", "segmentation", "centerline", "encode")}
         stage.update(timings)

@@ -64,7 +64,9 @@ def main(argv: list[str]) -> None:
         print(f"| {cams} | {size[0]}x{size[1]} | {r['fps']:.1f} | {r['raycast_ms']:.0f} ms | {r['shading_ms']:.0f} ms | "
               f"{r['compose_ms']:.0f} ms | {r['encode_ms']:.0f} ms | {r['total_ms']:.0f} ms | {r['cpu_ms']:.0f} ms | "
               f"{r['plan_s']:.1f} s | {r['plates_s']:.1f} s |")
-    print("\nStage times are wall-clock (ray casting uses both cores); CPU time sums both cores' work per frame."
+    print("\nStage times are wall-clock (ray casting uses both cores); CPU time sums both cores' work per frame,"
+          "\nso on an otherwise idle machine the rate is at least 1000 / CPU-ms frames/s: "
+          + ", ".join(f"{c} x {s[0]}x{s[1]}: >= {1e3 / r['cpu_ms']:.1f}" for (c, s), r in rows.items()) + "."
           "\nThe machine is shared while this runs: `uptime` load at the start was "
           f"{__import__('os').getloadavg()[0]:.1f} on {__import__('os').cpu_count()} cores.")
     print("\ncommand: python -m bench render")

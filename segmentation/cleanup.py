@@ -24,7 +24,7 @@ def kernel_sizes(person_height_px: float, config: SegmentationConfig) -> tuple[i
 
 
 def clean(raw: np.ndarray, person_height_px: float, config: SegmentationConfig, *,
-          previous: np.ndarray | None = None) -> tuple[np.ndarray, int, int]:
+          previous: np.ndarray | None = None, shadow: np.ndarray | None = None) -> tuple[np.ndarray, int, int]:
     """The person's silhouette from a raw foreground mask.
 
     Opening removes noise specks, closing bridges cracks (both sized from the person's height);
@@ -42,6 +42,9 @@ def clean(raw: np.ndarray, person_height_px: float, config: SegmentationConfig, 
     previous : (h, w) bool, optional
         The previous frame's silhouette over the same pixels: keeps the choice on the person when
         something else as big changes in the scene.
+    shadow : (h, w) bool, optional
+        Pixels classified as shadow: closing does not add them (it bridges cracks where the
+        person matches the background, not the shadow between two legs).
 
     Returns
     -------
@@ -59,8 +62,9 @@ def clean(raw: np.ndarray, person_height_px: float, config: SegmentationConfig, 
     if k_close >= 2:
         # Pad so that closing does not glue the silhouette to the region's edge.
         p = k_close
-        m = cv2.morphologyEx(cv2.copyMakeBorder(m, p, p, p, p, cv2.BORDER_CONSTANT, value=0),
-                             cv2.MORPH_CLOSE, _disk(k_close))[p:-p, p:-p]
+        closed = cv2.morphologyEx(cv2.copyMakeBorder(m, p, p, p, p, cv2.BORDER_CONSTANT, value=0),
+                                  cv2.MORPH_CLOSE, _disk(k_close))[p:-p, p:-p]
+        m = closed if shadow is None else (m | (closed & (shadow == 0))).astype(np.uint8)
     # Contours rather than connected-component labelling: several times faster on a silhouette.
     contours, hierarchy = cv2.findContours(m, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
     if not contours:

@@ -59,8 +59,9 @@ class SegmentationConfig:
         Decide the texture test once per connected region of shadow candidates, pooling its
         pixels' evidence (else per pixel).
     shadow_max_enclosure : float
-        A region of shadow candidates whose border is foreground for at least this share is
-        part of the object, not a shadow (a cast shadow lies on the background); 1 disables.
+        A region of shadow candidates on untextured background (where the texture test cannot
+        tell) whose border is foreground for at least this share is part of the object, not a
+        shadow (a cast shadow lies on the background); 1 disables.
     texture_window_frac : float
         Side of the texture window, fraction of the image diagonal (odd, at least 5 pixels).
     open_frac, close_frac : float
@@ -138,7 +139,7 @@ class SegmentationConfig:
     shadow_max_enclosure: float = 0.5
     texture_window_frac: float = 0.015
     open_frac: float = 0.01
-    close_frac: float = 0.02
+    close_frac: float = 0.01
     component_min_frac: float = 0.002
     component_gap_frac: float = 0.25
     hole_max_frac: float = 0.03

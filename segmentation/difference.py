@@ -340,7 +340,7 @@ def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, cand
     region[judged & (share <= 0.3)] = 0
     # A cast shadow lies on the background: most of its border is unchanged background (or
     # more shadow). A region bordered mostly by foreground is part of the object (a grey shirt
-    # between head, arms and trousers), whatever its texture says.
+    # between head, arms and trousers on a flat wall).
     if config.shadow_max_enclosure < 1.0:
         # Padded by one pixel: beyond the image border counts as not foreground.
         lab16 = labels.astype(np.uint16) if n_lab < 65536 else labels.astype(np.float32)
@@ -352,7 +352,9 @@ def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, cand
         around = np.bincount(grown[ring], minlength=n_lab).astype(np.float64)
         by_fg = np.bincount(grown[ring], weights=(fgo[ring] > 0).astype(np.float64), minlength=n_lab)
         enclosed = by_fg >= config.shadow_max_enclosure * np.maximum(around, 1.0)
-        region[enclosed & (region > 0)] = 0
+        # Only where the texture could not tell: a textured shadow between the legs is enclosed
+        # too, and the texture test has already seen it is a shadow.
+        region[enclosed & ~judged & (region > 0)] = 0
     region[0] = 1  # candidates outside the bulk: isolated noise
     decision = region[labels]
     ok[y0:y1, x0:x1] = np.where(decision < 0, pixel_says, decision > 0)

@@ -213,7 +213,7 @@ class PlateModel(_Tracked):
         sigma_map = sigma if beta <= 0 else np.sqrt(sigma * sigma + np.square(beta * self._grad[y0:y1, x0:x1]))
         fg, shadow = classify(img, plate, sigma_map, self.config, plate_sigma=min(self._plate_sigma, sigma))
         previous = self._prev_mask[y0:y1, x0:x1] if self._prev_area else None
-        sub, n_comp, self._discarded_px = clean(fg, height, self.config, previous=previous)
+        sub, n_comp, self._discarded_px = clean(fg, height, self.config, previous=previous, shadow=shadow)
         sub = refine_boundary(sub, img, plate, sigma, self.config)
         mask = np.zeros(self.shape, bool)
         mask[y0:y1, x0:x1] = sub

@@ -18,7 +18,8 @@ def _disk(diameter: int) -> np.ndarray:
 def kernel_sizes(person_height_px: float, config: SegmentationConfig) -> tuple[int, int]:
     """Opening and closing kernel diameters (odd, pixels, 1 = none) for a person this tall."""
     # Odd diameters: an even kernel's anchor is off-centre and would shift the silhouette.
-    k_open = max(1, int(round(config.open_frac * person_height_px)) | 1)
+    # At least 3: noise specks are a pixel-level matter whatever the person's size.
+    k_open = max(3, int(round(config.open_frac * person_height_px)) | 1) if config.open_frac > 0 else 1
     k_close = max(1, int(round(config.close_frac * person_height_px)) | 1)
     return k_open, k_close
 

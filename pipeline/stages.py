@@ -140,6 +140,7 @@ class ViewWorker:
             self.cl_config = settings.centerline_config or CenterlineConfig()
         self.models = [self._model(c, frames) for c in self.cameras]
         self._frames = read_in_step(session, frames, self.cameras, threads=threads)
+        self._error: InputError | None = None
 
     def _model(self, camera: str, frames: range):
         import cv2
@@ -167,12 +168,21 @@ class ViewWorker:
 
     def next_block(self, n: int) -> list[tuple[int, list[ViewResult]]]:
         """The next ``n`` frames (fewer at the end): ``[(frame, [ViewResult per camera])]``."""
+        if self._error is not None:
+            error, self._error = self._error, None
+            raise error
         out = []
         for _ in range(n):
             t0 = time.perf_counter()
             try:
                 frame, images = next(self._frames)
             except StopIteration:
+                break
+            except InputError as exc:
+                if not out:
+                    raise
+                # The frames before the damaged one are returned first; the error comes next call.
+                self._error = exc
                 break
             decode_s = (time.perf_counter() - t0) / max(1, len(images))
             out.append((frame, [self._view(c, m, img, decode_s) for c, m, img in zip(self.cameras, self.models, images)]))

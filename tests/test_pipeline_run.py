@@ -195,3 +195,15 @@ def test_a_failing_view_or_frame_does_not_stop_the_run(session, tmp_path, monkey
     assert msgs["/pose"][2][1]["status"] == "failed"
     assert "centre-line extraction failed" in msgs["/metrics"][0][1]["views"]["cam1"]["reason"]
     assert "labelling failed" in msgs["/metrics"][2][1]["labelling"]["reasons"][0]
+
+
+@needs_labeller
+def test_a_damaged_image_mid_run_keeps_the_frames_before(session, tmp_path, capsys):
+    root = tmp_path / "s"
+    shutil.copytree(session, root)
+    (root / "frames" / "cam1" / "000002.png").write_bytes(b"not a png")
+    out = tmp_path / "cut.mcap"
+    assert _run(root, "-o", out, "--workers", "1", "--batch", "1") == 2
+    err = capsys.readouterr().err
+    assert "000002.png: cannot read the image" in err and "holds the 2 frames done so far" in err
+    assert read_log(out).poses.frames.tolist() == [0, 1]

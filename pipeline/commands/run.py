@@ -117,6 +117,8 @@ def main(args: argparse.Namespace) -> int:
     import logging
     import time
 
+    from solver.errors import InputError, SilmocapError
+
     from ..log import LogWriter, check_output
     from ..process import progress, sigterm_as_interrupt, solver_api
     from ..stages import ViewSettings, iter_views
@@ -154,9 +156,17 @@ def main(args: argparse.Namespace) -> int:
                     writer.flush()
             writer.flush()
         except KeyboardInterrupt:
-            writer.flush()
+            writer.flush()  # the frames already labelled are solved and kept
             logger.warning("interrupted: %s holds the %d frames done so far", out_path, out.frames_written)
             raise
+        except SilmocapError as exc:
+            writer.flush()
+            if not out.frames_written:
+                raise
+            kept = f"{out_path} holds the {out.frames_written} frames done so far"
+            if isinstance(exc, InputError):
+                raise InputError(exc.source, exc.problem, f"{exc.fix}; {kept}" if exc.fix else kept) from None
+            raise SilmocapError(f"{exc}; {kept}") from None
     elapsed = time.perf_counter() - t_start
     if not args.quiet:
         n = out.frames_written

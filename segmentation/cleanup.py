@@ -154,31 +154,39 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
     pad = half + r + 1
     bx0, by0, bx1, by1 = max(bx0 - pad, 0), max(by0 - pad, 0), min(bx1 + pad, W), min(by1 + pad, H)
     m8 = mask[by0:by1, bx0:bx1].astype(np.uint8)
-    img = np.ascontiguousarray(image[by0:by1, bx0:bx1])
-    pl = np.ascontiguousarray(plate[by0:by1, bx0:bx1])
+    img = image[by0:by1, bx0:bx1]
+    pl = plate[by0:by1, bx0:bx1]
     inside = m8.astype(bool) & ~cv2.erode(m8, _disk(2 * r + 1)).astype(bool)
     outside = cv2.dilate(m8, _disk(2 * r + 1)).astype(bool) & ~m8.astype(bool) if config.boundary_grow else None
     inner = cv2.erode(m8, _disk(2 * r + 3)).astype(np.float32)
     ring = inside if outside is None else inside | outside
     ys, xs = np.nonzero(ring)
-    # Window sums at the ring pixels only, from integral images (cheaper than blurring it all).
+    # The interior's mean colour around each ring pixel, from 4 x 4 block sums blurred over
+    # 3 x 3 blocks (a window of about 12 pixels): far cheaper than full-resolution box filters.
     h, w = m8.shape
-    ya, yb = np.maximum(ys - half, 0), np.minimum(ys + half + 1, h)
-    xa, xb = np.maximum(xs - half, 0), np.minimum(xs + half + 1, w)
-    sat_n = cv2.integral(inner, sdepth=cv2.CV_32F).ravel()
-    sat_c = cv2.integral(img * inner[..., None], sdepth=cv2.CV_32F).reshape(-1, 3)
-    w1 = w + 1
-    i11, i01, i10, i00 = yb * w1 + xb, ya * w1 + xb, yb * w1 + xa, ya * w1 + xa
-    count = sat_n[i11] - sat_n[i01] - sat_n[i10] + sat_n[i00]
-    has = count > 0.5
+    q = 4
+    hs, ws = -(-h // q), -(-w // q)
+    padded = (hs * q, ws * q)
+    wsum = img * inner[..., None]
+    if padded != (h, w):
+        wsum = cv2.copyMakeBorder(wsum, 0, padded[0] - h, 0, padded[1] - w, cv2.BORDER_CONSTANT, value=0)
+        inner_p = cv2.copyMakeBorder(inner, 0, padded[0] - h, 0, padded[1] - w, cv2.BORDER_CONSTANT, value=0)
+    else:
+        inner_p = inner
+    blocks_c = cv2.blur(cv2.resize(wsum, (ws, hs), interpolation=cv2.INTER_AREA), (3, 3),
+                        borderType=cv2.BORDER_CONSTANT)
+    blocks_n = cv2.blur(cv2.resize(inner_p, (ws, hs), interpolation=cv2.INTER_AREA), (3, 3),
+                        borderType=cv2.BORDER_CONSTANT)
+    by, bxx = ys // q, xs // q
+    count = blocks_n[by, bxx]
+    has = count > 1e-3
     if not has.any():
         return mask
-    ys, xs, count = ys[has], xs[has], count[has]
-    i11, i01, i10, i00 = i11[has], i01[has], i10[has], i00[has]
-    local = (sat_c[i11] - sat_c[i01] - sat_c[i10] + sat_c[i00]) / count[:, None]
+    ys, xs = ys[has], xs[has]
+    local = blocks_c[by[has], bxx[has]] / count[has, None]
     flat = ys * w + xs
-    b = pl.reshape(-1, 3)[flat]
-    d = img.reshape(-1, 3)[flat] - b
+    b = pl[ys, xs]
+    d = img[ys, xs] - b
     fb = local - b
     c2 = np.einsum("ij,ij->i", fb, fb)
     share = np.einsum("ij,ij->i", d, fb) / np.maximum(c2, 1e-6)

@@ -23,6 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    import contextlib
     import logging
 
     from solver.errors import InputError
@@ -55,9 +56,10 @@ def main(args: argparse.Namespace) -> int:
 
     with sigterm_as_interrupt(), progress(len(frames), quiet=args.quiet, desc="observe") as bar:
         try:
-            for frame, views in iter_views(session, frames, settings, workers=args.workers):
-                parts.append(label_frame(labeller, session, frame, views, logger).observations)
-                bar.update(1)
+            with contextlib.closing(iter_views(session, frames, settings, workers=args.workers)) as frames_views:
+                for frame, views in frames_views:
+                    parts.append(label_frame(labeller, session, frame, views, logger).observations)
+                    bar.update(1)
         except KeyboardInterrupt:
             write()
             logger.warning("interrupted: %s holds the %d frames done so far", out_path, len(parts))

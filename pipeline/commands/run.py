@@ -114,6 +114,7 @@ def label_frame(labeller, session, frame: int, views, logger):
 
 
 def main(args: argparse.Namespace) -> int:
+    import contextlib
     import logging
     import time
 
@@ -148,12 +149,14 @@ def main(args: argparse.Namespace) -> int:
         writer = FrameWriter(out, session, fps, solve=solve, options=SolverOptions(torso=args.torso),
                              hull_check=hull_check, progress=bar)
         try:
-            for frame, views in iter_views(session, frames, settings, workers=args.workers):
-                t0 = time.perf_counter()
-                fo = label_frame(labeller, session, frame, views, logger)
-                writer.add(frame, views, fo, label_s=time.perf_counter() - t0)
-                if len(writer.pending) >= max(1, args.batch):
-                    writer.flush()
+            # closing(): the worker processes stop as soon as the loop ends, also on an exception.
+            with contextlib.closing(iter_views(session, frames, settings, workers=args.workers)) as frames_views:
+                for frame, views in frames_views:
+                    t0 = time.perf_counter()
+                    fo = label_frame(labeller, session, frame, views, logger)
+                    writer.add(frame, views, fo, label_s=time.perf_counter() - t0)
+                    if len(writer.pending) >= max(1, args.batch):
+                        writer.flush()
             writer.flush()
         except KeyboardInterrupt:
             writer.flush()  # the frames already labelled are solved and kept

@@ -17,6 +17,9 @@ class CenterlineConfig:
     subject_height_m : float or None
         Height of the plane the mask centroid is back-projected to, to find the subject's rough
         3D position (image up direction and scale). None: the body's leg length + waist height.
+    hole_fraction : float
+        Holes in the silhouette smaller than a square of this fraction of the shoulder width
+        are filled (segmentation specks); larger ones (an arm touching the body) are kept.
     skeleton_max_px : int
         The skeleton is computed on the cropped mask downscaled so that its longer side is at
         most this many pixels (speed); lines are refined on the full-resolution mask.
@@ -97,6 +100,7 @@ class CenterlineConfig:
     """
 
     subject_height_m: float | None = None
+    hole_fraction: float = 0.25
     skeleton_max_px: int = 220
     spur_fraction: float = 0.35
     torso_core: float = 0.55

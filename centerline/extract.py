@@ -150,6 +150,22 @@ def _loop_pixels(paths: list[np.ndarray], n: int) -> np.ndarray:
     return out
 
 
+def _fill_small_holes(crop: np.ndarray, max_area_px: float) -> np.ndarray:
+    """The crop with holes (background enclosed by the silhouette) smaller than ``max_area_px``
+    filled: segmentation specks would otherwise close loops in the skeleton."""
+    inv = np.ascontiguousarray(~crop).view(np.uint8)
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(inv, connectivity=4)
+    if n <= 2:
+        return crop
+    H, W = crop.shape
+    x, y, w, h, area = stats[:, 0], stats[:, 1], stats[:, 2], stats[:, 3], stats[:, 4]
+    inner = (x > 0) & (y > 0) & (x + w < W) & (y + h < H) & (area < max_area_px)
+    inner[0] = False
+    if not inner.any():
+        return crop
+    return crop | inner[lab]
+
+
 def _trace(pred: np.ndarray, start: int, stop: int) -> np.ndarray:
     out = [start]
     i = start
@@ -546,6 +562,11 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
     x0, y0, w, h = (int(v) for v in stats[k, :4])
     crop = labels[max(0, y0 - pad):y0 + h + pad, max(0, x0 - pad):x0 + w + pad] == k
     xa, ya = xa + max(0, x0 - pad), ya + max(0, y0 - pad)
+    offset0 = np.array([xa, ya], float)
+    rows_c, cols_c = np.nonzero(crop[::2, ::2])
+    _, _, scale0 = subject_frame(np.stack([cols_c * 2 + offset0[0], rows_c * 2 + offset0[1]], -1).astype(float),
+                                 camera, body, config, hint_m)
+    crop = _fill_small_holes(crop, (config.hole_fraction * body.shoulder_width * scale0) ** 2)
     fullmask = np.zeros_like(mask)
     fullmask[ya:ya + crop.shape[0], xa:xa + crop.shape[1]] = crop
     offset = np.array([xa, ya], float)

@@ -64,8 +64,8 @@ def _triangulate(rays: list[np.ndarray], tau2: float) -> tuple[np.ndarray, float
         return np.full(3, np.nan), 0.0
     P = np.eye(3)[None] - R[:, 3:, None] * R[:, None, 3:]
     A = P.sum(0)
-    if np.linalg.eigvalsh(A)[0] <= 1e-6:
-        return np.full(3, np.nan), 0.0
+    if np.linalg.eigvalsh(A)[0] <= 1.0 - np.cos(np.radians(8.0)):
+        return np.full(3, np.nan), 0.0  # rays (nearly) parallel: no point
     x = np.linalg.solve(A, np.einsum("nij,nj->i", P, R[:, :3]))
     diff = x - R[:, :3]
     perp = diff - (diff * R[:, 3:]).sum(1, keepdims=True) * R[:, 3:]
@@ -251,6 +251,12 @@ class Labeller:
         points_m = np.full((len(POINTS), 3), np.nan)
         total_cost = 0.0
         body_cues: dict[str, np.ndarray] = {}
+        for c, vf in enumerate(views):
+            if vf is not None and np.all(np.isfinite(vf.navel_px)):
+                pts[0, c, POINTS.index("navel")] = vf.navel_px
+                pconf[0, c, POINTS.index("navel")] = vf.navel_confidence
+        navel_m, _, _ = self.rig.triangulate(pts[0, :, POINTS.index("navel")])
+        points_m[POINTS.index("navel")] = navel_m
         for kind in ("leg", "arm"):
             limb0 = 0 if kind == "arm" else 2  # left limb index in LIMBS
             lengths = self.body.limb_lengths()[limb0]
@@ -286,8 +292,26 @@ class Labeller:
                     # Only hips about a hip width apart are a trustworthy left direction.
                     if 0.5 * self.body.hip_width < float(np.linalg.norm(ld)) < 2.0 * self.body.hip_width:
                         body_cues["left"] = ld
+            b = self.body
+            reach = (b.h1 + b.shoulder_half + float(lengths.sum()) + float(b.hand.max())) if kind == "arm" \
+                else (b.h2 + b.hip_half + float(lengths.sum()))
             for side in range(2):
                 keep = self._inliers(sides[side], fits[side], lengths)
+                tip = fits[side].tip
+                if np.all(np.isfinite(tip)) and np.all(np.isfinite(navel_m)) and \
+                        float(np.linalg.norm(tip - navel_m)) > 1.25 * reach + 0.1:
+                    # A tip out of the body's reach: a wrong correspondence or an ill-conditioned
+                    # triangulation; its views' points are dropped.
+                    keep = [(a, p, False) for a, p, _ in keep]
+                    fits[side] = _Limb3D(np.full(3, np.nan), fits[side].axes, np.full(3, np.nan),
+                                         fits[side].bend, fits[side].cost, fits[side].foot)
+                    frame_reasons.append(f"{('left', 'right')[side]} {kind}: tip out of reach, dropped")
+                n_rays = sum(bool(np.all(np.isfinite(c.ray))) for c in sides[side])
+                if not np.all(np.isfinite(tip)) and n_rays >= 2:
+                    # Rays too close to parallel to triangulate: leave one view's point only, so
+                    # that no later stage triangulates them either.
+                    best = max(range(len(keep)), key=lambda i: sides[side][i].weight[2] if np.all(np.isfinite(sides[side][i].ray)) else -1.0)
+                    keep = [(a, p, t and i == best) for i, (a, p, t) in enumerate(keep)]
                 limb = limb0 + side
                 for cd, (ks0, ks1, kt) in zip(sides[side], keep):
                     vf = views[cd.view]
@@ -312,12 +336,6 @@ class Labeller:
                 if prev is not None:
                     now = np.where(np.isfinite(now), now, prev)  # keep a side's last known point
                 self._prev[key] = now
-        for c, vf in enumerate(views):
-            if vf is not None and np.all(np.isfinite(vf.navel_px)):
-                pts[0, c, POINTS.index("navel")] = vf.navel_px
-                pconf[0, c, POINTS.index("navel")] = vf.navel_confidence
-        navel_m, _, _ = self.rig.triangulate(pts[0, :, POINTS.index("navel")])
-        points_m[POINTS.index("navel")] = navel_m
         for c in range(C):
             for si in range(len(SEGMENTS)):
                 if not np.all(np.isfinite(seg[0, c, si])) and not seg_reason[c][si]:

@@ -122,7 +122,7 @@ def _rendered(sessions: list[Path], kinds: list[str], limit: int) -> None:
                 row.append(f"{v:.3f}")
             area = int(np.mean([t.sum() for t in truth]))
             print(f"| {root.name} | {cam} | {len(frames)} | {area} | " + " | ".join(row)
-                  + f" | {cpu_plate:.2f} | {100 * weak:.1f} % |")
+                  + f" | {cpu_plate:.2f} | " + (f"{100 * weak:.1f} %" if np.isfinite(weak) else "-") + " |")
     print("| **mean over views** | | | | " + " | ".join(f"**{np.mean(v):.3f}**" for v in per_kind.values()) + " | | |")
     print()
 

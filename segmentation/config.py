@@ -27,9 +27,12 @@ class SegmentationConfig:
     edge_noise : bool
         Model the extra difference near the plate's edges (codec, lens blur, sub-pixel camera
         motion) as noise growing with the plate's gradient, fitted on the frames' background
-        (every 10 frames). Off by default: on the rendered sessions it cost as many pixels at
-        low-contrast silhouette edges as it saved at textured background edges (which the
-        opening and the region tests mostly remove anyway); try it on heavily compressed video.
+        (every 10 frames), for the sparse grid: without it, every door frame and tile joint of a
+        compressed video lights up and the region of interest grows to the whole image.
+    edge_noise_dense : bool
+        Use that noise model in the dense pass as well. Off by default: on the rendered sessions
+        it cost as many pixels at low-contrast silhouette edges as it saved at textured
+        background edges (which the opening and the region tests mostly remove anyway).
     grid_samples : int
         About this many pixels, on a regular sparse grid over the whole image, estimate the
         exposure gain and the noise and locate the person (region of interest) on each frame.
@@ -126,7 +129,8 @@ class SegmentationConfig:
 
     noise_k: float = 4.0
     min_noise_sigma: float = 1.0
-    edge_noise: bool = False
+    edge_noise: bool = True
+    edge_noise_dense: bool = False
     grid_samples: int = 4000
     gain_compensation: bool = True
     gain_limits: tuple[float, float] = (0.5, 2.0)

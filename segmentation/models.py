@@ -70,11 +70,14 @@ class PlateModel(_Tracked):
     """Differencing against an image of the empty scene (``background/<camera>.png``).
 
     Per frame: (1) on a sparse grid over the whole image, estimate the exposure gain and the noise
-    sigma on background samples (two passes: the second excludes what the first found), and locate
-    the person coarsely; (2) classify the pixels of a region around it (brightness / chromatic
-    distortion against ``noise_k`` sigma, shadows removed, see :mod:`segmentation.difference`);
-    (3) clean up; (4) every ``adaptation_every`` frames let the plate follow slow lighting drift on
-    confident background.
+    sigma on background samples (away from the previous silhouette; on the first frame two
+    passes, the second without what the first found), and locate the person coarsely (the
+    biggest cluster of changed samples and the clusters near it); (2) classify the pixels of a
+    region around it (brightness / chromatic distortion against ``noise_k`` sigma, shadows
+    removed, see :mod:`segmentation.difference`), the whole frame if the silhouette reaches the
+    region's edge; (3) clean up (:func:`segmentation.cleanup.clean`) and settle the boundary pixels
+    (:func:`segmentation.cleanup.refine_boundary`); (4) every ``adaptation_every`` frames let the
+    plate follow slow lighting changes away from the person and their shadow.
 
     Parameters
     ----------
@@ -180,7 +183,7 @@ class PlateModel(_Tracked):
         bx, by, bw, bh = (int(v) for v in stats[big, :4])
         gx = np.maximum.reduce([bx - (stats[:, 0] + stats[:, 2]), stats[:, 0] - (bx + bw), np.zeros(n - 1, int)])
         gy = np.maximum.reduce([by - (stats[:, 1] + stats[:, 3]), stats[:, 1] - (by + bh), np.zeros(n - 1, int)])
-        near = (np.maximum(gx, gy) <= max(2, bh // 2)) & (stats[:, cv2.CC_STAT_AREA] >= 3)
+        near = (np.maximum(gx, gy) <= max(2, bh // 4)) & (stats[:, cv2.CC_STAT_AREA] >= 3)
         near[big] = True
         c0 = int(stats[near, 0].min())
         r0 = int(stats[near, 1].min())
@@ -210,7 +213,8 @@ class PlateModel(_Tracked):
         if self.config.gain_compensation:
             plate = cv2.multiply(plate, (float(gain[0]), float(gain[1]), float(gain[2]), 0.0))
         # Noise per pixel: the sensor's, plus what edges of the plate add (codec, blur, jitter).
-        sigma_map = sigma if beta <= 0 else np.sqrt(sigma * sigma + np.square(beta * self._grad[y0:y1, x0:x1]))
+        sigma_map = sigma if (beta <= 0 or not self.config.edge_noise_dense) else \
+            np.sqrt(sigma * sigma + np.square(beta * self._grad[y0:y1, x0:x1]))
         fg, shadow = classify(img, plate, sigma_map, self.config, plate_sigma=min(self._plate_sigma, sigma))
         previous = self._prev_mask[y0:y1, x0:x1] if self._prev_area else None
         sub, n_comp, self._discarded_px = clean(fg, height, self.config, previous=previous, shadow=shadow)

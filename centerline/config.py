@@ -100,7 +100,7 @@ class CenterlineConfig:
     """
 
     subject_height_m: float | None = None
-    hole_fraction: float = 0.25
+    hole_fraction: float = 0.1
     skeleton_max_px: int = 220
     spur_fraction: float = 0.35
     torso_core: float = 0.55

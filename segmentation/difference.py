@@ -288,18 +288,24 @@ def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, cand
     wgt = candidates[y0:y1, x0:x1].astype(np.float32)
     a = alpha[y0:y1, x0:x1]
     v = var[y0:y1, x0:x1] if var.ndim else var
+    blk = bulk[y0:y1, x0:x1]
+    fgd = foreground[y0:y1, x0:x1].astype(np.uint8)
     # Noise variances of the grey plate (its own) and of the grey frame (the rest of ``var``).
     pv = np.float32(plate_sigma * plate_sigma / 3.0)
     v = np.maximum(v - np.float32(plate_sigma * plate_sigma), v / np.float32(4.0))
-    # The windows are large and the statistics smooth: compute them at half resolution (4x
-    # less work). Averaging 2 x 2 pixels divides independent noise variance by 4.
+    # The windows are large and the statistics smooth: work at half resolution (4x less work).
+    # Averaging 2 x 2 pixels divides independent noise variance by 4.
     size = (x1 - x0, y1 - y0)
-    if min(size) >= 4 * 5:
+    reduced = min(size) >= 4 * 5
+    if reduced:
         half = ((x1 - x0 + 1) // 2, (y1 - y0 + 1) // 2)
         gi, gb, wgt, a = (cv2.resize(x, half, interpolation=cv2.INTER_AREA) for x in (gi, gb, wgt, a))
         v = (cv2.resize(v, half, interpolation=cv2.INTER_AREA) if np.ndim(v) else v) / np.float32(4.0)
         pv = pv / np.float32(4.0)
         win = max(5, (win // 2) | 1)
+        blk = (cv2.resize(blk.astype(np.float32), half, interpolation=cv2.INTER_AREA) > 0.5).astype(np.uint8)
+        # Thin foreground (an arm, a neck) must survive the reduction: any quarter counts.
+        fgd = (cv2.resize(fgd.astype(np.float32), half, interpolation=cv2.INTER_AREA) > 0.2).astype(np.uint8)
     # Statistics over the candidate pixels of each window only (weighted by the share of
     # candidates): near a garment's edge the window must not borrow the texture of the
     # unchanged background next to it.
@@ -317,17 +323,26 @@ def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, cand
     # leaves the slope unbiased.
     slope = cov / np.maximum(vb, 1e-6)
     pixel_says = (rho < config.shadow_texture_min_rho) | (slope >= config.shadow_texture_slope * a)
-    if pixel_says.shape != (y1 - y0, x1 - x0):
-        up = lambda x: cv2.resize(x.astype(np.float32), size, interpolation=cv2.INTER_NEAREST)  # noqa: E731
-        pixel_says, rho = up(pixel_says) > 0.5, up(rho)
-    if not config.shadow_texture_regions:
-        ok[y0:y1, x0:x1] = pixel_says
-        return ok
-    # One decision per connected candidate region, pooling the evidence of its pixels where the
-    # texture is informative: single windows fail at a shadow's own edges and on thin shadows.
-    # A region whose pixels disagree (a shadow touching a garment of a shadow's colour) keeps
-    # the per-pixel decisions.
-    n_lab, labels = cv2.connectedComponents(bulk[y0:y1, x0:x1], connectivity=8)
+    if config.shadow_texture_regions:
+        says = _region_decisions(pixel_says, rho, blk, fgd, config, open_foreground=not reduced)
+    else:
+        says = pixel_says
+    if reduced:
+        says = cv2.resize(says.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool)
+    # Candidates outside the bulk are isolated noise: whatever they are called, they stay shadow.
+    ok[y0:y1, x0:x1] = says | (bulk[y0:y1, x0:x1] == 0)
+    return ok
+
+
+def _region_decisions(pixel_says: np.ndarray, rho: np.ndarray, bulk: np.ndarray, foreground: np.ndarray,
+                      config: SegmentationConfig, *, open_foreground: bool = True) -> np.ndarray:
+    """Shadow (True) or not, per pixel, decided once per connected region of candidates.
+
+    Pooling the evidence of a region's pixels where the texture is informative: single windows
+    fail at a shadow's own edges and on thin shadows. A region whose pixels disagree (a shadow
+    touching a garment of a shadow's colour) keeps the per-pixel decisions.
+    """
+    n_lab, labels = cv2.connectedComponents(bulk, connectivity=8)
     informative = (rho >= config.shadow_texture_min_rho) & (labels > 0)
     lab = labels[informative]
     count = np.bincount(lab, minlength=n_lab).astype(np.float64)
@@ -347,7 +362,7 @@ def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, cand
         lab16 = cv2.copyMakeBorder(lab16, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
         grown = cv2.dilate(lab16, np.ones((3, 3), np.uint8)).astype(np.int64)
         ring = (grown > 0) & (lab16 == 0)
-        fgo = cv2.morphologyEx(foreground[y0:y1, x0:x1].astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+        fgo = cv2.morphologyEx(foreground, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)) if open_foreground else foreground
         fgo = cv2.copyMakeBorder(fgo, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
         around = np.bincount(grown[ring], minlength=n_lab).astype(np.float64)
         by_fg = np.bincount(grown[ring], weights=(fgo[ring] > 0).astype(np.float64), minlength=n_lab)
@@ -355,10 +370,9 @@ def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, cand
         # Only where the texture could not tell: a textured shadow between the legs is enclosed
         # too, and the texture test has already seen it is a shadow.
         region[enclosed & ~judged & (region > 0)] = 0
-    region[0] = 1  # candidates outside the bulk: isolated noise
+    region[0] = 1
     decision = region[labels]
-    ok[y0:y1, x0:x1] = np.where(decision < 0, pixel_says, decision > 0)
-    return ok
+    return np.where(decision < 0, pixel_says, decision > 0)
 
 
 __all__ = ["Grid", "estimate_gain_noise", "estimate_edge_noise", "plate_gradient", "distortions", "classify"]

@@ -22,6 +22,7 @@ import numpy as np
 from solver.errors import InputError
 from solver.names import JOINTS
 
+from .log import probe_writable, write_error
 from .logread import PoseTrack
 
 FORMATS: tuple[str, ...] = ("csv", "json", "trc")
@@ -129,12 +130,13 @@ def render(track: PoseTrack, fmt: str, *, file_name: str = "", source: str = "")
 
 def check_writable(path: Path, *, force: bool) -> None:
     """InputError when ``path`` exists and ``force`` is not given, or its folder does not exist."""
-    if path.exists() and not force:
-        raise InputError(str(path), "already exists", "choose another -o or add --force to overwrite it")
     if path.is_dir():
         raise InputError(str(path), "is a folder", "give a file name with -o")
-    if not path.parent.exists():
+    if path.exists() and not force:
+        raise InputError(str(path), "already exists", "choose another -o or add --force to overwrite it")
+    if not path.parent.is_dir():
         raise InputError(str(path), f"its folder {path.parent} does not exist", "create it first or choose another -o")
+    probe_writable(path)
 
 
 def write_bytes_atomic(path: Path, data: bytes, *, force: bool = False) -> None:
@@ -144,18 +146,23 @@ def write_bytes_atomic(path: Path, data: bytes, *, force: bool = False) -> None:
     """
     path = Path(path)
     check_writable(path, force=force)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise write_error(path, exc) from None
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+        if isinstance(exc, OSError):
+            raise write_error(path, exc) from None
         raise
 
 

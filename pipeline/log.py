@@ -249,7 +249,32 @@ def check_output(path: "str | os.PathLike[str]", *, force: bool) -> Path:
         raise InputError(str(path), "already exists", "pass --force to replace it, or choose another name with -o")
     if not path.parent.is_dir():
         raise InputError(str(path), f"folder {path.parent} does not exist", "create it first, or choose another -o")
+    probe_writable(path)
     return path
+
+
+def probe_writable(path: "str | os.PathLike[str]") -> None:
+    """InputError when no file can be created in ``path``'s folder (permissions, read-only disk).
+
+    Checked by creating and removing an empty hidden file there, before any long work, so a
+    run does not process a whole session to fail at its first write.
+    """
+    import tempfile
+
+    path = Path(path)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".probe", dir=path.parent)
+    except OSError as exc:
+        raise InputError(str(path), f"cannot write in {path.parent}: {exc.strerror or exc}",
+                         "choose a folder you may write to with -o") from None
+    os.close(fd)
+    os.unlink(tmp)
+
+
+def write_error(path: "str | os.PathLike[str]", exc: OSError) -> InputError:
+    """The one-line error for an output that could not be written (disk full, permissions)."""
+    return InputError(str(path), f"cannot be written: {exc.strerror or exc}",
+                      "free some disk space or choose another folder with -o")
 
 
 def _temp_name(path: Path) -> Path:
@@ -547,7 +572,10 @@ class LogWriter:
         from mcap.writer import CompressionType, Writer
 
         __version__ = silmocap_version()
-        self._file = open(self._tmp, "wb")
+        try:
+            self._file = open(self._tmp, "wb")
+        except OSError as exc:
+            raise write_error(self.path, exc) from None
         self._writer = Writer(self._file, chunk_size=self.chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library=f"silmocap/{__version__}")
         meta = {"version": __version__, **self.metadata}
@@ -734,7 +762,7 @@ def recover(src: "str | os.PathLike[str]", dst: "str | os.PathLike[str]") -> int
     return n
 
 
-__all__ = ["LogWriter", "Overlay", "POSE_SCHEMA", "POSE_LOG_SCHEMA", "infer_schema", "pose_message", "check_output", "recover",
+__all__ = ["LogWriter", "Overlay", "POSE_SCHEMA", "POSE_LOG_SCHEMA", "infer_schema", "pose_message", "check_output", "probe_writable", "write_error", "recover",
            "POSE_TOPIC", "METRICS_TOPIC", "SKELETON_TOPIC", "TF_TOPIC", "HULL_TOPIC", "HULL_SCORE_TOPIC",
            "calibration_topic", "mask_topic", "image_topic", "annotations_topic", "encode_mask", "encode_jpeg",
            "side_color", "timestamp"]

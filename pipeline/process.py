@@ -57,6 +57,9 @@ def write_json_atomic(path: Path, doc: Any) -> None:
             json.dump(doc, f, separators=(",", ":"))
             f.write("\n")
         os.replace(tmp, path)
+    except OSError as exc:
+        raise InputError(str(path), f"cannot be written: {exc.strerror or exc}",
+                         "free some disk space or choose another folder with -o") from None
     finally:
         tmp.unlink(missing_ok=True)
 

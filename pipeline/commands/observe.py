@@ -29,6 +29,7 @@ def main(args: argparse.Namespace) -> int:
     from solver.errors import InputError
     from solver.observations import Observations, observations_to_json
 
+    from ..log import check_output
     from ..process import progress, sigterm_as_interrupt, write_json_atomic
     from ..stages import ViewSettings, iter_views
     from .run import centerline_api, label_frame, prepare
@@ -36,11 +37,9 @@ def main(args: argparse.Namespace) -> int:
     logger = logging.getLogger("silmocap.observe")
     session, frames, background = prepare(args)
     out_path = Path(args.output) if args.output else Path.cwd() / f"{Path(args.session).resolve().name}.observations.json"
-    if out_path.is_dir() or (out_path.exists() and not args.force):
-        raise InputError(str(out_path), "already exists" if out_path.exists() else "is a folder",
-                         "pass --force to replace it, or choose another name with -o")
-    if not out_path.parent.is_dir():
-        raise InputError(str(out_path), f"folder {out_path.parent} does not exist", "create it first, or choose another -o")
+    if out_path.is_dir():
+        raise InputError(str(out_path), "is a folder", "give a file name, e.g. -o observations.json")
+    check_output(out_path, force=args.force)  # exists without --force, missing or read-only folder
     CenterlineConfig, Labeller = centerline_api()
     cl_config = CenterlineConfig()
     labeller = Labeller(session.rig, session.body, config=cl_config)

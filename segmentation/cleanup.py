@@ -156,23 +156,28 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
     m8 = mask[by0:by1, bx0:bx1].astype(np.uint8)
     img = image[by0:by1, bx0:bx1]
     pl = plate[by0:by1, bx0:bx1]
-    inside = m8.astype(bool) & ~cv2.erode(m8, _disk(2 * r + 1)).astype(bool)
-    outside = cv2.dilate(m8, _disk(2 * r + 1)).astype(bool) & ~m8.astype(bool) if config.boundary_grow else None
-    inner = cv2.erode(m8, _disk(2 * r + 3)).astype(np.float32)
-    ring = inside if outside is None else inside | outside
-    ys, xs = np.nonzero(ring)
+    # uint8 OpenCV operations throughout: the box is large, the ring small.
+    ring = cv2.subtract(m8, cv2.erode(m8, _disk(2 * r + 1)))
+    if config.boundary_grow:
+        ring = cv2.bitwise_or(ring, cv2.subtract(cv2.dilate(m8, _disk(2 * r + 1)), m8))
+    inner8 = cv2.erode(m8, _disk(2 * r + 3))
+    pts = cv2.findNonZero(ring)
+    if pts is None:
+        return mask
+    pts = pts.reshape(-1, 2)
+    xs, ys = pts[:, 0], pts[:, 1]
     # The interior's mean colour around each ring pixel, from 4 x 4 block sums blurred over
     # 3 x 3 blocks (a window of about 12 pixels): far cheaper than full-resolution box filters.
     h, w = m8.shape
     q = 4
     hs, ws = -(-h // q), -(-w // q)
     padded = (hs * q, ws * q)
-    wsum = img * inner[..., None]
+    wsum = np.zeros(img.shape, np.float32)
+    cv2.copyTo(img, inner8, wsum)
+    inner_p = inner8.astype(np.float32)
     if padded != (h, w):
         wsum = cv2.copyMakeBorder(wsum, 0, padded[0] - h, 0, padded[1] - w, cv2.BORDER_CONSTANT, value=0)
-        inner_p = cv2.copyMakeBorder(inner, 0, padded[0] - h, 0, padded[1] - w, cv2.BORDER_CONSTANT, value=0)
-    else:
-        inner_p = inner
+        inner_p = cv2.copyMakeBorder(inner_p, 0, padded[0] - h, 0, padded[1] - w, cv2.BORDER_CONSTANT, value=0)
     blocks_c = cv2.blur(cv2.resize(wsum, (ws, hs), interpolation=cv2.INTER_AREA), (3, 3),
                         borderType=cv2.BORDER_CONSTANT)
     blocks_n = cv2.blur(cv2.resize(inner_p, (ws, hs), interpolation=cv2.INTER_AREA), (3, 3),
@@ -195,7 +200,7 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
     out = mask.copy()
     drop = was & decisive & (share < config.boundary_share)
     out[by0 + ys[drop], bx0 + xs[drop]] = False
-    if outside is not None:
+    if config.boundary_grow:
         # Just outside: pixels that are more than half person (and differ from the plate) join.
         changed = np.einsum("ij,ij->i", d, d) > (config.noise_k * sigma) ** 2
         add = ~was & decisive & changed & (share >= config.boundary_share)

@@ -82,3 +82,18 @@ def test_initial_guess_puts_the_neutral_navel_at_the_triangulated_guess():
     # Yaw +90 degrees: the subject's left (left hip - right hip) turns from +X to +Y.
     left = joints[8] - joints[11]
     assert left[1] > 0.99 * np.linalg.norm(left)
+
+
+def test_bench_iterative_runs_both_methods_on_the_same_frames():
+    import argparse
+
+    from bench.bench_iterative import run, table
+
+    args = argparse.Namespace(frames=6, block=3, restart_frames=0, variant_frames=0, noise=[0.0], seed=3)
+    results, _ = run(args)
+    rows = results[0.0]
+    assert rows["iter1"]["frames"] == 6
+    assert rows["closed"]["frames"] == 6 and rows["paper"]["frames"] == 6
+    assert rows["closed"]["median_ms"] > 0 and rows["closed"]["batched_ms"] > 0
+    text = table(results)
+    assert text.count("\n| 0 | closed form") >= 2 and "speed-up" in text

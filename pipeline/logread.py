@@ -118,6 +118,9 @@ class Metrics:
 
     frames: np.ndarray
     values: Mapping[str, np.ndarray] = field(default_factory=dict)
+    texts: Mapping[str, np.ndarray] = field(default_factory=dict)
+    """``"views.cam0.reason"`` -> (M,) object array of str: the text leaves (a list of strings joined
+    by ``"; "``, e.g. ``labelling.reasons``); ``""`` where a message lacks the key."""
 
     def matching(self, *words: str) -> dict[str, np.ndarray]:
         """The series whose dotted name contains any of ``words`` (case-insensitive)."""
@@ -401,10 +404,13 @@ def _pose_arrays(rows: list[tuple[int, dict[str, Any]]], source: str) -> PoseTra
 
 
 # -- /metrics ---------------------------------------------------------------------------------------
-def _flatten(doc: Any, prefix: str, out: dict[str, float]) -> None:
+def _flatten(doc: Any, prefix: str, out: dict[str, float], texts: "dict[str, str] | None" = None) -> None:
     if isinstance(doc, dict):
         for k, v in doc.items():
-            _flatten(v, f"{prefix}.{k}" if prefix else str(k), out)
+            _flatten(v, f"{prefix}.{k}" if prefix else str(k), out, texts)
+    elif texts is not None and prefix and (isinstance(doc, str) or (
+            isinstance(doc, list) and doc and all(isinstance(x, str) for x in doc))):
+        texts[prefix] = doc if isinstance(doc, str) else "; ".join(doc)
     elif isinstance(doc, bool):
         out[prefix] = float(doc)
     elif isinstance(doc, (int, float)):
@@ -415,10 +421,13 @@ def _flatten(doc: Any, prefix: str, out: dict[str, float]) -> None:
 
 def _metrics_arrays(docs: list[dict[str, Any]]) -> Metrics:
     flat = []
+    flat_texts: list[dict[str, str]] = []
     frames = np.full(len(docs), -1, np.int64)
     for i, d in enumerate(docs):
         f: dict[str, float] = {}
-        _flatten(d, "", f)
+        t: dict[str, str] = {}
+        _flatten(d, "", f, t)
+        flat_texts.append(t)
         if "frame" in f and math.isfinite(f["frame"]):
             frames[i] = int(f.pop("frame"))
         for k in [k for k in f if k.startswith("timestamp.")]:
@@ -426,7 +435,12 @@ def _metrics_arrays(docs: list[dict[str, Any]]) -> Metrics:
         flat.append(f)
     keys = sorted({k for f in flat for k in f})
     values = {k: np.array([f.get(k, np.nan) for f in flat], float) for k in keys}
-    return Metrics(frames, values)
+    texts = {}
+    for k in sorted({k for t in flat_texts for k in t}):
+        a = np.empty(len(docs), object)
+        a[:] = [t.get(k, "") for t in flat_texts]
+        texts[k] = a
+    return Metrics(frames, values, texts)
 
 
 def _hull_checks(rows: list[tuple[int, dict[str, Any]]]) -> HullChecks | None:

@@ -64,6 +64,22 @@ def write_json_atomic(path: Path, doc: Any) -> None:
         tmp.unlink(missing_ok=True)
 
 
+def print_lines(text: str) -> None:
+    """Print ``text`` to stdout; a reader that stopped early (``silmocap review LOG | head``) is no error.
+
+    Python raises BrokenPipeError when the pipe's reader has gone; the rest of the output is
+    dropped silently (stdout is pointed at /dev/null so the interpreter's final flush does not
+    complain either), as ``cat`` or ``grep`` do.
+    """
+    try:
+        sys.stdout.write(text if text.endswith("\n") else text + "\n")
+        sys.stdout.flush()
+    except BrokenPipeError:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+
+
 @contextlib.contextmanager
 def sigterm_as_interrupt() -> Iterator[None]:
     """Treat SIGTERM like Ctrl-C inside the block, so ``kill PID`` also leaves a finished log."""
@@ -155,5 +171,5 @@ class Timer:
             self.totals[stage] = self.totals.get(stage, 0.0) + time.perf_counter() - t0
 
 
-__all__ = ["solver_api", "read_json", "write_json_atomic", "sigterm_as_interrupt", "progress",
+__all__ = ["solver_api", "read_json", "write_json_atomic", "print_lines", "sigterm_as_interrupt", "progress",
            "frame_diagnostics", "frame_delay_hook", "Timer", "FRAME_DELAY_ENV"]

@@ -5,8 +5,12 @@ traceback, and leave nothing half-written.
 """
 from __future__ import annotations
 
+import shlex
+import subprocess
+import sys
 import tempfile
 
+import numpy as np
 import pytest
 
 from pipeline.cli import main
@@ -89,3 +93,41 @@ def test_export_to_a_folder_says_folder_without_force(known, tmp_path, capsys):
     folder.mkdir()
     _one_line_error(capsys, ["-q", "export", str(known.path), "-o", str(folder)], "is a folder")
     _one_line_error(capsys, ["-q", "review", str(known.path), "--plot", str(folder)], "is a folder")
+
+
+def test_metrics_text_leaves_are_read(known):
+    from pipeline.logread import read_log
+
+    m = read_log(known.path).metrics
+    i5 = int(np.flatnonzero(m.frames == known.frames[5])[0])
+    assert m.texts["views.cam0.reason"][i5] == "empty frame: only 5 px of foreground"
+    assert m.texts["labelling.reasons"][i5] == "legs: no candidates in any view; arms: weak"
+    assert m.texts["views.cam1.reason"][i5] == ""
+    assert "views.cam0.reason" not in m.values
+
+
+def test_review_frame_says_why_a_view_gave_nothing(known, capsys):
+    assert main(["-q", "review", str(known.path), "--frame", str(int(known.frames[5]))]) == 0
+    out = capsys.readouterr().out
+    views = out[out.index("views:"):out.index("diagnostics:")]
+    row = next(line for line in views.splitlines() if line.strip().startswith("cam0"))
+    assert row.split()[1:3] == ["0", "0.00"] and row.endswith("empty frame: only 5 px of foreground")
+    assert "labelling: legs: no candidates in any view; arms: weak" in out
+    assert "views.cam0.area_px" not in out  # in the views table, not repeated among the diagnostics
+
+
+def test_review_summary_groups_view_reasons(known, capsys):
+    assert main(["-q", "review", str(known.path)]) == 0
+    out = capsys.readouterr().out
+    block = out[out.index("views (median over frames):"):]
+    row = next(line for line in block.splitlines() if line.strip().startswith("cam0"))
+    # Frames 5 and 6 differ only in the pixel count: one reason, counted twice.
+    assert row.split()[3] == "2" and row.endswith("empty frame: only N px of foreground (2)")
+
+
+@pytest.mark.parametrize("argv", [["review", "{log}"], ["export", "{log}", "-o", "-"]])
+def test_output_into_a_closed_pipe_is_no_error(known, argv):
+    cmd = [sys.executable, "-m", "pipeline.cli", *[a.format(log=known.path) for a in argv]]
+    # `true` exits at once without reading: the command writes into a pipe nobody reads any more.
+    p = subprocess.run(f"{shlex.join(cmd)} | true", shell=True, capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0 and p.stderr == "", p.stderr

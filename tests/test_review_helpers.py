@@ -63,7 +63,12 @@ def _known_content(n_frames: int, seed: int):
 
 def _metrics(i: int, fr: int, hull: bool) -> dict:
     m = {"frame": int(fr), "residuals": {"torso_eig": 0.001 * (i + 1), "limb_plane_m": 0.002},
-         "timings_s": {"segmentation": 0.010, "centerline": 0.020 + 0.001 * i, "solve": 0.003}}
+         "timings_s": {"segmentation": 0.010, "centerline": 0.020 + 0.001 * i, "solve": 0.003},
+         # As pipeline.runner writes them: per view, a reason when the view gave little.
+         "views": {"cam0": {"area_px": 0 if i == 5 else 5000 + i, "quality": 0.0 if i == 5 else 1.0,
+                            "reason": f"empty frame: only {i} px of foreground" if i in (5, 6) else ""},
+                   "cam1": {"area_px": 4000, "quality": 0.8, "reason": ""}},
+         "labelling": {"cost": 1.5, "reasons": ["legs: no candidates in any view", "arms: weak"] if i == 5 else []}}
     if hull:
         m["hull"] = _hull_score(i)
     return m

@@ -49,7 +49,9 @@ def main(args: argparse.Namespace) -> int:
     name = args.log.with_suffix(f".{fmt}").name if str(out) == "-" else Path(str(out)).name
     text = render(contents.poses, fmt, file_name=name, source=str(args.log))
     if str(out) == "-":
-        sys.stdout.write(text)
+        from pipeline.process import print_lines
+
+        print_lines(text)  # `export LOG -o - | head` is no error
         return 0
     write_text_atomic(out, text, force=args.force)
     n = contents.poses.n_frames

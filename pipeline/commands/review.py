@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import sys
 from collections import Counter
 from dataclasses import dataclass
@@ -123,7 +124,8 @@ def summary_text(contents) -> str:
     m = contents.metrics
     if m.values:
         timing = {k: v for k, v in m.values.items() if _is_timing(k)}
-        other = {k: v for k, v in m.values.items() if k not in timing and not k.startswith("hull.")}
+        other = {k: v for k, v in m.values.items() if k not in timing and not k.startswith(("hull.", "views."))}
+        lines.extend(_views_lines(m))
         if other:
             lines.append("")
             lines.append(f"metrics (median over {m.frames.size} messages):")
@@ -152,6 +154,33 @@ def summary_text(contents) -> str:
     for w in contents.warnings:
         lines.append(f"warning: {w}")
     return "\n".join(lines)
+
+
+def _view_cameras(m) -> list[str]:
+    """Cameras with per-view figures in ``/metrics`` (``views.<camera>.<figure>``), in log order."""
+    cams: dict[str, None] = {}
+    for n in (*m.values, *m.texts):
+        parts = n.split(".")
+        if len(parts) == 3 and parts[0] == "views":
+            cams.setdefault(parts[1], None)
+    return list(cams)
+
+
+def _views_lines(m) -> list[str]:
+    """Per camera: median silhouette area and quality, frames with a reason and the most common one."""
+    cams = _view_cameras(m)
+    if not cams:
+        return []
+    rows = []
+    for c in cams:
+        # Reasons that differ only in their figures ("only 20 px", "only 8 px") count as one.
+        why = Counter(re.sub(r"\d+(\.\d+)?", "N", r) for r in m.texts.get(f"views.{c}.reason", ()) if r)
+        top = why.most_common(1)[0] if why else None
+        rows.append([c, _f(_median(m.values.get(f"views.{c}.area_px", np.array([]))), ".0f"),
+                     _f(_median(m.values.get(f"views.{c}.quality", np.array([]))), ".2f"), sum(why.values()),
+                     "" if top is None else f"{_clip(top[0])} ({top[1]})"])
+    return ["", "views (median over frames):",
+            table(["camera", "area px", "quality", "frames with a reason", "most common reason"], rows)]
 
 
 def _pct(v: np.ndarray, q: float) -> float:
@@ -202,9 +231,20 @@ def frame_text(contents, frame: int) -> str:
     hits = np.flatnonzero(m.frames == int(frame))
     if hits.size:
         k = int(hits[0])
+        cams = _view_cameras(m)
+        if cams:
+            # Why a view gave little (an empty frame, the subject at the border): the first thing to look at.
+            lines.append("views:")
+            lines.append(table(["camera", "area px", "quality", "reason"],
+                               [[c, _f(float(m.values.get(f"views.{c}.area_px", [math.nan] * (k + 1))[k]), ".0f"),
+                                 _f(float(m.values.get(f"views.{c}.quality", [math.nan] * (k + 1))[k]), ".2f"),
+                                 str(m.texts.get(f"views.{c}.reason", [""] * (k + 1))[k])] for c in cams]))
+        why = m.texts.get("labelling.reasons")
+        if why is not None and why[k]:
+            lines.append(f"labelling: {why[k]}")
         lines.append("diagnostics:")
         lines.append(table(["name", "value"], [[n, _f(float(v[k]), ".6g")] for n, v in m.values.items()
-                                               if math.isfinite(float(v[k]))]))
+                                               if math.isfinite(float(v[k])) and not n.startswith("views.")]))
     h = contents.hull
     if h is not None:
         hh = np.flatnonzero(h.frames == int(frame))
@@ -338,6 +378,7 @@ def truth_text(cmp: TruthComparison, session: Path) -> str:
 # -- main -------------------------------------------------------------------------------------------
 def main(args: argparse.Namespace) -> int:
     from pipeline.logread import read_log
+    from pipeline.process import print_lines as print  # noqa: A001 - `review LOG | head` is no error
     from solver.errors import InputError
 
     if args.overlay is not None and (args.frame is None or args.output is None):
@@ -352,7 +393,7 @@ def main(args: argparse.Namespace) -> int:
             check_writable(out, force=args.force)
     contents = read_log(args.log)
     for w in contents.warnings:
-        print(f"silmocap review: warning: {w}", file=sys.stderr)
+        sys.stderr.write(f"silmocap review: warning: {w}\n")
     shown = False
     if args.frame is not None and args.overlay is None:
         print(frame_text(contents, args.frame))

@@ -562,17 +562,13 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
     x0, y0, w, h = (int(v) for v in stats[k, :4])
     crop = labels[max(0, y0 - pad):y0 + h + pad, max(0, x0 - pad):x0 + w + pad] == k
     xa, ya = xa + max(0, x0 - pad), ya + max(0, y0 - pad)
-    offset0 = np.array([xa, ya], float)
-    rows_c, cols_c = np.nonzero(crop[::2, ::2])
-    _, _, scale0 = subject_frame(np.stack([cols_c * 2 + offset0[0], rows_c * 2 + offset0[1]], -1).astype(float),
-                                 camera, body, config, hint_m)
-    crop = _fill_small_holes(crop, (config.hole_fraction * body.shoulder_width * scale0) ** 2)
-    fullmask = np.zeros_like(mask)
-    fullmask[ya:ya + crop.shape[0], xa:xa + crop.shape[1]] = crop
     offset = np.array([xa, ya], float)
     rows, cols = np.nonzero(crop[::2, ::2])
     pix = np.stack([cols * 2 + offset[0], rows * 2 + offset[1]], -1).astype(float)
     _, up, scale = subject_frame(pix, camera, body, config, hint_m)
+    crop = _fill_small_holes(crop, (config.hole_fraction * body.shoulder_width * scale) ** 2)
+    fullmask = np.zeros_like(mask)
+    fullmask[ya:ya + crop.shape[0], xa:xa + crop.shape[1]] = crop
     if max(w, h) < 20:
         return ViewFeatures(name, up_px=up, scale_px_per_m=scale, reasons=("silhouette too small",))
     factor = min(1.0, config.skeleton_max_px / float(max(crop.shape)))
@@ -642,7 +638,8 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
     low = [t for t in rest if attach(t) < 0]
     low.sort(key=lambda t: float(height(t)))
     leg_tips = low[:2]
-    rest = [t for t in rest if t not in leg_tips]
+    # Arms attach above the torso's middle; extra low tips (a toe and a heel, a shadow) are not arms.
+    rest = [t for t in rest if t not in low]
 
     legs: list[LimbCandidate] = []
     pelvis = NAN2

@@ -53,9 +53,10 @@ def plot_log(contents: LogContents, path: Path, *, force: bool = False) -> None:
     ax_x = fig.add_subplot(gs[1], sharex=ax_z)
     ax_y = fig.add_subplot(gs[2], sharex=ax_z)
     for j, name in enumerate(JOINTS):
-        ax_z.plot(t, p.joints_m[:, j, 2], color=colours[j], lw=1.2, label=name)
-        ax_x.plot(t, p.joints_m[:, j, 0], color=colours[j], lw=1.0)
-        ax_y.plot(t, p.joints_m[:, j, 1], color=colours[j], lw=1.0)
+        # Dots as well as lines: a joint solved in a frame between nulls is a single point.
+        ax_z.plot(t, p.joints_m[:, j, 2], color=colours[j], lw=1.2, marker=".", ms=3, label=name)
+        ax_x.plot(t, p.joints_m[:, j, 0], color=colours[j], lw=1.0, marker=".", ms=3)
+        ax_y.plot(t, p.joints_m[:, j, 1], color=colours[j], lw=1.0, marker=".", ms=3)
     ax_z.set_ylabel("z [m] (up)")
     ax_x.set_ylabel("x [m]")
     ax_y.set_ylabel("y [m]")
@@ -84,6 +85,10 @@ def plot_log(contents: LogContents, path: Path, *, force: bool = False) -> None:
     write_bytes_atomic(Path(path), buf.getvalue(), force=force)
 
 
+_MAX_RESIDUALS = 10
+"""Residual-like series drawn in :func:`plot_log`'s last panel at most."""
+
+
 def _cell_edges(t: np.ndarray) -> np.ndarray:
     if t.size == 1:
         return np.array([t[0] - 0.5, t[0] + 0.5])
@@ -97,11 +102,19 @@ def _plot_residuals(ax, contents: LogContents) -> None:
     series = {k: v for k, v in m.matching("resid", "sigma", "correction").items() if not k.startswith("timings")}
     tmap = dict(zip(contents.poses.frames.tolist(), contents.poses.times_s.tolist()))
     tm = np.array([tmap.get(int(f), np.nan) for f in m.frames])
-    drawn = False
-    for name, v in series.items():
-        if np.any(np.isfinite(v)):
-            ax.plot(tm, v, lw=1.0, label=name)
-            drawn = True
+    series = {k: v for k, v in series.items() if np.any(np.isfinite(v))}
+    # At most _MAX_RESIDUALS lines, those present in the most frames: a legend of 20 long names
+    # would cover the axes (review's summary lists them all).
+    names = sorted(series, key=lambda k: (-int(np.isfinite(series[k]).sum()), k))[:_MAX_RESIDUALS]
+    drawn = bool(names)
+    for name in sorted(names):
+        # Dots too: a figure present in isolated frames has no line segment to show it.
+        ax.plot(tm, series[name], lw=1.0, marker=".", ms=3, label=name.removeprefix("solver."))
+    finite = np.concatenate([series[k][np.isfinite(series[k])] for k in names]) if names else np.array([])
+    if finite.size and finite.min() > 0 and finite.max() > 100 * finite.min():
+        ax.set_yscale("log")  # one outlier (an ill-conditioned frame) must not flatten the rest
+        # Below a micrometre (or a millionth) is numerically zero: not worth 30 decades of axis.
+        ax.set_ylim(bottom=max(float(finite.min()), 1e-6) / 2)
     h = contents.hull
     if h is not None:
         th = np.array([tmap.get(int(f), np.nan) for f in h.frames])
@@ -112,8 +125,10 @@ def _plot_residuals(ax, contents: LogContents) -> None:
         ax2.set_ylabel("hull share")
         ax2.legend(loc="lower right", fontsize=7, frameon=False)
     if drawn:
-        ax.set_ylabel("residual")
-        ax.legend(loc="upper left", fontsize=7, framealpha=0.7)
+        ax.set_ylabel("residual / sigma")
+        more = len(series) - len(names)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.06 if h is not None else 1.005, 1.0), fontsize=6,
+                  frameon=False, title=f"+{more} more (silmocap review)" if more > 0 else None, title_fontsize=6)
     else:
         ax.text(0.5, 0.9, "no residuals in /metrics", ha="center", va="center", transform=ax.transAxes, color="0.4")
     ax.grid(True, alpha=0.3)
@@ -221,8 +236,14 @@ def _label(img: np.ndarray, text: str, org: tuple[int, int], colour, scale: floa
     import cv2
 
     fs = 0.4 * scale
-    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, fs, (0, 0, 0), 3, cv2.LINE_AA)
-    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, fs, colour, 1, cv2.LINE_AA)
+    th = max(1, int(round(scale)))
+    # A dark outline from copies shifted by a pixel, at the text's own thickness: OpenCV's glyph
+    # advance grows with the thickness, so an outline drawn thicker runs ahead of the text and the
+    # line reads doubled.
+    x, y = org
+    for dx, dy in ((-1, -1), (-1, 1), (1, -1), (1, 1), (0, -1), (0, 1), (-1, 0), (1, 0)):
+        cv2.putText(img, text, (x + dx, y + dy), cv2.FONT_HERSHEY_SIMPLEX, fs, (0, 0, 0), th, cv2.LINE_AA)
+    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, fs, colour, th, cv2.LINE_AA)
 
 
 def overlay_frame(contents: LogContents, camera: str, frame: int, path: Path, *,

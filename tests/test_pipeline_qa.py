@@ -131,3 +131,41 @@ def test_output_into_a_closed_pipe_is_no_error(known, argv):
     # `true` exits at once without reading: the command writes into a pipe nobody reads any more.
     p = subprocess.run(f"{shlex.join(cmd)} | true", shell=True, capture_output=True, text=True, timeout=60)
     assert p.returncode == 0 and p.stderr == "", p.stderr
+
+
+def test_overlay_label_outline_does_not_run_ahead_of_the_text():
+    # The status line read doubled: its dark outline was drawn thicker, and OpenCV's glyphs advance
+    # further when thicker, so the outline ran ahead of the white text.
+    from pipeline.plots import _label
+
+    img = np.full((40, 400, 3), 128, np.uint8)
+    _label(img, "cam1  frame 8  silhouette 4806 px, quality 1.00", (8, 25), (255, 255, 255), 1.0)
+    white = np.flatnonzero((img > 200).all(axis=-1).any(axis=0))
+    dark = np.flatnonzero((img < 40).all(axis=-1).any(axis=0))
+    assert white.size and dark.size
+    assert dark.max() <= white.max() + 2 and dark.min() >= white.min() - 2
+
+
+def test_residual_panel_caps_its_legend_and_uses_a_log_axis_for_outliers():
+    import types
+
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    from matplotlib.figure import Figure
+
+    from pipeline.logread import Metrics
+    from pipeline.plots import _MAX_RESIDUALS, _plot_residuals
+
+    F = 30
+    rng = np.random.default_rng(1)
+    values = {f"solver.limb_joint_sigma_m.limb{i:02d}": 0.01 + 0.01 * rng.random(F) for i in range(25)}
+    values["solver.limb_joint_sigma_m.limb00"][7] = 2.5e6  # an ill-conditioned frame
+    contents = types.SimpleNamespace(metrics=Metrics(np.arange(F), values), hull=None,
+                                     poses=types.SimpleNamespace(frames=np.arange(F), times_s=np.arange(F) / 30.0))
+    ax = Figure().add_subplot()
+    _plot_residuals(ax, contents)
+    assert len(ax.get_lines()) == _MAX_RESIDUALS
+    assert len(ax.get_legend().get_texts()) == _MAX_RESIDUALS
+    assert "+15 more" in ax.get_legend().get_title().get_text()
+    assert ax.get_yscale() == "log"

@@ -364,7 +364,7 @@ def _check_extra_sources(root: Path, rig: Rig) -> None:
     if (root / "frames").is_dir():
         extra += [f"frames/{p.name}/" for p in (root / "frames").iterdir() if p.is_dir() and p.name not in names]
     if extra:
-        log.warning("%s: %s match no camera of calibration.toml (ignored)", root, ", ".join(sorted(extra)))
+        log.warning("%s: %s: no camera of calibration.toml has that name (ignored; a naming mistake?)", root, ", ".join(sorted(extra)))
 
 
 def parse_frame_range(text: "str | None", n_frames: int, *, source: str = "--frames") -> range:

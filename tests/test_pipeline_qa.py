@@ -169,3 +169,29 @@ def test_residual_panel_caps_its_legend_and_uses_a_log_axis_for_outliers():
     assert len(ax.get_legend().get_texts()) == _MAX_RESIDUALS
     assert "+15 more" in ax.get_legend().get_title().get_text()
     assert ax.get_yscale() == "log"
+
+
+@pytest.mark.parametrize("command", ["run", "observe", "solve", "review", "export", "demo"])
+def test_help_has_examples_defaults_and_quiet(command, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main([command, "--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert "Examples:" in out and "-q, --quiet" in out
+    # Every option that takes a value says its default (or that it is required).
+    import re as _re
+
+    for opt in ("--output", "--frames", "--cameras", "--background", "--workers", "--fps", "--batch", "--torso",
+                "--format", "--session"):
+        m = _re.search(rf"^  (?:-\w+ \S+, )?{opt}\b.*?(?=^  -|\Z)", out, _re.M | _re.S)
+        if m:
+            assert "default" in m.group(0), m.group(0)
+
+
+def test_quiet_after_the_command(known, tmp_path, capsys):
+    assert main(["export", str(known.path), "-o", str(tmp_path / "a.csv"), "-q"]) == 0
+    assert capsys.readouterr().out == ""
+    assert main(["-q", "export", str(known.path), "-o", str(tmp_path / "b.csv")]) == 0
+    assert capsys.readouterr().out == ""
+    assert main(["export", str(known.path), "-o", str(tmp_path / "c.csv")]) == 0
+    assert "frames ->" in capsys.readouterr().out

@@ -4,6 +4,10 @@ Runs 'silmocap run' on data/sample (a short rendered session with ground truth),
 ./out/demo.mcap (replaced on every run) and prints the review of the log, compared with the
 sample's ground truth. Open out/demo.mcap in Foxglove to see the cameras, masks, centre lines and
 the 3D skeleton.
+
+Examples:
+  silmocap demo
+  silmocap demo --session /tmp/sess -o /tmp/demo.mcap    # after: silmocap render mixed -o /tmp/sess
 """
 from __future__ import annotations
 
@@ -22,9 +26,14 @@ def sample_session() -> Path:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("-o", "--output", default="out/demo.mcap", help="the log to write (default: out/demo.mcap, replaced)")
-    parser.add_argument("--session", default=None, help="another session folder instead of the sample")
+    from .run import add_output_flags
+
+    parser.add_argument("-o", "--output", default="out/demo.mcap", metavar="OUT.mcap",
+                        help="the log to write, replaced on every run (default: out/demo.mcap)")
+    parser.add_argument("--session", default=None, metavar="SESSION",
+                        help="another session folder instead of the sample (default: data/sample, or $SILMOCAP_SAMPLE)")
     parser.add_argument("--workers", type=int, default=None, help=argparse.SUPPRESS)
+    add_output_flags(parser)
 
 
 def main(args: argparse.Namespace) -> int:

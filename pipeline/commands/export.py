@@ -8,6 +8,12 @@
 
 Without -o the file is written beside the log (OUT.csv / OUT.json / OUT.trc). An existing file
 is not overwritten unless --force is given; the file appears whole or not at all.
+Coordinates are metres in the calibration's world frame (right-handed, +Z up) except in TRC.
+
+Examples:
+  silmocap export run.mcap                      # -> run.csv
+  silmocap export run.mcap -o poses.trc         # OpenSim, format from the suffix
+  silmocap export run.mcap -f json -o - | jq '.frames[0]'
 """
 from __future__ import annotations
 
@@ -16,12 +22,15 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from .run import add_output_flags
+
     parser.add_argument("log", type=Path, metavar="OUT.mcap", help="a log written by 'silmocap run' or 'solve'")
     parser.add_argument("--format", "-f", choices=("csv", "json", "trc"), default=None,
                         help="output format (default: from the -o suffix, else csv)")
     parser.add_argument("-o", "--output", type=Path, default=None, metavar="FILE",
-                        help="output file (default: the log's name with the format's suffix); '-' = stdout")
-    parser.add_argument("--force", action="store_true", help="overwrite an existing output file")
+                        help="output file; '-' = stdout (default: beside the log, its name with the format's suffix)")
+    parser.add_argument("--force", action="store_true", help="overwrite an existing output file (default: refuse)")
+    add_output_flags(parser)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -54,6 +63,6 @@ def main(args: argparse.Namespace) -> int:
         print_lines(text)  # `export LOG -o - | head` is no error
         return 0
     write_text_atomic(out, text, force=args.force)
-    n = contents.poses.n_frames
-    print(f"silmocap export: {n} frames -> {out} ({fmt})")
+    if not getattr(args, "quiet", False):
+        print(f"silmocap export: {contents.poses.n_frames} frames -> {out} ({fmt})")
     return 0

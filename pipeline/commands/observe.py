@@ -6,8 +6,9 @@ solver, and writes them in the contract's format ("Given centre lines"), which
 (a temporary file renamed over the output): a failed or interrupted run never leaves half a
 JSON document. Ctrl-C writes the frames done so far.
 
-Example:
+Examples:
   silmocap observe session -o observations.json
+  silmocap observe session --frames 0:100 --cameras cam0,cam1,cam2 -o first100.json
   silmocap solve --calibration session/calibration.toml --body session/body.toml observations.json
 """
 from __future__ import annotations
@@ -17,9 +18,10 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from .run import add_session_arguments
+    from .run import add_output_flags, add_session_arguments
 
-    add_session_arguments(parser, output_help="the JSON file to write (default: ./<session name>.observations.json)")
+    add_session_arguments(parser, output_help="the observations JSON to write (default: ./<session folder name>.observations.json)")
+    add_output_flags(parser)
 
 
 def main(args: argparse.Namespace) -> int:

@@ -13,6 +13,11 @@
                                                 (or --truth OTHER.json: another run's JSON export)
 
 A log whose writing was interrupted is read up to where it ends, with a warning.
+
+Examples:
+  silmocap review run.mcap | less -S
+  silmocap review run.mcap --frame 12 --overlay cam1 -o cam1_12.png
+  silmocap review run.mcap --truth /tmp/sess --plot run.png
 """
 from __future__ import annotations
 
@@ -29,19 +34,28 @@ import numpy as np
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from .run import add_output_flags
+
     parser.add_argument("log", type=Path, metavar="OUT.mcap", help="a log written by 'silmocap run' or 'solve'")
-    parser.add_argument("--frame", type=int, default=None, metavar="N", help="show frame N (the frame index)")
-    parser.add_argument("--plot", type=Path, default=None, metavar="FILE.png",
-                        help="write trajectories / status / residual plots to FILE.png")
-    parser.add_argument("--overlay", default=None, metavar="CAMERA",
-                        help="draw frame N of CAMERA with its centre lines and joints (needs --frame and -o)")
-    parser.add_argument("-o", "--output", type=Path, default=None, metavar="FILE.png", help="the overlay's file")
-    parser.add_argument("--session", type=Path, default=None, metavar="SESSION",
-                        help="session folder: its video / frames are used when the log has no image")
-    parser.add_argument("--truth", type=Path, default=None, metavar="SESSION",
-                        help="compare with SESSION/truth/joints.json (a rendered session), or with a joints "
-                             "JSON file of that layout (e.g. another log's 'silmocap export --format json')")
-    parser.add_argument("--force", action="store_true", help="overwrite existing PNG files")
+    g = parser.add_argument_group("what to show (combine freely; default: the whole-log summary)")
+    g.add_argument("--frame", type=int, default=None, metavar="N",
+                   help="show frame N (the frame index, as in the summary): joints in metres or why null, "
+                        "each view's silhouette and reason, the frame's metrics")
+    g.add_argument("--truth", type=Path, default=None, metavar="SESSION",
+                   help="errors in mm per joint against SESSION/truth/joints.json (a rendered session), or "
+                        "against a joints JSON file of that layout (e.g. another log's 'silmocap export --format json')")
+    g = parser.add_argument_group("pictures (PNG)")
+    g.add_argument("--plot", type=Path, default=None, metavar="FILE.png",
+                   help="write a 1400x1100 PNG: joint x, y, z over time, status / posture strip, residuals")
+    g.add_argument("--overlay", default=None, metavar="CAMERA",
+                   help="draw frame N of CAMERA: centre lines, points, labels, mask outline, solved skeleton "
+                        "(needs --frame N and -o FILE.png)")
+    g.add_argument("-o", "--output", type=Path, default=None, metavar="FILE.png", help="the --overlay's PNG file (no default: required with --overlay)")
+    g.add_argument("--session", type=Path, default=None, metavar="SESSION",
+                   help="the session folder whose video / frames the overlay is drawn over when the log "
+                        "has no images (default: over the logged mask)")
+    g.add_argument("--force", action="store_true", help="overwrite existing PNG files (default: refuse)")
+    add_output_flags(parser)
 
 
 # -- text tables ------------------------------------------------------------------------------------
@@ -406,13 +420,15 @@ def main(args: argparse.Namespace) -> int:
         from pipeline.plots import plot_log
 
         plot_log(contents, args.plot, force=args.force)
-        print(f"silmocap review: plot -> {args.plot}")
+        if not getattr(args, "quiet", False):
+            print(f"silmocap review: plot -> {args.plot}")
         shown = True
     if args.overlay is not None:
         from pipeline.plots import overlay_frame
 
         src = overlay_frame(contents, args.overlay, args.frame, args.output, session=args.session, force=args.force)
-        print(f"silmocap review: overlay of {args.overlay} frame {args.frame} ({src}) -> {args.output}")
+        if not getattr(args, "quiet", False):
+            print(f"silmocap review: overlay of {args.overlay} frame {args.frame} ({src}) -> {args.output}")
         shown = True
     if not shown:
         print(summary_text(contents))

@@ -10,9 +10,12 @@ with 'silmocap review'.
 Ctrl-C (or SIGTERM) stops the run and leaves a finished log of every frame done so far; a
 killed run leaves a log readable up to about its last second.
 
+Exit status: 0 done, 2 bad input (one line naming the file and the fix), 130 interrupted.
+
 Examples:
   silmocap run data/sample -o sample.mcap
   silmocap run session --frames 100:400 --cameras cam0,cam2,cam3 --images --force
+  silmocap run session --hull-check -o checked.mcap && silmocap review checked.mcap
 """
 from __future__ import annotations
 
@@ -28,30 +31,56 @@ def _has_hull() -> bool:
         return False
 
 
+def add_output_flags(parser: argparse.ArgumentParser) -> None:
+    """``-q`` / ``-v`` also after the command name (``silmocap run S -q``), as well as before it."""
+    g = parser.add_argument_group("messages")
+    g.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
+                   help="no progress bar and no closing summary; warnings and errors only")
+    g.add_argument("-v", "--verbose", action="count", default=argparse.SUPPRESS,
+                   help="more log output (-vv for debug)")
+
+
 def add_session_arguments(parser: argparse.ArgumentParser, *, output_help: str) -> None:
     """Options shared by 'run' and 'observe'."""
-    parser.add_argument("session", metavar="SESSION", help="the session folder")
-    parser.add_argument("-o", "--output", help=output_help)
-    parser.add_argument("--frames", metavar="START:STOP", help="frames to process (Python slice; default: all)")
-    parser.add_argument("--cameras", metavar="A,B,...", help="cameras to use (default: every camera of calibration.toml)")
-    parser.add_argument("--background", choices=("plate", "median", "mog2", "knn"),
-                        help="background model (default: plate when background/ has every camera, else median)")
-    parser.add_argument("--workers", type=int, default=2,
-                        help="processes for decoding, segmentation and centre lines (default 2, one per core; "
-                             "1 = everything in this process, quicker for very short runs)")
-    parser.add_argument("--force", action="store_true", help="replace the output if it exists")
+    parser.add_argument("session", metavar="SESSION",
+                        help="the session folder: calibration.toml, body.toml, videos/ or frames/, optional background/")
+    g = parser.add_argument_group("output")
+    g.add_argument("-o", "--output", metavar="FILE", help=output_help)
+    g.add_argument("--force", action="store_true", help="replace the output if it exists (default: refuse)")
+    g = parser.add_argument_group("what to process")
+    g.add_argument("--frames", metavar="START:STOP",
+                   help="frame indices to process, a Python slice: 100:400, 50:, :-10 (default: all)")
+    g.add_argument("--cameras", metavar="A,B,...",
+                   help="comma-separated camera names to use (default: every camera of calibration.toml)")
+    g.add_argument("--background", choices=("plate", "median", "mog2", "knn"),
+                   help="background model: plate = background/<camera>.png; median = temporal median of up to "
+                        "31 frames; mog2, knn = OpenCV's adaptive models (default: plate when background/ has "
+                        "every camera, else median)")
+    g = parser.add_argument_group("speed")
+    g.add_argument("--workers", type=int, default=2, metavar="N",
+                   help="processes for decoding, segmentation and centre lines (default: 2, one per core; "
+                        "1 = everything in this process, quicker for very short runs)")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    add_session_arguments(parser, output_help="the log to write (default: ./<session name>.mcap)")
-    parser.add_argument("--torso", choices=("robust", "paper"), default="robust",
-                        help="torso method: robust (default) or the paper's exact closed form")
-    parser.add_argument("--images", action="store_true", help="also log every camera image as JPEG (large)")
+    add_session_arguments(parser, output_help="the MCAP log to write (default: ./<session folder name>.mcap)")
+    g = parser.add_argument_group("method and log content")
+    g.add_argument("--torso", choices=("robust", "paper"), default="robust",
+                   help="torso method: robust = tolerant of noisy centre lines, paper = the paper's exact "
+                        "closed form (default: robust)")
+    g.add_argument("--images", action="store_true",
+                   help="also log every camera image as JPEG (~25-40 KiB per image at 640x480; default: masks only)")
     if _has_hull():
-        parser.add_argument("--hull-check", action="store_true",
-                            help="carve a visual hull from the masks (open3d) and score the skeleton against it")
-    parser.add_argument("--fps", type=float, default=None, help="frame rate for log times (default: the videos')")
-    parser.add_argument("--batch", type=int, default=8, help="frames solved together (vectorised solver)")
+        g.add_argument("--hull-check", action="store_true",
+                       help="carve a visual hull from the masks (open3d, ~0.3 s per frame) and score the "
+                            "skeleton against it (topics /hull, /hull/score)")
+    g.add_argument("--fps", type=float, default=None, metavar="F",
+                   help="frames per second for the log times (default: the videos' rate; image sequences: "
+                        "calibration.toml [metadata] fps, else 30)")
+    g.add_argument("--batch", type=int, default=8, metavar="N",
+                   help="frames solved together by the vectorised solver (default: 8; larger = more "
+                        "frames lost to a crash, slightly faster)")
+    add_output_flags(parser)
 
 
 def prepare(args: argparse.Namespace):

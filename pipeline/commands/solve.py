@@ -8,9 +8,11 @@ Every input is checked before anything is written: a camera the calibration lack
 body.toml, malformed JSON, a segment whose two ends coincide are one line and exit status 2,
 and no output file.
 
-Example:
+Examples:
   silmocap solve --calibration session/calibration.toml --body session/body.toml \\
       session/truth/observations.json -o poses.mcap
+  silmocap observe session -o obs.json     # then correct obs.json by hand, and:
+  silmocap solve --calibration session/calibration.toml --body session/body.toml obs.json --force
 """
 from __future__ import annotations
 
@@ -19,16 +21,27 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("observations", metavar="OBSERVATIONS.json", help="centre lines per frame and camera (contract JSON)")
-    parser.add_argument("--calibration", required=True, metavar="C.toml", help="camera calibration (anipose layout)")
-    parser.add_argument("--body", required=True, metavar="B.toml", help="the subject's dimensions")
-    parser.add_argument("-o", "--output", metavar="OUT.mcap", help="the log to write (default: OBSERVATIONS' name with .mcap, in the current folder)")
-    parser.add_argument("--torso", choices=("robust", "paper"), default="robust",
-                        help="torso method: robust (default) or the paper's exact closed form")
-    parser.add_argument("--fps", type=float, default=None,
-                        help="frame rate for log times (default: the JSON's \"fps\", else calibration [metadata] fps, else 30)")
-    parser.add_argument("--force", action="store_true", help="replace OUT.mcap if it exists")
+    from .run import add_output_flags
+
+    parser.add_argument("observations", metavar="OBSERVATIONS.json",
+                        help="centre lines per frame and camera (the contract's JSON; pixels of the raw image)")
+    g = parser.add_argument_group("inputs (required)")
+    g.add_argument("--calibration", required=True, metavar="C.toml",
+                   help="camera calibration, anipose layout ([cam_0], [cam_1], ...; metres, pixels)")
+    g.add_argument("--body", required=True, metavar="B.toml", help="the subject's dimensions ([body], metres)")
+    g = parser.add_argument_group("output")
+    g.add_argument("-o", "--output", metavar="OUT.mcap",
+                   help="the MCAP log to write (default: ./<OBSERVATIONS name>.mcap, in the current folder)")
+    g.add_argument("--force", action="store_true", help="replace OUT.mcap if it exists (default: refuse)")
+    g = parser.add_argument_group("method")
+    g.add_argument("--torso", choices=("robust", "paper"), default="robust",
+                   help="torso method: robust = tolerant of noisy centre lines, paper = the paper's exact "
+                        "closed form (default: robust)")
+    g.add_argument("--fps", type=float, default=None, metavar="F",
+                   help="frames per second for the log times (default: the JSON's \"fps\", else "
+                        "calibration.toml [metadata] fps, else 30)")
     parser.add_argument("--batch", type=int, default=256, help=argparse.SUPPRESS)
+    add_output_flags(parser)
 
 
 def main(args: argparse.Namespace) -> int:

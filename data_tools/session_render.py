@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -99,6 +100,78 @@ def _imwrite(path: Path, img: np.ndarray, *, mask: bool = False) -> None:
         raise SilmocapError(f"{path}: could not write the image")
 
 
+class FrameWriter:
+    """Writes each frame's images (video or PNGs) and masks on a background thread.
+
+    OpenCV's encoders release the GIL, so encoding overlaps the next frame's rendering. A context
+    manager: leaving it (normally or by an exception) finishes the queue, closes the videos and
+    re-raises the first writing error.
+    """
+
+    def __init__(self, root: Path, rig: Rig, fps: float, frames_format: str, *, depth: int = 4) -> None:
+        import queue
+        import threading
+
+        self._root, self._names, self._format = root, rig.names, frames_format
+        self._videos: list = []
+        for cam in rig.cameras:
+            (root / "truth" / "masks" / cam.name).mkdir(parents=True, exist_ok=True)
+            if frames_format == "mp4":
+                (root / "videos").mkdir(exist_ok=True)
+                wr = cv2.VideoWriter(str(root / "videos" / f"{cam.name}.mp4"), cv2.VideoWriter_fourcc(*FOURCC), fps, cam.size)
+                if not wr.isOpened():
+                    self._release()
+                    raise SilmocapError(f"OpenCV cannot encode {FOURCC!r} video here; use --frames-format png")
+                self._videos.append(wr)
+            else:
+                (root / "frames" / cam.name).mkdir(parents=True, exist_ok=True)
+        self.busy_s = 0.0  # seconds spent writing, on the writer thread
+        self._queue: "queue.Queue" = queue.Queue(maxsize=depth)
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="silmocap-render-writer", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            if self._error is not None:
+                continue
+            f, views = item
+            t0 = time.perf_counter()
+            try:
+                for c, (name, rv) in enumerate(zip(self._names, views)):
+                    if self._format == "mp4":
+                        self._videos[c].write(rv.image)
+                    else:
+                        _imwrite(self._root / "frames" / name / f"{f:06d}.png", rv.image)
+                    _imwrite(self._root / "truth" / "masks" / name / f"{f:06d}.png", rv.mask.astype(np.uint8) * 255, mask=True)
+            except BaseException as exc:  # handed to the rendering thread in put() / __exit__
+                self._error = exc
+            self.busy_s += time.perf_counter() - t0
+
+    def put(self, frame: int, views: list) -> None:
+        """Queue one frame's :class:`data_tools.raycast.RenderedView` of every camera (rig order)."""
+        if self._error is not None:
+            raise self._error
+        self._queue.put((frame, views))
+
+    def _release(self) -> None:
+        for wr in self._videos:
+            wr.release()
+
+    def __enter__(self) -> "FrameWriter":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._queue.put(None)
+        self._thread.join()
+        self._release()
+        if self._error is not None and exc[0] is None:
+            raise self._error
+
+
 def render_session(out: Path | str, options: RenderOptions, *, force: bool = False,
                    progress: Callable[[int], None] | None = None) -> Path:
     """Render ``options`` into the session folder ``out``; returns its path.
@@ -179,35 +252,17 @@ def _render_into(root: Path, o: RenderOptions, progress: Callable[[int], None] |
     look, R, org, rng_noise = figure.look, plan.driver_rot, plan.driver_origin, plan.noise_rng
     renderer = Renderer(rig, room, o.effects, rng_noise, fps=o.fps)
 
-    for sub in ("background", "truth/masks", "videos" if o.frames_format == "mp4" else "frames"):
+    for sub in ("background", "truth/masks"):
         (root / sub).mkdir(parents=True)
-    writers = {}
     for cam, view in zip(rig.cameras, renderer.views):
         cv2.imwrite(str(root / "background" / f"{cam.name}.png"), view.plate, [cv2.IMWRITE_PNG_COMPRESSION, 9])
-        (root / "truth" / "masks" / cam.name).mkdir()
-        if o.frames_format == "mp4":
-            wr = cv2.VideoWriter(str(root / "videos" / f"{cam.name}.mp4"), cv2.VideoWriter_fourcc(*FOURCC), o.fps, cam.size)
-            if not wr.isOpened():
-                raise SilmocapError(f"OpenCV cannot encode {FOURCC!r} video here; use --frames-format png")
-            writers[cam.name] = wr
-        else:
-            (root / "frames" / cam.name).mkdir()
     colours = figure.palette()[figure.colour_index]
-    try:
+    with FrameWriter(root, rig, o.fps, o.frames_format) as writer:
         for f in range(o.n_frames):
             v, n = figure.vertices(R[f], org[f])
-            views = renderer.render(v, n, figure.triangles, colours, figure.part_starts)
-            for cam, rv in zip(rig.cameras, views):
-                if o.frames_format == "mp4":
-                    writers[cam.name].write(rv.image)
-                else:
-                    _imwrite(root / "frames" / cam.name / f"{f:06d}.png", rv.image)
-                _imwrite(root / "truth" / "masks" / cam.name / f"{f:06d}.png", rv.mask.astype(np.uint8) * 255, mask=True)
+            writer.put(f, renderer.render(v, n, figure.triangles, colours, figure.part_starts))
             if progress is not None:
                 progress(1)
-    finally:
-        for wr in writers.values():
-            wr.release()
 
     cal = rig.to_dict()
     cal["metadata"] = {"generator": "silmocap render", "scenario": o.scenario, "seed": int(o.seed), "fps": float(o.fps)}
@@ -235,4 +290,4 @@ def _render_into(root: Path, o: RenderOptions, progress: Callable[[int], None] |
     _json(root / "truth" / "render.json", meta)
 
 
-__all__ = ["RenderOptions", "Plan", "FRAME_FORMATS", "plan_session", "render_session", "check_target"]
+__all__ = ["RenderOptions", "Plan", "FrameWriter", "FRAME_FORMATS", "plan_session", "render_session", "check_target"]

@@ -170,3 +170,22 @@ def test_command_lists_every_scenario():
     from pipeline.commands import render
 
     assert render._SCENARIOS == SCENARIOS
+
+
+def test_a_failed_render_leaves_nothing_behind(tmp_path, monkeypatch):
+    from data_tools import raycast
+
+    calls = {"n": 0}
+    real = raycast.Renderer.render
+
+    def failing(self, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise RuntimeError("disk on fire")
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(raycast.Renderer, "render", failing)
+    out = tmp_path / "s"
+    with pytest.raises(RuntimeError, match="disk on fire"):
+        render_session(out, RenderOptions(scenario="tpose", n_cameras=2, n_frames=4, size=(64, 48)))
+    assert list(tmp_path.iterdir()) == []

@@ -236,9 +236,10 @@ def plan_session(o: RenderOptions, *, with_room: bool = True) -> Plan:
     joints = forward(body, motion.params)
     R, org = figure.frames(motion.params, joints)
     # Every camera must see the whole subject in every frame: fit the rig to the mesh's vertices.
-    step = max(1, o.n_frames // 40)
-    pts = np.concatenate([figure.vertices(R[f], org[f])[0][::4] for f in range(0, o.n_frames, step)]
-                         + [figure.vertices(R[-1], org[-1])[0][::4]])
+    # Every vertex of (up to) 120 evenly spaced frames, the last one included.
+    step = max(1, o.n_frames // 120)
+    pts = np.concatenate([figure.vertices(R[f], org[f])[0] for f in range(0, o.n_frames, step)]
+                         + [figure.vertices(R[-1], org[-1])[0]])
     rig = make_rig(rng_rig, o.n_cameras, pts, kind=o.rig, size=o.size, distortion=o.distortion)
     centre = (pts.min(0)[:2] + pts.max(0)[:2]) / 2.0
     reach = np.max(np.abs(np.concatenate([rig.centers[:, :2], pts[:, :2]]) - centre), axis=0)

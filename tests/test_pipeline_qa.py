@@ -195,3 +195,12 @@ def test_quiet_after_the_command(known, tmp_path, capsys):
     assert capsys.readouterr().out == ""
     assert main(["export", str(known.path), "-o", str(tmp_path / "c.csv")]) == 0
     assert "frames ->" in capsys.readouterr().out
+
+
+def test_observe_closing_line_has_the_rate_and_quiet_hides_it(tmp_path, capsys):
+    session, _ = make_session(tmp_path / "s", n_frames=2, n_cameras=2, size=(160, 120))
+    assert main(["observe", str(session), "-o", str(tmp_path / "o.json"), "--workers", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "2 frames ->" in out and "frames/s)" in out
+    assert main(["observe", str(session), "-o", str(tmp_path / "o.json"), "--workers", "1", "--force", "-q"]) == 0
+    assert capsys.readouterr().out == ""

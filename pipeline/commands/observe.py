@@ -27,6 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     import contextlib
     import logging
+    import time
 
     from solver.errors import InputError
     from solver.observations import Observations, observations_to_json
@@ -47,6 +48,7 @@ def main(args: argparse.Namespace) -> int:
     labeller = Labeller(session.rig, session.body, config=cl_config)
     settings = ViewSettings(background=background, centerline_config=cl_config)
     parts: list[Observations] = []
+    t_start = time.perf_counter()
 
     def write() -> None:
         if not parts:
@@ -55,10 +57,12 @@ def main(args: argparse.Namespace) -> int:
         doc["fps"] = session.fps
         write_json_atomic(out_path, doc)
 
-    with sigterm_as_interrupt(), progress(len(frames), quiet=args.quiet, desc="observe") as bar:
+    with sigterm_as_interrupt(), progress(len(frames), quiet=args.quiet, desc="observe (starting workers)") as bar:
         try:
             with contextlib.closing(iter_views(session, frames, settings, workers=args.workers)) as frames_views:
                 for frame, views in frames_views:
+                    if not parts:
+                        bar.set_description("observe", refresh=False)  # the workers' start-up is over
                     parts.append(label_frame(labeller, session, frame, views, logger).observations)
                     bar.update(1)
         except KeyboardInterrupt:
@@ -67,5 +71,7 @@ def main(args: argparse.Namespace) -> int:
             raise
     write()
     if not args.quiet:
-        print(f"silmocap observe: {len(parts)} frames -> {out_path}")
+        elapsed = time.perf_counter() - t_start
+        print(f"silmocap observe: {len(parts)} frames -> {out_path} ({elapsed:.1f} s, "
+              f"{len(parts) / max(elapsed, 1e-9):.1f} frames/s)")
     return 0

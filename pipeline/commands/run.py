@@ -174,13 +174,15 @@ def main(args: argparse.Namespace) -> int:
     with sigterm_as_interrupt(), \
             LogWriter(out_path, rig=session.rig, force=args.force, metadata=meta,
                       attachments={"calibration.toml": session.calibration_text, "body.toml": session.body_text}) as out, \
-            progress(len(frames), quiet=args.quiet, desc="run") as bar:
+            progress(len(frames), quiet=args.quiet, desc="run (starting workers)") as bar:
         writer = FrameWriter(out, session, fps, solve=solve, options=SolverOptions(torso=args.torso),
                              hull_check=hull_check, progress=bar)
         try:
             # closing(): the worker processes stop as soon as the loop ends, also on an exception.
             with contextlib.closing(iter_views(session, frames, settings, workers=args.workers)) as frames_views:
                 for frame, views in frames_views:
+                    if frame == frames.start:
+                        bar.set_description("run", refresh=False)  # the workers' start-up is over
                     t0 = time.perf_counter()
                     fo = label_frame(labeller, session, frame, views, logger)
                     writer.add(frame, views, fo, label_s=time.perf_counter() - t0)

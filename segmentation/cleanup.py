@@ -83,6 +83,13 @@ def clean(raw: np.ndarray, person_height_px: float, config: SegmentationConfig, 
     big = areas >= config.component_min_frac * areas[main]
     keep = big & (np.maximum(dx, dy) <= config.component_gap_frac * h)
     keep[main] = True
+    if shadow is not None and config.component_max_shadow_border < 1.0:
+        # A separate piece whose surroundings are mostly shadow is a piece of that shadow the
+        # colour / texture tests got wrong (wood grain, a penumbra), not a hand: a hand separated
+        # by a thin gap is surrounded by background and by the rest of the person.
+        for j in np.flatnonzero(keep):
+            if j != main and _shadow_border(contours[outer[j]], boxes[j], shadow) >= config.component_max_shadow_border:
+                keep[j] = False
     discarded = int(areas[big & ~keep].sum())
     kept = [contours[i] for i in outer[keep]]
     filled = np.zeros_like(m)
@@ -97,6 +104,21 @@ def clean(raw: np.ndarray, person_height_px: float, config: SegmentationConfig, 
         cv2.drawContours(holes, small, -1, 1, thickness=cv2.FILLED)
         mask |= holes.astype(bool)
     return mask, int(np.count_nonzero(keep)), discarded
+
+
+def _shadow_border(contour: np.ndarray, box: np.ndarray, shadow: np.ndarray) -> float:
+    """Share of the 2-pixel ring around one component (a contour) that is shadow."""
+    x, y, w, h = (int(v) for v in box)
+    H, W = shadow.shape
+    p = 2
+    x0, y0, x1, y1 = max(x - p, 0), max(y - p, 0), min(x + w + p, W), min(y + h + p, H)
+    inside = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    cv2.drawContours(inside, [contour], -1, 1, thickness=cv2.FILLED, offset=(-x0, -y0))
+    ring = cv2.subtract(cv2.dilate(inside, np.ones((2 * p + 1, 2 * p + 1), np.uint8)), inside)
+    n = int(np.count_nonzero(ring))
+    if n == 0:
+        return 0.0
+    return float(np.count_nonzero(ring & (shadow[y0:y1, x0:x1] != 0))) / n
 
 
 def _tracked(contours: list, outer: np.ndarray, areas: np.ndarray, boxes: np.ndarray, largest: int,

@@ -76,6 +76,9 @@ class SegmentationConfig:
     component_gap_frac : float
         ... whose bounding box lies within this fraction of the largest one's height from it
         (a hand or forearm separated from the body by a thin gap).
+    component_max_shadow_border : float
+        ... unless this share (or more) of the ring around it is shadow: then it is a piece of
+        the shadow that the colour and texture tests got wrong; 1 disables.
     hole_max_frac : float
         Fill holes up to this fraction of the silhouette's area; larger holes are real (an arm
         akimbo encloses background) and are kept.
@@ -104,6 +107,13 @@ class SegmentationConfig:
         The plate update runs every this many frames (at ``adaptation_rate * adaptation_every``).
     median_max_frames : int
         The median model uses at most this many of the frames it is given (evenly spaced).
+    median_passes : int
+        Passes of the median model's plate refinement (:func:`segmentation.models.refined_median_plate`):
+        segment the sample frames, re-estimate each pixel from the frames where the person and
+        their shadow do not cover it; 0 = the plain temporal median.
+    median_exclusion_frac : float
+        Margin around the person and their shadow left out of that re-estimate, fraction of the
+        person's height (the silhouette's edge and the penumbra are the least certain parts).
     opencv_history : int
         History length (frames) of OpenCV's MOG2 / KNN subtractors.
     mog2_var_threshold : float
@@ -146,6 +156,7 @@ class SegmentationConfig:
     close_frac: float = 0.01
     component_min_frac: float = 0.002
     component_gap_frac: float = 0.25
+    component_max_shadow_border: float = 0.5
     hole_max_frac: float = 0.03
     boundary_ring_px: int = 2
     boundary_contrast_k: float = 4.0
@@ -157,6 +168,8 @@ class SegmentationConfig:
     adaptation_rate: float = 0.002
     adaptation_every: int = 10
     median_max_frames: int = 31
+    median_passes: int = 2
+    median_exclusion_frac: float = 0.05
     opencv_history: int = 300
     mog2_var_threshold: float = 16.0
     knn_dist2_threshold: float = 400.0

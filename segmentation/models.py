@@ -298,6 +298,67 @@ def median_plate(frames: Sequence[np.ndarray] | np.ndarray, max_frames: int = 31
     return np.ascontiguousarray(np.partition(stack, k, axis=1)[:, k].reshape(first.shape))
 
 
+def refined_median_plate(frames: Sequence[np.ndarray] | np.ndarray, config: SegmentationConfig,
+                         passes: int | None = None) -> np.ndarray:
+    """Empty-scene estimate robust to a subject who covers the same pixels in many frames.
+
+    The plain temporal median (:func:`median_plate`) keeps the subject wherever they stay for
+    half of the frames or more. Here it is only the start: each pass segments the sample frames
+    against the current plate (a :class:`PlateModel`, shadows included in what is excluded), and
+    re-estimates every pixel as the median of the frames in which neither the person, nor their
+    shadow, nor a margin around them (``median_exclusion_frac`` of the person's height) covers
+    it. Pixels covered in every sample frame have no estimate: they are filled from the
+    surrounding plate (OpenCV's Telea inpainting), a guess that is right on walls and floors.
+    Each pass finds more of the person (the plate behind them improves), so the exclusion grows
+    toward the whole person; ``config.median_passes`` passes.
+
+    Parameters
+    ----------
+    frames : sequence of (H, W, 3) uint8, or (N, H, W, 3) uint8
+    config : SegmentationConfig
+    passes : int, optional
+        Overrides ``config.median_passes`` (0 = the plain median).
+
+    Returns
+    -------
+    (H, W, 3) uint8
+    """
+    n = len(frames)
+    idx = np.unique(np.linspace(0, n - 1, min(n, config.median_max_frames)).round().astype(int)) if n else []
+    plate = median_plate(frames, config.median_max_frames)
+    passes = config.median_passes if passes is None else passes
+    if passes <= 0 or len(idx) < 3:
+        return plate
+    H, W = plate.shape[:2]
+    # Pixel-major uint16 stack; excluded samples become 1000, sorted past every real value.
+    stack = np.stack([np.asarray(frames[int(i)]).reshape(-1, 3) for i in idx], axis=1).astype(np.uint16)
+    for _ in range(passes):
+        model = PlateModel(plate, config, kind="median")
+        excluded = np.zeros((len(idx), H * W), bool)
+        for j, i in enumerate(idx):
+            sil = model.segment(np.asarray(frames[int(i)]))
+            if not sil.area_px:
+                continue
+            person = sil.mask.astype(np.uint8)
+            (rx0, ry0, rx1, ry1), shadow = model._last_shadow
+            person[ry0:ry1, rx0:rx1] |= shadow
+            k = max(3, int(config.median_exclusion_frac * (sil.bbox[3] - sil.bbox[1])) | 1)
+            excluded[j] = cv2.dilate(person, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))).ravel() > 0
+        valid = (~excluded).sum(axis=0)
+        masked = np.where(excluded[:, :, None].transpose(1, 0, 2), np.uint16(1000), stack)
+        masked.sort(axis=1)
+        k_med = np.maximum(valid - 1, 0) // 2
+        new = np.take_along_axis(masked, k_med[:, None, None].repeat(3, axis=2), axis=1)[:, 0, :]
+        none = valid == 0
+        new[none] = plate.reshape(-1, 3)[none]
+        new = new.astype(np.uint8).reshape(H, W, 3)
+        if none.any():
+            hole = none.reshape(H, W).astype(np.uint8)
+            new = cv2.inpaint(new, hole, 3, cv2.INPAINT_TELEA)
+        plate = new
+    return plate
+
+
 def plate_support(frames: Sequence[np.ndarray] | np.ndarray, plate: np.ndarray, config: SegmentationConfig,
                   max_frames: int = 31) -> np.ndarray:
     """Per pixel, the fraction of frames that agree with ``plate`` within the noise threshold.
@@ -444,7 +505,7 @@ def make_background_model(kind: str, *, plate: np.ndarray | None = None,
     if kind == "median":
         if frames is None or len(frames) == 0:
             raise ValueError("the 'median' background model needs frames= (frames of the video)")
-        estimate = median_plate(frames, config.median_max_frames)
+        estimate = refined_median_plate(frames, config)
         model = PlateModel(estimate, config, kind="median")
         model.plate_support = plate_support(frames, estimate, config, config.median_max_frames)
         weak = float(np.mean(model.plate_support < 0.6))
@@ -463,4 +524,4 @@ def make_background_model(kind: str, *, plate: np.ndarray | None = None,
     return OpenCVModel(kind, shape, config, plate=plate, frames=frames)
 
 
-__all__ = ["KINDS", "PlateModel", "OpenCVModel", "make_background_model", "median_plate", "plate_support"]
+__all__ = ["KINDS", "PlateModel", "OpenCVModel", "make_background_model", "median_plate", "refined_median_plate", "plate_support"]

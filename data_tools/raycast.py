@@ -22,6 +22,7 @@ from solver.camera import Camera, Rig
 from .room import FLOOR, Room
 
 _O3C = o3d.core
+_NOISE_MARGIN = 128  # pixels: the noise pool is this much larger than an image
 
 
 @dataclass(frozen=True)
@@ -227,7 +228,9 @@ class Renderer:
     def _noise_pool(self, h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
         key = (h, w)
         if key not in self._noise:
-            n = self._rng.normal(0.0, self.effects.noise_sigma, (h + 48, w + 48, 3))
+            # One pool read at random offsets (16,384 of them): independent-looking noise per frame
+            # at the cost of one addition.
+            n = self._rng.normal(0.0, self.effects.noise_sigma, (h + _NOISE_MARGIN, w + _NOISE_MARGIN, 3))
             n = np.rint(n).clip(-255, 255)
             self._noise[key] = (np.maximum(n, 0).astype(np.uint8), np.maximum(-n, 0).astype(np.uint8))
         return self._noise[key]
@@ -409,7 +412,7 @@ class Renderer:
                 image = cv2.LUT(image, np.clip(np.arange(256) * g, 0, 255).round().astype(np.uint8))
             if eff.noise and eff.noise_sigma > 0:
                 pos, neg = self._noise_pool(h, w)
-                y, x = self._rng.integers(0, 48, 2)
+                y, x = self._rng.integers(0, _NOISE_MARGIN, 2)
                 image = cv2.subtract(cv2.add(image, pos[y:y + h, x:x + w]), neg[y:y + h, x:x + w])
             out.append(RenderedView(image, mask.reshape(h, w), shadow.reshape(h, w)))
         t6 = time.perf_counter()

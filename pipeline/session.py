@@ -363,6 +363,13 @@ def _check_extra_sources(root: Path, rig: Rig) -> None:
         extra += [p.name for p in (root / "videos").iterdir() if p.suffix.lower() in VIDEO_EXTENSIONS and p.stem not in names]
     if (root / "frames").is_dir():
         extra += [f"frames/{p.name}/" for p in (root / "frames").iterdir() if p.is_dir() and p.name not in names]
+    if (root / "background").is_dir():
+        images = [p for p in (root / "background").iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")]
+        extra += [f"background/{p.name}" for p in images if p.stem not in names]
+        other = sorted(f"background/{p.name}" for p in images if p.stem in names and p.suffix != ".png")
+        if other:
+            log.warning("%s: %s ignored: a background is read from background/<camera>.png; convert it to PNG",
+                        root, ", ".join(other))
     if extra:
         log.warning("%s: %s: no camera of calibration.toml has that name (ignored; a naming mistake?)", root, ", ".join(sorted(extra)))
 

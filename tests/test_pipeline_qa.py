@@ -204,3 +204,26 @@ def test_observe_closing_line_has_the_rate_and_quiet_hides_it(tmp_path, capsys):
     assert "2 frames ->" in out and "frames/s)" in out
     assert main(["observe", str(session), "-o", str(tmp_path / "o.json"), "--workers", "1", "--force", "-q"]) == 0
     assert capsys.readouterr().out == ""
+
+
+def test_run_with_one_camera_is_an_input_error(tmp_path, capsys):
+    session, _ = make_session(tmp_path / "s", n_frames=2, n_cameras=2, size=(160, 120))
+    _one_line_error(capsys, ["-q", "run", str(session), "--cameras", "cam0", "-o", str(tmp_path / "x.mcap")],
+                    "--cameras cam0", "2 views")
+    assert not (tmp_path / "x.mcap").exists()
+
+
+def test_stray_background_images_are_warned_about(tmp_path, caplog):
+    import shutil
+
+    from pipeline.session import load_session
+
+    session, _ = make_session(tmp_path / "s", n_frames=2, n_cameras=2, size=(160, 120))
+    bg = session / "background"
+    shutil.copy(bg / "cam0.png", bg / "cam7.png")
+    (bg / "cam1.png").rename(bg / "cam1.jpg")
+    with caplog.at_level("WARNING"):
+        s = load_session(session)
+    assert "cam1" not in s.backgrounds
+    text = caplog.text
+    assert "background/cam7.png: no camera" in text and "background/cam1.jpg ignored" in text

@@ -85,6 +85,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def prepare(args: argparse.Namespace):
     """Session, frame range and background kind of 'run' / 'observe' options (all checked)."""
+    import logging
+
     from solver.errors import InputError
 
     from ..session import load_session, parse_frame_range
@@ -95,6 +97,16 @@ def prepare(args: argparse.Namespace):
         if len(set(cameras)) != len(cameras):
             raise InputError("--cameras", f"{args.cameras!r} names a camera twice", "name each camera once")
     session = load_session(args.session, cameras=cameras)
+    if len(session.cameras) < 2:
+        # One view cannot place anything in 3D (every joint would be null); observe's 2D centre
+        # lines of one camera can still be useful to mark by hand.
+        what = f"--cameras {args.cameras}" if args.cameras else str(session.calibration_path)
+        if getattr(args, "command", "run") == "observe":
+            logging.getLogger("silmocap").warning("%s: only camera %s; 'silmocap solve' needs at least 2 views per joint",
+                                                  what, session.cameras[0])
+        else:
+            raise InputError(what, f"selects only camera {session.cameras[0]!r}; every joint needs at least 2 views",
+                             "give 2 or more cameras (calibrated, with videos or frames)")
     frames = parse_frame_range(args.frames, session.n_frames)
     background = args.background
     missing = [c for c in session.cameras if c not in session.backgrounds]

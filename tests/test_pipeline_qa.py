@@ -5,6 +5,7 @@ traceback, and leave nothing half-written.
 """
 from __future__ import annotations
 
+import json
 import shlex
 import subprocess
 import sys
@@ -227,3 +228,23 @@ def test_stray_background_images_are_warned_about(tmp_path, caplog):
     assert "cam1" not in s.backgrounds
     text = caplog.text
     assert "background/cam7.png: no camera" in text and "background/cam1.jpg ignored" in text
+
+
+def test_truth_that_is_not_json_is_named(known, tmp_path, capsys):
+    # A file given to --truth is read as the truth JSON, whatever its suffix; before, `--truth run.csv`
+    # looked for run.csv/truth/joints.json.
+    csv = tmp_path / "run.csv"
+    assert main(["-q", "export", str(known.path), "-o", str(csv)]) == 0
+    _one_line_error(capsys, ["-q", "review", str(known.path), "--truth", str(csv)], str(csv), "not a truth file")
+    _one_line_error(capsys, ["-q", "review", str(known.path), "--truth", str(known.path)], "is not JSON text")
+
+
+def test_truth_without_postures_says_so(known, tmp_path, capsys):
+    doc = tmp_path / "other.json"
+    assert main(["-q", "export", str(known.path), "-o", str(doc)]) == 0
+    data = json.loads(doc.read_text())
+    for f in data["frames"]:
+        f["posture"] = None
+    doc.write_text(json.dumps(data))
+    assert main(["-q", "review", str(known.path), "--truth", str(doc)]) == 0
+    assert "posture agrees with truth: not compared" in capsys.readouterr().out

@@ -299,7 +299,7 @@ class TruthComparison:
 def truth_path(session: Path) -> Path:
     """``SESSION/truth/joints.json``, or ``session`` itself when it is a JSON file."""
     session = Path(session)
-    return session if session.suffix.lower() == ".json" else session / "truth" / "joints.json"
+    return session if session.suffix.lower() == ".json" or session.is_file() else session / "truth" / "joints.json"
 
 
 def read_truth(session: Path):
@@ -318,7 +318,7 @@ def read_truth(session: Path):
         raise InputError(str(path), "not found", "--truth takes a session rendered by 'silmocap render' (with truth/) "
                                                  "or a joints JSON file")
     try:
-        doc = json.loads(path.read_text())
+        doc = json.loads(path.read_text(encoding="utf-8"))
         frames = np.array([int(f["frame"]) for f in doc["frames"]], np.int64)
         joints = np.full((frames.size, len(JOINTS), 3), np.nan)
         posture = np.empty(frames.size, object)
@@ -329,8 +329,9 @@ def read_truth(session: Path):
                     joints[i, j] = v
             posture[i] = f.get("posture")
     except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
-        raise InputError(str(path), f"is not a truth file ({type(exc).__name__}: {exc})",
-                         "re-render the session with 'silmocap render'") from None
+        problem = "is not JSON text" if isinstance(exc, UnicodeDecodeError) else f"is not a truth file ({type(exc).__name__}: {exc})"
+        raise InputError(str(path), problem, "give a session rendered by 'silmocap render', or a JSON of truth/joints.json's "
+                                             "layout (e.g. 'silmocap export --format json')") from None
     return frames, joints, posture
 
 
@@ -385,7 +386,10 @@ def truth_text(cmp: TruthComparison, session: Path) -> str:
     lines.append(table(["joint", "mean mm", "median mm", "p95 mm", "max mm", "coverage"], rows))
     lines.append("left/right swaps (frames): " + ", ".join(
         f"{LIMBS[k].split('_')[1]}s {int(cmp.swaps[k])}" for k in range(0, len(LIMBS), 2)))
-    lines.append(f"posture agrees with truth: {_f(100 * cmp.posture_agree, '.1f')}% of frames")
+    if math.isfinite(cmp.posture_agree):
+        lines.append(f"posture agrees with truth: {100 * cmp.posture_agree:.1f}% of frames")
+    else:
+        lines.append("posture agrees with truth: not compared (the truth gives no posture)")
     return "\n".join(lines)
 
 

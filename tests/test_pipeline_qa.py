@@ -198,13 +198,11 @@ def test_quiet_after_the_command(known, tmp_path, capsys):
     assert "frames ->" in capsys.readouterr().out
 
 
-def test_observe_closing_line_has_the_rate_and_quiet_hides_it(tmp_path, capsys):
+def test_observe_closing_line_has_the_rate(tmp_path, capsys):
     session, _ = make_session(tmp_path / "s", n_frames=2, n_cameras=2, size=(160, 120))
     assert main(["observe", str(session), "-o", str(tmp_path / "o.json"), "--workers", "1"]) == 0
     out = capsys.readouterr().out
     assert "2 frames ->" in out and "frames/s)" in out
-    assert main(["observe", str(session), "-o", str(tmp_path / "o.json"), "--workers", "1", "--force", "-q"]) == 0
-    assert capsys.readouterr().out == ""
 
 
 def test_run_with_one_camera_is_an_input_error(tmp_path, capsys):

@@ -1,6 +1,6 @@
 """Segmentation: speed per 640x480 view and IoU, on synthetic frames and on rendered sessions.
 
-``python -m bench segmentation [--sessions DIR,DIR] [--frames N] [--kinds plate,median,mog2,knn]``
+``python -m bench segmentation [--sessions DIR,DIR] [--frames N] [--kinds plate,median,mog2,knn] [--no-held-out]``
 
 1. Synthetic frames (:mod:`segmentation.synthetic`: textured background, a person-like blob, a cast
    shadow, sensor noise 3 grey levels, a single noisy plate), once with steady exposure and once
@@ -10,8 +10,10 @@
 2. Rendered sessions (``silmocap render``: a room, a ray-cast subject with cast and self shadows,
    exposure flicker, sensor noise, lens distortion, MPEG-4 video): mean IoU against
    ``truth/masks`` per model kind, read the way the pipeline reads a session (``cv2.VideoCapture``
-   on ``videos/<camera>.mp4``, plates from ``background/<camera>.png``). Without ``--sessions``
-   three sessions are rendered once and cached under ``$TMPDIR/silmocap_bench_segmentation``.
+   on ``videos/<camera>.mp4``, plates from ``background/<camera>.png``), and for the plate model
+   how the gaps between limbs survive (:func:`gap_scores`). Without ``--sessions`` two sets are
+   rendered once and cached under ``$TMPDIR/silmocap_bench_segmentation``: the development set
+   (``RENDERED``, used to choose settings in round 2) and the held-out set (``HELD_OUT``).
 """
 from __future__ import annotations
 
@@ -32,6 +34,32 @@ from segmentation.synthetic import make_scene, noisy_plate, render_frame
 # (scenario, cameras, frames, seed, rig): different rooms, subjects, garments and lights. These
 # seeds were not used while developing the method (that used mixed/7, walk/3, twisted/5).
 RENDERED = (("upright", 4, 40, 11, "ring"), ("arms_raised", 4, 40, 12, "scattered"), ("walk", 4, 40, 13, "ring"))
+# Held out in the second round (never looked at while choosing settings): other scenarios and seeds.
+HELD_OUT = (("tpose", 4, 30, 21, "scattered"), ("straight_arms", 4, 30, 22, "ring"), ("lateral", 4, 30, 23, "scattered"),
+            ("twisted", 4, 30, 24, "ring"), ("mixed", 4, 30, 25, "scattered"))
+
+
+def gap_scores(pred: np.ndarray, truth: np.ndarray) -> tuple[float, int]:
+    """How well the gaps between limbs survive: (gap IoU, background components predicted - true).
+
+    gap IoU: IoU of the background inside the truth silhouette's convex hull (between arm and
+    torso, between the legs) predicted vs true; NaN if the hull holds no background. The
+    component count is that of the 4-connected background pieces of at least 20 px inside the
+    truth's bounding box: negative when gaps were bridged (or small true gaps lost).
+    """
+    contours, _ = cv2.findContours(truth.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    hull = np.zeros(truth.shape, np.uint8)
+    cv2.fillPoly(hull, [cv2.convexHull(np.vstack(contours))], 1)
+    gt, pr = (hull > 0) & ~truth, (hull > 0) & ~pred
+    union = int(np.count_nonzero(gt | pr))
+    g = float(np.count_nonzero(gt & pr)) / union if union else float("nan")
+    x0, y0, x1, y1 = mask_bbox(truth)
+
+    def pieces(m: np.ndarray) -> int:
+        _, _, st, _ = cv2.connectedComponentsWithStats((~m[y0:y1, x0:x1]).astype(np.uint8), connectivity=4)
+        return int(np.sum(st[1:, cv2.CC_STAT_AREA] >= 20))
+
+    return g, pieces(pred) - pieces(truth)
 
 
 def _time(model, images: list[np.ndarray]) -> tuple[list, float, float]:
@@ -68,11 +96,11 @@ def _synthetic(kinds: list[str], n_frames: int) -> None:
     print()
 
 
-def _render(cache: Path) -> list[Path]:
+def _render(cache: Path, specs=RENDERED) -> list[Path]:
     from data_tools.session_render import RenderOptions, render_session
 
     out = []
-    for scenario, cams, frames, seed, rig in RENDERED:
+    for scenario, cams, frames, seed, rig in specs:
         path = cache / f"{scenario}_{cams}cams_{frames}f_seed{seed}_{rig}"
         if not (path / "truth" / "masks").is_dir():
             print(f"(rendering {path.name} ...)", flush=True)
@@ -94,12 +122,15 @@ def _read_video(path: Path, limit: int) -> list[np.ndarray]:
     return frames
 
 
-def _rendered(sessions: list[Path], kinds: list[str], limit: int) -> None:
-    print("### Rendered sessions: mean IoU against truth/masks\n")
+def _rendered(sessions: list[Path], kinds: list[str], limit: int, title: str = "") -> None:
+    print(f"### Rendered sessions{title}: mean IoU against truth/masks\n")
     header = " | ".join(f"{k} IoU" for k in kinds)
-    print(f"| session | camera | frames | silhouette px | {header} | plate ms / view (CPU) | median plate: px with support < 0.6 |")
-    print("| --- | --- | --- | --- | " + " | ".join("---" for _ in kinds) + " | --- | --- |")
+    print(f"| session | camera | frames | silhouette px | {header} | plate gap IoU | plate gaps lost | "
+          "plate ms / view (CPU) | median plate: px with support < 0.6 |")
+    print("| --- | --- | --- | --- | " + " | ".join("---" for _ in kinds) + " | --- | --- | --- | --- |")
     per_kind: dict[str, list[float]] = {k: [] for k in kinds}
+    gaps: list[float] = []
+    lost: list[float] = []
     for root in sessions:
         calib = tomllib.loads((root / "calibration.toml").read_text())
         cams = [v["name"] for k, v in calib.items() if isinstance(v, dict) and "name" in v]
@@ -109,12 +140,18 @@ def _rendered(sessions: list[Path], kinds: list[str], limit: int) -> None:
             truth = [cv2.imread(str(root / "truth" / "masks" / cam / f"{i:06d}.png"), cv2.IMREAD_GRAYSCALE) > 127
                      for i in range(len(frames))]
             row, cpu_plate, weak = [], float("nan"), float("nan")
+            gap, dcomp = float("nan"), float("nan")
             for kind in kinds:
                 model = make_background_model(kind, plate=None if kind == "median" else plate,
                                               frames=frames if kind == "median" else None)
                 sils, _, cpu = _time(model, frames)
                 if kind == "plate":
                     cpu_plate = cpu
+                    scores = [gap_scores(s.mask, t) for s, t in zip(sils, truth) if t.any()]
+                    gap = float(np.nanmean([g for g, _ in scores]))
+                    dcomp = float(np.mean([-d for _, d in scores]))
+                    gaps.append(gap)
+                    lost.append(dcomp)
                 if kind == "median":
                     weak = float(np.mean(model.plate_support < 0.6))
                 v = float(np.nanmean([iou(s.mask, t, s.bbox, mask_bbox(t)) for s, t in zip(sils, truth)]))
@@ -122,8 +159,11 @@ def _rendered(sessions: list[Path], kinds: list[str], limit: int) -> None:
                 row.append(f"{v:.3f}")
             area = int(np.mean([t.sum() for t in truth]))
             print(f"| {root.name} | {cam} | {len(frames)} | {area} | " + " | ".join(row)
-                  + f" | {cpu_plate:.2f} | " + (f"{100 * weak:.1f} %" if np.isfinite(weak) else "-") + " |")
-    print("| **mean over views** | | | | " + " | ".join(f"**{np.mean(v):.3f}**" for v in per_kind.values()) + " | | |")
+                  + f" | {gap:.3f} | {dcomp:+.2f} | {cpu_plate:.2f} | "
+                  + (f"{100 * weak:.1f} %" if np.isfinite(weak) else "-") + " |")
+    cells = " | ".join(f"**{np.mean(v):.3f}**" for v in per_kind.values())
+    g = f"**{np.mean(gaps):.3f}** | **{np.mean(lost):+.2f}**" if gaps else " | "
+    print(f"| **mean over views** | | | | {cells} | {g} | | |")
     print()
 
 
@@ -133,6 +173,7 @@ def main(argv: list[str]) -> None:
     ap.add_argument("--frames", type=int, default=40, help="frames per view (default 40)")
     ap.add_argument("--kinds", default=",".join(KINDS), help="model kinds (default all)")
     ap.add_argument("--no-rendered", action="store_true", help="synthetic frames only")
+    ap.add_argument("--no-held-out", action="store_true", help="skip the held-out rendered sessions")
     args = ap.parse_args(argv)
     kinds = [k for k in args.kinds.split(",") if k]
     cv2.setNumThreads(1)  # one core, as the budget says
@@ -144,7 +185,9 @@ def main(argv: list[str]) -> None:
     if args.no_rendered:
         return
     if args.sessions:
-        sessions = [Path(s) for s in args.sessions.split(",") if s]
-    else:
-        sessions = _render(Path(tempfile.gettempdir()) / "silmocap_bench_segmentation")
-    _rendered(sessions, kinds, args.frames)
+        _rendered([Path(s) for s in args.sessions.split(",") if s], kinds, args.frames)
+        return
+    cache = Path(tempfile.gettempdir()) / "silmocap_bench_segmentation"
+    _rendered(_render(cache), kinds, args.frames, " (development, round 2)")
+    if not args.no_held_out:
+        _rendered(_render(cache, HELD_OUT), kinds, args.frames, " (held out)")

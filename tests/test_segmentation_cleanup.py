@@ -135,3 +135,17 @@ def test_boundary_refinement_keeps_pixels_that_are_mostly_person():
         before = np.count_nonzero(start ^ truth)
         after = np.count_nonzero(refine_boundary(start, img, plate, 2.0, CFG) ^ truth)
         assert after <= 0.3 * before, (before, after)
+
+
+def test_clean_drops_a_separate_piece_bordered_by_shadow_but_keeps_a_hand():
+    raw = _body().astype(np.uint8)
+    cv2.circle(raw, (100, 215), 6, 1, -1)          # a piece below the body, 10 px away
+    piece = np.zeros_like(raw)
+    cv2.circle(piece, (100, 215), 6, 1, -1)
+    around = cv2.dilate(piece, np.ones((9, 9), np.uint8)).astype(bool) & ~piece.astype(bool)
+    # In a shadow: a piece of the shadow the colour tests got wrong.
+    mask, n, _ = clean(raw.astype(bool), 140, CFG, shadow=around)
+    assert n == 1 and not mask[215, 100]
+    # On plain background: a hand separated by a thin gap stays.
+    mask, n, _ = clean(raw.astype(bool), 140, CFG, shadow=np.zeros_like(around))
+    assert n == 2 and mask[215, 100]

@@ -219,3 +219,20 @@ def test_config_is_validated():
         SegmentationConfig(shadow_ratio=(0.9, 0.5))
     with pytest.raises(ValueError):
         SegmentationConfig(noise_k=-1.0)
+
+
+def test_refined_median_plate_removes_a_subject_who_dwells():
+    """The subject stands in one place for 9 of 21 frames: the plain median is pulled toward them
+    (and their shadow); re-estimating without the segmented person and shadow recovers the wall."""
+    from segmentation.models import refined_median_plate
+
+    rng = np.random.default_rng(3)
+    sc = make_scene(rng)
+    frames = [render_frame(sc, t, rng, travel=(0.2, 0.8)) for t in [0.0] * 9 + list(np.linspace(0.5, 1.0, 12))]
+    dwell = frames[0].mask | frames[0].shadow
+    errors = []
+    for passes in (0, 2):
+        plate = refined_median_plate([f.image for f in frames], SegmentationConfig(), passes=passes)
+        errors.append(float(np.abs(plate.astype(int) - sc.plate.astype(int)).max(axis=2)[dwell].mean()))
+    assert errors[1] < 0.5 * errors[0]
+    assert errors[1] < 3.0  # grey levels: about the sensor noise left by a median of ~12 frames

@@ -37,7 +37,8 @@ class Look:
     foot_length, ankle_height : float
         Heel to toe, and ankle joint above the sole, metres.
     colours : mapping of part kind to (3,) float64
-        ``shirt``, ``sleeve`` (lower arm: shirt or skin), ``trousers``, ``skin``, ``shoes``, ``hair``.
+        ``shirt``, ``sleeve`` (lower arm: shirt or skin), ``trousers``, ``shin`` (lower leg: trousers or
+        skin), ``skin``, ``shoes``, ``hair``.
     """
 
     girth: float
@@ -82,7 +83,8 @@ def random_look(body: Body, rng: np.random.Generator) -> Look:
     colours = {
         "shirt": np.clip(shirt, 0, 1),
         "sleeve": np.clip(shirt if long_sleeves else skin, 0, 1),
-        "trousers": np.clip(_TROUSERS[rng.integers(len(_TROUSERS))] * rng.uniform(0.85, 1.1), 0, 1),
+        "trousers": (trousers := np.clip(_TROUSERS[rng.integers(len(_TROUSERS))] * rng.uniform(0.85, 1.1), 0, 1)),
+        "shin": trousers if rng.random() < 0.7 else np.clip(skin, 0, 1),  # trousers or shorts
         "skin": np.clip(skin, 0, 1),
         "shoes": np.clip(np.array([0.12, 0.12, 0.14]) * rng.uniform(0.6, 2.5), 0, 1),
         "hair": np.clip(np.array([0.08, 0.10, 0.15]) * rng.uniform(0.5, 3.0), 0, 1),

@@ -31,7 +31,7 @@ from .kinematics import PoseParams, forward
 CHEST, WAIST, SEG0, LFOOT, RFOOT = 0, 1, 2, 10, 11
 N_DRIVERS = 12
 
-COLOUR_KEYS = ("shirt", "sleeve", "trousers", "skin", "shoes", "hair")
+COLOUR_KEYS = ("shirt", "sleeve", "trousers", "shin", "skin", "shoes", "hair")
 
 
 def _grid_triangles(rows: int, cols: int, wrap: bool = True) -> np.ndarray:
@@ -124,7 +124,7 @@ class Figure:
         return int(self.local.shape[0])
 
     def palette(self) -> np.ndarray:
-        """(6, 3) float64 BGR colours in [0, 1], :data:`COLOUR_KEYS` order."""
+        """(K, 3) float64 BGR colours in [0, 1], :data:`COLOUR_KEYS` order."""
         return np.stack([np.asarray(self.look.colours[k], float) for k in COLOUR_KEYS])
 
     def frames(self, params: PoseParams, joints_m: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -200,7 +200,7 @@ def build_figure(body: Body, look: Look) -> Figure:
     # Limbs: tubes along each segment's axis (distal at z=0), radii from the look.
     lengths = body.segment_lengths()
     kind = (1, 0, 1, 0, 3, 2, 3, 2)  # limb type per segment: lower arm, upper arm, lower leg, upper leg
-    colour = ("sleeve", "shirt", "sleeve", "shirt", "trousers", "trousers", "trousers", "trousers")
+    colour = ("sleeve", "shirt", "sleeve", "shirt", "shin", "trousers", "shin", "trousers")
     for s in range(8):
         r = rad[kind[s]]
         add(tube(float(lengths[s]), (r[2], r[1], r[0])), SEG0 + s, colour[s])
@@ -218,8 +218,8 @@ def build_figure(body: Body, look: Look) -> Figure:
                            0.9, 0.9, rows=10, cols=14), SEG0 + arm, "skin")
     for leg in (4, 6):
         sphere(rad[2, 0] * 0.9, float(lengths[leg + 1]), SEG0 + leg + 1, "trousers")     # hip
-        sphere(max(rad[2, 2], rad[3, 0]), float(lengths[leg]), SEG0 + leg, "trousers")   # knee
-        sphere(rad[3, 2], 0.0, SEG0 + leg, "trousers")                                   # ankle
+        sphere(max(rad[2, 2], rad[3, 0]), float(lengths[leg]), SEG0 + leg, "shin")       # knee
+        sphere(rad[3, 2], 0.0, SEG0 + leg, "shin")                                       # ankle
         fl, ah = look.foot_length, look.ankle_height
         add(superellipsoid(np.array([0, 0.27 * fl, -ah + 0.04]), np.array([0.047 * fl / 0.255, fl / 2, 0.045]),
                            0.6, 0.8, rows=12, cols=18), LFOOT if leg == 4 else RFOOT, "shoes")

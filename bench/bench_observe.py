@@ -12,7 +12,8 @@ truth axes; the share of (view, segment) found where the truth segment is visibl
 foreshortened, clear of the torso's image and of the other limbs' images: see ``_visible``); left/right swaps in the observations (views whose
 segment is nearer the other side's truth); and, through :func:`solver.solve`, the mean / 95th
 percentile joint error, the share of frames x joints determined and frames with a left/right swap
-in 3D; the median time of :func:`centerline.extract_view` per view (one core).
+in 3D; the median CPU time (``time.process_time``, so other jobs on the machine do not count) of
+:func:`centerline.extract_view` per view, one thread, and of the segmentation when it runs.
 """
 from __future__ import annotations
 
@@ -147,18 +148,18 @@ def evaluate(root: Path, n_frames: int | None, mask_dir: str = "truth/masks",
                 if image is None:
                     feats.append(None)
                     continue
-                t0 = time.perf_counter()
+                t0 = time.process_time()
                 mask = models[cam.name].segment(image).mask
-                seg_times.append(time.perf_counter() - t0)
+                seg_times.append(time.process_time() - t0)
             else:
                 img = cv2.imread(str(root / mask_dir / cam.name / f"{f:06d}.png"), cv2.IMREAD_GRAYSCALE)
                 if img is None:
                     feats.append(None)
                     continue
                 mask = img > 127
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             feats.append(extract_view(mask, cam, body, config=config))
-            times.append(time.perf_counter() - t0)
+            times.append(time.process_time() - t0)
         fo = labeller.label(f, feats)
         fos.append(fo.observations)
         for c, cam in enumerate(rig.cameras):
@@ -222,11 +223,11 @@ def main(argv: list[str]) -> None:
 
         cache = Path(os.environ.get("TMPDIR", tempfile.gettempdir())) / "silmocap_bench_observe"
         sessions = [_render(s, CAMERAS.get(s, 4), n_frames, cache) for s in SCENARIOS]
-    cv2.setNumThreads(1)
+    cv2.setNumThreads(1)  # one core: the budget is per view on one core
     print(f"command: python -m bench observe {' '.join(argv)}".rstrip())
     print(f"masks: {mask_dir}; frames per session: {n_frames}\n")
     print("| session | cams | frames | line angle med / p90 (deg) | found (visible) | view swaps | "
-          "joint mean / p95 (mm) | determined | swap frames | ms / view (+ segmentation) |")
+          "joint mean / p95 (mm) | determined | swap frames | CPU ms / view (+ segmentation) |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for root in sessions:
         r = evaluate(root, n_frames, mask_dir)

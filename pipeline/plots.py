@@ -208,13 +208,24 @@ def draw_overlay(base_bgr: np.ndarray, views: FrameViews, joints_px: np.ndarray 
             if np.isfinite(u) and np.isfinite(v):
                 _label(img, text, (int(round(u)) + 4, int(round(v)) - 4), (255, 255, 255), scale)
     if joints_px is not None:
+        from .log import LEFT_RGBA, RIGHT_RGBA
+
+        # The log's side colours (left orange, right blue, as /skeleton and the annotations), so a
+        # limb has one colour in Foxglove and here.
+        left, right, torso = _colour_bgr(LEFT_RGBA), _colour_bgr(RIGHT_RGBA), (80, 255, 80)
         ok = np.all(np.isfinite(joints_px), axis=-1)
         for a, b in BONES:
             ia, ib = JOINT_INDEX[a], JOINT_INDEX[b]
             if ok[ia] and ok[ib]:
                 side = a.split("_")[0]
-                c = (60, 60, 255) if side == "right" else ((255, 120, 60) if side == "left" else (80, 255, 80))
+                c = right if side == "right" else (left if side == "left" else torso)
                 cv2.line(img, _pt(joints_px[ia]), _pt(joints_px[ib]), c, th, cv2.LINE_AA)
+        y = int(round(16 * scale))
+        x = 8
+        for text, c in (("solved: left", left), ("right", right), ("torso", torso),
+                        ("| grey: silhouette skeleton, cyan: mask outline", (230, 230, 230))):
+            _label(img, text, (x, y), c, scale)
+            x += cv2.getTextSize(text + " ", cv2.FONT_HERSHEY_SIMPLEX, 0.4 * scale, max(1, int(round(scale))))[0][0]
         for j, name in enumerate(JOINTS):
             if ok[j]:
                 cv2.circle(img, _pt(joints_px[j]), th + 2, (255, 255, 255), -1, cv2.LINE_AA)

@@ -246,3 +246,21 @@ def test_truth_without_postures_says_so(known, tmp_path, capsys):
     doc.write_text(json.dumps(data))
     assert main(["-q", "review", str(known.path), "--truth", str(doc)]) == 0
     assert "posture agrees with truth: not compared" in capsys.readouterr().out
+
+
+def test_overlay_skeleton_uses_the_logs_side_colours():
+    # Before, the overlay drew the left limbs blue and the right red, while /skeleton and the
+    # annotations draw left orange and right blue.
+    from pipeline.log import LEFT_RGBA, RIGHT_RGBA
+    from pipeline.logread import FrameViews
+    from pipeline.plots import _colour_bgr, draw_overlay
+    from solver.names import JOINT_INDEX, JOINTS
+
+    joints = np.full((len(JOINTS), 2), np.nan)
+    joints[JOINT_INDEX["left_wrist"]] = (100, 200)
+    joints[JOINT_INDEX["left_elbow"]] = (300, 200)
+    joints[JOINT_INDEX["right_wrist"]] = (100, 300)
+    joints[JOINT_INDEX["right_elbow"]] = (300, 300)
+    img = draw_overlay(np.zeros((480, 640, 3), np.uint8), FrameViews("cam0", 0, None, None, None), joints)
+    np.testing.assert_allclose(img[200, 200], _colour_bgr(LEFT_RGBA), atol=2)
+    np.testing.assert_allclose(img[300, 200], _colour_bgr(RIGHT_RGBA), atol=2)

@@ -264,3 +264,26 @@ def test_overlay_skeleton_uses_the_logs_side_colours():
     img = draw_overlay(np.zeros((480, 640, 3), np.uint8), FrameViews("cam0", 0, None, None, None), joints)
     np.testing.assert_allclose(img[200, 200], _colour_bgr(LEFT_RGBA), atol=2)
     np.testing.assert_allclose(img[300, 200], _colour_bgr(RIGHT_RGBA), atol=2)
+
+
+def test_solve_warns_about_points_outside_the_images(tmp_path, caplog, capsys):
+    solve_inputs(tmp_path, n_frames=4)
+    doc = json.loads((tmp_path / "obs.json").read_text())
+    argv = ["-q", "solve", "--calibration", str(tmp_path / "calibration.toml"), "--body", str(tmp_path / "body.toml"),
+            str(tmp_path / "obs.json"), "-o", str(tmp_path / "a.mcap")]
+    with caplog.at_level("WARNING"):
+        assert main(argv) == 0
+    assert "outside their camera's image" not in caplog.text
+    caplog.clear()
+
+    def scale(x):  # marked at three times the calibrated resolution
+        return [scale(v) for v in x] if isinstance(x, list) else 3.0 * x
+
+    for f in doc["frames"]:
+        for v in f["views"].values():
+            for key in ("segments", "points"):
+                v[key] = {k: scale(p) for k, p in v.get(key, {}).items()}
+    (tmp_path / "obs.json").write_text(json.dumps(doc))
+    with caplog.at_level("WARNING"):
+        assert main([*argv[:-1], str(tmp_path / "b.mcap")]) == 0
+    assert "outside their camera's image" in caplog.text and "another resolution" in caplog.text

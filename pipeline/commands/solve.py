@@ -67,6 +67,7 @@ def main(args: argparse.Namespace) -> int:
     obs = observations_from_json(doc, source=str(obs_path), cameras=rig.names)
     if obs.n_frames == 0:
         raise InputError(str(obs_path), "holds no frames", "write at least one {\"frame\": N, \"views\": {...}}")
+    _warn_outside_images(obs, rig, obs_path, logger)
     doc_fps = doc.get("fps") if isinstance(doc, dict) else None
     doc_fps = float(doc_fps) if isinstance(doc_fps, (int, float)) and not isinstance(doc_fps, bool) and doc_fps > 0 else None
     fps = args.fps if args.fps is not None else (doc_fps or calibration_fps(Path(args.calibration)) or DEFAULT_FPS)
@@ -107,3 +108,29 @@ def main(args: argparse.Namespace) -> int:
         print(f"silmocap solve: {out.frames_written} frames -> {out_path} "
               f"({elapsed:.2f} s; solve {timer.totals.get('solve', 0.0):.2f} s, log {timer.totals.get('log', 0.0):.2f} s)")
     return 0
+
+
+def _warn_outside_images(obs, rig, source: Path, logger) -> None:
+    """Warn when many given points lie outside their camera's image.
+
+    Centre lines marked at another resolution (a 1920x1080 export of 640x480 videos) or for the
+    wrong camera are still solved, with confident nonsense; a few points just off the border are
+    normal (a limb leaving the picture).
+    """
+    import numpy as np
+
+    bad = []
+    for c, name in enumerate(obs.cameras):
+        w, h = rig[name].size
+        pts = np.concatenate([obs.segments_px[:, c].reshape(-1, 2), obs.points_px[:, c].reshape(-1, 2)])
+        pts = pts[np.all(np.isfinite(pts), axis=1)]
+        if pts.shape[0] < 10:
+            continue
+        margin = 0.1 * max(w, h)
+        outside = (pts[:, 0] < -margin) | (pts[:, 0] > w + margin) | (pts[:, 1] < -margin) | (pts[:, 1] > h + margin)
+        if outside.mean() > 0.2:
+            bad.append(f"{name} {100 * outside.mean():.0f}% (up to {pts[:, 0].max():.0f}, {pts[:, 1].max():.0f} px "
+                       f"in a {w}x{h} image)")
+    if bad:
+        logger.warning("%s: many points lie outside their camera's image: %s; were they marked at another "
+                       "resolution, or for another camera?", source, "; ".join(bad))

@@ -310,7 +310,9 @@ def load_session(root: "str | os.PathLike[str]", *, cameras: "tuple[str, ...] | 
     """
     root = Path(root)
     if not root.is_dir():
-        raise InputError(str(root), "no such session folder", "give the folder holding calibration.toml, body.toml and videos/")
+        raise InputError(str(root), "is a file, not a session folder" if root.exists() else "no such session folder",
+                         "give the folder holding calibration.toml, body.toml and videos/"
+                         + (f" (here: {root.parent})" if root.exists() and (root.parent / "calibration.toml").is_file() else ""))
     cal_path, body_path = root / "calibration.toml", root / "body.toml"
     rig, cal_text = load_rig(cal_path)
     body, body_text = load_body(body_path)

@@ -287,3 +287,9 @@ def test_solve_warns_about_points_outside_the_images(tmp_path, caplog, capsys):
     with caplog.at_level("WARNING"):
         assert main([*argv[:-1], str(tmp_path / "b.mcap")]) == 0
     assert "outside their camera's image" in caplog.text and "another resolution" in caplog.text
+
+
+def test_session_given_as_a_file_says_which_folder(tmp_path, capsys):
+    solve_inputs(tmp_path, n_frames=2)
+    _one_line_error(capsys, ["-q", "run", str(tmp_path / "calibration.toml")], "is a file, not a session folder",
+                    f"(here: {tmp_path})")

@@ -506,6 +506,11 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
                     wide = (~np.isfinite(width) | (width > config.foot_widening * w0)) & ~half
                     if wide.any():
                         tip = a0 + d * float(st[int(np.argmax(wide))])
+    if np.all(np.isfinite(segs[0])) and np.all(np.isfinite(tip)):
+        # The wrist / ankle lies on the lower segment's axis: keep only its position along it.
+        d = segs[0, 1] - segs[0, 0]
+        d = d / np.linalg.norm(d)
+        tip = segs[0, 0] + ((tip - segs[0, 0]) @ d) * d
     tip_conf = float(min(1.0, conf[0] + 0.3)) if np.all(np.isfinite(segs[0])) else 0.3
     return LimbCandidate(kind, segs, conf, tip, tip_conf, elbow, path[-1], bool(straight and not hidden), path,
                          tuple(reasons), toe)

@@ -293,3 +293,36 @@ def test_session_given_as_a_file_says_which_folder(tmp_path, capsys):
     solve_inputs(tmp_path, n_frames=2)
     _one_line_error(capsys, ["-q", "run", str(tmp_path / "calibration.toml")], "is a file, not a session folder",
                     f"(here: {tmp_path})")
+
+
+def test_summary_folds_per_segment_figures_into_one_row():
+    from pipeline.commands.review import _fold_by_name
+    from solver.names import LIMBS, SEGMENTS
+
+    series = {f"solver.segment_views.{s}": np.full(3, float(i)) for i, s in enumerate(SEGMENTS)}
+    series.update({f"solver.limb_joint_sigma_m.{limb}.end": np.full(3, 0.01) for limb in LIMBS})
+    series["solver.joint_sigma_m"] = np.full(3, 0.02)
+    series["solver.point_rms_m.navel"] = np.full(3, 0.1)  # alone: no table of one column
+    folded, rest = _fold_by_name(series)
+    assert list(rest) == ["solver.joint_sigma_m", "point_rms_m.navel"]
+    segs = folded[tuple(SEGMENTS)]["segment_views"]
+    assert [float(v[0]) for v in segs] == [float(i) for i in range(len(SEGMENTS))]
+    assert list(folded[tuple(LIMBS)]) == ["limb_joint_sigma_m.end"]
+
+
+def test_summary_of_a_run_log_is_short(tmp_path):
+    # ~100 lines of per-segment metrics before; every figure is still shown, side by side.
+    from solver.names import SEGMENTS
+
+    from pipeline.commands.review import summary_text
+    from pipeline.logread import read_log
+
+    contents = read_log(write_known_log(tmp_path / "k.mcap", n_frames=12).path)
+    extra = {f"solver.segment_views.{s}": np.ones(contents.metrics.frames.size) for s in SEGMENTS}
+    import dataclasses
+
+    m = dataclasses.replace(contents.metrics, values={**contents.metrics.values, **extra})
+    text = summary_text(dataclasses.replace(contents, metrics=m))
+    row = next(line for line in text.splitlines() if line.strip().startswith("segment_views"))
+    assert row.split()[1:] == ["1"] * len(SEGMENTS)
+    assert "L.forearm" in text

@@ -141,10 +141,17 @@ def summary_text(contents) -> str:
         other = {k: v for k, v in m.values.items() if k not in timing and not k.startswith(("hull.", "views."))}
         lines.extend(_views_lines(m))
         if other:
+            folded, rest = _fold_by_name(other)
             lines.append("")
             lines.append(f"metrics (median over {m.frames.size} messages):")
-            lines.append(table(["name", "median", "p95"],
-                               [[k, _f(_median(v), ".4g"), _f(_pct(v, 95), ".4g")] for k, v in other.items()]))
+            if rest:
+                lines.append(table(["name", "median", "p95"],
+                                   [[k, _f(_median(v), ".4g"), _f(_pct(v, 95), ".4g")] for k, v in rest.items()]))
+            for members, rows in folded.items():
+                lines.append("")
+                lines.append(table(["median per " + _MEMBER_KIND[members], *(_short_name(n) for n in members)],
+                                   [[fam, *(_f(_median(v), ".3g") if v is not None else "" for v in vals)]
+                                    for fam, vals in rows.items()]))
         if timing:
             lines.append("")
             lines.append("timings per frame:")
@@ -168,6 +175,68 @@ def summary_text(contents) -> str:
     for w in contents.warnings:
         lines.append(f"warning: {w}")
     return "\n".join(lines)
+
+
+def _member_sets():
+    from solver.names import LIMBS, POINTS, SEGMENTS
+
+    return {tuple(SEGMENTS): "segment", tuple(POINTS): "point", tuple(LIMBS): "limb"}
+
+
+_MEMBER_KIND: dict = {}
+
+
+def _short_name(name: str) -> str:
+    """``left_lower_arm`` -> ``L.forearm``: column headers of the folded metric tables."""
+    side, _, rest = name.partition("_")
+    if side not in ("left", "right"):
+        return name
+    rest = {"lower_arm": "forearm", "upper_arm": "upperarm", "lower_leg": "shank", "upper_leg": "thigh"}.get(rest, rest)
+    return f"{side[0].upper()}.{rest}"
+
+
+def _fold_by_name(series: dict) -> tuple[dict, dict]:
+    """Split metric series into those named per segment / point / limb and the rest.
+
+    ``solver.segment_views.left_lower_arm`` ... ``.right_upper_leg`` become one row
+    ``segment_views`` of a table whose columns are the 8 segments; ``solver.limb_joint_sigma_m.left_arm.end``
+    becomes row ``limb_joint_sigma_m.end`` of the limbs' table. Eight rows of one figure read
+    better side by side than one under the other (the summary had ~100 such lines).
+
+    Returns
+    -------
+    folded : {members (tuple of str): {row name: [series or None per member]}}
+    rest : {name: series} of everything else, in the given order.
+    """
+    sets = _member_sets()
+    _MEMBER_KIND.update(sets)
+    member_of = {n: ms for ms in sets for n in ms}
+    groups: dict = {}
+    rest = {}
+    for k, v in series.items():
+        parts = k.split(".")
+        if parts[0] == "solver":
+            parts = parts[1:]
+        hit = None
+        if parts and parts[-1] in member_of and len(parts) >= 2:
+            hit = (member_of[parts[-1]], ".".join(parts[:-1]), parts[-1])
+        elif len(parts) >= 3 and parts[-2] in member_of:
+            hit = (member_of[parts[-2]], ".".join(parts[:-2] + parts[-1:]), parts[-2])
+        if hit is None:
+            rest[k] = v
+            continue
+        members, row, member = hit
+        groups.setdefault(members, {}).setdefault(row, {})[member] = v
+    folded = {}
+    for members, rows in groups.items():
+        good = {r: [d.get(n) for n in members] for r, d in rows.items() if len(d) >= 2}
+        for r, d in rows.items():
+            if len(d) < 2:  # a lone member is no table row
+                for n, v in d.items():
+                    rest[f"{r}.{n}"] = v
+        if good:
+            folded[members] = good
+    return folded, rest
 
 
 def _view_cameras(m) -> list[str]:

@@ -114,6 +114,8 @@ def test_demo_runs_twice(session, tmp_path, monkeypatch, capsys):
         assert main(["demo", "--workers", "1"]) == 0
     text = capsys.readouterr().out
     assert (tmp_path / "out" / "demo.mcap").is_file() and "frames: 4" in text
+    # Where to go next, naming a camera the session has.
+    assert "next: 'silmocap review out/demo.mcap'" in text and "--overlay cam0" in text
 
 
 def test_views_in_worker_processes_match_one_process(session):

@@ -60,4 +60,12 @@ def main(args: argparse.Namespace) -> int:
         review_argv += ["--truth", str(session)]
     review_args = parser.parse_args(review_argv)
     print()
-    return int(review_args._module.main(review_args) or 0)
+    rc = int(review_args._module.main(review_args) or 0)
+    if not rc and not args.quiet:
+        import tomllib
+
+        with open(session / "calibration.toml", "rb") as f:
+            cam = next((str(v["name"]) for v in tomllib.load(f).values() if isinstance(v, dict) and "name" in v), "cam0")
+        print(f"\nnext: 'silmocap review {out}' (summary), 'silmocap review {out} --frame 10 --overlay {cam} "
+              f"-o overlay.png', or open {out} in Foxglove")
+    return rc

@@ -99,11 +99,27 @@ def clean(raw: np.ndarray, person_height_px: float, config: SegmentationConfig, 
     kept_ids = set(outer[keep].tolist())
     limit = config.hole_max_frac * float(areas[keep].sum())
     small = [c for c, p in zip(contours, parent) if p in kept_ids and cv2.contourArea(c) <= limit]
+    if small and config.hole_changed_share > 0:
+        # A hole that shows the plate is a real gap (between an arm and the torso, under a
+        # raised arm): keep it. A hole of pixels that differ from the plate (taken for shadow,
+        # or removed by the opening) is the person; so is a speck the size of the opening.
+        changed = raw.astype(bool) if shadow is None else (raw.astype(bool) | shadow.astype(bool))
+        speck = float(k_open * k_close)
+        small = [c for c in small if cv2.contourArea(c) <= speck or _share(c, changed) >= config.hole_changed_share]
     if small:
         holes = np.zeros_like(m)
         cv2.drawContours(holes, small, -1, 1, thickness=cv2.FILLED)
         mask |= holes.astype(bool)
     return mask, int(np.count_nonzero(keep)), discarded
+
+
+def _share(contour: np.ndarray, where: np.ndarray) -> float:
+    """Share of the pixels inside ``contour`` (a hole's outline) where ``where`` is True."""
+    x, y, w, h = cv2.boundingRect(contour)
+    inside = np.zeros((h, w), np.uint8)
+    cv2.drawContours(inside, [contour], -1, 1, thickness=cv2.FILLED, offset=(-x, -y))
+    n = int(np.count_nonzero(inside))
+    return float(np.count_nonzero(inside.astype(bool) & where[y:y + h, x:x + w])) / n if n else 1.0
 
 
 def _shadow_border(contour: np.ndarray, box: np.ndarray, shadow: np.ndarray) -> float:

@@ -82,6 +82,10 @@ class SegmentationConfig:
     hole_max_frac : float
         Fill holes up to this fraction of the silhouette's area; larger holes are real (an arm
         akimbo encloses background) and are kept.
+    hole_changed_share : float
+        ... and only if at least this share of the hole's pixels differ from the plate (taken
+        for shadow, or removed by the opening), or if it is a speck the size of the opening: a
+        hole that shows the plate is a real gap (under a raised arm); 0 fills every small hole.
     boundary_ring_px : int
         Width of the boundary ring whose pixels must be at least half person to stay (see
         :func:`segmentation.cleanup.refine_boundary`); 0 disables. In pixels, not a fraction:
@@ -158,6 +162,7 @@ class SegmentationConfig:
     component_gap_frac: float = 0.25
     component_max_shadow_border: float = 0.5
     hole_max_frac: float = 0.03
+    hole_changed_share: float = 0.5
     boundary_ring_px: int = 2
     boundary_contrast_k: float = 4.0
     boundary_window_px: int = 13

@@ -54,9 +54,21 @@ def test_small_holes_are_filled_large_ones_kept():
     large = np.zeros_like(body)
     cv2.ellipse(large.view(np.uint8), (100, 140), (18, 25), 0, 0, 360, 1, -1)
     raw = body & ~small & ~large
-    mask, _, _ = clean(raw, 160, CFG)
+    # The small hole's pixels differ from the plate (they were taken for shadow): the person.
+    mask, _, _ = clean(raw, 160, CFG, shadow=small | large)
     assert mask[small].all()
     assert not mask[large].any() or np.mean(mask[large]) < 0.2
+    # The same hole showing the plate is a real gap (under a raised arm) and stays ...
+    mask, _, _ = clean(raw, 160, CFG, shadow=np.zeros_like(body))
+    assert not mask[small].any()
+    # ... unless it is a speck the size of the opening.
+    speck = np.zeros_like(body)
+    speck[80:82, 99:101] = True
+    mask, _, _ = clean(body & ~speck, 160, CFG, shadow=np.zeros_like(body))
+    assert mask[speck].all()
+    # Filling every small hole, as before.
+    mask, _, _ = clean(raw, 160, SegmentationConfig(hole_changed_share=0.0))
+    assert mask[small].all()
     # fill_holes alone: a hole touching the border is not a hole.
     m = np.ones((20, 20), bool)
     m[5:8, 5:8] = False

@@ -31,10 +31,11 @@ def test_plate_and_median_recover_the_silhouette(scene, kind):
         sil = model.segment(f.image)
         assert sil.mask.shape == f.mask.shape and sil.mask.dtype == bool
         assert _iou(sil, f.mask) >= 0.97, (kind, i)
-        # The cast shadow is background, the shirt patch that matches the background is filled.
+        # The cast shadow is background. The shirt patch that shows exactly the plate cannot be
+        # told from a real gap (under a raised arm): it stays a hole (hole_changed_share).
         assert np.count_nonzero(sil.mask & f.shadow) <= 0.05 * np.count_nonzero(f.shadow)
         assert sil.shadow_px >= 0.5 * np.count_nonzero(f.shadow)
-        assert np.all(sil.mask[f.hole])
+        assert np.mean(sil.mask[f.hole]) < 0.5
         assert sil.area_px == np.count_nonzero(sil.mask)
         assert sil.mask[sil.bbox[1]:sil.bbox[3], sil.bbox[0]:sil.bbox[2]].sum() == sil.area_px
         assert 0.0 <= sil.quality <= 1.0
@@ -236,3 +237,11 @@ def test_refined_median_plate_removes_a_subject_who_dwells():
         errors.append(float(np.abs(plate.astype(int) - sc.plate.astype(int)).max(axis=2)[dwell].mean()))
     assert errors[1] < 0.5 * errors[0]
     assert errors[1] < 3.0  # grey levels: about the sensor noise left by a median of ~12 frames
+
+
+def test_filling_every_small_hole_fills_a_patch_of_the_background_colour(scene):
+    _, plate, frames = scene
+    model = make_background_model("plate", plate=plate, config=SegmentationConfig(hole_changed_share=0.0))
+    for f in frames[::6]:
+        sil = model.segment(f.image)
+        assert np.all(sil.mask[f.hole]) and _iou(sil, f.mask) >= 0.98

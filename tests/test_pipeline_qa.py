@@ -326,3 +326,13 @@ def test_summary_of_a_run_log_is_short(tmp_path):
     row = next(line for line in text.splitlines() if line.strip().startswith("segment_views"))
     assert row.split()[1:] == ["1"] * len(SEGMENTS)
     assert "L.forearm" in text
+
+
+def test_observe_keeps_the_frames_before_a_damaged_one(tmp_path, capsys):
+    session, _ = make_session(tmp_path / "s", n_frames=3, n_cameras=2, size=(160, 120), video=False)
+    (session / "frames" / "cam1" / "000002.png").write_bytes(b"not a png")
+    out = tmp_path / "o.json"
+    line = _one_line_error(capsys, ["-q", "observe", str(session), "-o", str(out), "--workers", "1"],
+                           "000002.png", "holds the 2 frames done so far")
+    assert str(out) in line
+    assert [f["frame"] for f in json.loads(out.read_text())["frames"]] == [0, 1]

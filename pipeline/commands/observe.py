@@ -29,7 +29,7 @@ def main(args: argparse.Namespace) -> int:
     import logging
     import time
 
-    from solver.errors import InputError
+    from solver.errors import InputError, SilmocapError
     from solver.observations import Observations, observations_to_json
 
     from ..log import check_output
@@ -69,6 +69,15 @@ def main(args: argparse.Namespace) -> int:
             write()
             logger.warning("interrupted: %s holds the %d frames done so far", out_path, len(parts))
             raise
+        except SilmocapError as exc:
+            # A frame that cannot be decoded mid-way: keep the frames before it, as 'run' does.
+            if not parts:
+                raise
+            write()
+            kept = f"{out_path} holds the {len(parts)} frames done so far"
+            if isinstance(exc, InputError):
+                raise InputError(exc.source, exc.problem, f"{exc.fix}; {kept}" if exc.fix else kept) from None
+            raise SilmocapError(f"{exc}; {kept}") from None
     write()
     if not args.quiet:
         elapsed = time.perf_counter() - t_start

@@ -6,7 +6,8 @@ from .limbs import LimbOptions
 from .observations import Observations
 from .pose import Poses
 from .solve import SolverOptions, solve
+from .gating import GatingOptions
 from .torso import TorsoOptions
 
 __all__ = ["Body", "Camera", "Rig", "InputError", "SilmocapError", "Observations", "Poses",
-           "SolverOptions", "LimbOptions", "TorsoOptions", "solve"]
+           "SolverOptions", "LimbOptions", "TorsoOptions", "GatingOptions", "solve"]

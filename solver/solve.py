@@ -13,7 +13,8 @@ import numpy as np
 from .body import Body
 from .camera import Rig
 from .errors import InputError
-from .limbs import LimbOptions, solve_limbs
+from .gating import GatingOptions, fix_swapped_pairs, gate_reach
+from .limbs import _LIMB_JOINT_IDX, LimbOptions, solve_limbs
 from .names import JOINTS
 from .observations import Observations
 from .pose import Poses
@@ -37,11 +38,15 @@ class SolverOptions:
         Conditioning limits and length priors of the limb stage.
     torso_options : TorsoOptions
         Thresholds (paper) and uncertainties (robust) of the torso stage.
+    gating : GatingOptions
+        Plausibility checks against the body model (:mod:`solver.gating`), run on the limbs before
+        the torso and on all 15 joints after it.
     """
 
     torso: str = "robust"
     limbs: LimbOptions = field(default_factory=LimbOptions)
     torso_options: TorsoOptions = field(default_factory=TorsoOptions)
+    gating: GatingOptions = field(default_factory=GatingOptions)
 
     def __post_init__(self) -> None:
         if self.torso not in TORSO_METHODS:
@@ -91,6 +96,10 @@ def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = S
         - ``segment_views_rejected (F, 8)``, ``point_views_rejected (F, 5)`` int: views dropped as
           gross outliers (leave-one-out test, :func:`solver.limbs.solve_limbs`);
         - ``joint_sigma_m (F,)``: the frame's joint-noise estimate (rms of the plane residuals), m;
+        - ``joint_gated (F, 15)`` bool: removed (NaN, reason given) or recomputed by the plausibility
+          gate (:mod:`solver.gating`);
+        - ``limb_pairs_swapped (F, 2)`` int: per pair (arms, legs) 1 = its left / right labels
+          contradicted the other pair's and were swapped back, -1 = removed as undecidable;
         - ``navel_guess_m (F, 3)``: the triangulated rough navel;
         - ``torso_*`` and ``navel_guess_distance_m`` (F,): see :class:`solver.torso.TorsoSolution`;
           the robust torso adds ``torso_spheres_meet`` (bool) and ``navel_guess_sigma_m``.
@@ -107,17 +116,39 @@ def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = S
     sub = rig.subset(obs.cameras)
     limbs = solve_limbs(obs.segments_px, obs.points_px, sub, body, options.limbs)
     sigma = _finite_rms(limbs.diagnostics["segment_plane_rms_m"])
+    F = obs.n_frames
+    limb_joints, limb_reasons, root_cov = limbs.joints_m, limbs.reasons, limbs.root_cov_m2
+    # Predicted std per joint: the limb stage's worst-direction std, at least the frame's noise.
+    joint_sig = np.repeat(np.nan_to_num(sigma, nan=0.0)[:, None], len(JOINTS), axis=1)
+    lsig = np.nan_to_num(limbs.diagnostics["limb_joint_sigma_m"], nan=0.0)
+    joint_sig[:, _LIMB_JOINT_IDX.ravel()] = np.maximum(joint_sig[:, _LIMB_JOINT_IDX.ravel()], lsig.reshape(F, 12))
+    swapped = np.zeros((F, 2), int)
+    gated = np.zeros((F, len(JOINTS)), bool)
+    gate = options.gating
+    if gate.enabled:
+        if gate.fix_swaps:
+            limb_joints, limb_reasons, swapped = fix_swapped_pairs(limb_joints, limb_reasons, joint_sig, body, gate)
+            if root_cov is not None and np.any(swapped == 1):
+                root_cov = root_cov.copy()
+                for pair, (a, b) in ((0, (0, 1)), (1, (2, 3))):
+                    sw = swapped[:, pair] == 1
+                    root_cov[sw, a], root_cov[sw, b] = root_cov[sw, b].copy(), root_cov[sw, a].copy()
+        limb_joints, limb_reasons, gated = gate_reach(limb_joints, limb_reasons, joint_sig, body, gate, axes=limbs.axes)
     if options.torso == "paper":
-        torso = solve_torso_paper(limbs.joints_m, limbs.reasons, limbs.navel_guess_m, body, options.torso_options)
+        torso = solve_torso_paper(limb_joints, limb_reasons, limbs.navel_guess_m, body, options.torso_options)
     else:
         navel_views = limbs.diagnostics["point_views"][:, -1]
-        torso = solve_torso_robust(limbs.joints_m, limbs.reasons, limbs.navel_guess_m, body, options.torso_options,
+        torso = solve_torso_robust(limb_joints, limb_reasons, limbs.navel_guess_m, body, options.torso_options,
                                    joint_sigma_m=sigma, navel_guess_rms_m=limbs.navel_guess_rms_m,
-                                   navel_guess_views=navel_views, root_cov_m2=limbs.root_cov_m2)
+                                   navel_guess_views=navel_views, root_cov_m2=root_cov)
     joints = torso.joints_m
     finite = np.all(np.isfinite(joints), axis=-1)
     joints = np.where(finite[..., None], joints, np.nan)
     reasons = np.where(finite, "", torso.reasons).astype(object)
+    if gate.enabled:
+        joints, reasons, gated2 = gate_reach(joints, reasons, joint_sig, body, gate, axes=limbs.axes)
+        gated |= gated2
+        finite = np.all(np.isfinite(joints), axis=-1)
     unexplained = ~finite & (reasons == "")
     if np.any(unexplained):  # a safety net: the stages give every NaN its reason
         log.warning("%d joints undetermined without a specific reason", int(unexplained.sum()))
@@ -125,6 +156,8 @@ def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = S
     diagnostics = dict(limbs.diagnostics)
     diagnostics["joint_sigma_m"] = sigma
     diagnostics["navel_guess_m"] = limbs.navel_guess_m
+    diagnostics["joint_gated"] = gated
+    diagnostics["limb_pairs_swapped"] = swapped
     diagnostics.update(torso.diagnostics)
     posture = np.where(finite[:, JOINTS.index("navel")], torso.posture, None).astype(object)
     return Poses(obs.frames.copy(), joints, reasons, posture, diagnostics)

@@ -86,7 +86,8 @@ def test_vectorised_equals_frame_by_frame():
 
 @pytest.mark.parametrize("torso", TORSOS)
 def test_noisy_navel_stays_in_the_body(torso):
-    """With 2 px noise the robust navel stays on the model's spheres; the paper's may not."""
+    """With 2 px noise the robust navel stays on the model's spheres; the paper's may not, and is then
+    removed by the plausibility gate (NaN with a reason), never emitted far outside the body."""
     from data_tools.synthetic import add_noise
     rig, obs, truth, _ = _case(21, 5, "mixed", n=300)
     noisy = add_noise(obs, np.random.default_rng(1), 2.0)
@@ -95,8 +96,12 @@ def test_noisy_navel_stays_in_the_body(torso):
     navel = poses.joints_m[:, J["navel"]]
     d_neck = np.linalg.norm(navel - poses.joints_m[:, J["neck"]], axis=-1)
     d_pelvis = np.linalg.norm(navel - poses.joints_m[:, J["pelvis"]], axis=-1)
-    assert np.all(np.isfinite(navel))
+    ok = np.all(np.isfinite(navel), axis=-1)
+    assert np.all(poses.reasons[~ok, J["navel"]] != "")
+    b = DEFAULT_BODY
+    assert not np.any(d_neck[ok] > 1.2 * b.h1 + 0.2) and not np.any(d_pelvis[ok] > 1.2 * b.h2 + 0.2)
     if torso == "robust":
+        assert np.all(ok)
         b = DEFAULT_BODY
         assert np.all(d_neck < b.h1 + 0.03) and np.all(d_pelvis < b.h2 + 0.03)
         assert np.mean(np.linalg.norm(navel - truth[:, J["navel"]], axis=-1)) < 0.05

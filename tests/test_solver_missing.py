@@ -4,7 +4,7 @@ import pytest
 
 from data_tools.kinematics import forward, sample_poses
 from data_tools.synthetic import DEFAULT_BODY, exact_observations, random_rig
-from solver import InputError, Observations, SolverOptions, solve
+from solver import GatingOptions, InputError, Observations, SolverOptions, solve
 from solver.names import JOINT_INDEX, JOINTS, POINT_INDEX, SEGMENT_INDEX
 
 J = JOINT_INDEX
@@ -201,7 +201,8 @@ def test_a_view_with_swapped_arm_labels_is_rejected():
         pts[:, 2, [POINT_INDEX["right_wrist"], POINT_INDEX["left_wrist"]]]
     bad = _with(noisy, seg, pts)
     arms = [J[n] for n in ("left_wrist", "left_elbow", "left_shoulder", "right_wrist", "right_elbow", "right_shoulder")]
-    kept = solve(bad, rig, DEFAULT_BODY, options=SolverOptions(limbs=LimbOptions(reject_outliers=False)))
+    kept = solve(bad, rig, DEFAULT_BODY, options=SolverOptions(limbs=LimbOptions(reject_outliers=False),
+                                                              gating=GatingOptions(enabled=False)))
     robust = solve(bad, rig, DEFAULT_BODY)
     err_kept = np.linalg.norm(kept.joints_m[:, arms] - truth[:, arms], axis=-1)
     err_rob = np.linalg.norm(robust.joints_m[:, arms] - truth[:, arms], axis=-1)

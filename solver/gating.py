@@ -1,0 +1,245 @@
+"""Plausibility gating: no joint far outside the body model leaves the solver.
+
+Automatic centre lines (segmented masks) bring occasional wrong segments, mislabelled or missing
+views. The closed form of §2.2-§2.3 then returns joints that no body of the model's dimensions could
+take (a wrist metres from its elbow). This module checks every determined joint against the body
+model and the frame's own noise estimate, and removes (NaN + reason) or recomputes what is
+inconsistent. Vectorised over frames; a few passes over 15 joints, no loop over frames.
+
+Checks
+------
+1. Left / right of the arms against the legs (:func:`fix_swapped_pairs`): a shoulder line turned more
+   than 90 deg against the hip line is anatomically impossible (axial trunk rotation is well below
+   that), so either the arms' or the legs' left / right labels are swapped in every view. The knees
+   tell which: a knee bends forward only, so the knees' offsets from their hip-ankle lines show the
+   body's forward direction whatever the labels. The pair that disagrees with it is swapped back;
+   with no clear knee bend both pairs are NaN with a reason.
+2. Reach (:func:`gate_reach`): for every pair of determined joints, their distance must not exceed
+   the body model's path length between them (sum of bones along the kinematic tree: limbs, half
+   widths, h1, h2) plus a tolerance; adjacent joints (bones) must not be shorter than the bone minus
+   the tolerance. The joint taking part in the most violations is removed, then the check repeats
+   (greedy, at most 15 rounds). A removed wrist / ankle whose elbow / knee and distal axis remain is
+   recomputed as ``middle - len_lo a_lo`` (§2.2.3's relation, used the other way round).
+
+Tolerances: ``rel_tol`` of the model length (bodies differ from their model by centimetres, limbs
+bend within the lengths) plus ``k_sigma`` times the joints' predicted noise (the frame's own
+estimate), so clean data, exact or noisy, are untouched.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .body import Body
+from .names import JOINT_INDEX, JOINTS, LIMB_JOINTS, LIMBS
+
+J = JOINT_INDEX
+
+
+@dataclass(frozen=True)
+class GatingOptions:
+    """Options of the plausibility gate.
+
+    Attributes
+    ----------
+    enabled : bool
+        Run the checks at all (``False`` = the raw closed form).
+    rel_tol : float
+        Tolerance as a fraction of the model's path length between two joints (0.2: a body may
+        differ from its model by that much before the joints are called inconsistent).
+    abs_tol_m : float
+        Metres added to every tolerance (centre-line offsets of real silhouettes).
+    k_sigma : float
+        Times the joints' predicted noise (combined std of the two joints) added to the tolerance.
+    fix_swaps : bool
+        Swap back arms or legs whose left / right labels contradict the other pair (check 1).
+    """
+
+    enabled: bool = True
+    rel_tol: float = 0.2
+    abs_tol_m: float = 0.03
+    k_sigma: float = 5.0
+    fix_swaps: bool = True
+
+
+def _edges(body: Body) -> list[tuple[str, str, float]]:
+    ll = body.limb_lengths()
+    e = []
+    for k, limb in enumerate(LIMBS):
+        end, mid, root = LIMB_JOINTS[limb]
+        e += [(end, mid, float(ll[k, 0])), (mid, root, float(ll[k, 1]))]
+    l, w = body.shoulder_half, body.hip_half
+    e += [("left_shoulder", "neck", l), ("right_shoulder", "neck", l), ("left_hip", "pelvis", w),
+          ("right_hip", "pelvis", w), ("neck", "navel", body.h1), ("navel", "pelvis", body.h2)]
+    return e
+
+
+def path_lengths(body: Body) -> tuple[np.ndarray, np.ndarray]:
+    """Model path lengths (15, 15) between joints along the kinematic tree, metres, and the
+    adjacency mask (15, 15) bool (bones)."""
+    n = len(JOINTS)
+    D = np.full((n, n), np.inf)
+    np.fill_diagonal(D, 0.0)
+    adj = np.zeros((n, n), bool)
+    for a, b, L in _edges(body):
+        D[J[a], J[b]] = D[J[b], J[a]] = L
+        adj[J[a], J[b]] = adj[J[b], J[a]] = True
+    for k in range(n):  # Floyd-Warshall on 15 nodes
+        D = np.minimum(D, D[:, k:k + 1] + D[k:k + 1, :])
+    # neck-pelvis: the spine folds, but never straighter than h1 + h2 (already the path length).
+    return D, adj
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.2f}"
+
+
+def gate_reach(joints: np.ndarray, reasons: np.ndarray, sigma_m: np.ndarray, body: Body, options: GatingOptions,
+               *, axes: np.ndarray | None = None, restore_ends: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Remove joints that no body of the model could reach (check 2 of the module docstring).
+
+    Parameters
+    ----------
+    joints : (F, 15, 3) float64
+        Metres, NaN = undetermined.
+    reasons : (F, 15) object
+        Reasons of the NaN joints (kept); removed joints get theirs.
+    sigma_m : (F, 15) float64
+        Predicted std of each joint, metres (NaN = unknown, taken as 0).
+    body : Body
+    options : GatingOptions
+    axes : (F, 8, 3) float64, optional
+        Segment axes (distal -> proximal) for recomputing removed wrists / ankles.
+    restore_ends : bool
+        Recompute a removed wrist / ankle from its elbow / knee and distal axis.
+
+    Returns
+    -------
+    joints, reasons, and ``gated (F, 15)`` bool (removed or recomputed by this check).
+    """
+    D, adj = path_lengths(body)
+    joints = joints.copy()
+    reasons = reasons.copy()
+    F = joints.shape[0]
+    sig = np.nan_to_num(sigma_m, nan=0.0)
+    gated = np.zeros((F, len(JOINTS)), bool)
+    pair_sig = np.sqrt(sig[:, :, None] ** 2 + sig[:, None, :] ** 2)
+    tol = options.rel_tol * D[None] + options.abs_tol_m + options.k_sigma * pair_sig  # (F, 15, 15)
+    # Priority on ties: ends before middles before roots before the torso (ends are single
+    # triangulations; roots and the torso rest on more views).
+    order = np.zeros(len(JOINTS))
+    for limb in LIMBS:
+        for rank, name in enumerate(LIMB_JOINTS[limb]):
+            order[J[name]] = 0.3 - 0.1 * rank
+    for _ in range(len(JOINTS)):
+        ok = np.all(np.isfinite(joints), axis=-1)
+        dist = np.linalg.norm(joints[:, :, None] - joints[:, None, :], axis=-1)
+        pair_ok = ok[:, :, None] & ok[:, None, :]
+        with np.errstate(invalid="ignore"):
+            too_far = pair_ok & (dist > D[None] + tol)
+            too_short = pair_ok & adj[None] & (dist < D[None] - tol)
+        bad = too_far | too_short
+        count = bad.sum(axis=2)
+        if not np.any(count):
+            break
+        score = np.where(count > 0, count + order[None], -1.0)
+        worst = np.argmax(score, axis=1)
+        f = np.nonzero(count.max(axis=1) > 0)[0]
+        j = worst[f]
+        # The partner with the largest excess, for the reason.
+        excess = np.where(bad[f, j], np.abs(dist[f, j] - D[j]) - tol[f, j], -np.inf)
+        p = np.argmax(excess, axis=1)
+        for fi, ji, pi in zip(f, j, p):  # only frames with a violation; reasons are strings
+            d, model = dist[fi, ji, pi], D[ji, pi]
+            if adj[ji, pi]:
+                what = f"{JOINTS[ji]} inconsistent with the bone to {JOINTS[pi]} ({_fmt(d)} m from it, model {_fmt(model)} m)"
+            else:
+                what = f"{JOINTS[ji]} out of the body's reach ({_fmt(d)} m from {JOINTS[pi]}, at most {_fmt(model)} m)"
+            reasons[fi, ji] = what
+        joints[f, j] = np.nan
+        gated[f, j] = True
+    if restore_ends and axes is not None:
+        lengths = body.limb_lengths()
+        for k, limb in enumerate(LIMBS):
+            end, mid, _ = LIMB_JOINTS[limb]
+            redo = gated[:, J[end]] & np.all(np.isfinite(joints[:, J[mid]]), -1) & np.all(np.isfinite(axes[:, 2 * k]), -1)
+            if np.any(redo):
+                cand = joints[:, J[mid]] - lengths[k, 0] * np.nan_to_num(axes[:, 2 * k])
+                joints[redo, J[end]] = cand[redo]
+                reasons[redo, J[end]] = ""
+        # The recomputed ends must pass the same test (one more pass, without restoring).
+        if np.any(gated):
+            joints2, reasons2, gated2 = gate_reach(joints, reasons, sigma_m, body, options, restore_ends=False)
+            return joints2, reasons2, gated | gated2
+    return joints, reasons, gated
+
+
+def fix_swapped_pairs(joints: np.ndarray, reasons: np.ndarray, sigma_m: np.ndarray, body: Body,
+                      options: GatingOptions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Check 1 of the module docstring: arms vs legs left / right.
+
+    Returns joints, reasons, and ``swapped (F, 2)`` int: per pair (arms, legs) 1 = swapped back,
+    -1 = removed (undecidable), 0 = consistent or not testable.
+    """
+    joints = joints.copy()
+    reasons = reasons.copy()
+    F = joints.shape[0]
+    out = np.zeros((F, 2), int)
+    x = lambda n: joints[:, J[n]]  # noqa: E731
+    n1 = x("left_shoulder") - x("right_shoulder")
+    n2 = x("left_hip") - x("right_hip")
+    up = (x("left_shoulder") + x("right_shoulder")) / 2 - (x("left_hip") + x("right_hip")) / 2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n1u = n1 / np.linalg.norm(n1, axis=-1, keepdims=True)
+        n2u = n2 / np.linalg.norm(n2, axis=-1, keepdims=True)
+        upu = up / np.linalg.norm(up, axis=-1, keepdims=True)
+        # Horizontal parts (across the trunk axis) of the two lines.
+        h1v = n1u - np.sum(n1u * upu, -1, keepdims=True) * upu
+        h2v = n2u - np.sum(n2u * upu, -1, keepdims=True) * upu
+        cos_twist = np.sum(h1v * h2v, -1) / (np.linalg.norm(h1v, axis=-1) * np.linalg.norm(h2v, axis=-1))
+    testable = np.isfinite(cos_twist)
+    # Significant: the lines' direction noise is about sigma / half-width radians.
+    sig = np.nan_to_num(sigma_m, nan=0.0)
+    s_ang = np.sqrt((sig[:, J["left_shoulder"]] ** 2 + sig[:, J["right_shoulder"]] ** 2) / body.shoulder_width ** 2
+                    + (sig[:, J["left_hip"]] ** 2 + sig[:, J["right_hip"]] ** 2) / body.hip_width ** 2)
+    opposed = testable & (cos_twist < -np.minimum(options.k_sigma * s_ang, 0.5))
+    if not np.any(opposed):
+        return joints, reasons, out
+    # Forward from the hip line (forward = left x up) and the knees' bend (knees bend forward only).
+    fwd = np.cross(n2u, upu)
+    vote = np.zeros(F)
+    noise = np.zeros(F)
+    for limb in ("left_leg", "right_leg"):
+        end, mid, root = LIMB_JOINTS[limb]
+        bend = x(mid) - (x(root) + x(end)) / 2
+        v = np.sum(bend * fwd, -1)
+        vote += np.nan_to_num(v)
+        noise += np.nan_to_num(sig[:, J[mid]] ** 2 + (sig[:, J[root]] ** 2 + sig[:, J[end]] ** 2) / 4)
+    thr = options.k_sigma * np.sqrt(noise) + options.abs_tol_m
+    legs_swapped = opposed & (vote < -thr)
+    arms_swapped = opposed & (vote > thr)
+    undecided = opposed & ~legs_swapped & ~arms_swapped
+    swaps = ((0, ("left_arm", "right_arm")), (1, ("left_leg", "right_leg")))
+    for pair, (a, b) in swaps:
+        ia, ib = [J[n] for n in LIMB_JOINTS[a]], [J[n] for n in LIMB_JOINTS[b]]
+        sw = arms_swapped if pair == 0 else legs_swapped
+        ja, jb = joints[sw][:, ia].copy(), joints[sw][:, ib].copy()
+        tmp = joints[sw]
+        tmp[:, ia], tmp[:, ib] = jb, ja
+        joints[sw] = tmp
+        ra, rb = reasons[sw][:, ia].copy(), reasons[sw][:, ib].copy()
+        tmpr = reasons[sw]
+        tmpr[:, ia], tmpr[:, ib] = rb, ra
+        reasons[sw] = tmpr
+        out[sw, pair] = 1
+        for idx in ia + ib:
+            joints[undecided, idx] = np.nan
+            reasons[undecided, idx] = ("left and right contradict between arms and legs (shoulder line turned "
+                                       "more than 90 deg against the hip line) and the knees are too straight "
+                                       "to tell which pair is swapped")
+        out[undecided, pair] = -1
+    return joints, reasons, out
+
+
+__all__ = ["GatingOptions", "fix_swapped_pairs", "gate_reach", "path_lengths"]

@@ -224,6 +224,9 @@ def _check_file(path: Path) -> None:
         raise InputError(str(path), "is a folder, not a log file", "give the .mcap file written by 'silmocap run'")
     with open(path, "rb") as f:
         head = f.read(len(_MAGIC))
+    if not head:
+        raise InputError(str(path), "is empty (0 bytes): its writing never began or the disk was full",
+                         "run 'silmocap run' or 'silmocap solve' again")
     if head != _MAGIC:
         raise InputError(str(path), "is not an MCAP file (bad magic bytes)",
                          "give the .mcap log written by 'silmocap run' or 'silmocap solve'")

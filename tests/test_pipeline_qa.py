@@ -336,3 +336,8 @@ def test_observe_keeps_the_frames_before_a_damaged_one(tmp_path, capsys):
                            "000002.png", "holds the 2 frames done so far")
     assert str(out) in line
     assert [f["frame"] for f in json.loads(out.read_text())["frames"]] == [0, 1]
+
+
+def test_an_empty_log_file_is_named_empty(tmp_path, capsys):
+    (tmp_path / "x.mcap").write_bytes(b"")
+    _one_line_error(capsys, ["-q", "review", str(tmp_path / "x.mcap")], "x.mcap", "is empty (0 bytes)")

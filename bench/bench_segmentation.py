@@ -28,7 +28,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from segmentation import KINDS, iou, make_background_model, mask_bbox
+from segmentation import KINDS, SegmentationConfig, iou, make_background_model, mask_bbox
 from segmentation.synthetic import make_scene, noisy_plate, render_frame
 
 # (scenario, cameras, frames, seed, rig): different rooms, subjects, garments and lights. These
@@ -62,6 +62,18 @@ def gap_scores(pred: np.ndarray, truth: np.ndarray) -> tuple[float, int]:
     return g, pieces(pred) - pieces(truth)
 
 
+# "plate_full": the plate model without the coarse-to-fine pass (all of the region at full
+# resolution), to compare the two in one run.
+BENCH_KINDS = ("plate", "plate_full") + tuple(k for k in KINDS if k != "plate")
+
+
+def _model(kind: str, plate: np.ndarray, frames: list[np.ndarray]):
+    if kind == "plate_full":
+        return make_background_model("plate", plate=plate, config=SegmentationConfig(coarse_to_fine=False))
+    return make_background_model(kind, plate=None if kind == "median" else plate,
+                                 frames=frames if kind == "median" else None)
+
+
 def _time(model, images: list[np.ndarray]) -> tuple[list, float, float]:
     sils, wall, cpu = [], [], []
     for img in images:
@@ -84,8 +96,7 @@ def _synthetic(kinds: list[str], n_frames: int) -> None:
                                gain=rng.uniform(1 - flicker, 1 + flicker) * rng.uniform(1 - flicker / 4, 1 + flicker / 4, 3))
                   for t in np.linspace(0.0, 1.0, n_frames)]
         for kind in kinds:
-            model = make_background_model(kind, plate=None if kind == "median" else plate,
-                                          frames=[f.image for f in frames] if kind == "median" else None)
+            model = _model(kind, plate, [f.image for f in frames])
             sils, wall, cpu = _time(model, [f.image for f in frames])
             ious = [iou(s.mask, f.mask, s.bbox, mask_bbox(f.mask)) for s, f in zip(sils, frames)]
             kept = sum(int(np.count_nonzero(s.mask & f.shadow)) for s, f in zip(sils, frames))
@@ -126,8 +137,9 @@ def _rendered(sessions: list[Path], kinds: list[str], limit: int, title: str = "
     print(f"### Rendered sessions{title}: mean IoU against truth/masks\n")
     header = " | ".join(f"{k} IoU" for k in kinds)
     print(f"| session | camera | frames | silhouette px | {header} | plate gap IoU | plate gaps lost | "
-          "plate ms / view (CPU) | median plate: px with support < 0.6 |")
-    print("| --- | --- | --- | --- | " + " | ".join("---" for _ in kinds) + " | --- | --- | --- | --- |")
+          "plate ms / view (CPU) | plate_full ms / view (CPU) | median plate: px with support < 0.6 |")
+    print("| --- | --- | --- | --- | " + " | ".join("---" for _ in kinds) + " | --- | --- | --- | --- | --- |")
+    cpus: dict[str, list[float]] = {"plate": [], "plate_full": []}
     per_kind: dict[str, list[float]] = {k: [] for k in kinds}
     gaps: list[float] = []
     lost: list[float] = []
@@ -139,14 +151,17 @@ def _rendered(sessions: list[Path], kinds: list[str], limit: int, title: str = "
             plate = cv2.imread(str(root / "background" / f"{cam}.png"))
             truth = [cv2.imread(str(root / "truth" / "masks" / cam / f"{i:06d}.png"), cv2.IMREAD_GRAYSCALE) > 127
                      for i in range(len(frames))]
-            row, cpu_plate, weak = [], float("nan"), float("nan")
+            row, cpu_plate, cpu_full, weak = [], float("nan"), float("nan"), float("nan")
             gap, dcomp = float("nan"), float("nan")
             for kind in kinds:
-                model = make_background_model(kind, plate=None if kind == "median" else plate,
-                                              frames=frames if kind == "median" else None)
+                model = _model(kind, plate, frames)
                 sils, _, cpu = _time(model, frames)
+                if kind == "plate_full":
+                    cpu_full = cpu
+                    cpus["plate_full"].append(cpu)
                 if kind == "plate":
                     cpu_plate = cpu
+                    cpus["plate"].append(cpu)
                     scores = [gap_scores(s.mask, t) for s, t in zip(sils, truth) if t.any()]
                     gap = float(np.nanmean([g for g, _ in scores]))
                     dcomp = float(np.mean([-d for _, d in scores]))
@@ -159,11 +174,12 @@ def _rendered(sessions: list[Path], kinds: list[str], limit: int, title: str = "
                 row.append(f"{v:.3f}")
             area = int(np.mean([t.sum() for t in truth]))
             print(f"| {root.name} | {cam} | {len(frames)} | {area} | " + " | ".join(row)
-                  + f" | {gap:.3f} | {dcomp:+.2f} | {cpu_plate:.2f} | "
+                  + f" | {gap:.3f} | {dcomp:+.2f} | {cpu_plate:.2f} | {cpu_full:.2f} | "
                   + (f"{100 * weak:.1f} %" if np.isfinite(weak) else "-") + " |")
     cells = " | ".join(f"**{np.mean(v):.3f}**" for v in per_kind.values())
     g = f"**{np.mean(gaps):.3f}** | **{np.mean(lost):+.2f}**" if gaps else " | "
-    print(f"| **mean over views** | | | | {cells} | {g} | | |")
+    med = " | ".join(f"**{np.median(v):.2f}** (median)" if v else "" for v in cpus.values())
+    print(f"| **mean over views** | | | | {cells} | {g} | {med} | |")
     print()
 
 
@@ -171,7 +187,8 @@ def main(argv: list[str]) -> None:
     ap = argparse.ArgumentParser(prog="python -m bench segmentation")
     ap.add_argument("--sessions", default="", help="comma-separated rendered session folders (default: render 3)")
     ap.add_argument("--frames", type=int, default=40, help="frames per view (default 40)")
-    ap.add_argument("--kinds", default=",".join(KINDS), help="model kinds (default all)")
+    ap.add_argument("--kinds", default=",".join(BENCH_KINDS), help="model kinds (default all; plate_full = plate "
+                    "without the coarse-to-fine pass)")
     ap.add_argument("--no-rendered", action="store_true", help="synthetic frames only")
     ap.add_argument("--no-held-out", action="store_true", help="skip the held-out rendered sessions")
     args = ap.parse_args(argv)

@@ -155,7 +155,7 @@ def _tracked(contours: list, outer: np.ndarray, areas: np.ndarray, boxes: np.nda
 
 
 def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigma: float,
-                    config: SegmentationConfig) -> np.ndarray:
+                    config: SegmentationConfig, *, gain: np.ndarray | None = None) -> np.ndarray:
     """Decide the pixels near the boundary of ``mask`` by whether they are at least half person.
 
     The threshold test flags a pixel as soon as it differs from the plate by a few noise sigmas,
@@ -173,10 +173,13 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
     Parameters
     ----------
     mask : (h, w) bool
-    image, plate : (h, w, 3) float32
+    image, plate : (h, w, 3) float32 (or uint8)
         Grey levels, plate gain-compensated.
     sigma : float
         Noise, grey levels per channel.
+    gain : (3,) float32, optional
+        When given, ``plate`` is not gain-compensated yet: its pixels are multiplied by ``gain``
+        (only the few that are needed).
 
     Returns
     -------
@@ -192,7 +195,7 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
     pad = half + r + 1
     bx0, by0, bx1, by1 = max(bx0 - pad, 0), max(by0 - pad, 0), min(bx1 + pad, W), min(by1 + pad, H)
     m8 = mask[by0:by1, bx0:bx1].astype(np.uint8)
-    img = image[by0:by1, bx0:bx1]
+    img = np.asarray(image[by0:by1, bx0:bx1], np.float32)
     pl = plate[by0:by1, bx0:bx1]
     # uint8 OpenCV operations throughout: the box is large, the ring small.
     ring = cv2.subtract(m8, cv2.erode(m8, _disk(2 * r + 1)))
@@ -228,7 +231,9 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
     ys, xs = ys[has], xs[has]
     local = blocks_c[by[has], bxx[has]] / count[has, None]
     flat = ys * w + xs
-    b = pl[ys, xs]
+    b = pl[ys, xs].astype(np.float32)
+    if gain is not None:
+        b = b * np.asarray(gain, np.float32)
     d = img[ys, xs] - b
     fb = local - b
     c2 = np.einsum("ij,ij->i", fb, fb)

@@ -102,6 +102,10 @@ class SegmentationConfig:
     use_roi : bool
         Process only a region around the person (coarse grid detection, previous box), falling
         back to the full frame when the silhouette reaches the region's edge.
+    coarse_to_fine : bool
+        Classify the region at half resolution (2 x 2 averages, their own measured noise), and at
+        full resolution only within 2 pixels of the half-resolution boundary; about half the
+        work of the full-resolution pass.
     roi_margin_frac : float
         Margin of the region of interest, fraction of the person's box size.
     adaptation_rate : float
@@ -169,6 +173,7 @@ class SegmentationConfig:
     boundary_share: float = 0.5
     boundary_grow: bool = True
     use_roi: bool = True
+    coarse_to_fine: bool = True
     roi_margin_frac: float = 0.05
     adaptation_rate: float = 0.002
     adaptation_every: int = 10

@@ -211,7 +211,9 @@ def distortions(image: np.ndarray, plate: np.ndarray, plate_sq: np.ndarray | Non
 
 
 def classify(image: np.ndarray, plate: np.ndarray, sigma: float | np.ndarray, config: SegmentationConfig, *,
-             texture: bool = True, plate_sigma: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+             texture: bool = True, plate_sigma: float = 0.0, with_rejected: bool = False,
+             texture_reduce: bool = True
+             ) -> tuple[np.ndarray, np.ndarray] | tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Foreground and shadow pixels of ``image`` against ``plate``.
 
     Parameters
@@ -227,11 +229,18 @@ def classify(image: np.ndarray, plate: np.ndarray, sigma: float | np.ndarray, co
         The plate's own noise (:func:`image_noise`), part of ``sigma``: the texture test must not
         take it for texture.
 
+    texture_reduce : bool
+        Run the texture test at half the resolution of ``image`` (False when ``image`` is already
+        reduced: the plate's fine texture must stay visible).
+    with_rejected : bool
+        Also return the shadow candidates the texture test rejected (part of ``foreground``).
+
     Returns
     -------
     foreground, shadow : bool arrays of shape (h, w) (or (N,))
         ``shadow`` pixels differed from the plate but are explained as cast shadow; they are not
         in ``foreground``.
+    rejected : bool array of the same shape, only with ``with_rejected``
     """
     flat = image.ndim == 2
     var = np.square(np.asarray(sigma, np.float32))
@@ -244,21 +253,27 @@ def classify(image: np.ndarray, plate: np.ndarray, sigma: float | np.ndarray, co
     if config.shadow:
         lo, hi = config.shadow_ratio
         tol2 = np.float32(config.shadow_chroma_tol ** 2) * alpha * alpha * bb
-        shadow = changed & (alpha >= lo) & (alpha <= hi) & (cd2 <= np.maximum(t2, tol2))
+        candidates = changed & (alpha >= lo) & (alpha <= hi) & (cd2 <= np.maximum(t2, tol2))
+        shadow = candidates
         if texture and not flat and shadow.any():
-            shadow &= _keeps_texture(image, plate, alpha, shadow, changed & ~shadow, var, plate_sigma, config)
+            shadow = candidates & _keeps_texture(image, plate, alpha, candidates, changed & ~candidates, var,
+                                                 plate_sigma, config, reduce=texture_reduce)
         foreground = changed & ~shadow
+        rejected = candidates & ~shadow
     else:
         shadow = np.zeros_like(changed)
         foreground = changed
+        rejected = shadow
     if flat:
-        return foreground[:, 0], shadow[:, 0]
+        foreground, shadow, rejected = foreground[:, 0], shadow[:, 0], rejected[:, 0]
+    if with_rejected:
+        return foreground, shadow, rejected
     return foreground, shadow
 
 
 def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, candidates: np.ndarray,
                    foreground: np.ndarray, var: np.ndarray, plate_sigma: float,
-                   config: SegmentationConfig) -> np.ndarray:
+                   config: SegmentationConfig, *, reduce: bool = True) -> np.ndarray:
     """(h, w) bool: True where a shadow candidate still shows the plate's local texture.
 
     A shadow only scales the background (``I = alpha B``): through it the plate's texture stays
@@ -296,7 +311,7 @@ def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, cand
     # The windows are large and the statistics smooth: work at half resolution (4x less work).
     # Averaging 2 x 2 pixels divides independent noise variance by 4.
     size = (x1 - x0, y1 - y0)
-    reduced = min(size) >= 4 * 5
+    reduced = reduce and min(size) >= 4 * 5
     if reduced:
         half = ((x1 - x0 + 1) // 2, (y1 - y0 + 1) // 2)
         gi, gb, wgt, a = (cv2.resize(x, half, interpolation=cv2.INTER_AREA) for x in (gi, gb, wgt, a))

@@ -113,6 +113,8 @@ class PlateModel(_Tracked):
         else:
             self._grad = np.zeros(self.shape, np.float32)
         self._grad_s = self._grid.take(self._grad).ravel()
+        H, W = self.shape
+        self._plate_half = cv2.resize(self._plate, ((W + 1) // 2, (H + 1) // 2), interpolation=cv2.INTER_AREA)
 
     @property
     def plate(self) -> np.ndarray:
@@ -205,9 +207,80 @@ class PlateModel(_Tracked):
         m = int(self.config.roi_margin_frac * max(x1 - x0, y1 - y0)) + 2 * self._grid.step
         return (max(x0 - m, 0), max(y0 - m, 0), min(x1 + m, W), min(y1 + m, H))
 
+    def _half_sigma(self, image: np.ndarray, gain: np.ndarray, sigma: float) -> float:
+        """Noise of the 2 x 2 averaged frame, grey levels: sigma / 2 for independent pixel noise,
+        more for a codec's spatially correlated noise. Measured on the grid's background (ratio
+        to sigma refitted every 10 frames, like the edge noise)."""
+        if self._n_frames % 10 == 0 or not hasattr(self, "_half_ratio"):
+            g = self._grid
+            ys, xs = g.ys // 2, g.xs // 2
+            half = cv2.resize(image, (self._plate_half.shape[1], self._plate_half.shape[0]),
+                              interpolation=cv2.INTER_AREA)
+            img_s = half[ys[:, None], xs[None, :]].reshape(-1, 3).astype(np.float32)
+            plate_s = self._plate_half[ys[:, None], xs[None, :]].reshape(-1, 3)
+            bg = np.ones(len(img_s), bool)
+            if self._prev_area:
+                prev = cv2.dilate(g.take(self._prev_mask).astype(np.uint8), np.ones((3, 3), np.uint8))
+                bg = ~prev.astype(bool).ravel()
+            _, s_half = estimate_gain_noise(img_s, plate_s, bg, self.config)
+            self._half_ratio = float(np.clip(s_half / max(sigma, 1e-6), 0.5, 1.0))
+        return max(self._half_ratio * sigma, self.config.min_noise_sigma)
+
+    def _segment_region_c2f(self, image: np.ndarray, roi: Box, gain: np.ndarray, sigma: float,
+                            height: float) -> tuple[np.ndarray, int, int]:
+        """Coarse to fine: classify at half resolution, then at full resolution only in a band
+        of 2 pixels either side of the half-resolution boundary (and near small parts). The
+        texture test of shadows runs on the half-resolution frame; band pixels that are shadow
+        candidates take its verdict from the nearest half-resolution pixel."""
+        cfg = self.config
+        H, W = self.shape
+        x0, y0, x1, y1 = roi
+        # Even-aligned region: a half-resolution pixel is exactly a 2 x 2 block.
+        x0, y0 = x0 - (x0 & 1), y0 - (y0 & 1)
+        x1, y1 = min(x1 + (x1 & 1), W), min(y1 + (y1 & 1), H)
+        w, h = x1 - x0, y1 - y0
+        hw, hh = (w + 1) // 2, (h + 1) // 2
+        img8 = image[y0:y1, x0:x1]
+        gains = (float(gain[0]), float(gain[1]), float(gain[2]), 0.0) if cfg.gain_compensation else (1.0, 1.0, 1.0, 0.0)
+        img_h = cv2.resize(img8, (hw, hh), interpolation=cv2.INTER_AREA).astype(np.float32)
+        plate_h = cv2.multiply(self._plate_half[y0 // 2:y0 // 2 + hh, x0 // 2:x0 // 2 + hw], gains)
+        sigma_h = self._half_sigma(image, gain, sigma)
+        fg_h, shadow_h, rejected_h = classify(img_h, plate_h, sigma_h, cfg, with_rejected=True, texture_reduce=False,
+                                              plate_sigma=min(self._plate_sigma / 2.0, sigma_h))
+        up = lambda m: cv2.resize(m.view(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST)  # noqa: E731
+        fg = up(fg_h)
+        shadow = up(shadow_h)
+        # The band: where the half-resolution label may be wrong at full resolution.
+        k5 = np.ones((5, 5), np.uint8)
+        band = cv2.subtract(cv2.dilate(fg, k5), cv2.erode(fg, k5))
+        pts = cv2.findNonZero(band)
+        g3 = np.asarray(gains[:3], np.float32)
+        if pts is not None:
+            pts = pts.reshape(-1, 2)
+            local = pts[:, 1] * w + pts[:, 0]
+            # Flat indices into the contiguous full-size arrays: far cheaper than 2-D gathers.
+            full = (pts[:, 1] + y0) * W + (pts[:, 0] + x0)
+            fg_b, cand_b = classify(image.reshape(-1, 3)[full].astype(np.float32),
+                                    self._plate.reshape(-1, 3)[full] * g3, sigma, cfg, texture=False)
+            # The texture verdict of the half-resolution pixel (row // 2, column // 2).
+            rej = rejected_h.reshape(-1)[(pts[:, 1] // 2) * hw + pts[:, 0] // 2]
+            # A full-resolution shadow candidate is foreground where the texture test said so.
+            fg.reshape(-1)[local] = fg_b | (cand_b & rej)
+            shadow.reshape(-1)[local] = cand_b & ~rej
+        previous = self._prev_mask[y0:y1, x0:x1] if self._prev_area else None
+        sub, n_comp, self._discarded_px = clean(fg, height, cfg, previous=previous, shadow=shadow)
+        sub = refine_boundary(sub, img8, self._plate[y0:y1, x0:x1], sigma, cfg, gain=g3)
+        mask = np.zeros(self.shape, bool)
+        mask[y0:y1, x0:x1] = sub
+        shadow = shadow.astype(bool) & ~sub
+        self._last_shadow = ((x0, y0, x1, y1), shadow.view(np.uint8))
+        return mask, n_comp, int(np.count_nonzero(shadow))
+
     def _segment_region(self, image: np.ndarray, roi: Box, gain: np.ndarray, sigma: float, beta: float,
                         height: float) -> tuple[np.ndarray, int, int]:
         x0, y0, x1, y1 = roi
+        if self.config.coarse_to_fine and min(x1 - x0, y1 - y0) >= 16:
+            return self._segment_region_c2f(image, roi, gain, sigma, height)
         img = image[y0:y1, x0:x1].astype(np.float32)
         plate = self._plate[y0:y1, x0:x1]
         if self.config.gain_compensation:

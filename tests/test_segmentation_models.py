@@ -245,3 +245,16 @@ def test_filling_every_small_hole_fills_a_patch_of_the_background_colour(scene):
     for f in frames[::6]:
         sil = model.segment(f.image)
         assert np.all(sil.mask[f.hole]) and _iou(sil, f.mask) >= 0.98
+
+
+def test_coarse_to_fine_agrees_with_the_full_resolution_pass(scene):
+    _, plate, frames = scene
+    a = make_background_model("plate", plate=plate)
+    b = make_background_model("plate", plate=plate, config=SegmentationConfig(coarse_to_fine=False))
+    assert a.config.coarse_to_fine
+    for f in frames[:8]:
+        sa, sb = a.segment(f.image), b.segment(f.image)
+        assert _iou(sa, f.mask) >= 0.97
+        assert np.count_nonzero(sa.mask ^ sb.mask) <= 0.01 * sb.area_px
+        # Thin parts (the forearms, a few pixels wide) survive the half-resolution pass.
+        assert np.count_nonzero(f.mask & ~f.hole & ~sa.mask) <= 0.01 * np.count_nonzero(f.mask)

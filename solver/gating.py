@@ -96,7 +96,8 @@ def _fmt(x: float) -> str:
 
 
 def gate_reach(joints: np.ndarray, reasons: np.ndarray, sigma_m: np.ndarray, body: Body, options: GatingOptions,
-               *, axes: np.ndarray | None = None, restore_ends: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+               *, axes: np.ndarray | None = None, restore_ends: bool = True,
+               suspicion: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Remove joints that no body of the model could reach (check 2 of the module docstring).
 
     Parameters
@@ -113,6 +114,11 @@ def gate_reach(joints: np.ndarray, reasons: np.ndarray, sigma_m: np.ndarray, bod
         Segment axes (distal -> proximal) for recomputing removed wrists / ankles.
     restore_ends : bool
         Recompute a removed wrist / ankle from its elbow / knee and distal axis.
+    suspicion : (F, 15) float64, optional
+        Per joint, the residual of the data it rests on in units of the frame's noise (wrists /
+        ankles: their rays' rms; elbows / knees and roots: their segments' plane rms). Among joints
+        in equally many violations, the more suspicious is removed (a bone too long says only that
+        one of its two ends is wrong). Without it: ends before middles before roots.
 
     Returns
     -------
@@ -132,6 +138,10 @@ def gate_reach(joints: np.ndarray, reasons: np.ndarray, sigma_m: np.ndarray, bod
     for limb in LIMBS:
         for rank, name in enumerate(LIMB_JOINTS[limb]):
             order[J[name]] = 0.3 - 0.1 * rank
+    order = np.broadcast_to(order, (F, len(JOINTS)))
+    if suspicion is not None:
+        sus = np.nan_to_num(suspicion, nan=0.0)
+        order = 0.5 * sus / (1.0 + sus) + 0.1 * order  # in [0, 0.53): never outweighs one violation
     for _ in range(len(JOINTS)):
         ok = np.all(np.isfinite(joints), axis=-1)
         dist = np.linalg.norm(joints[:, :, None] - joints[:, None, :], axis=-1)
@@ -143,7 +153,7 @@ def gate_reach(joints: np.ndarray, reasons: np.ndarray, sigma_m: np.ndarray, bod
         count = bad.sum(axis=2)
         if not np.any(count):
             break
-        score = np.where(count > 0, count + order[None], -1.0)
+        score = np.where(count > 0, count + order, -1.0)
         worst = np.argmax(score, axis=1)
         f = np.nonzero(count.max(axis=1) > 0)[0]
         j = worst[f]
@@ -159,6 +169,13 @@ def gate_reach(joints: np.ndarray, reasons: np.ndarray, sigma_m: np.ndarray, bod
             reasons[fi, ji] = what
         joints[f, j] = np.nan
         gated[f, j] = True
+    # A root hangs off its middle joint (root = middle + len_up a_up): it goes with it.
+    for limb in LIMBS:
+        _, mid, root = LIMB_JOINTS[limb]
+        drop = gated[:, J[mid]] & np.all(np.isfinite(joints[:, J[root]]), -1)
+        joints[drop, J[root]] = np.nan
+        reasons[drop, J[root]] = f"{mid} inconsistent with the body model ({root} is placed from it)"
+        gated[:, J[root]] |= drop
     if restore_ends and axes is not None:
         lengths = body.limb_lengths()
         for k, limb in enumerate(LIMBS):
@@ -170,7 +187,8 @@ def gate_reach(joints: np.ndarray, reasons: np.ndarray, sigma_m: np.ndarray, bod
                 reasons[redo, J[end]] = ""
         # The recomputed ends must pass the same test (one more pass, without restoring).
         if np.any(gated):
-            joints2, reasons2, gated2 = gate_reach(joints, reasons, sigma_m, body, options, restore_ends=False)
+            joints2, reasons2, gated2 = gate_reach(joints, reasons, sigma_m, body, options, restore_ends=False,
+                                                   suspicion=suspicion)
             return joints2, reasons2, gated | gated2
     return joints, reasons, gated
 
@@ -206,8 +224,8 @@ def fix_swapped_pairs(joints: np.ndarray, reasons: np.ndarray, sigma_m: np.ndarr
     opposed = testable & (cos_twist < -np.minimum(options.k_sigma * s_ang, 0.5))
     if not np.any(opposed):
         return joints, reasons, out
-    # Forward from the hip line (forward = left x up) and the knees' bend (knees bend forward only).
-    fwd = np.cross(n2u, upu)
+    # Forward from the hip line and the knees: a knee points forward of its hip-ankle line.
+    fwd = np.cross(upu, n2u)  # forward = up x left (x left, y forward, z up)
     vote = np.zeros(F)
     noise = np.zeros(F)
     for limb in ("left_leg", "right_leg"):

@@ -6,6 +6,7 @@ torso (:mod:`solver.torso`, ``"robust"`` by default or the paper's ``"paper"``).
 from __future__ import annotations
 
 import logging
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -15,7 +16,7 @@ from .camera import Rig
 from .errors import InputError
 from .gating import GatingOptions, fix_swapped_pairs, gate_reach
 from .limbs import _LIMB_JOINT_IDX, LimbOptions, solve_limbs
-from .names import JOINTS
+from .names import JOINT_INDEX, JOINTS, LIMB_JOINTS, LIMBS, POINT_INDEX, SEGMENTS
 from .observations import Observations
 from .pose import Poses
 from .torso import TorsoOptions, solve_torso_paper, solve_torso_robust
@@ -118,10 +119,26 @@ def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = S
     sigma = _finite_rms(limbs.diagnostics["segment_plane_rms_m"])
     F = obs.n_frames
     limb_joints, limb_reasons, root_cov = limbs.joints_m, limbs.reasons, limbs.root_cov_m2
-    # Predicted std per joint: the limb stage's worst-direction std, at least the frame's noise.
-    joint_sig = np.repeat(np.nan_to_num(sigma, nan=0.0)[:, None], len(JOINTS), axis=1)
+    # Predicted std per joint: the limb stage's worst-direction std, at least the frame's noise. The
+    # frame's noise here is the median over segments (one wrong segment inflates the rms by itself).
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN frames
+        robust_sigma = np.nanmedian(limbs.diagnostics["segment_plane_rms_m"], axis=1) if F else np.zeros(0)
+    joint_sig = np.repeat(np.nan_to_num(robust_sigma, nan=0.0)[:, None], len(JOINTS), axis=1)
     lsig = np.nan_to_num(limbs.diagnostics["limb_joint_sigma_m"], nan=0.0)
     joint_sig[:, _LIMB_JOINT_IDX.ravel()] = np.maximum(joint_sig[:, _LIMB_JOINT_IDX.ravel()], lsig.reshape(F, 12))
+    # Suspicion per joint: residuals of its data over the frame's (robust) noise.
+    sus = np.zeros((F, len(JOINTS)))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        scale = np.maximum(np.nan_to_num(robust_sigma, nan=0.0), options.torso_options.min_joint_sigma_m)[:, None]
+        prms = limbs.diagnostics["point_rms_m"] / scale
+        srms = limbs.diagnostics["segment_plane_rms_m"] / scale
+    for k, limb in enumerate(LIMBS):
+        end_n, mid_n, root_n = LIMB_JOINTS[limb]
+        sus[:, JOINT_INDEX[end_n]] = np.nan_to_num(prms[:, POINT_INDEX[end_n]])
+        sus[:, JOINT_INDEX[mid_n]] = np.fmax(srms[:, 2 * k], srms[:, 2 * k + 1])
+        sus[:, JOINT_INDEX[root_n]] = np.nan_to_num(srms[:, 2 * k + 1])
+    sus = np.nan_to_num(sus)
     swapped = np.zeros((F, 2), int)
     gated = np.zeros((F, len(JOINTS)), bool)
     gate = options.gating
@@ -133,7 +150,41 @@ def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = S
                 for pair, (a, b) in ((0, (0, 1)), (1, (2, 3))):
                     sw = swapped[:, pair] == 1
                     root_cov[sw, a], root_cov[sw, b] = root_cov[sw, b].copy(), root_cov[sw, a].copy()
-        limb_joints, limb_reasons, gated = gate_reach(limb_joints, limb_reasons, joint_sig, body, gate, axes=limbs.axes)
+        # Plane residuals against the frame's noise: a segment whose planes miss its own solved ends
+        # by far more than the frame's other segments do has a wrong plane among them; its middle
+        # joint (the planes' intersection) and the root placed from it are not emitted.
+        limb_joints, limb_reasons = limb_joints.copy(), limb_reasons.copy()
+        plane_bad = srms > gate.k_sigma  # srms is in units of the frame's median segment rms
+        for k, limb in enumerate(LIMBS):
+            end_n, mid_n, root_n = LIMB_JOINTS[limb]
+            for s_ in (2 * k, 2 * k + 1):
+                bad = np.nan_to_num(plane_bad[:, s_]) & np.all(np.isfinite(limb_joints[:, JOINT_INDEX[mid_n]]), -1)
+                if not np.any(bad):
+                    continue
+                rms_m = limbs.diagnostics["segment_plane_rms_m"][bad, s_]
+                for f_, r_ in zip(np.nonzero(bad)[0], rms_m):
+                    why = (f"planes of {SEGMENTS[s_]} disagree with its joints (rms {r_:.3f} m, frame noise "
+                           f"{robust_sigma[f_]:.3f} m)")
+                    for n_ in (mid_n, root_n):
+                        if np.all(np.isfinite(limb_joints[f_, JOINT_INDEX[n_]])):
+                            limb_joints[f_, JOINT_INDEX[n_]] = np.nan
+                            limb_reasons[f_, JOINT_INDEX[n_]] = why
+                            gated[f_, JOINT_INDEX[n_]] = True
+            # Likewise a wrist / ankle whose rays miss it by far more: from its elbow / knee instead.
+            pb = np.nan_to_num(prms[:, POINT_INDEX[end_n]]) > gate.k_sigma
+            e_, m_ = JOINT_INDEX[end_n], JOINT_INDEX[mid_n]
+            pb &= np.all(np.isfinite(limb_joints[:, e_]), -1)
+            if np.any(pb):
+                lo_axis = limbs.axes[:, 2 * k]
+                redo = pb & np.all(np.isfinite(limb_joints[:, m_]), -1) & np.all(np.isfinite(lo_axis), -1)
+                L_lo = body.limb_lengths()[k, 0]
+                limb_joints[redo, e_] = limb_joints[redo, m_] - L_lo * lo_axis[redo]
+                drop = pb & ~redo
+                limb_joints[drop, e_] = np.nan
+                limb_reasons[drop, e_] = f"rays of {end_n} disagree (rms far above the frame's noise)"
+                gated[pb, e_] = True
+        limb_joints, limb_reasons, gated1 = gate_reach(limb_joints, limb_reasons, joint_sig, body, gate, axes=limbs.axes, suspicion=sus)
+        gated |= gated1
     if options.torso == "paper":
         torso = solve_torso_paper(limb_joints, limb_reasons, limbs.navel_guess_m, body, options.torso_options)
     else:
@@ -146,7 +197,7 @@ def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = S
     joints = np.where(finite[..., None], joints, np.nan)
     reasons = np.where(finite, "", torso.reasons).astype(object)
     if gate.enabled:
-        joints, reasons, gated2 = gate_reach(joints, reasons, joint_sig, body, gate, axes=limbs.axes)
+        joints, reasons, gated2 = gate_reach(joints, reasons, joint_sig, body, gate, axes=limbs.axes, suspicion=sus)
         gated |= gated2
         finite = np.all(np.isfinite(joints), axis=-1)
     unexplained = ~finite & (reasons == "")

@@ -206,7 +206,7 @@ def test_a_view_with_swapped_arm_labels_is_rejected():
     robust = solve(bad, rig, DEFAULT_BODY)
     err_kept = np.linalg.norm(kept.joints_m[:, arms] - truth[:, arms], axis=-1)
     err_rob = np.linalg.norm(robust.joints_m[:, arms] - truth[:, arms], axis=-1)
-    assert np.median(err_rob) < 0.3 * np.median(err_kept)
+    assert np.nanmedian(err_rob) < 0.3 * np.median(err_kept)
     assert robust.diagnostics["point_views_rejected"][:, POINT_INDEX["left_wrist"]].mean() > 0.8
     # Clean exact data: nothing is rejected.
     clean = solve(obs, rig, DEFAULT_BODY)

@@ -34,6 +34,8 @@ leaves the old output untouched and a stray ``.partial`` file.
 """
 from __future__ import annotations
 
+import errno
+import functools
 import json
 import logging
 import math
@@ -271,10 +273,19 @@ def probe_writable(path: "str | os.PathLike[str]") -> None:
     os.unlink(tmp)
 
 
-def write_error(path: "str | os.PathLike[str]", exc: OSError) -> InputError:
-    """The one-line error for an output that could not be written (disk full, permissions)."""
-    return InputError(str(path), f"cannot be written: {exc.strerror or exc}",
-                      "free some disk space or choose another folder with -o")
+WRITE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EIO, errno.EACCES, errno.EPERM})
+"""``OSError.errno`` values that mean the output could not be written (not a bad input)."""
+
+
+def write_error(path: "str | os.PathLike[str]", exc: OSError, frames_kept: int = 0) -> InputError:
+    """The one-line error for an output that could not be written (disk full, permissions).
+
+    ``frames_kept``: frames of a log that are readable all the same (the chunks flushed before).
+    """
+    fix = "free some disk space or choose another folder with -o"
+    if frames_kept:
+        fix += f"; {path} keeps the frames flushed before it filled (at most {frames_kept}; 'silmocap review' reads them)"
+    return InputError(str(path), f"cannot be written: {exc.strerror or exc}", fix)
 
 
 def _temp_name(path: Path) -> Path:
@@ -311,6 +322,13 @@ def _ts(t_ns: int):
 
 
 def _color(rgba: Sequence[float]):
+    return _color_of(tuple(float(v) for v in rgba))
+
+
+@functools.lru_cache(maxsize=256)
+def _color_of(rgba: tuple) -> Any:
+    # Cached: a few colours, thousands of uses per second; protobuf copies a message that is
+    # assigned to a field, so sharing one is safe.
     from foxglove_schemas_protobuf.Color_pb2 import Color
 
     return Color(r=float(rgba[0]), g=float(rgba[1]), b=float(rgba[2]), a=float(rgba[3]) if len(rgba) > 3 else 1.0)
@@ -452,15 +470,61 @@ class Overlay:
     texts: Sequence[tuple[np.ndarray, str, Sequence[float]]] = ()
 
 
-def annotations_message(overlay: Overlay, t_ns: int):
-    """``foxglove.ImageAnnotations`` of an :class:`Overlay` (NaN points dropped)."""
+def _varint(n: int) -> bytes:
+    out = bytearray()
+    while True:
+        b = n & 0x7F
+        n >>= 7
+        if n:
+            out.append(b | 0x80)
+        else:
+            out.append(b)
+            return bytes(out)
+
+
+def _field_bytes(number: int, payload: bytes) -> bytes:
+    """A length-delimited protobuf field (wire type 2): tag, length, payload."""
+    return _varint((number << 3) | 2) + _varint(len(payload)) + payload
+
+
+_POINT2_WIRE = np.dtype([("tag", "u1"), ("len", "u1"), ("tx", "u1"), ("x", "<f8"), ("ty", "u1"), ("y", "<f8")])
+
+
+def _points_field(number: int, pts: np.ndarray) -> bytes:
+    """The repeated ``foxglove.Point2`` field ``number`` of points (N, 2), in protobuf's wire format.
+
+    Each point is an embedded message of its two doubles (x = field 1, y = field 2, fixed64):
+    built with one numpy pass instead of N message objects (which cost ~4 us each, most of the
+    main process's log writing when skeleton branches have hundreds of points per view).
+    Parsing gives the same messages as ``[Point2(x=.., y=..) ...]`` (zeros are written
+    explicitly, which proto3 parsers read as the default).
+    """
+    rec = np.empty(len(pts), _POINT2_WIRE)
+    rec["tag"] = (number << 3) | 2
+    rec["len"] = 18
+    rec["tx"] = (1 << 3) | 1
+    rec["ty"] = (2 << 3) | 1
+    rec["x"] = pts[:, 0]
+    rec["y"] = pts[:, 1]
+    return rec.tobytes()
+
+
+def annotations_bytes(overlay: Overlay, t_ns: int) -> bytes:
+    """``foxglove.ImageAnnotations`` of an :class:`Overlay` (NaN points dropped), serialised.
+
+    The point lists are written straight in protobuf's wire format (:func:`_points_field`), the
+    rest (timestamps, colours, texts) by the protobuf library; concatenated serialised fields
+    form a valid message (protobuf appends repeated fields in order).
+    """
     from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
     from foxglove_schemas_protobuf.Point2_pb2 import Point2
     from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
     from foxglove_schemas_protobuf.TextAnnotation_pb2 import TextAnnotation
 
-    msg = ImageAnnotations()
+    points_no = ImageAnnotations.DESCRIPTOR.fields_by_name["points"].number
+    point_list_no = PointsAnnotation.DESCRIPTOR.fields_by_name["points"].number
     ts = _ts(t_ns)
+    parts: list[bytes] = []
     for kind, items, thickness in ((PointsAnnotation.Type.LINE_STRIP, overlay.lines, 1.5),
                                    (PointsAnnotation.Type.LINE_LIST, overlay.line_lists, 3.0),
                                    (PointsAnnotation.Type.POINTS, overlay.points, 8.0)):
@@ -468,20 +532,29 @@ def annotations_message(overlay: Overlay, t_ns: int):
             pts = np.asarray(pts, float).reshape(-1, 2)
             if kind == PointsAnnotation.Type.LINE_LIST:
                 pairs = pts[: len(pts) // 2 * 2].reshape(-1, 2, 2)
-                pts = pairs[np.all(np.isfinite(pairs), axis=(1, 2))].reshape(-1, 2)
+                pts = pairs[np.isfinite(pairs).all(axis=(1, 2))].reshape(-1, 2)
             else:
-                pts = pts[np.all(np.isfinite(pts), axis=1)]
+                pts = pts[np.isfinite(pts).all(axis=1)]
             if len(pts) == 0 or (kind != PointsAnnotation.Type.POINTS and len(pts) < 2):
                 continue
-            msg.points.append(PointsAnnotation(timestamp=ts, type=kind, thickness=thickness, outline_color=_color(rgba),
-                                               points=[Point2(x=float(u), y=float(v)) for u, v in pts]))
+            head = PointsAnnotation(timestamp=ts, type=kind, thickness=thickness, outline_color=_color(rgba)).SerializeToString()
+            parts.append(_field_bytes(points_no, head + _points_field(point_list_no, pts)))
+    texts = ImageAnnotations()
     for pos, text, rgba in overlay.texts:
         pos = np.asarray(pos, float)
-        if not np.all(np.isfinite(pos)):
+        if not np.isfinite(pos).all():
             continue
-        msg.texts.append(TextAnnotation(timestamp=ts, position=Point2(x=float(pos[0]), y=float(pos[1])), text=text,
-                                        font_size=12.0, text_color=_color(rgba), background_color=_color((0, 0, 0, 0.5))))
-    return msg
+        texts.texts.append(TextAnnotation(timestamp=ts, position=Point2(x=float(pos[0]), y=float(pos[1])), text=text,
+                                          font_size=12.0, text_color=_color(rgba), background_color=_color((0, 0, 0, 0.5))))
+    parts.append(texts.SerializeToString())
+    return b"".join(parts)
+
+
+def annotations_message(overlay: Overlay, t_ns: int):
+    """``foxglove.ImageAnnotations`` of an :class:`Overlay` (NaN points dropped): :func:`annotations_bytes` parsed."""
+    from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
+
+    return ImageAnnotations.FromString(annotations_bytes(overlay, t_ns))
 
 
 def point_cloud_message(points_m: np.ndarray, t_ns: int):
@@ -595,17 +668,24 @@ class LogWriter:
         if self._closed or self._writer is None:
             return
         self._closed = True
+        error: OSError | None = None
         try:
             self._writer.finish()
+        except OSError as exc:  # the disk full: the chunks already flushed stay readable
+            error = exc
         finally:
-            self._file.close()  # type: ignore[union-attr]
-        if self._renamed:
-            return
-        if failed and self.frames_written == 0:
-            self._tmp.unlink(missing_ok=True)
-            return
-        os.replace(self._tmp, self.path)
-        self._renamed = True
+            try:
+                self._file.close()  # type: ignore[union-attr]
+            except OSError as exc:
+                error = error or exc
+        if not self._renamed:
+            if (failed or error is not None) and self.frames_written == 0:
+                self._tmp.unlink(missing_ok=True)
+            else:
+                os.replace(self._tmp, self.path)
+                self._renamed = True
+        if error is not None:
+            raise write_error(self.path, error, self.frames_written if self._renamed else 0)
 
     def abort(self) -> None:
         """Close and delete the temporary file (nothing of this run is kept, unless already renamed)."""
@@ -650,6 +730,13 @@ class LogWriter:
         self._writer.add_message(channel_id=ch, log_time=int(t_ns), publish_time=int(t_ns),
                                  data=message.SerializeToString())
 
+    def write_proto_bytes(self, topic: str, message_type: type, data: bytes, t_ns: int) -> None:
+        """A message of ``message_type`` already serialised (``data``)."""
+        ch = self._channels.get(topic)
+        if ch is None:
+            ch = self._proto_channel(topic, message_type())
+        self._writer.add_message(channel_id=ch, log_time=int(t_ns), publish_time=int(t_ns), data=data)
+
     # -- topics ------------------------------------------------------------------------------------
     def write_static(self, t_ns: int) -> None:
         """``/tf`` and every camera's calibration at ``t_ns``."""
@@ -686,7 +773,9 @@ class LogWriter:
         self.write_proto(image_topic(camera), compressed_image(camera, t_ns, bytes(data), "jpeg"), t_ns)
 
     def write_annotations(self, camera: str, t_ns: int, overlay: Overlay) -> None:
-        self.write_proto(annotations_topic(camera), annotations_message(overlay, t_ns), t_ns)
+        from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
+
+        self.write_proto_bytes(annotations_topic(camera), ImageAnnotations, annotations_bytes(overlay, t_ns), t_ns)
 
     def write_hull(self, frame: int, t_ns: int, points_m: np.ndarray, score: "Mapping[str, Any] | None" = None) -> None:
         self.write_proto(HULL_TOPIC, point_cloud_message(points_m, t_ns), t_ns)
@@ -762,7 +851,8 @@ def recover(src: "str | os.PathLike[str]", dst: "str | os.PathLike[str]") -> int
     return n
 
 
-__all__ = ["LogWriter", "Overlay", "POSE_SCHEMA", "POSE_LOG_SCHEMA", "infer_schema", "pose_message", "check_output", "probe_writable", "write_error", "recover",
+__all__ = ["LogWriter", "Overlay", "POSE_SCHEMA", "POSE_LOG_SCHEMA", "infer_schema", "pose_message", "check_output", "probe_writable", "write_error", "WRITE_ERRNOS", "recover",
            "POSE_TOPIC", "METRICS_TOPIC", "SKELETON_TOPIC", "TF_TOPIC", "HULL_TOPIC", "HULL_SCORE_TOPIC",
            "calibration_topic", "mask_topic", "image_topic", "annotations_topic", "encode_mask", "encode_jpeg",
+           "annotations_message", "annotations_bytes",
            "side_color", "timestamp"]

@@ -14,9 +14,11 @@ from __future__ import annotations
 
 import logging
 import multiprocessing as mp
+import os
 import signal
 import time
 from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import TimeoutError as FutureTimeout
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Any, Iterator, Sequence
@@ -28,6 +30,21 @@ from solver.errors import InputError, SilmocapError
 from .session import Session
 
 log = logging.getLogger(__name__)
+
+STALL_TIMEOUT_ENV = "SILMOCAP_STALL_TIMEOUT_S"
+"""Seconds a worker may produce nothing before the run fails (default :data:`STALL_TIMEOUT_S`)."""
+STALL_TIMEOUT_S = 120.0
+TEST_STALL_ENV = "SILMOCAP_TEST_WORKER_STALL_AT"
+"""Test hook: a worker process sleeps (as if stuck) when asked for a block starting at or after this frame."""
+
+
+def stall_timeout_s() -> float:
+    """The stall guard's timeout: :data:`STALL_TIMEOUT_ENV` if set, else :data:`STALL_TIMEOUT_S` seconds."""
+    try:
+        value = float(os.environ.get(STALL_TIMEOUT_ENV, STALL_TIMEOUT_S))
+    except ValueError:
+        value = STALL_TIMEOUT_S
+    return value if value > 0 else STALL_TIMEOUT_S
 
 
 @dataclass(frozen=True)
@@ -141,6 +158,8 @@ class ViewWorker:
         self.models = [self._model(c, frames) for c in self.cameras]
         self._frames = read_in_step(session, frames, self.cameras, threads=threads)
         self._error: InputError | None = None
+        self.next_frame = frames.start
+        """The first frame of the next block."""
 
     def _model(self, camera: str, frames: range):
         import cv2
@@ -185,6 +204,7 @@ class ViewWorker:
                 self._error = exc
                 break
             decode_s = (time.perf_counter() - t0) / max(1, len(images))
+            self.next_frame = frame + 1
             out.append((frame, [self._view(c, m, img, decode_s) for c, m, img in zip(self.cameras, self.models, images)]))
         return out
 
@@ -226,6 +246,11 @@ _WORKER: ViewWorker | None = None
 def _init_worker(session: Session, cameras: list[str], frames: range, settings: ViewSettings) -> None:
     # Ctrl-C is the main process's to handle: it finishes the log and stops the workers.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # SIGUSR1 prints every thread's Python stack on stderr: what the stall guard asks a stuck
+    # worker for (with -vv) before stopping it, so a hang leaves a trace to act on.
+    import faulthandler
+
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     import cv2
 
     # One OpenCV thread per worker process: the workers already share the cores.
@@ -244,6 +269,9 @@ def _init_worker(session: Session, cameras: list[str], frames: range, settings: 
 def _run_block(n: int) -> "list[tuple[int, list[ViewResult]]] | _WorkerError":
     if isinstance(_WORKER, _WorkerError):
         return _WORKER
+    stall_at = os.environ.get(TEST_STALL_ENV)
+    if stall_at and _WORKER is not None and _WORKER.next_frame >= int(stall_at):
+        time.sleep(3600)  # the test hook: a worker stuck for good
     try:
         return _WORKER.next_block(n)  # type: ignore[union-attr]
     except InputError as exc:
@@ -282,7 +310,8 @@ def split_cameras(cameras: Sequence[str], workers: int) -> list[list[str]]:
 
 
 def iter_views(session: Session, frames: range, settings: ViewSettings, *, workers: int = 2,
-               block: int = 4, in_flight: int = 2) -> Iterator[tuple[int, list[ViewResult]]]:
+               block: int = 4, in_flight: int = 2,
+               stall_timeout: "float | None" = None) -> Iterator[tuple[int, list[ViewResult]]]:
     """Every frame's per-view results, in frame order, all of the session's cameras in rig order.
 
     Parameters
@@ -293,6 +322,9 @@ def iter_views(session: Session, frames: range, settings: ViewSettings, *, worke
         Frames per task.
     in_flight : int
         Tasks queued per worker (bounds memory).
+    stall_timeout : float, optional
+        Seconds a worker process may take for one block (its start-up included) before the run
+        fails with :class:`SilmocapError` (default :func:`stall_timeout_s`, 120 s).
     """
     cameras = list(session.cameras)
     if workers <= 1:
@@ -305,6 +337,7 @@ def iter_views(session: Session, frames: range, settings: ViewSettings, *, worke
         return
     groups = split_cameras(cameras, workers)
     order = {c: i for i, c in enumerate(cameras)}
+    stall_s = stall_timeout_s() if stall_timeout is None else float(stall_timeout)
     # spawn, not fork: a forked child deadlocks in OpenCV's thread pool once the parent has used it.
     ctx = mp.get_context("spawn")
     pools = [ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_init_worker,
@@ -325,9 +358,19 @@ def iter_views(session: Session, frames: range, settings: ViewSettings, *, worke
         top_up()
         while pending[0]:
             parts = []
-            for q in pending:
+            for k, q in enumerate(pending):
+                fut = q.pop(0)
                 try:
-                    res = q.pop(0).result()
+                    # A worker that produces nothing for stall_s (stuck in a lock, a decoder, the
+                    # system out of memory and swapping) fails the run in one line instead of
+                    # hanging it; the main process then finishes the log of the frames done.
+                    res = fut.result(timeout=stall_s)
+                except FutureTimeout:
+                    _dump_stacks(pools[k])
+                    raise SilmocapError(
+                        f"worker process {k + 1} of {len(groups)} (cameras {','.join(groups[k])}) produced nothing for "
+                        f"{stall_s:.0f} s and was stopped (stuck?); retry, or run with --workers 1 "
+                        "(-vv prints the stuck worker's thread stacks)") from None
                 except BrokenProcessPool:
                     raise SilmocapError("a worker process died (out of memory?); the log holds the frames done so far; "
                                         "retry with --workers 1 or fewer frames") from None
@@ -341,8 +384,47 @@ def iter_views(session: Session, frames: range, settings: ViewSettings, *, worke
                 views.sort(key=lambda v: order[v.camera])
                 yield frame, views
     finally:
-        for p in pools:
-            p.shutdown(wait=False, cancel_futures=True)
+        stop_pools(pools)
 
 
-__all__ = ["ViewSettings", "ViewResult", "ViewWorker", "iter_views", "split_cameras"]
+def _dump_stacks(pool: ProcessPoolExecutor) -> None:
+    """With debug logging: ask a pool's workers to print their threads' stacks (faulthandler, SIGUSR1)."""
+    if not log.isEnabledFor(logging.DEBUG):
+        return
+    for proc in list(getattr(pool, "_processes", {}).values()):
+        try:
+            os.kill(proc.pid, signal.SIGUSR1)
+        except OSError:
+            pass
+    time.sleep(0.5)
+
+
+def stop_pools(pools: Sequence[ProcessPoolExecutor], *, grace_s: float = 5.0) -> None:
+    """Stop worker processes: queued blocks cancelled, a worker still busy after ``grace_s`` killed.
+
+    ``shutdown(wait=False)`` alone would leave a stuck worker behind, and the interpreter's exit
+    handler (which joins every pool's manager thread, which waits for its workers) would then
+    hang the exit of the main process too. So every worker is joined with a deadline and
+    killed past it (its state is of no further use: the run is over); the manager thread then
+    sees the worker gone and ends.
+    """
+    procs = []
+    for p in pools:
+        procs.extend(list(getattr(p, "_processes", {}).values()))  # CPython's attribute (3.8-3.13)
+        p.shutdown(wait=False, cancel_futures=True)
+    deadline = time.monotonic() + grace_s
+    for proc in procs:
+        proc.join(timeout=max(0.0, deadline - time.monotonic()))
+    for proc in procs:
+        if proc.is_alive():
+            log.debug("worker process %s did not stop; killed", proc.pid)
+            proc.kill()
+            proc.join(timeout=grace_s)
+    for p in pools:
+        thread = getattr(p, "_executor_manager_thread", None)
+        if thread is not None:
+            thread.join(timeout=grace_s)
+
+
+__all__ = ["ViewSettings", "ViewResult", "ViewWorker", "iter_views", "split_cameras", "stop_pools", "stall_timeout_s",
+           "STALL_TIMEOUT_ENV", "STALL_TIMEOUT_S"]

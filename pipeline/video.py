@@ -23,7 +23,7 @@ from typing import Iterator, Sequence
 import cv2
 import numpy as np
 
-from solver.errors import InputError
+from solver.errors import InputError, SilmocapError
 
 from .session import CameraSource, Session
 
@@ -174,6 +174,9 @@ def read_in_step(session: Session, frames: range, cameras: "Sequence[str] | None
                 images.append(image)
             yield f, images
         return
+    from .stages import stall_timeout_s
+
+    stall_s = stall_timeout_s()
     workers = [_Prefetch(r, prefetch) for r in readers]
     for w in workers:
         w.start()
@@ -181,7 +184,12 @@ def read_in_step(session: Session, frames: range, cameras: "Sequence[str] | None
         for f in frames:
             images = []
             for w in workers:
-                item = w.queue.get()
+                try:
+                    item = w.queue.get(timeout=stall_s)
+                except queue.Empty:
+                    # A decoder stuck for good must fail the run in one line, not hang it.
+                    raise SilmocapError(f"decoding camera {w.reader.source.camera!r} produced nothing for {stall_s:.0f} s "
+                                        "(stuck?); retry, or convert the video (e.g. ffmpeg -i IN -c:v libx264 OUT.mp4)") from None
                 if isinstance(item, BaseException):
                     raise item
                 if item is _END:  # pragma: no cover - the range is within every source

@@ -211,3 +211,32 @@ def test_a_killed_writer_leaves_all_but_the_last_second(tmp_path):
     assert n > frames.size
     msgs, _ = read_messages(fixed)
     assert [m["frame"] for _, m in msgs["/pose"]] == frames.tolist()
+
+
+def test_annotations_in_wire_format_equal_the_protobuf_messages():
+    from foxglove_schemas_protobuf.Color_pb2 import Color
+    from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
+    from foxglove_schemas_protobuf.Point2_pb2 import Point2
+    from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
+    from google.protobuf.timestamp_pb2 import Timestamp
+
+    from pipeline.log import annotations_bytes
+
+    rng = np.random.default_rng(4)
+    strip = np.vstack([rng.uniform(0, 640, (300, 2)), [[0.0, 0.0], [np.nan, 5.0]]])
+    pairs = np.array([[1.0, 2.0], [3.0, 4.0], [np.nan, 1.0], [5.0, 6.0], [-7.5, 8.25], [9.0, 1e-300]])
+    overlay = Overlay(lines=[(strip, (1, 0, 0, 1)), (np.array([[1.0, 1.0]]), (1, 0, 0, 1))], line_lists=[(pairs, (0, 0, 1, 0.5))],
+                      points=[(np.array([[5.0, 6.0]]), (0, 1, 0, 1))], texts=[(np.array([7.0, 8.0]), "left_wrist", (1, 1, 1, 1))])
+    t_ns = 3_033_333_333
+    got = ImageAnnotations.FromString(annotations_bytes(overlay, t_ns))
+    ts = Timestamp(seconds=3, nanos=33_333_333)
+
+    def points(kind, pts, thickness, rgba):
+        return PointsAnnotation(timestamp=ts, type=kind, thickness=thickness, outline_color=Color(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3]),
+                                points=[Point2(x=x, y=y) for x, y in pts])
+
+    T = PointsAnnotation.Type
+    assert list(got.points) == [points(T.LINE_STRIP, strip[:-1], 1.5, (1, 0, 0, 1)),  # NaN dropped, a 1-point strip too
+                                points(T.LINE_LIST, pairs[[0, 1, 4, 5]], 3.0, (0, 0, 1, 0.5)),  # the pair with a NaN dropped
+                                points(T.POINTS, [[5.0, 6.0]], 8.0, (0, 1, 0, 1))]
+    assert [t.text for t in got.texts] == ["left_wrist"] and got.texts[0].position == Point2(x=7.0, y=8.0)

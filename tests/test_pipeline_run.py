@@ -209,3 +209,24 @@ def test_a_damaged_image_mid_run_keeps_the_frames_before(session, tmp_path, caps
     err = capsys.readouterr().err
     assert "000002.png: cannot read the image" in err and "holds the 2 frames done so far" in err
     assert read_log(out).poses.frames.tolist() == [0, 1]
+
+
+def test_a_stuck_worker_fails_the_run_instead_of_hanging_it(session, monkeypatch):
+    import multiprocessing
+    import time
+
+    from pipeline.stages import TEST_STALL_ENV
+    from solver.errors import SilmocapError
+
+    # Spawned workers inherit the environment: each one sleeps for good when asked for frame 2.
+    monkeypatch.setenv(TEST_STALL_ENV, "2")
+    s = load_session(session)
+    settings = ViewSettings(background="plate", extract=False)
+    got = []
+    t0 = time.monotonic()
+    with pytest.raises(SilmocapError, match=r"worker process 1 of 2 \(cameras cam0,cam2\) produced nothing for 10 s and was stopped"):
+        for frame, _ in iter_views(s, range(0, 4), settings, workers=2, block=1, stall_timeout=10.0):
+            got.append(frame)
+    assert got == [0, 1]
+    # The stuck workers were stopped (killed), not left behind to hang the interpreter's exit.
+    assert time.monotonic() - t0 < 60 and not multiprocessing.active_children()

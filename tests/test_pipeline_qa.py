@@ -5,6 +5,8 @@ traceback, and leave nothing half-written.
 """
 from __future__ import annotations
 
+import builtins
+import errno
 import json
 import shlex
 import subprocess
@@ -18,6 +20,8 @@ from pipeline.cli import main
 from pipeline_helpers import solve_inputs
 from pipeline_session import make_session
 from test_review_helpers import write_known_log
+
+builtins_open = builtins.open
 
 
 @pytest.fixture(scope="module")
@@ -341,3 +345,44 @@ def test_observe_keeps_the_frames_before_a_damaged_one(tmp_path, capsys):
 def test_an_empty_log_file_is_named_empty(tmp_path, capsys):
     (tmp_path / "x.mcap").write_bytes(b"")
     _one_line_error(capsys, ["-q", "review", str(tmp_path / "x.mcap")], "x.mcap", "is empty (0 bytes)")
+
+
+class _FullDisk:
+    """A binary file that takes ``limit`` bytes and then fails like a full disk."""
+
+    def __init__(self, path, limit: int) -> None:
+        self._f = builtins_open(path, "wb")
+        self._left = limit
+
+    def write(self, data) -> int:
+        if len(data) > self._left:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        self._left -= len(data)
+        return self._f.write(data)
+
+    def __getattr__(self, name):
+        return getattr(self._f, name)
+
+
+def test_a_full_disk_while_solving_is_one_line_and_keeps_the_flushed_frames(tmp_path, capsys, monkeypatch):
+    import pipeline.log
+    from pipeline.logread import read_log
+
+    solve_inputs(tmp_path, n_frames=40, n_cameras=3)
+    out = tmp_path / "out.mcap"
+    monkeypatch.setattr(pipeline.log, "open", lambda path, mode="r": _FullDisk(path, 40_000), raising=False)
+    monkeypatch.setattr(pipeline.log.LogWriter, "__init__", _small_chunks(pipeline.log.LogWriter.__init__))
+    line = _one_line_error(capsys, ["-q", "solve", "--calibration", str(tmp_path / "calibration.toml"), "--body",
+                                    str(tmp_path / "body.toml"), str(tmp_path / "obs.json"), "-o", str(out)],
+                           str(out), "No space left on device", "'silmocap review' reads them")
+    assert "keeps the frames flushed" in line
+    kept = read_log(out)
+    assert kept.truncated and 0 < kept.poses.n_frames < 40
+
+
+def _small_chunks(init):
+    def wrapped(self, *args, **kwargs):
+        kwargs["chunk_size"] = 2000  # a chunk every frame or two, as a long run has
+        kwargs["flush_interval_s"] = 0.0
+        init(self, *args, **kwargs)
+    return wrapped

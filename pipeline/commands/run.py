@@ -161,7 +161,7 @@ def main(args: argparse.Namespace) -> int:
 
     from solver.errors import InputError, SilmocapError
 
-    from ..log import LogWriter, check_output
+    from ..log import WRITE_ERRNOS, LogWriter, check_output, write_error
     from ..process import progress, sigterm_as_interrupt, solver_api
     from ..stages import ViewSettings, iter_views
     from ..runner import FrameWriter
@@ -183,36 +183,41 @@ def main(args: argparse.Namespace) -> int:
     for i, w in enumerate(session.warnings):
         meta[f"warning_{i}"] = w
     t_start = time.perf_counter()
-    with sigterm_as_interrupt(), \
-            LogWriter(out_path, rig=session.rig, force=args.force, metadata=meta,
-                      attachments={"calibration.toml": session.calibration_text, "body.toml": session.body_text}) as out, \
-            progress(len(frames), quiet=args.quiet, desc="run (starting workers)") as bar:
-        writer = FrameWriter(out, session, fps, solve=solve, options=SolverOptions(torso=args.torso),
-                             hull_check=hull_check, progress=bar)
-        try:
-            # closing(): the worker processes stop as soon as the loop ends, also on an exception.
-            with contextlib.closing(iter_views(session, frames, settings, workers=args.workers)) as frames_views:
-                for frame, views in frames_views:
-                    if frame == frames.start:
-                        bar.set_description("run", refresh=False)  # the workers' start-up is over
-                    t0 = time.perf_counter()
-                    fo = label_frame(labeller, session, frame, views, logger)
-                    writer.add(frame, views, fo, label_s=time.perf_counter() - t0)
-                    if len(writer.pending) >= max(1, args.batch):
-                        writer.flush()
-            writer.flush()
-        except KeyboardInterrupt:
-            writer.flush()  # the frames already labelled are solved and kept
-            logger.warning("interrupted: %s holds the %d frames done so far", out_path, out.frames_written)
-            raise
-        except SilmocapError as exc:
-            writer.flush()
-            if not out.frames_written:
+    try:
+        with sigterm_as_interrupt(), \
+                LogWriter(out_path, rig=session.rig, force=args.force, metadata=meta,
+                          attachments={"calibration.toml": session.calibration_text, "body.toml": session.body_text}) as out, \
+                progress(len(frames), quiet=args.quiet, desc="run (starting workers)") as bar:
+            writer = FrameWriter(out, session, fps, solve=solve, options=SolverOptions(torso=args.torso),
+                                 hull_check=hull_check, progress=bar)
+            try:
+                # closing(): the worker processes stop as soon as the loop ends, also on an exception.
+                with contextlib.closing(iter_views(session, frames, settings, workers=args.workers)) as frames_views:
+                    for frame, views in frames_views:
+                        if frame == frames.start:
+                            bar.set_description("run", refresh=False)  # the workers' start-up is over
+                        t0 = time.perf_counter()
+                        fo = label_frame(labeller, session, frame, views, logger)
+                        writer.add(frame, views, fo, label_s=time.perf_counter() - t0)
+                        if len(writer.pending) >= max(1, args.batch):
+                            writer.flush()
+                writer.flush()
+            except KeyboardInterrupt:
+                writer.flush()  # the frames already labelled are solved and kept
+                logger.warning("interrupted: %s holds the %d frames done so far", out_path, out.frames_written)
                 raise
-            kept = f"{out_path} holds the {out.frames_written} frames done so far"
-            if isinstance(exc, InputError):
-                raise InputError(exc.source, exc.problem, f"{exc.fix}; {kept}" if exc.fix else kept) from None
-            raise SilmocapError(f"{exc}; {kept}") from None
+            except SilmocapError as exc:
+                writer.flush()
+                if not out.frames_written:
+                    raise
+                kept = f"{out_path} holds the {out.frames_written} frames done so far"
+                if isinstance(exc, InputError):
+                    raise InputError(exc.source, exc.problem, f"{exc.fix}; {kept}" if exc.fix else kept) from None
+                raise SilmocapError(f"{exc}; {kept}") from None
+    except OSError as exc:
+        if exc.errno in WRITE_ERRNOS:  # the disk full mid-way: one line, not a traceback
+            raise write_error(out_path, exc) from None
+        raise
     elapsed = time.perf_counter() - t_start
     if not args.quiet:
         n = out.frames_written

@@ -51,7 +51,7 @@ def main(args: argparse.Namespace) -> int:
     from solver.errors import InputError
     from solver.observations import observations_from_json
 
-    from ..log import LogWriter, check_output
+    from ..log import WRITE_ERRNOS, LogWriter, check_output, write_error
     from ..process import (Timer, frame_delay_hook, frame_diagnostics, progress, read_json, sigterm_as_interrupt,
                            solver_api)
     from ..session import DEFAULT_FPS, calibration_fps, frame_time_ns, load_body, load_rig
@@ -80,29 +80,34 @@ def main(args: argparse.Namespace) -> int:
             "frames": str(obs.n_frames)}
     timer = Timer()
     t_start = time.perf_counter()
-    with sigterm_as_interrupt(), LogWriter(out_path, rig=rig, force=args.force, metadata=meta,
-                                           attachments={"calibration.toml": cal_text, "body.toml": body_text}) as out, \
-            progress(obs.n_frames, quiet=args.quiet, desc="solve") as bar:
-        try:
-            for start in range(0, obs.n_frames, max(1, args.batch)):
-                part = obs.select_frames(slice(start, start + max(1, args.batch)))
-                t0 = time.perf_counter()
-                poses = solve(part, rig, body, options=options)
-                per_frame = (time.perf_counter() - t0) / max(1, part.n_frames)
-                timer.totals["solve"] = timer.totals.get("solve", 0.0) + per_frame * part.n_frames
-                for i in range(poses.n_frames):
-                    frame = int(poses.frames[i])
-                    t_ns = frame_time_ns(frame, fps)
-                    with timer("log"):
-                        out.write_pose(frame, t_ns, poses.joints_m[i], poses.reasons[i], poses.posture[i])
-                        out.write_metrics(frame, t_ns, {"timings_s": {"solve": per_frame},
-                                                        "solver": frame_diagnostics(poses.diagnostics, i)})
-                        out.end_frame()
-                    bar.update(1)
-                    frame_delay_hook(frame)
-        except KeyboardInterrupt:
-            logger.warning("interrupted: %s holds the %d frames solved so far", out_path, out.frames_written)
-            raise
+    try:
+        with sigterm_as_interrupt(), LogWriter(out_path, rig=rig, force=args.force, metadata=meta,
+                                               attachments={"calibration.toml": cal_text, "body.toml": body_text}) as out, \
+                progress(obs.n_frames, quiet=args.quiet, desc="solve") as bar:
+            try:
+                for start in range(0, obs.n_frames, max(1, args.batch)):
+                    part = obs.select_frames(slice(start, start + max(1, args.batch)))
+                    t0 = time.perf_counter()
+                    poses = solve(part, rig, body, options=options)
+                    per_frame = (time.perf_counter() - t0) / max(1, part.n_frames)
+                    timer.totals["solve"] = timer.totals.get("solve", 0.0) + per_frame * part.n_frames
+                    for i in range(poses.n_frames):
+                        frame = int(poses.frames[i])
+                        t_ns = frame_time_ns(frame, fps)
+                        with timer("log"):
+                            out.write_pose(frame, t_ns, poses.joints_m[i], poses.reasons[i], poses.posture[i])
+                            out.write_metrics(frame, t_ns, {"timings_s": {"solve": per_frame},
+                                                            "solver": frame_diagnostics(poses.diagnostics, i)})
+                            out.end_frame()
+                        bar.update(1)
+                        frame_delay_hook(frame)
+            except KeyboardInterrupt:
+                logger.warning("interrupted: %s holds the %d frames solved so far", out_path, out.frames_written)
+                raise
+    except OSError as exc:
+        if exc.errno in WRITE_ERRNOS:  # the disk full mid-way: one line, not a traceback
+            raise write_error(out_path, exc) from None
+        raise
     elapsed = time.perf_counter() - t_start
     if not args.quiet:
         print(f"silmocap solve: {out.frames_written} frames -> {out_path} "

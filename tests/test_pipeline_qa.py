@@ -386,3 +386,10 @@ def _small_chunks(init):
         kwargs["flush_interval_s"] = 0.0
         init(self, *args, **kwargs)
     return wrapped
+
+
+def test_summary_lines_fit_a_wide_terminal(known, capsys):
+    assert main(["review", str(known.path)]) == 0
+    out = capsys.readouterr().out
+    assert max(len(line) for line in out.splitlines()) <= 130
+    assert "session=known" in out

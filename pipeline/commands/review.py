@@ -115,7 +115,11 @@ def summary_text(contents) -> str:
                  f"time {p.times_s.min():.3f}..{p.times_s.max():.3f} s "
                  f"({p.times_s.max() - p.times_s.min():.3f} s), {_f(fps, '.2f')} fps")
     for name, meta in contents.metadata.items():
-        lines.append(f"metadata {name}: " + ", ".join(f"{k}={v}" for k, v in sorted(meta.items())))
+        import textwrap
+
+        # Wrapped: one 200-character line reads badly in a terminal.
+        lines.extend(textwrap.wrap(f"metadata {name}: " + ", ".join(f"{k}={v}" for k, v in sorted(meta.items())),
+                                   width=110, subsequent_indent="    ", break_on_hyphens=False, break_long_words=False))
     if contents.attachments:
         lines.append("attachments: " + ", ".join(sorted(contents.attachments)))
     lines.extend(_topic_lines(contents.topics))

@@ -97,7 +97,8 @@ def _fmt(x: float) -> str:
 
 def gate_reach(joints: np.ndarray, reasons: np.ndarray, sigma_m: np.ndarray, body: Body, options: GatingOptions,
                *, axes: np.ndarray | None = None, restore_ends: bool = True,
-               suspicion: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+               suspicion: np.ndarray | None = None, anchor_m: np.ndarray | None = None,
+               anchor_sigma_m: np.ndarray | None = None, anchor_trusted: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Remove joints that no body of the model could reach (check 2 of the module docstring).
 
     Parameters
@@ -119,6 +120,12 @@ def gate_reach(joints: np.ndarray, reasons: np.ndarray, sigma_m: np.ndarray, bod
         ankles: their rays' rms; elbows / knees and roots: their segments' plane rms). Among joints
         in equally many violations, the more suspicious is removed (a bone too long says only that
         one of its two ends is wrong). Without it: ends before middles before roots.
+    anchor_m : (F, 3) float64, optional
+        The triangulated rough navel: checked as a 16th point at the navel's path lengths.
+    anchor_sigma_m : (F,) float64, optional
+        Its uncertainty, metres (with ``anchor_m``).
+    anchor_trusted : (F,) bool, optional
+        Frames where the anchor wins ties against a joint (default: all).
 
     Returns
     -------
@@ -128,23 +135,41 @@ def gate_reach(joints: np.ndarray, reasons: np.ndarray, sigma_m: np.ndarray, bod
     joints = joints.copy()
     reasons = reasons.copy()
     F = joints.shape[0]
-    sig = np.nan_to_num(sigma_m, nan=0.0)
-    gated = np.zeros((F, len(JOINTS)), bool)
-    pair_sig = np.sqrt(sig[:, :, None] ** 2 + sig[:, None, :] ** 2)
-    tol = options.rel_tol * D[None] + options.abs_tol_m + options.k_sigma * pair_sig  # (F, 15, 15)
+    n = len(JOINTS)
+    # A joint's predicted noise widens its tolerance only up to the model's own slack at the trunk's
+    # scale: a joint predicted to be decimetres uncertain is no evidence against anything.
+    sig_cap = (options.rel_tol * (body.h1 + body.h2) + options.abs_tol_m) / options.k_sigma
+    sig = np.minimum(np.nan_to_num(sigma_m, nan=0.0), sig_cap)
+    gated = np.zeros((F, n), bool)
+    names = list(JOINTS)
     # Priority on ties: ends before middles before roots before the torso (ends are single
     # triangulations; roots and the torso rest on more views).
-    order = np.zeros(len(JOINTS))
+    order = np.zeros(n)
     for limb in LIMBS:
         for rank, name in enumerate(LIMB_JOINTS[limb]):
             order[J[name]] = 0.3 - 0.1 * rank
-    order = np.broadcast_to(order, (F, len(JOINTS)))
+    order = np.broadcast_to(order, (F, n))
     if suspicion is not None:
         sus = np.nan_to_num(suspicion, nan=0.0)
         order = 0.5 * sus / (1.0 + sus) + 0.1 * order  # in [0, 0.53): never outweighs one violation
-    for _ in range(len(JOINTS)):
-        ok = np.all(np.isfinite(joints), axis=-1)
-        dist = np.linalg.norm(joints[:, :, None] - joints[:, None, :], axis=-1)
+    pts = joints
+    if anchor_m is not None:
+        # The rough navel guess as a 16th point, at the navel's path lengths, with its own
+        # uncertainty: an independent anchor where few joints are determined. On ties it wins when
+        # ``anchor_trusted`` (seen in 3 or more views: its rays agree with each other), else it is
+        # removed first (it is rough). Never emitted.
+        D = np.block([[D, D[:, J["navel"]][:, None]], [D[J["navel"]][None, :], np.zeros((1, 1))]])
+        adj = np.pad(adj, ((0, 1), (0, 1)))
+        sig = np.concatenate([sig, np.nan_to_num(anchor_sigma_m, nan=0.0)[:, None]], axis=1)
+        trusted = np.ones(F, bool) if anchor_trusted is None else np.asarray(anchor_trusted, bool)
+        order = np.concatenate([order, np.where(trusted, -0.5, 0.55)[:, None]], axis=1)
+        pts = np.concatenate([joints, anchor_m[:, None]], axis=1)
+        names.append("the navel guess")
+    pair_sig = np.sqrt(sig[:, :, None] ** 2 + sig[:, None, :] ** 2)
+    tol = options.rel_tol * D[None] + options.abs_tol_m + options.k_sigma * pair_sig  # (F, n, n)
+    for _ in range(len(names)):
+        ok = np.all(np.isfinite(pts), axis=-1)
+        dist = np.linalg.norm(pts[:, :, None] - pts[:, None, :], axis=-1)
         pair_ok = ok[:, :, None] & ok[:, None, :]
         with np.errstate(invalid="ignore"):
             too_far = pair_ok & (dist > D[None] + tol)
@@ -161,14 +186,18 @@ def gate_reach(joints: np.ndarray, reasons: np.ndarray, sigma_m: np.ndarray, bod
         excess = np.where(bad[f, j], np.abs(dist[f, j] - D[j]) - tol[f, j], -np.inf)
         p = np.argmax(excess, axis=1)
         for fi, ji, pi in zip(f, j, p):  # only frames with a violation; reasons are strings
+            if ji >= n:
+                continue  # the anchor: not a joint
             d, model = dist[fi, ji, pi], D[ji, pi]
             if adj[ji, pi]:
-                what = f"{JOINTS[ji]} inconsistent with the bone to {JOINTS[pi]} ({_fmt(d)} m from it, model {_fmt(model)} m)"
+                what = f"{names[ji]} inconsistent with the bone to {names[pi]} ({_fmt(d)} m from it, model {_fmt(model)} m)"
             else:
-                what = f"{JOINTS[ji]} out of the body's reach ({_fmt(d)} m from {JOINTS[pi]}, at most {_fmt(model)} m)"
+                what = f"{names[ji]} out of the body's reach ({_fmt(d)} m from {names[pi]}, at most {_fmt(model)} m)"
             reasons[fi, ji] = what
-        joints[f, j] = np.nan
-        gated[f, j] = True
+        pts[f, j] = np.nan
+        real = j < n
+        gated[f[real], j[real]] = True
+    joints = pts[:, :n]
     # A root hangs off its middle joint (root = middle + len_up a_up): it goes with it.
     for limb in LIMBS:
         _, mid, root = LIMB_JOINTS[limb]
@@ -188,7 +217,8 @@ def gate_reach(joints: np.ndarray, reasons: np.ndarray, sigma_m: np.ndarray, bod
         # The recomputed ends must pass the same test (one more pass, without restoring).
         if np.any(gated):
             joints2, reasons2, gated2 = gate_reach(joints, reasons, sigma_m, body, options, restore_ends=False,
-                                                   suspicion=suspicion)
+                                                   suspicion=suspicion, anchor_m=anchor_m, anchor_sigma_m=anchor_sigma_m,
+                                                   anchor_trusted=anchor_trusted)
             return joints2, reasons2, gated | gated2
     return joints, reasons, gated
 

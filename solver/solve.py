@@ -139,6 +139,8 @@ def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = S
         sus[:, JOINT_INDEX[mid_n]] = np.fmax(srms[:, 2 * k], srms[:, 2 * k + 1])
         sus[:, JOINT_INDEX[root_n]] = np.nan_to_num(srms[:, 2 * k + 1])
     sus = np.nan_to_num(sus)
+    # The navel guess' uncertainty as the robust torso takes it (at least a tenth of the trunk).
+    guess_sig = np.full(F, options.torso_options.navel_guess_sigma * (body.h1 + body.h2))
     swapped = np.zeros((F, 2), int)
     gated = np.zeros((F, len(JOINTS)), bool)
     gate = options.gating
@@ -183,7 +185,9 @@ def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = S
                 limb_joints[drop, e_] = np.nan
                 limb_reasons[drop, e_] = f"rays of {end_n} disagree (rms far above the frame's noise)"
                 gated[pb, e_] = True
-        limb_joints, limb_reasons, gated1 = gate_reach(limb_joints, limb_reasons, joint_sig, body, gate, axes=limbs.axes, suspicion=sus)
+        limb_joints, limb_reasons, gated1 = gate_reach(limb_joints, limb_reasons, joint_sig, body, gate, axes=limbs.axes, suspicion=sus,
+                                              anchor_m=limbs.navel_guess_m, anchor_sigma_m=guess_sig,
+                                              anchor_trusted=limbs.diagnostics["point_views"][:, -1] >= 3)
         gated |= gated1
     if options.torso == "paper":
         torso = solve_torso_paper(limb_joints, limb_reasons, limbs.navel_guess_m, body, options.torso_options)
@@ -197,7 +201,9 @@ def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = S
     joints = np.where(finite[..., None], joints, np.nan)
     reasons = np.where(finite, "", torso.reasons).astype(object)
     if gate.enabled:
-        joints, reasons, gated2 = gate_reach(joints, reasons, joint_sig, body, gate, axes=limbs.axes, suspicion=sus)
+        joints, reasons, gated2 = gate_reach(joints, reasons, joint_sig, body, gate, axes=limbs.axes, suspicion=sus,
+                                              anchor_m=limbs.navel_guess_m, anchor_sigma_m=guess_sig,
+                                              anchor_trusted=limbs.diagnostics["point_views"][:, -1] >= 3)
         gated |= gated2
         finite = np.all(np.isfinite(joints), axis=-1)
     unexplained = ~finite & (reasons == "")

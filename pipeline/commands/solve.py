@@ -46,6 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     import logging
+    import sys
     import time
 
     from solver.errors import InputError
@@ -63,6 +64,10 @@ def main(args: argparse.Namespace) -> int:
     # Every input is read and checked before the log is opened.
     rig, cal_text = load_rig(Path(args.calibration))
     body, body_text = load_body(Path(args.body))
+    size_mb = obs_path.stat().st_size / 1e6 if obs_path.is_file() else 0.0
+    if size_mb > 5 and not args.quiet and sys.stderr.isatty():
+        # Reading and checking a long file takes seconds before the progress bar can start.
+        print(f"silmocap solve: reading {obs_path} ({size_mb:.0f} MB) ...", file=sys.stderr, flush=True)
     doc = read_json(obs_path)
     obs = observations_from_json(doc, source=str(obs_path), cameras=rig.names)
     if obs.n_frames == 0:

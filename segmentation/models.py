@@ -226,7 +226,7 @@ class PlateModel(_Tracked):
             self._half_ratio = float(np.clip(s_half / max(sigma, 1e-6), 0.5, 1.0))
         return max(self._half_ratio * sigma, self.config.min_noise_sigma)
 
-    def _segment_region_c2f(self, image: np.ndarray, roi: Box, gain: np.ndarray, sigma: float,
+    def _segment_region_c2f(self, image: np.ndarray, roi: Box, gain: np.ndarray, sigma: float, beta: float,
                             height: float) -> tuple[np.ndarray, int, int]:
         """Coarse to fine: classify at half resolution, then at full resolution only in a band
         of 2 pixels either side of the half-resolution boundary (and near small parts). The
@@ -269,6 +269,8 @@ class PlateModel(_Tracked):
             shadow.reshape(-1)[local] = cand_b & ~rej
         previous = self._prev_mask[y0:y1, x0:x1] if self._prev_area else None
         sub, n_comp, self._discarded_px = clean(fg, height, cfg, previous=previous, shadow=shadow)
+        if n_comp > 1:
+            sub, n_comp = self._drop_edge_noise(sub, n_comp, image, (x0, y0, x1, y1), gain, sigma, beta)
         sub = refine_boundary(sub, img8, self._plate[y0:y1, x0:x1], sigma, cfg, gain=g3)
         mask = np.zeros(self.shape, bool)
         mask[y0:y1, x0:x1] = sub
@@ -276,11 +278,44 @@ class PlateModel(_Tracked):
         self._last_shadow = ((x0, y0, x1, y1), shadow.view(np.uint8))
         return mask, n_comp, int(np.count_nonzero(shadow))
 
+    def _drop_edge_noise(self, sub: np.ndarray, n_comp: int, image: np.ndarray, roi: Box, gain: np.ndarray,
+                         sigma: float, beta: float) -> tuple[np.ndarray, int]:
+        """Drop separate pieces (not the largest) that the edge-noise model explains.
+
+        Near the plate's edges a codec and sub-pixel camera motion change pixels by about
+        ``beta * |grad plate|`` (fitted on the frame's background, :func:`estimate_edge_noise`):
+        a speck on a bookshelf is that, a hand is not. The largest piece is never judged (the
+        silhouette's own edges are high-gradient too).
+        """
+        if beta <= 0 or not self.config.edge_noise:
+            return sub, n_comp
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(sub.view(np.uint8), connectivity=8)
+        if n <= 2:
+            return sub, n_comp
+        x0, y0, x1, y1 = roi
+        main = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+        g3 = np.asarray(gain if self.config.gain_compensation else np.ones(3), np.float32)
+        out = sub
+        for j in range(1, n):
+            if j == main:
+                continue
+            cx, cy, cw, ch = (int(v) for v in stats[j, :4])
+            piece = labels[cy:cy + ch, cx:cx + cw] == j
+            sl = (slice(y0 + cy, y0 + cy + ch), slice(x0 + cx, x0 + cx + cw))
+            d = np.abs(image[sl].astype(np.float32) - self._plate[sl] * g3).max(axis=2)[piece]
+            bound = self.config.noise_k * np.sqrt(sigma * sigma + np.square(beta * self._grad[sl][piece]))
+            if np.mean(d <= bound) >= 0.5:
+                if out is sub:
+                    out = sub.copy()
+                out[cy:cy + ch, cx:cx + cw][piece] = False
+                n_comp -= 1
+        return out, n_comp
+
     def _segment_region(self, image: np.ndarray, roi: Box, gain: np.ndarray, sigma: float, beta: float,
                         height: float) -> tuple[np.ndarray, int, int]:
         x0, y0, x1, y1 = roi
         if self.config.coarse_to_fine and min(x1 - x0, y1 - y0) >= 16:
-            return self._segment_region_c2f(image, roi, gain, sigma, height)
+            return self._segment_region_c2f(image, roi, gain, sigma, beta, height)
         img = image[y0:y1, x0:x1].astype(np.float32)
         plate = self._plate[y0:y1, x0:x1]
         if self.config.gain_compensation:
@@ -291,6 +326,8 @@ class PlateModel(_Tracked):
         fg, shadow = classify(img, plate, sigma_map, self.config, plate_sigma=min(self._plate_sigma, sigma))
         previous = self._prev_mask[y0:y1, x0:x1] if self._prev_area else None
         sub, n_comp, self._discarded_px = clean(fg, height, self.config, previous=previous, shadow=shadow)
+        if n_comp > 1:
+            sub, n_comp = self._drop_edge_noise(sub, n_comp, image, roi, gain, sigma, beta)
         sub = refine_boundary(sub, img, plate, sigma, self.config)
         mask = np.zeros(self.shape, bool)
         mask[y0:y1, x0:x1] = sub

@@ -258,3 +258,28 @@ def test_coarse_to_fine_agrees_with_the_full_resolution_pass(scene):
         assert np.count_nonzero(sa.mask ^ sb.mask) <= 0.01 * sb.area_px
         # Thin parts (the forearms, a few pixels wide) survive the half-resolution pass.
         assert np.count_nonzero(f.mask & ~f.hole & ~sa.mask) <= 0.01 * np.count_nonzero(f.mask)
+
+
+def test_separate_pieces_explained_by_edge_noise_are_dropped_a_hand_is_kept():
+    from segmentation.models import PlateModel
+
+    rng = np.random.default_rng(5)
+    plate = np.full((120, 160, 3), 120, np.uint8)
+    plate[:, ::4] = 200                              # strong vertical edges (a bookshelf)
+    model = PlateModel(plate)
+    grad = model._grad
+    image = plate.copy()
+    sub = np.zeros((120, 160), bool)
+    sub[40:110, 70:100] = True                       # the person
+    image[40:110, 70:100] = (30, 60, 200)
+    sub[5:15, 10:30] = True                          # a speck at the edges: the codec's smear
+    smear = np.clip(plate[5:15, 10:30].astype(float) + 0.3 * grad[5:15, 10:30, None] * rng.choice([-1, 1], (10, 20, 1)),
+                    0, 255)
+    image[5:15, 10:30] = smear.astype(np.uint8)
+    sub[20:30, 110:125] = True                       # a hand, far from any explanation
+    image[20:30, 110:125] = (40, 90, 220)
+    out, n = model._drop_edge_noise(sub, 3, image, (0, 0, 160, 120), np.ones(3), 1.0, 0.5)
+    assert n == 2 and not out[5:15, 10:30].any() and out[20:30, 110:125].all() and out[40:110, 70:100].all()
+    # Without edge noise (beta 0) nothing is judged.
+    out, n = model._drop_edge_noise(sub, 3, image, (0, 0, 160, 120), np.ones(3), 1.0, 0.0)
+    assert n == 3 and out[5:15, 10:30].all()

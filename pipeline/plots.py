@@ -206,7 +206,14 @@ def draw_overlay(base_bgr: np.ndarray, views: FrameViews, joints_px: np.ndarray 
                 cv2.circle(img, (int(round(u)), int(round(v))), max(2, int(round(d / 2))), (0, 200, 255), th, cv2.LINE_AA)
         for text, (u, v) in ann.texts:
             if np.isfinite(u) and np.isfinite(v):
-                _label(img, text, (int(round(u)) + 4, int(round(v)) - 4), (255, 255, 255), scale)
+                x0, y0 = int(round(u)) + 4, int(round(v)) - 4
+                # A long line (the status line: camera, frame, area, reason) wrapped to the image's
+                # width; in the lower half it grows upwards so its last line stays where it was.
+                lines = _wrap(text, max(40, W - x0 - 4), scale)
+                lh = _line_height(scale)
+                top = y0 - (len(lines) - 1) * lh if y0 > H / 2 else y0
+                for k, line in enumerate(lines):
+                    _label(img, line, (x0, top + k * lh), (255, 255, 255), scale)
     if joints_px is not None:
         from .log import LEFT_RGBA, RIGHT_RGBA
 
@@ -222,10 +229,15 @@ def draw_overlay(base_bgr: np.ndarray, views: FrameViews, joints_px: np.ndarray 
                 cv2.line(img, _pt(joints_px[ia]), _pt(joints_px[ib]), c, th, cv2.LINE_AA)
         y = int(round(16 * scale))
         x = 8
-        for text, c in (("solved: left", left), ("right", right), ("torso", torso),
-                        ("| grey: silhouette skeleton, cyan: mask outline", (230, 230, 230))):
+        grey = (230, 230, 230)
+        for text, c in (("solved:", grey), ("left", left), ("right", right), ("torso", torso), ("|", grey),
+                        ("grey:", grey), ("silhouette", grey), ("skeleton,", grey), ("cyan:", grey),
+                        ("mask", grey), ("outline", grey)):
+            w = _text_width(text + " ", scale)
+            if x + w > W - 4 and x > 8:  # the key wraps on a narrow image
+                x, y = 8, y + _line_height(scale)
             _label(img, text, (x, y), c, scale)
-            x += cv2.getTextSize(text + " ", cv2.FONT_HERSHEY_SIMPLEX, 0.4 * scale, max(1, int(round(scale))))[0][0]
+            x += w
         for j, name in enumerate(JOINTS):
             if ok[j]:
                 cv2.circle(img, _pt(joints_px[j]), th + 2, (255, 255, 255), -1, cv2.LINE_AA)
@@ -241,6 +253,31 @@ def _pt(p: np.ndarray) -> tuple[int, int]:
 def _short(name: str) -> str:
     parts = name.split("_")
     return (parts[0][0].upper() + "." + parts[1]) if len(parts) == 2 else name
+
+
+def _text_width(text: str, scale: float) -> int:
+    import cv2
+
+    return int(cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.4 * scale, max(1, int(round(scale))))[0][0])
+
+
+def _line_height(scale: float) -> int:
+    return int(round(14 * scale))
+
+
+def _wrap(text: str, max_width: int, scale: float) -> list[str]:
+    """``text`` in lines of at most ``max_width`` pixels (:func:`_label`'s font), split at spaces."""
+    lines: list[str] = []
+    current = ""
+    for word in text.split(" "):
+        trial = f"{current} {word}" if current else word
+        if current and _text_width(trial, scale) > max_width:
+            lines.append(current)
+            current = word
+        else:
+            current = trial
+    lines.append(current)
+    return lines
 
 
 def _label(img: np.ndarray, text: str, org: tuple[int, int], colour, scale: float) -> None:

@@ -393,3 +393,14 @@ def test_summary_lines_fit_a_wide_terminal(known, capsys):
     out = capsys.readouterr().out
     assert max(len(line) for line in out.splitlines()) <= 130
     assert "session=known" in out
+
+
+def test_long_overlay_lines_wrap_to_the_image_width():
+    # On a 320-pixel image the status line (with its reason) and the colour key ran off the edge.
+    from pipeline.plots import _text_width, _wrap
+
+    text = "cam0  frame 6  silhouette 20 px, quality 0.00: empty frame: only 20 px of foreground"
+    lines = _wrap(text, 300, 1.0)
+    assert len(lines) >= 2 and " ".join(lines) == text
+    assert all(_text_width(line, 1.0) <= 300 for line in lines)
+    assert _wrap("short", 300, 1.0) == ["short"]

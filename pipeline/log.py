@@ -429,10 +429,14 @@ def compressed_image(frame_id: str, t_ns: int, data: bytes, fmt: str):
 
 
 def encode_mask(mask: np.ndarray) -> bytes:
-    """PNG bytes (8-bit, 0 / 255) of a mask (H, W) bool."""
+    """PNG bytes (1-bit grayscale, decoded as 0 / 255) of a mask (H, W) bool."""
     import cv2
 
-    ok, buf = cv2.imencode(".png", np.asarray(mask, bool).astype(np.uint8) * 255, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    # A bilevel (1 bit per pixel) PNG: 5x quicker to encode than 8-bit at the same compression
+    # level and a third of the size; PNG decoders (browsers, Foxglove, cv2.imdecode) expand it to
+    # 8-bit 0 / 255.
+    m = np.ascontiguousarray(mask, dtype=bool).view(np.uint8) * np.uint8(255)
+    ok, buf = cv2.imencode(".png", m, [cv2.IMWRITE_PNG_BILEVEL, 1, cv2.IMWRITE_PNG_COMPRESSION, 1])
     if not ok:  # pragma: no cover
         raise RuntimeError("PNG encoding failed")
     return buf.tobytes()
@@ -525,6 +529,7 @@ def annotations_bytes(overlay: Overlay, t_ns: int) -> bytes:
     point_list_no = PointsAnnotation.DESCRIPTOR.fields_by_name["points"].number
     ts = _ts(t_ns)
     parts: list[bytes] = []
+    heads: dict[tuple, bytes] = {}
     for kind, items, thickness in ((PointsAnnotation.Type.LINE_STRIP, overlay.lines, 1.5),
                                    (PointsAnnotation.Type.LINE_LIST, overlay.line_lists, 3.0),
                                    (PointsAnnotation.Type.POINTS, overlay.points, 8.0)):
@@ -537,7 +542,11 @@ def annotations_bytes(overlay: Overlay, t_ns: int) -> bytes:
                 pts = pts[np.isfinite(pts).all(axis=1)]
             if len(pts) == 0 or (kind != PointsAnnotation.Type.POINTS and len(pts) < 2):
                 continue
-            head = PointsAnnotation(timestamp=ts, type=kind, thickness=thickness, outline_color=_color(rgba)).SerializeToString()
+            key = (kind, tuple(rgba))
+            head = heads.get(key)
+            if head is None:  # every skeleton branch of a view has the same header
+                head = heads[key] = PointsAnnotation(timestamp=ts, type=kind, thickness=thickness,
+                                                     outline_color=_color(rgba)).SerializeToString()
             parts.append(_field_bytes(points_no, head + _points_field(point_list_no, pts)))
     texts = ImageAnnotations()
     for pos, text, rgba in overlay.texts:

@@ -84,29 +84,38 @@ class FrameWriter:
         self.options = options
         self.hull_check = hull_check
         self.progress = progress
-        self.pending: list[tuple[int, list, Any, float]] = []
+        self.pending: list[tuple[int, list, Any, float, float]] = []
         self.totals: dict[str, float] = {}
+        self.cpu_totals: dict[str, float] = {}
+        # CPU time of this thread when it last finished writing / collecting: the CPU spent until
+        # the next add() is the labelling and the receiving of the views (waiting costs none).
+        self._cpu_mark = time.thread_time()
         self.status: dict[str, int] = {"ok": 0, "partial": 0, "failed": 0}
 
     def add(self, frame: int, views: list, fo: Any, *, label_s: float) -> None:
-        self.pending.append((frame, views, fo, label_s))
+        now = time.thread_time()
+        self.pending.append((frame, views, fo, label_s, now - self._cpu_mark))
+        self._cpu_mark = now
 
     def flush(self) -> None:
         """Solve the pending frames together and write them, in order."""
         if not self.pending:
             return
         batch, self.pending = self.pending, []
-        obs = Observations.concatenate([fo.observations for _, _, fo, _ in batch])
-        t0 = time.perf_counter()
+        obs = Observations.concatenate([fo.observations for _, _, fo, _, _ in batch])
+        t0, c0 = time.perf_counter(), time.thread_time()
         poses = self.solve(obs, self.session.rig, self.session.body, options=self.options)
         solve_s = (time.perf_counter() - t0) / len(batch)
-        for i, (frame, views, fo, label_s) in enumerate(batch):
-            self._write(i, frame, views, fo, poses, {"label": label_s, "solve": solve_s})
+        solve_cpu = (time.thread_time() - c0) / len(batch)
+        for i, (frame, views, fo, label_s, label_cpu) in enumerate(batch):
+            self._write(i, frame, views, fo, poses, {"label": label_s, "solve": solve_s},
+                        {"label": label_cpu, "solve": solve_cpu})
+        self._cpu_mark = time.thread_time()
 
-    def _write(self, i: int, frame: int, views: list, fo: Any, poses: Any, timings: dict) -> None:
+    def _write(self, i: int, frame: int, views: list, fo: Any, poses: Any, timings: dict, cpu: dict) -> None:
         out, rig = self.out, self.session.rig
         t_ns = frame_time_ns(frame, self.fps)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         joints = poses.joints_m[i]
         doc = out.write_pose(frame, t_ns, joints, poses.reasons[i], poses.posture[i])
         self.status[doc["status"]] += 1
@@ -123,8 +132,11 @@ class FrameWriter:
             out.write_annotations(v.camera, t_ns, overlay)
         stage = {k: float(sum(v.timings_s.get(k, 0.0) for v in views)) for k in ("decode", "segmentation", "centerline", "encode")}
         stage.update(timings)
+        cpu_s = {k: float(sum(v.cpu_s.get(k, 0.0) for v in views)) for k in ("segmentation", "centerline", "encode")}
+        cpu_s.update(cpu)
         figures: dict[str, Any] = {
             "timings_s": stage,
+            "cpu_s": cpu_s,
             "solver": frame_diagnostics(poses.diagnostics, i),
             "views": {v.camera: {"area_px": v.area_px, "quality": v.quality, "reason": v.reason} for v in views},
             "labelling": {"cost": float(getattr(fo, "cost", float("nan"))), "reasons": list(getattr(fo, "reasons", ()))},
@@ -132,18 +144,25 @@ class FrameWriter:
         if self.hull_check:
             from . import hull
 
-            th = time.perf_counter()
+            th, ch = time.perf_counter(), time.thread_time()
             masks = [v.mask(rig[v.camera].size[0]) for v in views]
             points = hull.carve_visual_hull(masks, rig)
             score = _score_dict(hull.score_skeleton(points, joints, self.session.body))
             figures["hull"] = score
             stage["hull"] = time.perf_counter() - th
+            cpu_s["hull"] = time.thread_time() - ch
             out.write_hull(frame, t_ns, points, score)
         stage["log"] = time.perf_counter() - t0 - stage.get("hull", 0.0)
+        # The log's own CPU up to here (the /metrics message and the chunk flush that follow are
+        # counted in the next frame's collecting time).
+        cpu_s["log"] = time.thread_time() - c0 - cpu_s.get("hull", 0.0)
         out.write_metrics(frame, t_ns, figures)
         out.end_frame()
+        cpu_s["log"] = time.thread_time() - c0 - cpu_s.get("hull", 0.0)  # the totals count all of it
         for k, v in stage.items():
             self.totals[k] = self.totals.get(k, 0.0) + v
+        for k, v in cpu_s.items():
+            self.cpu_totals[k] = self.cpu_totals.get(k, 0.0) + v
         if self.progress is not None:
             self.progress.update(1)
         frame_delay_hook(frame)
@@ -152,4 +171,6 @@ class FrameWriter:
         n = sum(self.status.values())
         parts = ", ".join(f"{k} {v}" for k, v in self.status.items())
         per = ", ".join(f"{k} {1000 * v / max(n, 1):.1f}" for k, v in self.totals.items())
-        return f"frames: {parts}; ms per frame (summed over cameras, across processes): {per}"
+        cpu = ", ".join(f"{k} {1000 * v / max(n, 1):.1f}" for k, v in self.cpu_totals.items())
+        return (f"frames: {parts}; ms per frame (summed over cameras, across processes): {per}; "
+                f"CPU ms per frame: {cpu}")

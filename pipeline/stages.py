@@ -20,8 +20,8 @@ import time
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures import TimeoutError as FutureTimeout
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass
-from typing import Any, Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -93,7 +93,11 @@ class ViewResult:
     jpeg : bytes or None
         The image (only when :attr:`ViewSettings.images`).
     timings_s : dict of str to float
-        ``decode``, ``segmentation``, ``centerline``, ``encode`` seconds.
+        ``decode``, ``segmentation``, ``centerline``, ``encode`` seconds (wall).
+    cpu_s : dict of str to float
+        ``segmentation``, ``centerline``, ``encode``: CPU seconds of the worker's thread
+        (``time.thread_time``; OpenCV runs one thread per worker, in that thread). On shared
+        cores the wall times include waiting for a core; these do not.
     """
 
     camera: str
@@ -105,6 +109,7 @@ class ViewResult:
     mask_bits: "np.ndarray | None"
     jpeg: "bytes | None"
     timings_s: dict
+    cpu_s: dict = field(default_factory=dict)
 
     def mask(self, width: int) -> np.ndarray:
         """The mask (H, W) bool from :attr:`mask_bits`."""
@@ -211,9 +216,9 @@ class ViewWorker:
     def _view(self, camera: str, model, image: np.ndarray, decode_s: float) -> ViewResult:
         from .log import encode_jpeg, encode_mask
 
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         sil = model.segment(image)
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.thread_time()
         features = None
         reason = sil.reason
         if self.settings.extract and not sil.empty:
@@ -230,13 +235,14 @@ class ViewWorker:
                 reason = f"centre-line extraction failed: {type(exc).__name__}: {exc}"
         elif sil.empty:
             reason = reason or "empty silhouette"
-        t2 = time.perf_counter()
+        t2, c2 = time.perf_counter(), time.thread_time()
         png = encode_mask(sil.mask)
         bits = np.packbits(sil.mask, axis=1) if self.settings.masks else None
         jpeg = encode_jpeg(image) if self.settings.images else None
-        t3 = time.perf_counter()
+        t3, c3 = time.perf_counter(), time.thread_time()
         return ViewResult(camera, features, int(sil.area_px), float(sil.quality), reason, png, bits, jpeg,
-                          {"decode": decode_s, "segmentation": t1 - t0, "centerline": t2 - t1, "encode": t3 - t2})
+                          {"decode": decode_s, "segmentation": t1 - t0, "centerline": t2 - t1, "encode": t3 - t2},
+                          {"segmentation": c1 - c0, "centerline": c2 - c1, "encode": c3 - c2})
 
 
 # -- process workers ----------------------------------------------------------------------------------
@@ -311,7 +317,8 @@ def split_cameras(cameras: Sequence[str], workers: int) -> list[list[str]]:
 
 def iter_views(session: Session, frames: range, settings: ViewSettings, *, workers: int = 2,
                block: int = 4, in_flight: int = 2,
-               stall_timeout: "float | None" = None) -> Iterator[tuple[int, list[ViewResult]]]:
+               stall_timeout: "float | None" = None,
+               on_wait: "Callable[[], None] | None" = None) -> Iterator[tuple[int, list[ViewResult]]]:
     """Every frame's per-view results, in frame order, all of the session's cameras in rig order.
 
     Parameters
@@ -325,6 +332,10 @@ def iter_views(session: Session, frames: range, settings: ViewSettings, *, worke
     stall_timeout : float, optional
         Seconds a worker process may take for one block (its start-up included) before the run
         fails with :class:`SilmocapError` (default :func:`stall_timeout_s`, 120 s).
+    on_wait : callable, optional
+        Called (in this process) before waiting for a worker's block that is not done yet: the
+        consumer's deferred work (e.g. solving and writing the frames labelled so far) is done
+        while the workers compute, instead of after.
     """
     cameras = list(session.cameras)
     if workers <= 1:
@@ -360,6 +371,8 @@ def iter_views(session: Session, frames: range, settings: ViewSettings, *, worke
             parts = []
             for k, q in enumerate(pending):
                 fut = q.pop(0)
+                if on_wait is not None and not fut.done():
+                    on_wait()
                 try:
                     # A worker that produces nothing for stall_s (stuck in a lock, a decoder, the
                     # system out of memory and swapping) fails the run in one line instead of

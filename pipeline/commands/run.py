@@ -192,7 +192,7 @@ def main(args: argparse.Namespace) -> int:
                                  hull_check=hull_check, progress=bar)
             try:
                 # closing(): the worker processes stop as soon as the loop ends, also on an exception.
-                with contextlib.closing(iter_views(session, frames, settings, workers=args.workers)) as frames_views:
+                with contextlib.closing(iter_views(session, frames, settings, workers=args.workers, on_wait=writer.flush)) as frames_views:
                     for frame, views in frames_views:
                         if frame == frames.start:
                             bar.set_description("run", refresh=False)  # the workers' start-up is over

@@ -62,14 +62,21 @@ def gap_scores(pred: np.ndarray, truth: np.ndarray) -> tuple[float, int]:
     return g, pieces(pred) - pieces(truth)
 
 
-# "plate_full": the plate model without the coarse-to-fine pass (all of the region at full
-# resolution), to compare the two in one run.
-BENCH_KINDS = ("plate", "plate_full") + tuple(k for k in KINDS if k != "plate")
+# "plate_c2f": the plate model with the coarse-to-fine pass (half resolution, full resolution
+# only near the boundary), to compare with the default in one run.
+# "plate_r1" / "median_r1": the first round's method (every small hole filled, separate pieces
+# kept whatever surrounds them, the plain temporal median), to compare in one run.
+BENCH_KINDS = ("plate", "plate_r1", "plate_c2f", "median", "median_r1", "mog2", "knn")
+ROUND1 = dict(component_max_shadow_border=1.0, component_edge_noise=False, hole_changed_share=0.0)
 
 
 def _model(kind: str, plate: np.ndarray, frames: list[np.ndarray]):
-    if kind == "plate_full":
-        return make_background_model("plate", plate=plate, config=SegmentationConfig(coarse_to_fine=False))
+    if kind == "plate_c2f":
+        return make_background_model("plate", plate=plate, config=SegmentationConfig(coarse_to_fine=True))
+    if kind == "plate_r1":
+        return make_background_model("plate", plate=plate, config=SegmentationConfig(**ROUND1))
+    if kind == "median_r1":
+        return make_background_model("median", frames=frames, config=SegmentationConfig(median_passes=0, **ROUND1))
     return make_background_model(kind, plate=None if kind == "median" else plate,
                                  frames=frames if kind == "median" else None)
 
@@ -86,7 +93,7 @@ def _time(model, images: list[np.ndarray]) -> tuple[list, float, float]:
 
 def _synthetic(kinds: list[str], n_frames: int) -> None:
     print("### Synthetic frames (640x480)\n")
-    print("| model | flicker | IoU mean | IoU min | shadow kept | holes filled | ms / view (wall) | ms / view (CPU) |")
+    print("| model | flicker | IoU mean | IoU min | shadow kept | plate-coloured patch filled | ms / view (wall) | ms / view (CPU) |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for flicker in (0.0, 0.08):
         rng = np.random.default_rng(1)
@@ -137,9 +144,9 @@ def _rendered(sessions: list[Path], kinds: list[str], limit: int, title: str = "
     print(f"### Rendered sessions{title}: mean IoU against truth/masks\n")
     header = " | ".join(f"{k} IoU" for k in kinds)
     print(f"| session | camera | frames | silhouette px | {header} | plate gap IoU | plate gaps lost | "
-          "plate ms / view (CPU) | plate_full ms / view (CPU) | median plate: px with support < 0.6 |")
+          "plate ms / view (CPU) | plate_c2f ms / view (CPU) | median plate: px with support < 0.6 |")
     print("| --- | --- | --- | --- | " + " | ".join("---" for _ in kinds) + " | --- | --- | --- | --- | --- |")
-    cpus: dict[str, list[float]] = {"plate": [], "plate_full": []}
+    cpus: dict[str, list[float]] = {"plate": [], "plate_c2f": []}
     per_kind: dict[str, list[float]] = {k: [] for k in kinds}
     gaps: list[float] = []
     lost: list[float] = []
@@ -156,9 +163,9 @@ def _rendered(sessions: list[Path], kinds: list[str], limit: int, title: str = "
             for kind in kinds:
                 model = _model(kind, plate, frames)
                 sils, _, cpu = _time(model, frames)
-                if kind == "plate_full":
+                if kind == "plate_c2f":
                     cpu_full = cpu
-                    cpus["plate_full"].append(cpu)
+                    cpus["plate_c2f"].append(cpu)
                 if kind == "plate":
                     cpu_plate = cpu
                     cpus["plate"].append(cpu)
@@ -187,8 +194,8 @@ def main(argv: list[str]) -> None:
     ap = argparse.ArgumentParser(prog="python -m bench segmentation")
     ap.add_argument("--sessions", default="", help="comma-separated rendered session folders (default: render 3)")
     ap.add_argument("--frames", type=int, default=40, help="frames per view (default 40)")
-    ap.add_argument("--kinds", default=",".join(BENCH_KINDS), help="model kinds (default all; plate_full = plate "
-                    "without the coarse-to-fine pass)")
+    ap.add_argument("--kinds", default=",".join(BENCH_KINDS), help="model kinds (default all; plate_c2f = plate "
+                    "with the coarse-to-fine pass)")
     ap.add_argument("--no-rendered", action="store_true", help="synthetic frames only")
     ap.add_argument("--no-held-out", action="store_true", help="skip the held-out rendered sessions")
     args = ap.parse_args(argv)

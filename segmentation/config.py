@@ -79,6 +79,9 @@ class SegmentationConfig:
     component_max_shadow_border : float
         ... unless this share (or more) of the ring around it is shadow: then it is a piece of
         the shadow that the colour and texture tests got wrong; 1 disables.
+    component_edge_noise : bool
+        ... nor if the edge-noise model (``edge_noise``) explains most of its pixels (a codec's
+        smear at a bookshelf's edges).
     hole_max_frac : float
         Fill holes up to this fraction of the silhouette's area; larger holes are real (an arm
         akimbo encloses background) and are kept.
@@ -104,8 +107,9 @@ class SegmentationConfig:
         back to the full frame when the silhouette reaches the region's edge.
     coarse_to_fine : bool
         Classify the region at half resolution (2 x 2 averages, their own measured noise), and at
-        full resolution only within 2 pixels of the half-resolution boundary; about half the
-        work of the full-resolution pass.
+        full resolution only within 2 pixels of the half-resolution boundary. Off by default: on
+        the rendered sessions it saved about 10 % of the time and cost 0.004 of IoU (shadow and
+        texture decisions at half resolution).
     roi_margin_frac : float
         Margin of the region of interest, fraction of the person's box size.
     adaptation_rate : float
@@ -165,6 +169,7 @@ class SegmentationConfig:
     component_min_frac: float = 0.002
     component_gap_frac: float = 0.25
     component_max_shadow_border: float = 0.5
+    component_edge_noise: bool = True
     hole_max_frac: float = 0.03
     hole_changed_share: float = 0.5
     boundary_ring_px: int = 2
@@ -173,7 +178,7 @@ class SegmentationConfig:
     boundary_share: float = 0.5
     boundary_grow: bool = True
     use_roi: bool = True
-    coarse_to_fine: bool = True
+    coarse_to_fine: bool = False
     roi_margin_frac: float = 0.05
     adaptation_rate: float = 0.002
     adaptation_every: int = 10

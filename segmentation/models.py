@@ -287,7 +287,7 @@ class PlateModel(_Tracked):
         a speck on a bookshelf is that, a hand is not. The largest piece is never judged (the
         silhouette's own edges are high-gradient too).
         """
-        if beta <= 0 or not self.config.edge_noise:
+        if beta <= 0 or not self.config.edge_noise or not self.config.component_edge_noise:
             return sub, n_comp
         n, labels, stats, _ = cv2.connectedComponentsWithStats(sub.view(np.uint8), connectivity=8)
         if n <= 2:

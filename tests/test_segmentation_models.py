@@ -249,9 +249,8 @@ def test_filling_every_small_hole_fills_a_patch_of_the_background_colour(scene):
 
 def test_coarse_to_fine_agrees_with_the_full_resolution_pass(scene):
     _, plate, frames = scene
-    a = make_background_model("plate", plate=plate)
-    b = make_background_model("plate", plate=plate, config=SegmentationConfig(coarse_to_fine=False))
-    assert a.config.coarse_to_fine
+    a = make_background_model("plate", plate=plate, config=SegmentationConfig(coarse_to_fine=True))
+    b = make_background_model("plate", plate=plate)
     for f in frames[:8]:
         sa, sb = a.segment(f.image), b.segment(f.image)
         assert _iou(sa, f.mask) >= 0.97

@@ -47,6 +47,70 @@ def rodrigues_vector(rot: np.ndarray) -> np.ndarray:
     return w / (2.0 * np.sin(theta)) * theta
 
 
+def undistort_normalised(xd: np.ndarray, yd: np.ndarray, distortion: np.ndarray, *, iterations: int = 100,
+                         tol: float = 1e-15) -> tuple[np.ndarray, np.ndarray]:
+    """Invert the Brown-Conrady distortion: undistorted normalised ``x, y`` of distorted ``xd, yd``.
+
+    Newton's method with the analytic 2x2 Jacobian from ``(xd, yd)``: quadratic convergence, 4-6
+    rounds to machine precision for the usual lenses. A point Newton leaves with a residual above
+    1e-13 (a strongly distorted corner) is finished by OpenCV's fixed-point iteration
+    (``undistortPoints``) run to convergence (at most ``iterations`` rounds, steps below ``tol``).
+
+    Parameters
+    ----------
+    xd, yd : (...) float64
+        Distorted normalised coordinates (NaN = missing, returned NaN).
+    distortion : (5,) or (..., 5) float64
+        ``k1, k2, p1, p2, k3``, broadcast against ``xd`` (one lens per point allowed: several
+        cameras in one call).
+    """
+    tx, ty = np.asarray(xd, float), np.asarray(yd, float)
+    d = np.asarray(distortion, float)
+    k1, k2, p1, p2, k3 = (d[..., i] for i in range(5))
+    x, y = tx.copy(), ty.copy()
+
+    def residual(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, ...]:
+        r2 = x * x + y * y
+        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        fx = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x) - tx
+        fy = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y - ty
+        return fx, fy, r2, radial
+
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        for _ in range(min(iterations, 12)):
+            fx, fy, r2, radial = residual(x, y)
+            drad = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)  # d radial / d r2
+            jxx = radial + 2.0 * x * x * drad + 2.0 * p1 * y + 6.0 * p2 * x
+            jyy = radial + 2.0 * y * y * drad + 6.0 * p1 * y + 2.0 * p2 * x
+            jxy = 2.0 * x * y * drad + 2.0 * p1 * x + 2.0 * p2 * y
+            det = jxx * jyy - jxy * jxy
+            dx = (jyy * fx - jxy * fy) / det
+            dy = (jxx * fy - jxy * fx) / det
+            x, y = x - dx, y - dy
+            if not np.any(np.abs(dx) + np.abs(dy) > tol):  # NaN (missing points) compare False
+                break
+        fx, fy, _, _ = residual(x, y)
+        slow = np.isfinite(tx) & np.isfinite(ty) & ~(np.abs(fx) + np.abs(fy) < 1e-13)
+    if np.any(slow):
+        x, y = np.array(x, copy=True), np.array(y, copy=True)
+        sx, sy = tx[slow], ty[slow]
+        c = [np.broadcast_to(v, tx.shape)[slow] for v in (k1, k2, p1, p2, k3)]
+        ux, uy = sx.copy(), sy.copy()
+        for _ in range(iterations):
+            r2 = ux * ux + uy * uy
+            radial = 1.0 + r2 * (c[0] + r2 * (c[1] + r2 * c[4]))
+            ddx = 2.0 * c[2] * ux * uy + c[3] * (r2 + 2.0 * ux * ux)
+            ddy = c[2] * (r2 + 2.0 * uy * uy) + 2.0 * c[3] * ux * uy
+            nx, ny = (sx - ddx) / radial, (sy - ddy) / radial
+            change = np.maximum(np.abs(nx - ux), np.abs(ny - uy))
+            ux, uy = nx, ny
+            finite = change[np.isfinite(change)]
+            if finite.size == 0 or finite.max() < tol:
+                break
+        x[slow], y[slow] = ux, uy
+    return x, y
+
+
 @dataclass(frozen=True, eq=False)
 class Camera:
     """One calibrated camera.
@@ -123,31 +187,21 @@ class Camera:
     def undistort(self, pixels: np.ndarray, *, iterations: int = 100, tol: float = 1e-15) -> np.ndarray:
         """Undistorted normalised coordinates (..., 2) of raw pixels (..., 2).
 
-        Fixed-point inversion of the distortion (as OpenCV's ``undistortPoints``) run to
-        convergence, so that exact projections give planes exact to ~1e-12.
+        Newton's method on ``distort(xy) = target`` with the analytic 2x2 Jacobian, from
+        ``xy = target``: quadratic convergence, about 4-6 rounds to machine precision for lenses in
+        the usual ranges. Any point Newton leaves with a residual above 1e-13 (a strongly distorted
+        corner) is finished by the fixed-point iteration of OpenCV's ``undistortPoints``, run to
+        convergence (``iterations`` rounds at most, steps below ``tol``). Exact projections give
+        planes exact to ~1e-12.
         """
         px = np.asarray(pixels, dtype=float)
         K = self.matrix
         yd = (px[..., 1] - K[1, 2]) / K[1, 1]
         xd = (px[..., 0] - K[0, 2] - K[0, 1] * yd) / K[0, 0]
-        target = np.stack([xd, yd], axis=-1)
         if not np.any(self.distortion):
-            return target
-        k1, k2, p1, p2, k3 = self.distortion
-        xy = target.copy()
-        for _ in range(iterations):
-            x, y = xy[..., 0], xy[..., 1]
-            r2 = x * x + y * y
-            radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-            dx = 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-            dy = p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-            new = np.stack([(target[..., 0] - dx) / radial, (target[..., 1] - dy) / radial], axis=-1)
-            change = np.abs(new - xy)
-            xy = new
-            finite = change[np.isfinite(change)]
-            if finite.size == 0 or finite.max() < tol:
-                break
-        return xy
+            return np.stack([xd, yd], axis=-1)
+        x, y = undistort_normalised(xd, yd, self.distortion, iterations=iterations, tol=tol)
+        return np.stack([x, y], axis=-1)
 
     def rays(self, pixels: np.ndarray) -> np.ndarray:
         """Unit viewing-ray directions (..., 3) in the world frame through raw pixels (..., 2)."""
@@ -357,4 +411,4 @@ class Rig:
         return cls(cams)
 
 
-__all__ = ["Camera", "Rig", "rodrigues", "rodrigues_vector"]
+__all__ = ["Camera", "Rig", "rodrigues", "rodrigues_vector", "undistort_normalised"]

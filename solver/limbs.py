@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .body import Body
-from .camera import Rig
+from .camera import Rig, undistort_normalised
 from .names import JOINT_INDEX, JOINTS, LIMB_JOINTS, LIMBS, POINT_INDEX, POINTS, SEGMENTS
 
 log = logging.getLogger(__name__)
@@ -103,11 +103,23 @@ class LimbSolution:
 # -- geometry helpers (vectorised) -----------------------------------------------------------------
 
 def undistorted(rig: Rig, pixels: np.ndarray) -> np.ndarray:
-    """Undistorted normalised image coordinates of pixels ``(F, C, ..., 2)`` (camera axis 1)."""
-    out = np.empty_like(pixels, dtype=float)
-    for c, cam in enumerate(rig.cameras):
-        out[:, c] = cam.undistort(pixels[:, c])
-    return out
+    """Undistorted normalised image coordinates of pixels ``(F, C, ..., 2)`` (camera axis 1).
+
+    All cameras in one call of :func:`solver.camera.undistort_normalised` (the computation of
+    :meth:`solver.camera.Camera.undistort`, with per-camera intrinsics and lens broadcast).
+    """
+    px = np.asarray(pixels, dtype=float)
+    C = len(rig)
+    shape = (1, C) + (1,) * (px.ndim - 3)
+    K = np.stack([c.matrix for c in rig.cameras])  # (C, 3, 3)
+    dist = np.stack([c.distortion for c in rig.cameras]).reshape(shape + (5,))
+    fx, fy, s, cx, cy = (K[:, 0, 0], K[:, 1, 1], K[:, 0, 1], K[:, 0, 2], K[:, 1, 2])
+    yd = (px[..., 1] - cy.reshape(shape)) / fy.reshape(shape)
+    xd = (px[..., 0] - cx.reshape(shape) - s.reshape(shape) * yd) / fx.reshape(shape)
+    if not np.any(dist):
+        return np.stack([xd, yd], axis=-1)
+    x, y = undistort_normalised(xd, yd, np.broadcast_to(dist, xd.shape + (5,)))
+    return np.stack([x, y], axis=-1)
 
 
 def world_rays(rig: Rig, xy: np.ndarray) -> np.ndarray:

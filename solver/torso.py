@@ -644,15 +644,17 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
     E0, _, _ = energy(grid)
     t = grid[np.arange(F), np.argmin(E0, axis=1)][:, None]
     step_max = 2 * np.pi / K
+    # One evaluation per step: the trial point's E, dE, d2E are kept where it is accepted.
+    E, dE, d2E = energy(t)
     for _ in range(options.newton_steps):
-        E, dE, d2E = energy(t)
         step = np.where(d2E > 0, -dE / np.where(d2E > 0, d2E, 1.0), -np.sign(dE) * step_max)
         t_new = t + np.clip(step, -step_max, step_max)
-        E_new, _, _ = energy(t_new)
+        E_new, dE_new, d2E_new = energy(t_new)
         accept = E_new <= E
         if not np.any(accept & (np.abs(t_new - t) > 1e-15)):
             break  # converged everywhere (at most newton_steps steps)
         t = np.where(accept, t_new, t)
+        E, dE, d2E = (np.where(accept, a, b) for a, b in ((E_new, E), (dE_new, dE), (d2E_new, d2E)))
     t = t[:, 0]
     x = fr.p0 + rho[:, None] * (np.cos(t)[:, None] * e1 + np.sin(t)[:, None] * e2)
     if options.soft_spheres_steps > 0:

@@ -12,6 +12,8 @@ video's length. The stateful cross-view labelling and the solver stay in the mai
 """
 from __future__ import annotations
 
+import atexit
+import contextlib
 import logging
 import multiprocessing as mp
 import os
@@ -166,6 +168,10 @@ class ViewWorker:
         self.next_frame = frames.start
         """The first frame of the next block."""
 
+    def close(self) -> None:
+        """Stop and join the decoding threads (idempotent)."""
+        self._frames.close()
+
     def _model(self, camera: str, frames: range):
         import cv2
         from segmentation import make_background_model
@@ -264,12 +270,24 @@ def _init_worker(session: Session, cameras: list[str], frames: range, settings: 
     global _WORKER
     try:
         _WORKER = ViewWorker(session, cameras, frames, settings)
+        # A spawned worker ends with a full interpreter shutdown (not os._exit as a forked one):
+        # its decoding threads are stopped and joined first, so none is inside OpenCV / FFmpeg
+        # (holding their locks) while the interpreter and the libraries' destructors tear down.
+        atexit.register(_close_worker)
         if settings.extract:
             # The JIT compilation of the skeleton code (skan's numba jitclass, not cacheable on
             # disk) happens here, while the main process starts up, not on the first frame.
             warm_up(session)
     except InputError as exc:
         _WORKER = _WorkerError("input", exc.source, exc.problem, exc.fix)  # type: ignore[assignment]
+    except Exception as exc:  # noqa: BLE001 - reported by the main process in one line, not as a dead pool
+        log.exception("worker start-up failed")
+        _WORKER = _WorkerError("other", "", f"a worker failed to start: {type(exc).__name__}: {exc}", "")  # type: ignore[assignment]
+
+
+def _close_worker() -> None:
+    if isinstance(_WORKER, ViewWorker):
+        _WORKER.close()
 
 
 def _run_block(n: int) -> "list[tuple[int, list[ViewResult]]] | _WorkerError":
@@ -340,12 +358,14 @@ def iter_views(session: Session, frames: range, settings: ViewSettings, *, worke
     cameras = list(session.cameras)
     if workers <= 1:
         worker = ViewWorker(session, cameras, frames, settings)
-        while True:
-            got = worker.next_block(block)
-            if not got:
-                return
-            yield from got
-        return
+        try:
+            while True:
+                got = worker.next_block(block)
+                if not got:
+                    return
+                yield from got
+        finally:
+            worker.close()
     groups = split_cameras(cameras, workers)
     order = {c: i for i, c in enumerate(cameras)}
     stall_s = stall_timeout_s() if stall_timeout is None else float(stall_timeout)
@@ -366,7 +386,8 @@ def iter_views(session: Session, frames: range, settings: ViewSettings, *, worke
                     q.append(p.submit(_run_block, n))
                 queued += n
 
-        top_up()
+        with _one_thread_per_library():
+            top_up()  # the first submissions start the worker processes (spawn: their environment is copied then)
         while pending[0]:
             parts = []
             for k, q in enumerate(pending):
@@ -398,6 +419,27 @@ def iter_views(session: Session, frames: range, settings: ViewSettings, *, worke
                 yield frame, views
     finally:
         stop_pools(pools)
+
+
+_LIBRARY_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextlib.contextmanager
+def _one_thread_per_library() -> Iterator[None]:
+    """The environment of worker processes started inside: numpy's BLAS / OpenMP single-threaded.
+
+    Each worker is one thread of image work already (OpenCV: ``setNumThreads(1)``); a BLAS
+    thread pool per worker only oversubscribes the shared cores. A variable the user has set is
+    left as it is.
+    """
+    added = [k for k in _LIBRARY_THREADS if k not in os.environ]
+    for k in added:
+        os.environ[k] = "1"
+    try:
+        yield
+    finally:
+        for k in added:
+            os.environ.pop(k, None)
 
 
 def _dump_stacks(pool: ProcessPoolExecutor) -> None:

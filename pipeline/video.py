@@ -201,7 +201,8 @@ def read_in_step(session: Session, frames: range, cameras: "Sequence[str] | None
         for w in workers:
             w.stop.set()
         for w in workers:
-            w.join(timeout=2.0)
+            # A thread waits at most 0.1 s to see `stop`, or finishes decoding its frame.
+            w.join(timeout=10.0)
 
 
 __all__ = ["CameraReader", "read_in_step", "read_frames", "open_capture"]

@@ -142,14 +142,16 @@ def _read_video(path: Path, limit: int) -> list[np.ndarray]:
 
 def _rendered(sessions: list[Path], kinds: list[str], limit: int, title: str = "") -> None:
     print(f"### Rendered sessions{title}: mean IoU against truth/masks\n")
-    header = " | ".join(f"{k} IoU" for k in kinds)
-    print(f"| session | camera | frames | silhouette px | {header} | plate gap IoU | plate gaps lost | "
-          "plate ms / view (CPU) | plate_c2f ms / view (CPU) | median plate: px with support < 0.6 |")
-    print("| --- | --- | --- | --- | " + " | ".join("---" for _ in kinds) + " | --- | --- | --- | --- | --- |")
-    cpus: dict[str, list[float]] = {"plate": [], "plate_c2f": []}
+    gap_kinds = [k for k in kinds if k in ("plate", "plate_r1")]
+    cpu_kinds = [k for k in kinds if k.startswith("plate")]
+    cols = ([f"{k} IoU" for k in kinds] + [f"{k} gap IoU" for k in gap_kinds] + [f"{k} gaps lost" for k in gap_kinds]
+            + [f"{k} ms / view (CPU)" for k in cpu_kinds] + ["median plate: px with support < 0.6"])
+    print("| session | camera | frames | silhouette px | " + " | ".join(cols) + " |")
+    print("| --- | --- | --- | --- | " + " | ".join("---" for _ in cols) + " |")
     per_kind: dict[str, list[float]] = {k: [] for k in kinds}
-    gaps: list[float] = []
-    lost: list[float] = []
+    gaps: dict[str, list[float]] = {k: [] for k in gap_kinds}
+    lost: dict[str, list[float]] = {k: [] for k in gap_kinds}
+    cpus: dict[str, list[float]] = {k: [] for k in cpu_kinds}
     for root in sessions:
         calib = tomllib.loads((root / "calibration.toml").read_text())
         cams = [v["name"] for k, v in calib.items() if isinstance(v, dict) and "name" in v]
@@ -158,35 +160,30 @@ def _rendered(sessions: list[Path], kinds: list[str], limit: int, title: str = "
             plate = cv2.imread(str(root / "background" / f"{cam}.png"))
             truth = [cv2.imread(str(root / "truth" / "masks" / cam / f"{i:06d}.png"), cv2.IMREAD_GRAYSCALE) > 127
                      for i in range(len(frames))]
-            row, cpu_plate, cpu_full, weak = [], float("nan"), float("nan"), float("nan")
-            gap, dcomp = float("nan"), float("nan")
+            row, weak = [], float("nan")
             for kind in kinds:
                 model = _model(kind, plate, frames)
                 sils, _, cpu = _time(model, frames)
-                if kind == "plate_c2f":
-                    cpu_full = cpu
-                    cpus["plate_c2f"].append(cpu)
-                if kind == "plate":
-                    cpu_plate = cpu
-                    cpus["plate"].append(cpu)
+                if kind in cpus:
+                    cpus[kind].append(cpu)
+                if kind in gaps:
                     scores = [gap_scores(s.mask, t) for s, t in zip(sils, truth) if t.any()]
-                    gap = float(np.nanmean([g for g, _ in scores]))
-                    dcomp = float(np.mean([-d for _, d in scores]))
-                    gaps.append(gap)
-                    lost.append(dcomp)
+                    gaps[kind].append(float(np.nanmean([g for g, _ in scores])))
+                    lost[kind].append(float(np.mean([-d for _, d in scores])))
                 if kind == "median":
                     weak = float(np.mean(model.plate_support < 0.6))
                 v = float(np.nanmean([iou(s.mask, t, s.bbox, mask_bbox(t)) for s, t in zip(sils, truth)]))
                 per_kind[kind].append(v)
                 row.append(f"{v:.3f}")
+            row += [f"{gaps[k][-1]:.3f}" for k in gap_kinds] + [f"{lost[k][-1]:+.2f}" for k in gap_kinds]
+            row += [f"{cpus[k][-1]:.2f}" for k in cpu_kinds]
+            row.append(f"{100 * weak:.1f} %" if np.isfinite(weak) else "-")
             area = int(np.mean([t.sum() for t in truth]))
-            print(f"| {root.name} | {cam} | {len(frames)} | {area} | " + " | ".join(row)
-                  + f" | {gap:.3f} | {dcomp:+.2f} | {cpu_plate:.2f} | {cpu_full:.2f} | "
-                  + (f"{100 * weak:.1f} %" if np.isfinite(weak) else "-") + " |")
-    cells = " | ".join(f"**{np.mean(v):.3f}**" for v in per_kind.values())
-    g = f"**{np.mean(gaps):.3f}** | **{np.mean(lost):+.2f}**" if gaps else " | "
-    med = " | ".join(f"**{np.median(v):.2f}** (median)" if v else "" for v in cpus.values())
-    print(f"| **mean over views** | | | | {cells} | {g} | {med} | |")
+            print(f"| {root.name} | {cam} | {len(frames)} | {area} | " + " | ".join(row) + " |")
+    cells = ([f"**{np.mean(per_kind[k]):.3f}**" for k in kinds] + [f"**{np.mean(gaps[k]):.3f}**" for k in gap_kinds]
+             + [f"**{np.mean(lost[k]):+.2f}**" for k in gap_kinds] + [f"**{np.median(cpus[k]):.2f}** (median)" for k in cpu_kinds]
+             + [""])
+    print("| **mean over views** | | | | " + " | ".join(cells) + " |")
     print()
 
 

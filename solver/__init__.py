@@ -7,7 +7,7 @@ from .observations import Observations
 from .pose import Poses
 from .solve import SolverOptions, solve
 from .gating import GatingOptions
-from .torso import TorsoOptions
+from .torso import SequencePrior, TorsoOptions, sequence_prior
 
 __all__ = ["Body", "Camera", "Rig", "InputError", "SilmocapError", "Observations", "Poses",
-           "SolverOptions", "LimbOptions", "TorsoOptions", "GatingOptions", "solve"]
+           "SolverOptions", "LimbOptions", "TorsoOptions", "GatingOptions", "SequencePrior", "sequence_prior", "solve"]

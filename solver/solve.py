@@ -19,7 +19,7 @@ from .limbs import _LIMB_JOINT_IDX, LimbOptions, solve_limbs
 from .names import JOINT_INDEX, JOINTS, LIMB_JOINTS, LIMBS, POINT_INDEX, SEGMENTS
 from .observations import Observations
 from .pose import Poses
-from .torso import TorsoOptions, solve_torso_paper, solve_torso_robust
+from .torso import SequencePrior, TorsoOptions, solve_torso_paper, solve_torso_robust
 
 log = logging.getLogger(__name__)
 
@@ -63,7 +63,8 @@ def _finite_rms(values: np.ndarray) -> np.ndarray:
         return np.where(n > 0, np.sqrt(sq.sum(axis=1) / np.maximum(n, 1)), np.nan)
 
 
-def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = SolverOptions()) -> Poses:
+def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = SolverOptions(),
+          prior: SequencePrior | None = None) -> Poses:
     """The 15 joints of every frame of ``obs``.
 
     Parameters
@@ -76,6 +77,10 @@ def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = S
     body : Body
         The subject's dimensions.
     options : SolverOptions
+    prior : SequencePrior, optional
+        The previous call's last solved frame (``solver.sequence_prior(previous_poses, prior)``):
+        on a sequence solved in batches, the robust torso's choice between the navel's mirror
+        candidates continues across the batch boundary (``TorsoOptions.temporal``).
 
     Returns
     -------
@@ -103,7 +108,10 @@ def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = S
           contradicted the other pair's and were swapped back, -1 = removed as undecidable;
         - ``navel_guess_m (F, 3)``: the triangulated rough navel;
         - ``torso_*`` and ``navel_guess_distance_m`` (F,): see :class:`solver.torso.TorsoSolution`;
-          the robust torso adds ``torso_spheres_meet`` (bool) and ``navel_guess_sigma_m``.
+          the robust torso adds ``torso_spheres_meet`` (bool), ``navel_guess_sigma_m``,
+          ``torso_navel_forward_m`` (the navel's offset in front of p1p2, m; what
+          :func:`solver.sequence_prior` passes on) and ``torso_mirror_energy_gap`` (chi-square
+          difference between the two mirror candidates: small = the frame alone cannot tell).
 
     Raises
     ------
@@ -195,7 +203,8 @@ def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = S
         navel_views = limbs.diagnostics["point_views"][:, -1]
         torso = solve_torso_robust(limb_joints, limb_reasons, limbs.navel_guess_m, body, options.torso_options,
                                    joint_sigma_m=sigma, navel_guess_rms_m=limbs.navel_guess_rms_m,
-                                   navel_guess_views=navel_views, root_cov_m2=root_cov)
+                                   navel_guess_views=navel_views, root_cov_m2=root_cov,
+                                   frames=obs.frames, prior=prior)
     joints = torso.joints_m
     finite = np.all(np.isfinite(joints), axis=-1)
     joints = np.where(finite[..., None], joints, np.nan)

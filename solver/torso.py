@@ -81,6 +81,20 @@ class TorsoOptions:
     width_constraint : bool
         Robust torso with root covariances: first move the shoulders / hips to the model's widths
         (covariance-weighted), see ``_width_constraint``.
+    temporal : bool
+        Robust torso: on sequences, choose between the navel's two mirror candidates (front /
+        back of p1p2, see ``solve_torso_robust``) jointly over linked consecutive frames (and the
+        optional ``prior`` of the previous call): a 2-state Viterbi whose state cost is each
+        candidate's energy (chi-square units) and whose transition cost is the squared change of
+        the navel's forward offset over ``temporal_sigma_m^2 * gap``. Clear frames decide by
+        themselves; where the guess hardly separates the candidates, the neighbours do.
+    temporal_sigma_m : float
+        Metres: std of the forward offset's change per frame (motion plus measurement noise).
+    link_max_gap, link_max_move, link_max_turn : int, float, float
+        Two frames are linked (one motion) only if at most ``link_max_gap`` frames apart, the neck
+        and the pelvis each moved less than ``link_max_move (h1 + h2)`` per frame and the shoulder
+        and hip lines turned less than ``link_max_turn`` radians per frame; otherwise independent
+        (random poses in one call are not a sequence).
     soft_spheres_steps : int
         Robust torso: Gauss-Newton steps from the circle solution with the spheres as soft
         constraints (0 = keep the navel on the circle); see ``_soft_sphere_refine``.
@@ -101,6 +115,11 @@ class TorsoOptions:
     max_backward_bow: float = float(np.deg2rad(20.0))
     backward_bow_sigma: float = float(np.deg2rad(5.0))
     adaptive_labels: bool = True
+    temporal: bool = True
+    temporal_sigma_m: float = 0.02
+    link_max_gap: int = 5
+    link_max_move: float = 0.1
+    link_max_turn: float = float(np.deg2rad(10.0))
 
 
 @dataclass(frozen=True, eq=False)
@@ -501,8 +520,13 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
                        options: TorsoOptions = TorsoOptions(), *, joint_sigma_m: np.ndarray | None = None,
                        navel_guess_rms_m: np.ndarray | None = None,
                        navel_guess_views: np.ndarray | None = None,
-                       root_cov_m2: np.ndarray | None = None) -> TorsoSolution:
+                       root_cov_m2: np.ndarray | None = None, frames: np.ndarray | None = None,
+                       prior: "SequencePrior | None" = None) -> TorsoSolution:
     """The navel as the model-consistent point best supported by both mid-planes and the guess.
+
+    ``frames (F,)`` (frame numbers, in order) and ``prior`` (the previous call's last frame,
+    :func:`sequence_prior`) enable the temporal choice between the mirror candidates
+    (``TorsoOptions.temporal``); without them frames are independent.
 
     Parameters
     ----------
@@ -642,7 +666,16 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
     K = options.samples
     grid = np.linspace(0.0, 2 * np.pi, K, endpoint=False)[None, :].repeat(F, 0)
     E0, _, _ = energy(grid)
-    t = grid[np.arange(F), np.argmin(E0, axis=1)][:, None]
+    # Two candidates per frame: the best sample in front of p1p2 and the best behind it (the
+    # mirror minima of the lateral / upright cases), each refined by Newton below.
+    o_grid = bx[:, None] * np.cos(grid) + by[:, None] * np.sin(grid)
+    rows = np.arange(F)
+    i_front = np.argmin(np.where(o_grid >= 0, E0, np.inf), axis=1)
+    i_back = np.argmin(np.where(o_grid < 0, E0, np.inf), axis=1)
+    i_best = np.argmin(E0, axis=1)
+    i_back = np.where(np.isfinite(E0[rows, i_back]) & np.any(o_grid < 0, axis=1), i_back, i_best)
+    i_front = np.where(np.any(o_grid >= 0, axis=1), i_front, i_best)
+    t = np.stack([grid[rows, i_front], grid[rows, i_back]], axis=1)
     step_max = 2 * np.pi / K
     # One evaluation per step: the trial point's E, dE, d2E are kept where it is accepted.
     E, dE, d2E = energy(t)
@@ -655,7 +688,12 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
             break  # converged everywhere (at most newton_steps steps)
         t = np.where(accept, t_new, t)
         E, dE, d2E = (np.where(accept, a, b) for a, b in ((E_new, E), (dE_new, dE), (d2E_new, d2E)))
-    t = t[:, 0]
+    o2 = bx[:, None] * np.cos(t) + by[:, None] * np.sin(t)  # (F, 2) forward offsets, metres
+    choice = np.argmin(E, axis=1)  # the lower energy: the single-frame rule
+    if options.temporal and (F > 1 or prior is not None) and frames is not None:
+        choice = _temporal_choice(E, o2, choice, ok, fr, np.asarray(frames), prior, body, options)
+    t = t[rows, choice]
+    navel_forward = np.where(ok, o2[rows, choice], np.nan)
     x = fr.p0 + rho[:, None] * (np.cos(t)[:, None] * e1 + np.sin(t)[:, None] * e2)
     if options.soft_spheres_steps > 0:
         x = _soft_sphere_refine(x, fr, body, sr1, sr2, s1, s2, np.where(guess_ok[:, None], navel_guess, np.nan), sg,
@@ -706,7 +744,101 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
     sol = _finish(joints, reasons, fr, navel, label, cc, cw, navel_guess, body)
     sol.diagnostics["torso_spheres_meet"] = np.where(fr.ok, rho2 > 0, False)
     sol.diagnostics["navel_guess_sigma_m"] = np.where(guess_ok, sg, np.nan)
+    sol.diagnostics["torso_navel_forward_m"] = navel_forward
+    sol.diagnostics["torso_mirror_energy_gap"] = np.where(ok, np.abs(E[:, 0] - E[:, 1]), np.nan)
     return sol
 
 
-__all__ = ["TorsoOptions", "TorsoSolution", "solve_torso_paper", "solve_torso_robust"]
+@dataclass(frozen=True)
+class SequencePrior:
+    """The last solved frame of a previous :func:`solver.solve` call, for the next call's temporal
+    choice of the navel's mirror candidate (see ``TorsoOptions.temporal``).
+
+    Attributes
+    ----------
+    frame : int
+        Its frame number.
+    navel_forward_m : float
+        The navel's forward offset from the line p1p2 (metres, + = in front).
+    neck_m, pelvis_m, shoulder_line, hip_line : (3,) float64
+        p1, p2 (metres) and the unit left-minus-right shoulder / hip lines (link test).
+    """
+
+    frame: int
+    navel_forward_m: float
+    neck_m: np.ndarray
+    pelvis_m: np.ndarray
+    shoulder_line: np.ndarray
+    hip_line: np.ndarray
+
+
+def _linked(p1a, p2a, n1a, n2a, p1b, p2b, n1b, n2b, gap, body: Body, options: TorsoOptions) -> np.ndarray:
+    """Whether two frames ``gap`` apart (arrays broadcast) belong to one smooth motion."""
+    move = options.link_max_move * (body.h1 + body.h2) * gap
+    cos_turn = np.cos(np.minimum(options.link_max_turn * gap, np.pi))
+    with np.errstate(invalid="ignore"):
+        return ((gap >= 1) & (gap <= options.link_max_gap)
+                & (np.linalg.norm(p1a - p1b, axis=-1) < move) & (np.linalg.norm(p2a - p2b, axis=-1) < move)
+                & (_dot(n1a, n1b) > cos_turn) & (_dot(n2a, n2b) > cos_turn))
+
+
+def _temporal_choice(E: np.ndarray, o2: np.ndarray, choice: np.ndarray, ok: np.ndarray, fr: "_Frame",
+                     frames: np.ndarray, prior: "SequencePrior | None", body: Body,
+                     options: TorsoOptions) -> np.ndarray:
+    """2-state Viterbi over linked consecutive frames (see ``TorsoOptions.temporal``)."""
+    F = E.shape[0]
+    cost = np.where(ok[:, None], E - np.min(E, axis=1, keepdims=True), 0.0)
+    cost = np.nan_to_num(cost, nan=0.0, posinf=0.0)
+    gap = np.zeros(F)
+    gap[1:] = np.diff(frames.astype(float))
+    link = np.zeros(F, bool)
+    link[1:] = ok[1:] & ok[:-1] & _linked(fr.p1[1:], fr.p2[1:], fr.n1[1:], fr.n2[1:], fr.p1[:-1], fr.p2[:-1],
+                                          fr.n1[:-1], fr.n2[:-1], gap[1:], body, options)
+    s2 = options.temporal_sigma_m ** 2
+    start = np.zeros(2)
+    if prior is not None and F and ok[0]:
+        g0 = float(frames[0] - prior.frame)
+        if bool(_linked(fr.p1[0], fr.p2[0], fr.n1[0], fr.n2[0], prior.neck_m, prior.pelvis_m, prior.shoulder_line,
+                        prior.hip_line, g0, body, options)):
+            start = (o2[0] - prior.navel_forward_m) ** 2 / (s2 * g0)
+    if not np.any(link) and not np.any(start):
+        return choice
+    acc = cost[0] + start
+    back = np.zeros((F, 2), int)
+    for i in range(1, F):  # two states: a few scalar operations per frame
+        if link[i]:
+            trans = (o2[i][:, None] - o2[i - 1][None, :]) ** 2 / (s2 * gap[i])  # [now, before]
+            tot = acc[None, :] + trans
+            back[i] = np.argmin(tot, axis=1)
+            acc = cost[i] + tot[[0, 1], back[i]]
+        else:
+            back[i] = int(np.argmin(acc))
+            acc = cost[i] + acc[back[i]]
+    out = np.empty(F, int)
+    out[-1] = int(np.argmin(acc))
+    for i in range(F - 1, 0, -1):
+        out[i - 1] = back[i, out[i]]
+    # Unlinked frames keep their own best (the backtrack gives exactly that where not linked to
+    # anything, up to ties).
+    return out
+
+
+def sequence_prior(poses, previous: "SequencePrior | None" = None) -> "SequencePrior | None":
+    """The :class:`SequencePrior` of the last frame of ``poses`` (a :class:`solver.pose.Poses`)
+    whose torso was solved; ``previous`` when none was."""
+    fwd = poses.diagnostics.get("torso_navel_forward_m")
+    if fwd is None:
+        return previous
+    j = poses.joints_m
+    n1 = j[:, J["left_shoulder"]] - j[:, J["right_shoulder"]]
+    n2 = j[:, J["left_hip"]] - j[:, J["right_hip"]]
+    good = np.isfinite(fwd) & np.all(np.isfinite(j[:, [J["neck"], J["pelvis"], J["navel"]]]), axis=(1, 2)) \
+        & np.all(np.isfinite(n1), -1) & np.all(np.isfinite(n2), -1)
+    if not np.any(good):
+        return previous
+    k = int(np.nonzero(good)[0][-1])
+    return SequencePrior(int(poses.frames[k]), float(fwd[k]), j[k, J["neck"]].copy(), j[k, J["pelvis"]].copy(),
+                         n1[k] / np.linalg.norm(n1[k]), n2[k] / np.linalg.norm(n2[k]))
+
+
+__all__ = ["SequencePrior", "TorsoOptions", "TorsoSolution", "sequence_prior", "solve_torso_paper", "solve_torso_robust"]

@@ -8,7 +8,7 @@ Also: a smooth upright sequence (navel mirror ambiguity; the temporal choice, wi
 cross-batch ``prior``), the plausibility gate on the automatic observations of a session (``--session
 data/sample --observations /tmp/obs_sample.json``, from ``silmocap observe``), and per-call speed.
 
-Command: ``python -m bench solver_noise [--frames N] [--rigs R] [--seed S] [--session DIR --observations FILE]``.
+Command: ``python -m bench solver_noise [--frames=N] [--rigs=R] [--seed=S] [--session=DIR --observations=FILE]``.
 """
 from __future__ import annotations
 
@@ -218,5 +218,5 @@ def main(argv: list[str]) -> None:
             times.append(time.perf_counter() - t0)
         t = float(np.median(times))
         print(f"| {torso} | {t:.2f} | {big.n_frames / t:,.0f} |")
-    extra = f" --session {args.session} --observations {args.observations}" if args.session and args.observations else ""
+    extra = f" --session={args.session} --observations={args.observations}" if args.session and args.observations else ""
     print(f"\ncommand: python -m bench solver_noise --frames {args.frames} --rigs {args.rigs} --seed {args.seed}{extra}")

@@ -690,8 +690,9 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
         E, dE, d2E = (np.where(accept, a, b) for a, b in ((E_new, E), (dE_new, dE), (d2E_new, d2E)))
     o2 = bx[:, None] * np.cos(t) + by[:, None] * np.sin(t)  # (F, 2) forward offsets, metres
     choice = np.argmin(E, axis=1)  # the lower energy: the single-frame rule
+    message = np.where(ok[:, None], np.nan_to_num(E - np.min(E, axis=1, keepdims=True), nan=0.0, posinf=0.0), np.nan)
     if options.temporal and (F > 1 or prior is not None) and frames is not None:
-        choice = _temporal_choice(E, o2, choice, ok, fr, np.asarray(frames), prior, body, options)
+        choice, message = _temporal_choice(E, o2, choice, ok, fr, np.asarray(frames), prior, body, options)
     t = t[rows, choice]
     navel_forward = np.where(ok, o2[rows, choice], np.nan)
     x = fr.p0 + rho[:, None] * (np.cos(t)[:, None] * e1 + np.sin(t)[:, None] * e2)
@@ -745,6 +746,8 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
     sol.diagnostics["torso_spheres_meet"] = np.where(fr.ok, rho2 > 0, False)
     sol.diagnostics["navel_guess_sigma_m"] = np.where(guess_ok, sg, np.nan)
     sol.diagnostics["torso_navel_forward_m"] = navel_forward
+    sol.diagnostics["torso_mirror_forward_m"] = np.where(ok[:, None], o2, np.nan)
+    sol.diagnostics["torso_mirror_message"] = np.where(ok[:, None], message, np.nan)
     sol.diagnostics["torso_mirror_energy_gap"] = np.where(ok, np.abs(E[:, 0] - E[:, 1]), np.nan)
     return sol
 
@@ -759,13 +762,19 @@ class SequencePrior:
     frame : int
         Its frame number.
     navel_forward_m : float
-        The navel's forward offset from the line p1p2 (metres, + = in front).
+        The chosen navel's forward offset from the line p1p2 (metres, + = in front).
+    candidates_m : (2,) float64
+        Forward offsets of both mirror candidates of that frame, metres.
+    message : (2,) float64
+        Their accumulated costs (chi-square units, min 0): the Viterbi's forward message.
     neck_m, pelvis_m, shoulder_line, hip_line : (3,) float64
         p1, p2 (metres) and the unit left-minus-right shoulder / hip lines (link test).
     """
 
     frame: int
     navel_forward_m: float
+    candidates_m: np.ndarray
+    message: np.ndarray
     neck_m: np.ndarray
     pelvis_m: np.ndarray
     shoulder_line: np.ndarray
@@ -800,10 +809,16 @@ def _temporal_choice(E: np.ndarray, o2: np.ndarray, choice: np.ndarray, ok: np.n
         g0 = float(frames[0] - prior.frame)
         if bool(_linked(fr.p1[0], fr.p2[0], fr.n1[0], fr.n2[0], prior.neck_m, prior.pelvis_m, prior.shoulder_line,
                         prior.hip_line, g0, body, options)):
-            start = (o2[0] - prior.navel_forward_m) ** 2 / (s2 * g0)
+            # The previous call's forward message: both of its candidates with their accumulated
+            # costs (its emitted choice is not forced on this call: later evidence may outweigh it).
+            cand = np.asarray(prior.candidates_m, float)
+            msg = np.asarray(prior.message, float)
+            start = np.min(msg[None, :] + (o2[0][:, None] - cand[None, :]) ** 2 / (s2 * g0), axis=1)
+    message = cost.copy()  # forward messages (F, 2): accumulated cost of each candidate, min 0
     if not np.any(link) and not np.any(start):
-        return choice
+        return choice, message
     acc = cost[0] + start
+    message[0] = acc - acc.min()
     back = np.zeros((F, 2), int)
     for i in range(1, F):  # two states: a few scalar operations per frame
         if link[i]:
@@ -814,13 +829,15 @@ def _temporal_choice(E: np.ndarray, o2: np.ndarray, choice: np.ndarray, ok: np.n
         else:
             back[i] = int(np.argmin(acc))
             acc = cost[i] + acc[back[i]]
+        acc = acc - acc.min()
+        message[i] = acc
     out = np.empty(F, int)
     out[-1] = int(np.argmin(acc))
     for i in range(F - 1, 0, -1):
         out[i - 1] = back[i, out[i]]
     # Unlinked frames keep their own best (the backtrack gives exactly that where not linked to
     # anything, up to ties).
-    return out
+    return out, message
 
 
 def sequence_prior(poses, previous: "SequencePrior | None" = None) -> "SequencePrior | None":
@@ -837,7 +854,11 @@ def sequence_prior(poses, previous: "SequencePrior | None" = None) -> "SequenceP
     if not np.any(good):
         return previous
     k = int(np.nonzero(good)[0][-1])
-    return SequencePrior(int(poses.frames[k]), float(fwd[k]), j[k, J["neck"]].copy(), j[k, J["pelvis"]].copy(),
+    cand = poses.diagnostics["torso_mirror_forward_m"][k].copy()
+    msg = poses.diagnostics["torso_mirror_message"][k].copy()
+    if not (np.all(np.isfinite(cand)) and np.all(np.isfinite(msg))):
+        cand, msg = np.array([fwd[k], fwd[k]]), np.zeros(2)
+    return SequencePrior(int(poses.frames[k]), float(fwd[k]), cand, msg, j[k, J["neck"]].copy(), j[k, J["pelvis"]].copy(),
                          n1[k] / np.linalg.norm(n1[k]), n2[k] / np.linalg.norm(n2[k]))
 
 

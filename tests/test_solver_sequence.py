@@ -1,4 +1,6 @@
 """Temporal choice of the navel's mirror candidate on sequences (TorsoOptions.temporal, sequence_prior)."""
+import dataclasses
+
 import numpy as np
 
 from bench.bench_solver_noise import smooth_upright_sequence
@@ -56,7 +58,6 @@ def test_prior_is_optional_and_a_far_prior_is_ignored():
     assert prior is not None and prior.frame == int(obs.frames[7])
     rest = obs.select_frames(slice(8, 16))
     plain = solve(rest, rig, DEFAULT_BODY)
-    far = type(prior)(prior.frame - 1000, prior.navel_forward_m, prior.neck_m, prior.pelvis_m,
-                      prior.shoulder_line, prior.hip_line)
+    far = dataclasses.replace(prior, frame=prior.frame - 1000)
     assert np.array_equal(solve(rest, rig, DEFAULT_BODY, prior=far).joints_m, plain.joints_m, equal_nan=True)
     assert np.all(np.isfinite(solve(rest, rig, DEFAULT_BODY, prior=prior).joints_m))

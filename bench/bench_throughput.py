@@ -14,7 +14,12 @@ On one rendered session (default ``/work/renders/bench4``: ``silmocap render mix
    ``silmocap run --workers 1`` on the first ``--profile-frames`` frames, so every stage is in one
    process (imports and the centre-line code's JIT warm-up done before the profiler starts).
 
-Run: ``python -m bench throughput [--session=DIR] [--workers=2] [--profile-frames=90]``.
+Wall times on shared cores include waiting for a core, so CPU times are reported beside them: the
+whole run's (user + system of the run and its workers, from ``getrusage``), hence the frame rate the
+run would reach if the machine's cores were all its own, and each stage's (``/metrics`` ``cpu_s``).
+``--baseline DIR`` runs another checkout alternately with this one (before / after in one run).
+
+Run: ``python -m bench throughput [--session=DIR] [--workers=2] [--profile-frames=90] [--baseline=DIR] [--repeat=N]``.
 """
 from __future__ import annotations
 
@@ -73,27 +78,43 @@ def decode_alone(videos: list[Path]) -> tuple[int, float]:
     return min(counts), time.perf_counter() - t0
 
 
-def run_pipeline(session: Path, out: Path, *, workers: int, timeout_s: float, extra: list[str] = ()) -> tuple[float, str]:
-    """Wall seconds and stdout of ``silmocap run`` in a child process (killed after ``timeout_s``)."""
+def run_pipeline(session: Path, out: Path, *, workers: int, timeout_s: float, extra: "list[str]" = (),
+                 tree: "Path | None" = None) -> tuple[float, float, str]:
+    """Wall seconds, CPU seconds (user + system of the run and its worker processes) and stdout of
+    ``silmocap run`` in a child process (killed after ``timeout_s``).
+
+    ``tree``: another checkout to run instead of this one (its ``pipeline`` package is imported:
+    the child's working directory comes first on ``sys.path``, and spawned workers inherit it).
+    """
+    import resource
+
     cmd = [_python(), "-m", "pipeline.cli", "run", str(session), "-o", str(out), "--force", "--workers", str(workers), *extra]
     env = dict(os.environ, TQDM_DISABLE="1")
+    if tree is not None:
+        env["PYTHONPATH"] = str(tree)
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, env=env)
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, env=env, cwd=str(tree) if tree else None)
     wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
     if proc.returncode != 0:
         raise SystemExit(f"silmocap run failed ({proc.returncode}): {proc.stderr.strip().splitlines()[-1:]}")
-    return wall, proc.stdout
+    return wall, cpu, proc.stdout
 
 
-def stage_times(log: Path) -> tuple[int, dict[str, tuple[float, float]]]:
-    """Frames in the log and ``stage -> (median, mean)`` seconds per frame from ``/metrics``."""
+def stage_times(log: Path, key: str = "timings_s") -> tuple[int, dict[str, tuple[float, float]]]:
+    """Frames in the log and ``stage -> (median, mean)`` seconds per frame from ``/metrics`` ``key``
+    (``timings_s``: wall; ``cpu_s``: CPU)."""
     from pipeline.logread import read_log
 
     contents = read_log(log)
-    found = contents.metrics.matching("timings_s")
+    found = contents.metrics.matching(key)
     out = {}
-    for key, values in found.items():
-        name = key.split(".", 1)[1]
+    for name_key, values in found.items():
+        if not name_key.startswith(key + "."):
+            continue
+        name = name_key.split(".", 1)[1]
         v = np.asarray(values, float)
         v = v[np.isfinite(v)]
         if v.size:
@@ -133,44 +154,78 @@ def main(argv: list[str]) -> None:
     p.add_argument("--workers", type=int, default=2, help="worker processes of the run (its default: 2)")
     p.add_argument("--profile-frames", type=int, default=90, help="frames profiled with --workers 1 (0 = no profile)")
     p.add_argument("--timeout", type=float, default=900.0, help="seconds before a run is killed")
+    p.add_argument("--baseline", type=Path, default=None,
+                   help="another checkout (e.g. an older commit's tree) run alternately with this one, for before/after")
+    p.add_argument("--repeat", type=int, default=1, help="runs of each variant, alternated (medians reported)")
     args = p.parse_args(argv)
     ensure_session(args.session)
     vids = videos_of(args.session)
     n_dec, t_dec = decode_alone(vids)
+    variants: list[tuple[str, "Path | None"]] = []
+    if args.baseline is not None:
+        variants.append((f"baseline `{args.baseline}`", args.baseline.resolve()))
+    variants.append(("this tree", None))
+    results: dict[str, dict] = {name: {"wall": [], "cpu": [], "n": 0, "wall_st": {}, "cpu_st": {}, "line": ""} for name, _ in variants}
     with tempfile.TemporaryDirectory() as tmp:
-        log = Path(tmp) / "bench.mcap"
-        wall, stdout = run_pipeline(args.session, log, workers=args.workers, timeout_s=args.timeout)
-        n, stages = stage_times(log)
+        for r in range(max(1, args.repeat)):
+            for name, tree in variants:
+                log = Path(tmp) / f"bench{r}_{len(results[name]['wall'])}.mcap"
+                wall, cpu, stdout = run_pipeline(args.session, log, workers=args.workers, timeout_s=args.timeout, tree=tree)
+                n, wall_st = stage_times(log, "timings_s")
+                _, cpu_st = stage_times(log, "cpu_s")
+                res = results[name]
+                res["wall"].append(wall)
+                res["cpu"].append(cpu)
+                res["n"] = n
+                for k, v in wall_st.items():
+                    res["wall_st"].setdefault(k, []).append(v[0])
+                for k, v in cpu_st.items():
+                    res["cpu_st"].setdefault(k, []).append(v[0])
+                res["line"] = " ".join(stdout.strip().splitlines()[:1])
+        mine = results["this tree"]
+        fps = mine["n"] / float(np.median(mine["wall"]))
         prof = ""
-        fps = n / wall
         if fps < 30 and args.profile_frames > 0:
-            prof = profile_run(args.session, Path(tmp) / "profile.mcap", min(args.profile_frames, n), 18, args.timeout)
+            prof = profile_run(args.session, Path(tmp) / "profile.mcap", min(args.profile_frames, mine["n"]), 18, args.timeout)
+    cores = os.cpu_count() or 1
     dec_fps = n_dec / t_dec
-    print(f"| what | frames | wall (s) | frames / s ({len(vids)} cameras) |")
-    print("| --- | --- | --- | --- |")
-    print(f"| decode alone (cv2.VideoCapture read loop, cameras in turn) | {n_dec} | {t_dec:.1f} | {dec_fps:.1f} |")
-    print(f"| `silmocap run --workers {args.workers}` (child process, start to exit) | {n} | {wall:.1f} | {fps:.2f} |")
-    print(f"| ratio run / decode alone | | | {fps / dec_fps:.3f} ({dec_fps / fps:.0f}x slower) |")
+    print(f"| what | frames | wall (s, median) | frames / s ({len(vids)} cameras) | CPU s / frame (all processes) | "
+          f"frames / s if the {cores} cores were free (CPU-bound) |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    print(f"| decode alone (cv2.VideoCapture read loop, cameras in turn) | {n_dec} | {t_dec:.1f} | {dec_fps:.1f} | | |")
+    for name, _ in variants:
+        res = results[name]
+        w, c, n = float(np.median(res["wall"])), float(np.median(res["cpu"])), res["n"]
+        print(f"| `silmocap run --workers {args.workers}`, {name} ({len(res['wall'])} run(s)) | {n} | {w:.1f} | {n / w:.2f} | "
+              f"{1e3 * c / n:.0f} ms | {cores * n / c:.1f} |")
+    print(f"| ratio run (this tree) / decode alone | | | {fps / dec_fps:.3f} ({dec_fps / fps:.0f}x slower) | | |")
     print()
-    print("| stage (from /metrics `timings_s`) | median ms / frame | mean ms / frame | share of the summed means |")
-    print("| --- | --- | --- | --- |")
-    total = sum(m for _, m in stages.values())
-    for name in list(STAGES) + sorted(set(stages) - set(STAGES)):
-        if name in stages:
-            med, mean = stages[name]
-            print(f"| {name} | {1e3 * med:.1f} | {1e3 * mean:.1f} | {100 * mean / total:.0f} % |")
-    print(f"| sum (CPU across {args.workers} worker processes + the main one) | | {1e3 * total:.1f} | 100 % |")
+    head = "| stage |" + "".join(f" {name}: wall ms | {name}: CPU ms |" for name, _ in variants)
+    print(head)
+    print("| --- |" + " --- | --- |" * len(variants))
+    names = list(STAGES) + sorted(set().union(*(set(r["wall_st"]) | set(r["cpu_st"]) for r in results.values())) - set(STAGES))
+    for stage in names:
+        row = f"| {stage} |"
+        for name, _ in variants:
+            res = results[name]
+            w = res["wall_st"].get(stage)
+            c = res["cpu_st"].get(stage)
+            row += f" {1e3 * float(np.median(w)):.1f} |" if w else " |"
+            row += f" {1e3 * float(np.median(c)):.1f} |" if c else " n/a |"
+        print(row)
     print()
-    print("Stage times are summed over cameras; decode, segmentation, centerline and encode run in the worker processes "
-          "(decode in threads ahead of use, so `decode` is only the wait for a decoded frame); label, solve and log in the "
-          "main process. The run's own line: " + " ".join(stdout.strip().splitlines()[:1]))
+    print("Per-frame medians over the log's `/metrics` (`timings_s` wall, `cpu_s` CPU of the thread doing the work), "
+          "summed over cameras; decode, segmentation, centerline and encode run in the worker processes (decode in "
+          "threads ahead of use, so `decode` is only the wait for a decoded frame; its CPU is in the whole-run figure); "
+          "label (with the receiving of the views), solve and log in the main process. The runs' own lines: "
+          + "; ".join(f"{name}: {results[name]['line']}" for name, _ in variants))
     if prof:
-        print(f"\nProfile of `silmocap run --workers 1 --frames 0:{min(args.profile_frames, n)}` (cProfile, top functions by own time):\n")
+        print(f"\nProfile of `silmocap run --workers 1 --frames 0:{min(args.profile_frames, mine['n'])}` (cProfile, top functions by own time):\n")
         print("```\n" + prof + "\n```")
     cmd = "python -m bench throughput" + (" " + " ".join(argv) if argv else "")
     print(f"\nCommand: `{cmd}`")
-    print(f"Session {args.session} ({len(vids)} cameras); {os.cpu_count()} cores shared with other work; "
-          f"Python {platform.python_version()}.")
+    print(f"Session {args.session} ({len(vids)} cameras); {cores} cores shared with other work (load average at the end "
+          f"{os.getloadavg()[0]:.1f}); Python {platform.python_version()}.")
 
 
 if __name__ == "__main__":

@@ -533,21 +533,33 @@ def annotations_bytes(overlay: Overlay, t_ns: int) -> bytes:
     for kind, items, thickness in ((PointsAnnotation.Type.LINE_STRIP, overlay.lines, 1.5),
                                    (PointsAnnotation.Type.LINE_LIST, overlay.line_lists, 3.0),
                                    (PointsAnnotation.Type.POINTS, overlay.points, 8.0)):
-        for pts, rgba in items:
-            pts = np.asarray(pts, float).reshape(-1, 2)
-            if kind == PointsAnnotation.Type.LINE_LIST:
-                pairs = pts[: len(pts) // 2 * 2].reshape(-1, 2, 2)
-                pts = pairs[np.isfinite(pairs).all(axis=(1, 2))].reshape(-1, 2)
-            else:
-                pts = pts[np.isfinite(pts).all(axis=1)]
-            if len(pts) == 0 or (kind != PointsAnnotation.Type.POINTS and len(pts) < 2):
+        if not items:
+            continue
+        arrays = [np.asarray(pts, float).reshape(-1, 2) for pts, _ in items]
+        if kind == PointsAnnotation.Type.LINE_LIST:
+            # A pair with a NaN end is dropped whole.
+            arrays = [a[: len(a) // 2 * 2] for a in arrays]
+            keep = [np.repeat(np.isfinite(a.reshape(-1, 2, 2)).all(axis=(1, 2)), 2) for a in arrays]
+            flat = np.concatenate(arrays)
+            ok = np.concatenate(keep)
+        else:
+            flat = np.concatenate(arrays)
+            ok = np.isfinite(flat).all(axis=1)
+        # All the kind's points in wire format at once, each item a slice of it.
+        wire = np.frombuffer(_points_field(point_list_no, flat[ok]), np.uint8).reshape(-1, _POINT2_WIRE.itemsize)
+        kept = np.r_[0, np.cumsum(ok)]
+        bounds = np.r_[0, np.cumsum([len(a) for a in arrays])]
+        ends = kept[bounds[1:]]
+        counts = ends - kept[bounds[:-1]]
+        for (_, rgba), n, end in zip(items, counts.tolist(), ends.tolist()):
+            if n == 0 or (kind != PointsAnnotation.Type.POINTS and n < 2):
                 continue
             key = (kind, tuple(rgba))
             head = heads.get(key)
             if head is None:  # every skeleton branch of a view has the same header
                 head = heads[key] = PointsAnnotation(timestamp=ts, type=kind, thickness=thickness,
                                                      outline_color=_color(rgba)).SerializeToString()
-            parts.append(_field_bytes(points_no, head + _points_field(point_list_no, pts)))
+            parts.append(_field_bytes(points_no, head + wire[end - n:end].tobytes()))
     texts = ImageAnnotations()
     for pos, text, rgba in overlay.texts:
         pos = np.asarray(pos, float)

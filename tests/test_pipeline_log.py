@@ -225,7 +225,9 @@ def test_annotations_in_wire_format_equal_the_protobuf_messages():
     rng = np.random.default_rng(4)
     strip = np.vstack([rng.uniform(0, 640, (300, 2)), [[0.0, 0.0], [np.nan, 5.0]]])
     pairs = np.array([[1.0, 2.0], [3.0, 4.0], [np.nan, 1.0], [5.0, 6.0], [-7.5, 8.25], [9.0, 1e-300]])
-    overlay = Overlay(lines=[(strip, (1, 0, 0, 1)), (np.array([[1.0, 1.0]]), (1, 0, 0, 1))], line_lists=[(pairs, (0, 0, 1, 0.5))],
+    overlay = Overlay(lines=[(strip, (1, 0, 0, 1)), (np.array([[1.0, 1.0]]), (1, 0, 0, 1)), (np.full((3, 2), np.nan), (1, 0, 0, 1)),
+                             (np.zeros((0, 2)), (1, 0, 0, 1))],
+                      line_lists=[(np.vstack([pairs, [[1.0, 1.0]]]), (0, 0, 1, 0.5))],  # an odd point is no pair
                       points=[(np.array([[5.0, 6.0]]), (0, 1, 0, 1))], texts=[(np.array([7.0, 8.0]), "left_wrist", (1, 1, 1, 1))])
     t_ns = 3_033_333_333
     got = ImageAnnotations.FromString(annotations_bytes(overlay, t_ns))

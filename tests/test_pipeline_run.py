@@ -58,6 +58,9 @@ def test_run_writes_every_topic(session, tmp_path):
     assert {t for t, _ in msgs["/metrics"]} == times and {t for t, _ in msgs["/cam1/mask"]} == times
     metrics = msgs["/metrics"][0][1]
     assert {"segmentation", "centerline", "label", "solve"} <= set(metrics["timings_s"])
+    # CPU seconds beside the wall ones (on shared cores the wall includes waiting for a core).
+    assert {"segmentation", "centerline", "encode", "label", "solve", "log"} <= set(metrics["cpu_s"])
+    assert all(v >= 0 for v in metrics["cpu_s"].values()) and metrics["cpu_s"]["segmentation"] > 0
     assert set(metrics["views"]) == set(cams)
     for topic in ("/pose", "/metrics"):
         assert foxglove_schema_problems(json.loads(schemas[topic].data)) == [], topic

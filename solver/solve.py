@@ -152,14 +152,8 @@ def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = S
     swapped = np.zeros((F, 2), int)
     gated = np.zeros((F, len(JOINTS)), bool)
     gate = options.gating
+    axes = limbs.axes
     if gate.enabled:
-        if gate.fix_swaps:
-            limb_joints, limb_reasons, swapped = fix_swapped_pairs(limb_joints, limb_reasons, joint_sig, body, gate)
-            if root_cov is not None and np.any(swapped == 1):
-                root_cov = root_cov.copy()
-                for pair, (a, b) in ((0, (0, 1)), (1, (2, 3))):
-                    sw = swapped[:, pair] == 1
-                    root_cov[sw, a], root_cov[sw, b] = root_cov[sw, b].copy(), root_cov[sw, a].copy()
         # Plane residuals against the frame's noise: a segment whose planes miss its own solved ends
         # by far more than the frame's other segments do has a wrong plane among them; its middle
         # joint (the planes' intersection) and the root placed from it are not emitted.
@@ -193,7 +187,26 @@ def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = S
                 limb_joints[drop, e_] = np.nan
                 limb_reasons[drop, e_] = f"rays of {end_n} disagree (rms far above the frame's noise)"
                 gated[pb, e_] = True
-        limb_joints, limb_reasons, gated1 = gate_reach(limb_joints, limb_reasons, joint_sig, body, gate, axes=limbs.axes, suspicion=sus,
+        # Left / right of arms vs legs, on what the residual checks left (a view that corrupts one
+        # arm turns the shoulder line too; its joints are gone by now).
+        axes = limbs.axes
+        if gate.fix_swaps:
+            limb_joints, limb_reasons, swapped = fix_swapped_pairs(limb_joints, limb_reasons, joint_sig, body, gate)
+            if np.any(swapped == 1):
+                root_cov = None if root_cov is None else root_cov.copy()
+                axes, sus, joint_sig, gated = axes.copy(), sus.copy(), joint_sig.copy(), gated.copy()
+                for pair, (a, b) in ((0, (0, 1)), (1, (2, 3))):
+                    sw = swapped[:, pair] == 1
+                    if not np.any(sw):
+                        continue
+                    if root_cov is not None:
+                        root_cov[sw, a], root_cov[sw, b] = root_cov[sw, b].copy(), root_cov[sw, a].copy()
+                    sa, sb = [2 * a, 2 * a + 1], [2 * b, 2 * b + 1]
+                    axes[np.ix_(sw, sa)], axes[np.ix_(sw, sb)] = axes[np.ix_(sw, sb)].copy(), axes[np.ix_(sw, sa)].copy()
+                    ja, jb = list(_LIMB_JOINT_IDX[a]), list(_LIMB_JOINT_IDX[b])
+                    for arr in (sus, joint_sig, gated):
+                        arr[np.ix_(sw, ja)], arr[np.ix_(sw, jb)] = arr[np.ix_(sw, jb)].copy(), arr[np.ix_(sw, ja)].copy()
+        limb_joints, limb_reasons, gated1 = gate_reach(limb_joints, limb_reasons, joint_sig, body, gate, axes=axes, suspicion=sus,
                                               anchor_m=limbs.navel_guess_m, anchor_sigma_m=guess_sig,
                                               anchor_trusted=limbs.diagnostics["point_views"][:, -1] >= 3)
         gated |= gated1
@@ -210,7 +223,7 @@ def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = S
     joints = np.where(finite[..., None], joints, np.nan)
     reasons = np.where(finite, "", torso.reasons).astype(object)
     if gate.enabled:
-        joints, reasons, gated2 = gate_reach(joints, reasons, joint_sig, body, gate, axes=limbs.axes, suspicion=sus,
+        joints, reasons, gated2 = gate_reach(joints, reasons, joint_sig, body, gate, axes=axes, suspicion=sus,
                                               anchor_m=limbs.navel_guess_m, anchor_sigma_m=guess_sig,
                                               anchor_trusted=limbs.diagnostics["point_views"][:, -1] >= 3)
         gated |= gated2

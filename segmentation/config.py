@@ -123,6 +123,10 @@ class SegmentationConfig:
         Passes of the median model's plate refinement (:func:`segmentation.models.refined_median_plate`):
         segment the sample frames, re-estimate each pixel from the frames where the person and
         their shadow do not cover it; 0 = the plain temporal median.
+    median_ghosts : bool
+        Before the refinement, where the median is a subject who stayed (other frames disagree
+        with it), keep whichever of the two values the pixel showed is continuous with the
+        static scene around it (see :func:`segmentation.models._resolve_ghosts`).
     median_exclusion_frac : float
         Margin around the person and their shadow left out of that re-estimate, fraction of the
         person's height (the silhouette's edge and the penumbra are the least certain parts).
@@ -184,6 +188,7 @@ class SegmentationConfig:
     adaptation_every: int = 10
     median_max_frames: int = 31
     median_passes: int = 2
+    median_ghosts: bool = True
     median_exclusion_frac: float = 0.05
     opencv_history: int = 300
     mog2_var_threshold: float = 16.0

@@ -19,6 +19,8 @@ from .config import SegmentationConfig
 from .difference import Grid, classify, estimate_edge_noise, estimate_gain_noise, image_noise, plate_gradient
 from .silhouette import Silhouette, assess, iou, mask_bbox
 
+_MAD = 1.4826
+
 log = logging.getLogger(__name__)
 
 KINDS: tuple[str, ...] = ("plate", "median", "mog2", "knn")
@@ -442,6 +444,8 @@ def refined_median_plate(frames: Sequence[np.ndarray] | np.ndarray, config: Segm
     H, W = plate.shape[:2]
     # Pixel-major uint16 stack; excluded samples become 1000, sorted past every real value.
     stack = np.stack([np.asarray(frames[int(i)]).reshape(-1, 3) for i in idx], axis=1).astype(np.uint16)
+    if config.median_ghosts:
+        plate = _resolve_ghosts(stack, plate, config)
     for _ in range(passes):
         model = PlateModel(plate, config, kind="median")
         excluded = np.zeros((len(idx), H * W), bool)
@@ -467,6 +471,67 @@ def refined_median_plate(frames: Sequence[np.ndarray] | np.ndarray, config: Segm
             new = cv2.inpaint(new, hole, 3, cv2.INPAINT_TELEA)
         plate = new
     return plate
+
+
+def _masked_median(stack: np.ndarray, excluded: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per pixel median of the samples not excluded: (P, 3) uint16 and the count of samples used (P,)."""
+    masked = np.where(excluded[:, :, None], np.uint16(1000), stack)
+    masked.sort(axis=1)
+    valid = (~excluded).sum(axis=1)
+    k = np.maximum(valid - 1, 0) // 2
+    return np.take_along_axis(masked, k[:, None, None].repeat(3, axis=2), axis=1)[:, 0, :], valid
+
+
+def _resolve_ghosts(stack: np.ndarray, plate: np.ndarray, config: SegmentationConfig) -> np.ndarray:
+    """Where the median is a subject who stayed, take the other value the pixel showed.
+
+    At a pixel the subject covered in more than half of the frames, the median is the subject
+    and the frames without them disagree with it. Each such pixel has two candidates: the median
+    (of the agreeing frames) and the median of the disagreeing frames. The background is the one
+    continuous with the static scene around it: both are compared with the plate inpainted
+    (OpenCV Telea) from the pixels (nearly) every frame agrees on, and the other value replaces
+    the median only if it is at most half as far from that guess (the decision smoothed by a
+    median filter of 1 % of the image height). Pixels that disagree in fewer than a fifth of
+    the frames (a subject passing by) keep the median.
+
+    Parameters
+    ----------
+    stack : (P, N, 3) uint16
+        The N sample frames, pixel-major.
+    plate : (H, W, 3) uint8
+        Their temporal median.
+    """
+    H, W = plate.shape[:2]
+    grid = Grid.for_shape((H, W), config.grid_samples)
+    flat = plate.reshape(-1, 3).astype(np.int16)
+    # Noise from the frames' grid samples against the median (robust, all frames pooled).
+    sel = (grid.ys[:, None] * W + grid.xs[None, :]).ravel()
+    d = np.abs(stack[sel].astype(np.int16) - flat[sel, None, :]).max(axis=2).ravel()
+    sigma = max(_MAD * float(np.median(d)) / 1.2, config.min_noise_sigma)  # max of 3 |normal| ~ 1.2 sigma median
+    far = np.abs(stack.astype(np.int16) - flat[:, None, :]).max(axis=2) > config.noise_k * sigma   # (P, N)
+    n_far = far.sum(axis=1)
+    # A subject passing by covers a pixel in a few frames; one who stayed leaves it in a fifth
+    # of them or more (else the pixel is theirs in practice and nothing can tell).
+    ambiguous = n_far >= max(2, int(0.2 * stack.shape[1]))
+    if not ambiguous.any() or ambiguous.mean() > 0.6:
+        return plate
+    other, _ = _masked_median(stack[ambiguous], ~far[ambiguous])
+    hole = ambiguous.reshape(H, W).astype(np.uint8)
+    guess = cv2.inpaint(plate, hole, 5, cv2.INPAINT_TELEA).reshape(-1, 3)[ambiguous].astype(np.int32)
+    d_med = np.abs(flat[ambiguous].astype(np.int32) - guess).sum(axis=1)
+    d_other = np.abs(other.astype(np.int32) - guess).sum(axis=1)
+    choose = np.zeros(H * W, np.uint8)
+    # Only a clear preference overturns the majority (the guess is poor across a wide region).
+    choose[np.flatnonzero(ambiguous)] = (2 * d_other < d_med).astype(np.uint8) * 255
+    k = max(3, int(0.01 * H) | 1)
+    choose = (cv2.medianBlur(choose.reshape(H, W), k).ravel() > 127) & ambiguous
+    out = plate.reshape(-1, 3).copy()
+    pick = np.flatnonzero(choose)
+    if pick.size:
+        full_other = np.zeros((H * W, 3), np.uint16)
+        full_other[np.flatnonzero(ambiguous)] = other
+        out[pick] = np.clip(full_other[pick], 0, 255).astype(np.uint8)
+    return out.reshape(H, W, 3)
 
 
 def plate_support(frames: Sequence[np.ndarray] | np.ndarray, plate: np.ndarray, config: SegmentationConfig,

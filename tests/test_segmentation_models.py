@@ -282,3 +282,21 @@ def test_separate_pieces_explained_by_edge_noise_are_dropped_a_hand_is_kept():
     # Without edge noise (beta 0) nothing is judged.
     out, n = model._drop_edge_noise(sub, 3, image, (0, 0, 160, 120), np.ones(3), 1.0, 0.0)
     assert n == 3 and out[5:15, 10:30].all()
+
+
+def test_median_plate_resolves_a_subject_who_stayed_most_of_the_time():
+    """The subject stands in one place for 14 of 21 frames: the median there is the subject (a
+    ghost once they leave); the value the other frames show is continuous with the scene around."""
+    from segmentation.models import refined_median_plate
+
+    rng = np.random.default_rng(4)
+    sc = make_scene(rng)
+    frames = [render_frame(sc, t, rng, travel=(0.2, 0.8)) for t in [0.0] * 14 + list(np.linspace(0.5, 1.0, 7))]
+    dwell = frames[0].mask & ~frames[0].hole
+    errors = []
+    for ghosts in (False, True):
+        plate = refined_median_plate([f.image for f in frames], SegmentationConfig(median_ghosts=ghosts))
+        err = np.abs(plate.astype(int) - sc.plate.astype(int)).max(axis=2)
+        errors.append((float(np.mean(err[dwell] > 25)), float(np.mean(err[~dwell] > 25))))
+    assert errors[0][0] > 0.5                       # without: the subject is in the plate
+    assert errors[1][0] < 0.1 and errors[1][1] < 0.002

@@ -228,7 +228,7 @@ def test_refined_median_plate_removes_a_subject_who_dwells():
     from segmentation.models import refined_median_plate
 
     rng = np.random.default_rng(3)
-    sc = make_scene(rng)
+    sc = make_scene(rng, size=(320, 240))  # half size: a fast test
     frames = [render_frame(sc, t, rng, travel=(0.2, 0.8)) for t in [0.0] * 9 + list(np.linspace(0.5, 1.0, 12))]
     dwell = frames[0].mask | frames[0].shadow
     errors = []
@@ -290,7 +290,7 @@ def test_median_plate_resolves_a_subject_who_stayed_most_of_the_time():
     from segmentation.models import refined_median_plate
 
     rng = np.random.default_rng(4)
-    sc = make_scene(rng)
+    sc = make_scene(rng, size=(320, 240))  # half size: a fast test
     frames = [render_frame(sc, t, rng, travel=(0.2, 0.8)) for t in [0.0] * 14 + list(np.linspace(0.5, 1.0, 7))]
     dwell = frames[0].mask & ~frames[0].hole
     errors = []

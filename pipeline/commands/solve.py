@@ -89,11 +89,17 @@ def main(args: argparse.Namespace) -> int:
         with sigterm_as_interrupt(), LogWriter(out_path, rig=rig, force=args.force, metadata=meta,
                                                attachments={"calibration.toml": cal_text, "body.toml": body_text}) as out, \
                 progress(obs.n_frames, quiet=args.quiet, desc="solve") as bar:
+            # The robust torso chooses the navel's mirror candidate over consecutive frames; the
+            # prior carries that choice from one batch to the next (solver.sequence_prior).
+            from solver import sequence_prior
+
+            prior = None
             try:
                 for start in range(0, obs.n_frames, max(1, args.batch)):
                     part = obs.select_frames(slice(start, start + max(1, args.batch)))
                     t0 = time.perf_counter()
-                    poses = solve(part, rig, body, options=options)
+                    poses = solve(part, rig, body, options=options, prior=prior)
+                    prior = sequence_prior(poses, prior)
                     per_frame = (time.perf_counter() - t0) / max(1, part.n_frames)
                     timer.totals["solve"] = timer.totals.get("solve", 0.0) + per_frame * part.n_frames
                     for i in range(poses.n_frames):

@@ -374,6 +374,7 @@ def iter_views(session: Session, frames: range, settings: ViewSettings, *, worke
     pools = [ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_init_worker,
                                  initargs=(session, g, frames, settings)) for g in groups]
     pending: list[list[Future]] = [[] for _ in groups]
+    finished = False
     try:
         remaining = len(frames)
         queued = 0
@@ -417,8 +418,12 @@ def iter_views(session: Session, frames: range, settings: ViewSettings, *, worke
                 views = [v for _, vs in rows for v in vs]
                 views.sort(key=lambda v: order[v.camera])
                 yield frame, views
+        finished = True
     finally:
-        stop_pools(pools)
+        # At the end the workers are idle and exit on their own; after an error, Ctrl-C or an
+        # early close their blocks in progress are of no use: they are stopped at once, so the
+        # log is finished without waiting for them.
+        stop_pools(pools, grace_s=5.0 if finished else 0.0)
 
 
 _LIBRARY_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
@@ -455,7 +460,7 @@ def _dump_stacks(pool: ProcessPoolExecutor) -> None:
 
 
 def stop_pools(pools: Sequence[ProcessPoolExecutor], *, grace_s: float = 5.0) -> None:
-    """Stop worker processes: queued blocks cancelled, a worker still busy after ``grace_s`` killed.
+    """Stop worker processes: queued blocks cancelled, a worker still busy after ``grace_s`` killed (0: at once).
 
     ``shutdown(wait=False)`` alone would leave a stuck worker behind, and the interpreter's exit
     handler (which joins every pool's manager thread, which waits for its workers) would then
@@ -472,13 +477,13 @@ def stop_pools(pools: Sequence[ProcessPoolExecutor], *, grace_s: float = 5.0) ->
         proc.join(timeout=max(0.0, deadline - time.monotonic()))
     for proc in procs:
         if proc.is_alive():
-            log.debug("worker process %s did not stop; killed", proc.pid)
+            log.debug("worker process %s stopped", proc.pid)
             proc.kill()
-            proc.join(timeout=grace_s)
+            proc.join(timeout=5.0)
     for p in pools:
         thread = getattr(p, "_executor_manager_thread", None)
         if thread is not None:
-            thread.join(timeout=grace_s)
+            thread.join(timeout=5.0)
 
 
 __all__ = ["ViewSettings", "ViewResult", "ViewWorker", "iter_views", "split_cameras", "stop_pools", "stall_timeout_s",

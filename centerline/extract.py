@@ -654,7 +654,14 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
         ia = int(np.argmax(common))
         merge = int(pa[ia])
         ib = int(np.nonzero(pb == merge)[0][0])
-        pelvis = uv[merge] + up * float(radius[merge])
+        # The hip joints sit about a thigh's radius above the crotch, where the legs' skeleton
+        # paths meet (the radius at the junction itself is the torso's, much larger).
+        # (The thigh: 55-85 % of the way from the leg's tip to the junction.)
+        thigh = []
+        for p, i in ((pa, ia), (pb, ib)):
+            lo = int(0.55 * (i + 1))
+            thigh.append(radius[p[lo: max(int(0.85 * (i + 1)), lo + 1)]])
+        pelvis = uv[merge] + up * float(np.median(np.concatenate(thigh)))
         # The legs part at the torso (not lower down, overlapping): each path is a whole leg.
         separate = float((uv[merge] - cc) @ axis) - float(proj.min()) < config.leg_merge_fraction * float(body.upper_leg.mean()) * scale
         for p, i in ((pa, ia), (pb, ib)):

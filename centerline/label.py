@@ -99,11 +99,14 @@ class Labeller:
         self._prev: dict[str, np.ndarray] = {}
         self._evidence: dict[str, float] = {}
         self._prev_frame: int | None = None
+        self._seen_frame: dict[str, np.ndarray] = {}
+        self._frame = 0
 
     def reset(self) -> None:
         """Forget the previous frame (e.g. after a cut)."""
         self._prev.clear()
         self._evidence.clear()
+        self._seen_frame.clear()
         self._prev_frame = None
 
     # -- geometry -----------------------------------------------------------------------------------
@@ -247,6 +250,7 @@ class Labeller:
         seg_reason = [[""] * len(SEGMENTS) for _ in range(C)]
         labels_out: dict[str, list[list[str]]] = {"arm": [[] for _ in range(C)], "leg": [[] for _ in range(C)]}
         frame_reasons: list[str] = []
+        self._frame = frame
         continuous = self._prev_frame is not None and 0 < frame - self._prev_frame <= 3
         points_m = np.full((len(POINTS), 3), np.nan)
         total_cost = 0.0
@@ -331,6 +335,9 @@ class Labeller:
                         pts[0, cd.view, pi] = cand.tip_px
                         pconf[0, cd.view, pi] = cand.tip_confidence
                 points_m[POINTS.index(("left_" if side == 0 else "right_") + ("wrist" if kind == "arm" else "ankle"))] = fits[side].tip
+            seen = np.array([bool(np.all(np.isfinite(f.tip))) for f in fits])
+            last = self._seen_frame.get(kind, np.full(2, frame))
+            self._seen_frame[kind] = np.where(seen, frame, last)
             for key, now in ((kind, np.stack([f.tip for f in fits])), (kind + "_root", np.stack([f.root for f in fits]))):
                 prev = self._prev.get(key)
                 if prev is not None:
@@ -385,7 +392,17 @@ class Labeller:
         ld = body_cues.get("left")
         if ld is not None:
             vote += 2.0 * float(np.tanh(3.0 * (sep @ ld) / (float(np.linalg.norm(ld)) * ns)))
+        # Roots from an inconsistent fit (its views' planes and rays disagree: e.g. one limb's
+        # pieces grouped with the other's, an elbow seen as an extra tip) are guesses, and so
+        # is the left / right they imply: the vote shrinks with the worse fit's cost (about
+        # one unit per outlying plane or ray).
+        vote *= min(self._fit_weight(fits[0]), self._fit_weight(fits[1]))
         return float(np.clip(vote, -1.0, 1.0))
+
+    @staticmethod
+    def _fit_weight(fit: _Limb3D) -> float:
+        """Trust in (0, 1] in a fit's anatomy: 1 for a consistent fit (cost <= 0)."""
+        return 1.0 / (1.0 + max(float(fit.cost), 0.0))
 
     def _continuity(self, kind: str, fits: list[_Limb3D]) -> float:
         """Vote in [-1, 1] that the labels keep the previous frames' identities (tips nearest)."""
@@ -402,13 +419,18 @@ class Labeller:
                          if np.all(np.isfinite(a)) and np.all(np.isfinite(b))]
                 if parts:
                     D[i, j] = float(np.mean(parts))
+        # A track last seen k frames ago may have moved k times as far: its distances count less.
+        age = np.maximum(self._frame - self._seen_frame.get(kind, np.full(2, self._frame)), 1)
+        D = D / np.sqrt(age)[None, :]
         keep = swap = 0.0
         fin = np.isfinite(D)
+        # An inconsistent fit (a wrong grouping) says little about which track it continues.
+        w = [self._fit_weight(f) for f in fits]
         for i in range(2):
             if fin[i, 0] and fin[i, 1]:           # this tip against both previous tips
-                keep, swap = keep + D[i, i], swap + D[i, 1 - i]
+                keep, swap = keep + w[i] * D[i, i], swap + w[i] * D[i, 1 - i]
             if fin[0, i] and fin[1, i]:           # both tips against this previous tip
-                keep, swap = keep + D[i, i], swap + D[1 - i, i]
+                keep, swap = keep + min(w) * D[i, i], swap + min(w) * D[1 - i, i]
         if keep + swap == 0.0 and fin.sum() == 1:
             i, j = np.argwhere(fin)[0]
             near = D[i, j] < self.config.point_outlier_fraction * float(self.body.limb_lengths()[0 if kind == "arm" else 2, 0])
@@ -436,7 +458,9 @@ class Labeller:
                 return swapped, "left/right re-decided: anatomy contradicted continuity"
             self._evidence[kind] = ev
             return swapped, ""
-        swapped = anat < 0
+        # Continuity unclear: anatomy decides; when it is weak too, the weak continuity vote
+        # still beats the arbitrary order of the fits.
+        swapped = (anat + cont) < 0 if abs(anat) <= 0.3 else anat < 0
         self._evidence[kind] = abs(anat)
         return swapped, "" if abs(anat) > 0.3 else "left/right weakly determined"
 

@@ -164,3 +164,17 @@ def test_view_features_pickle():
     back = pickle.loads(pickle.dumps(vf))
     assert len(back.arms) == len(vf.arms)
     np.testing.assert_array_equal(back.arms[0].segments_px, vf.arms[0].segments_px)
+
+
+@pytest.mark.parametrize("p", [pose(), pose(arms=(20.0, 50.0, 60.0, 70.0), legs=(25.0, 12.0, 0.0, 45.0), yaw_deg=30.0),
+                               pose(yaw_deg=-40.0)])
+def test_navel_guess_from_the_legs_junction(p):
+    """The navel guess within 7 cm (at the image scale) when both legs part at the torso: the
+    pelvis sits a thigh's radius above the legs' junction (not the torso's radius, which put
+    the guess 8-9 cm high)."""
+    cam = front_camera()
+    joints = forward(BODY, p)[0]
+    vf = extract_view(render_mask(cam, joints, BODY), cam, BODY)
+    truth = exact_observations(Rig((cam,)), joints[None]).points_px[0, 0, 4]
+    assert len(vf.legs) == 2
+    assert np.linalg.norm(vf.navel_px - truth) < 0.07 * vf.scale_px_per_m

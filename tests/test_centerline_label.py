@@ -110,3 +110,32 @@ def test_random_frames_rarely_swap():
         a, b = _check_sides(fo, rig, joints)
         ok, bad = ok + a, bad + b
     assert bad <= 0.25 * (ok + bad), (ok, bad)
+
+
+def test_inconsistent_fit_does_not_decide_left_right():
+    """An inconsistent fit (its views' planes / rays disagree: a wrong grouping) has guessed
+    roots: its anatomy vote shrinks, and so does its weight in continuity."""
+    from centerline.label import _Limb3D
+
+    rng = np.random.default_rng(3)
+    lab = Labeller(random_rig(rng, 4), BODY)
+    z = np.zeros(3)
+    up = np.array([0.0, 0.0, 1.0])
+
+    def limb(x, cost):
+        # Tip in front, root at x; the bend says the body faces +y (elbows bend backwards).
+        return _Limb3D(np.array([x, 0.3, 1.0]), np.stack([up, up]), np.array([x, 0.0, 1.4]),
+                       np.array([0.0, -1.0, 0.0]), cost, z)
+
+    left_first = [limb(0.2, -2.0), limb(-0.2, -2.0)]   # facing +y, so +x (fit 0) is the left
+    assert lab._anatomy("arm", left_first, {}) > 0
+    clear = lab._anatomy("arm", left_first, {})
+    assert abs(clear) > 0.5
+    doubtful = lab._anatomy("arm", [limb(0.2, -2.0), limb(-0.2, 9.0)], {})
+    assert abs(doubtful) < 0.2 * abs(clear) and np.sign(doubtful) == np.sign(clear)
+    # Continuity: fit 1 (inconsistent) is nearer the other track, fit 0 (consistent) its own.
+    lab._prev["arm"] = np.array([[0.2, 0.3, 1.0], [-0.2, 0.3, 1.0]])
+    lab._prev["arm_root"] = np.full((2, 3), np.nan)
+    fits = [_Limb3D(np.array([0.22, 0.3, 1.0]), np.full((2, 3), np.nan), np.full(3, np.nan), z, -2.0, z),
+            _Limb3D(np.array([0.18, 0.35, 1.0]), np.full((2, 3), np.nan), np.full(3, np.nan), z, 9.0, z)]
+    assert lab._continuity("arm", fits) > 0.2

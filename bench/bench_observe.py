@@ -12,7 +12,7 @@ truth axes; the share of (view, segment) found where the truth segment is visibl
 foreshortened, clear of the torso's image and of the other limbs' images: see ``_visible``); left/right swaps in the observations (views whose
 segment is nearer the other side's truth); and, through :func:`solver.solve`, the mean / 95th
 percentile joint error, the share of frames x joints determined and frames with a left/right swap
-in 3D; the median CPU time (``time.process_time``, so other jobs on the machine do not count) of
+in 3D; the median image distance of the navel guess from the projected truth navel; the median CPU time (``time.process_time``, so other jobs on the machine do not count) of
 :func:`centerline.extract_view` per view, one thread, and of the segmentation when it runs.
 """
 from __future__ import annotations
@@ -133,6 +133,7 @@ def evaluate(root: Path, n_frames: int | None, mask_dir: str = "truth/masks",
     labeller = Labeller(rig, body, config=config)
     times, seg_times, angles, found, visible, view_swaps, view_total = [], [], [], 0, 0, 0, 0
     fos = []
+    navel_err: list[float] = []
     models = {}
     if mask_dir == "segmented":
         from segmentation import make_background_model
@@ -165,6 +166,9 @@ def evaluate(root: Path, n_frames: int | None, mask_dir: str = "truth/masks",
         for c, cam in enumerate(rig.cameras):
             if feats[c] is None:
                 continue
+            nav = feats[c].navel_px - truth.points_px[fi, c, 4]
+            if np.all(np.isfinite(nav)):
+                navel_err.append(float(np.linalg.norm(nav)))
             vis = _visible(cam, joints[fi], body, float(cam.matrix[0, 0] / cam.world_to_camera(joints[fi, J["pelvis"]])[2]))
             for s in range(8):
                 seg = fo.observations.segments_px[0, c, s]
@@ -202,6 +206,7 @@ def evaluate(root: Path, n_frames: int | None, mask_dir: str = "truth/masks",
         "found": found / max(visible, 1), "view_swaps": view_swaps / max(view_total, 1),
         "mean_mm": float(np.nanmean(err) * 1000), "p95_mm": float(np.nanpercentile(err, 95) * 1000),
         "determined": float(det.mean()), "swap_frames": float(swaps.mean()),
+        "navel_px": float(np.median(navel_err)) if navel_err else float("nan"),
         "ms_view": float(np.median(times) * 1000),
         "ms_seg": float(np.median(seg_times) * 1000) if seg_times else float("nan"),
     }
@@ -227,13 +232,13 @@ def main(argv: list[str]) -> None:
     print(f"command: python -m bench observe {' '.join(argv)}".rstrip())
     print(f"masks: {mask_dir}; frames per session: {n_frames}\n")
     print("| session | cams | frames | line angle med / p90 (deg) | found (visible) | view swaps | "
-          "joint mean / p95 (mm) | determined | swap frames | CPU ms / view (+ segmentation) |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "joint mean / p95 (mm) | determined | swap frames | navel guess med (px) | CPU ms / view (+ segmentation) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for root in sessions:
         r = evaluate(root, n_frames, mask_dir)
         print(f"| {root.name} | {r['cameras']} | {r['frames']} | {r['angle_med']:.2f} / {r['angle_p90']:.1f} | "
               f"{100 * r['found']:.0f} % | {100 * r['view_swaps']:.1f} % | {r['mean_mm']:.0f} / {r['p95_mm']:.0f} | "
-              f"{100 * r['determined']:.0f} % | {100 * r['swap_frames']:.1f} % | {r['ms_view']:.1f}"
+              f"{100 * r['determined']:.0f} % | {100 * r['swap_frames']:.1f} % | {r['navel_px']:.1f} | {r['ms_view']:.1f}"
               + (f" (+ {r['ms_seg']:.1f})" if np.isfinite(r["ms_seg"]) else "") + " |", flush=True)
 
 

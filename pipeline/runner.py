@@ -7,6 +7,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from solver import sequence_prior
 from solver.names import BONES, JOINT_INDEX, POINTS, SEGMENTS
 from solver.observations import Observations
 
@@ -91,6 +92,9 @@ class FrameWriter:
         # the next add() is the labelling and the receiving of the views (waiting costs none).
         self._cpu_mark = time.thread_time()
         self.status: dict[str, int] = {"ok": 0, "partial": 0, "failed": 0}
+        # The robust torso picks the navel's mirror candidate over consecutive frames; this
+        # carries the choice from one batch to the next (solver.sequence_prior).
+        self.prior: Any = None
 
     def add(self, frame: int, views: list, fo: Any, *, label_s: float) -> None:
         now = time.thread_time()
@@ -104,7 +108,8 @@ class FrameWriter:
         batch, self.pending = self.pending, []
         obs = Observations.concatenate([fo.observations for _, _, fo, _, _ in batch])
         t0, c0 = time.perf_counter(), time.thread_time()
-        poses = self.solve(obs, self.session.rig, self.session.body, options=self.options)
+        poses = self.solve(obs, self.session.rig, self.session.body, options=self.options, prior=self.prior)
+        self.prior = sequence_prior(poses, self.prior)
         solve_s = (time.perf_counter() - t0) / len(batch)
         solve_cpu = (time.thread_time() - c0) / len(batch)
         for i, (frame, views, fo, label_s, label_cpu) in enumerate(batch):

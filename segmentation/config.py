@@ -112,6 +112,11 @@ class SegmentationConfig:
         texture decisions at half resolution).
     roi_margin_frac : float
         Margin of the region of interest, fraction of the person's box size.
+    roi_shadow : bool
+        Let the grid's shadow candidates enlarge the region of interest once a silhouette is
+        tracked (round 1-2 behaviour). Off (round 3): the region is the person's changed samples
+        and the previous box plus the margin, several times smaller when a long shadow lies on
+        the floor, with the same full-frame fallback.
     adaptation_rate : float
         Per-frame rate at which the plate follows slow lighting drift on confident background
         (far from the silhouette and its shadow); 0 disables.
@@ -184,6 +189,7 @@ class SegmentationConfig:
     use_roi: bool = True
     coarse_to_fine: bool = False
     roi_margin_frac: float = 0.05
+    roi_shadow: bool = False
     adaptation_rate: float = 0.002
     adaptation_every: int = 10
     median_max_frames: int = 31

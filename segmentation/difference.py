@@ -200,19 +200,21 @@ def distortions(image: np.ndarray, plate: np.ndarray, plate_sq: np.ndarray | Non
     bb : (h, w) float32
         ``|plate|^2``.
     """
+    # OpenCV element-wise operations throughout: on a region of a 640 x 480 frame they are
+    # several times faster than numpy's (no temporaries, vectorised), with the same results.
     ib = cv2.transform(cv2.multiply(image, plate), _SUM3)
     ii = cv2.transform(cv2.multiply(image, image), _SUM3)
     bb = cv2.transform(cv2.multiply(plate, plate), _SUM3) if plate_sq is None else plate_sq
-    alpha = ib / np.maximum(bb, 1.0)
-    cd2 = np.maximum(ii - alpha * ib, 0.0)
-    am1 = alpha - 1.0
-    bd2 = am1 * am1 * bb
+    alpha = cv2.divide(ib, cv2.max(bb, 1.0))
+    cd2 = cv2.max(cv2.subtract(ii, cv2.multiply(alpha, ib)), 0.0)
+    am1 = cv2.subtract(alpha, 1.0)
+    bd2 = cv2.multiply(cv2.multiply(am1, am1), bb)
     return alpha, cd2, bd2, bb
 
 
 def classify(image: np.ndarray, plate: np.ndarray, sigma: float | np.ndarray, config: SegmentationConfig, *,
              texture: bool = True, plate_sigma: float = 0.0, with_rejected: bool = False,
-             texture_reduce: bool = True
+             texture_reduce: bool = True, plate_sq: np.ndarray | None = None
              ) -> tuple[np.ndarray, np.ndarray] | tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Foreground and shadow pixels of ``image`` against ``plate``.
 
@@ -234,6 +236,8 @@ def classify(image: np.ndarray, plate: np.ndarray, sigma: float | np.ndarray, co
         reduced: the plate's fine texture must stay visible).
     with_rejected : bool
         Also return the shadow candidates the texture test rejected (part of ``foreground``).
+    plate_sq : (h, w) float32, optional
+        ``|plate|^2`` if already known (see :func:`distortions`; 2-D images only).
 
     Returns
     -------
@@ -247,12 +251,18 @@ def classify(image: np.ndarray, plate: np.ndarray, sigma: float | np.ndarray, co
     if flat:
         image, plate = image[:, None, :], plate[:, None, :]
         var = var[:, None] if var.ndim else var
-    alpha, cd2, bd2, bb = distortions(image, plate)
+    alpha, cd2, bd2, bb = distortions(image, plate, None if flat else plate_sq)
     t2 = np.float32(config.noise_k ** 2) * var
-    changed = (cd2 > t2) | (bd2 > t2)
+    if flat or np.ndim(t2):
+        changed = (cd2 > t2) | (bd2 > t2)
+    else:
+        # A scalar threshold on a region: cv2 comparisons (0 / 255 bytes viewed as bool).
+        t2 = float(t2)
+        changed = cv2.bitwise_or(cv2.compare(cd2, t2, cv2.CMP_GT), cv2.compare(bd2, t2, cv2.CMP_GT)) != 0
     if config.shadow:
         lo, hi = config.shadow_ratio
-        tol2 = np.float32(config.shadow_chroma_tol ** 2) * alpha * alpha * bb
+        tol2 = cv2.multiply(cv2.multiply(alpha, alpha), bb, scale=config.shadow_chroma_tol ** 2) if not flat else \
+            np.float32(config.shadow_chroma_tol ** 2) * alpha * alpha * bb
         candidates = changed & (alpha >= lo) & (alpha <= hi) & (cd2 <= np.maximum(t2, tol2))
         shadow = candidates
         if texture and not flat and shadow.any():

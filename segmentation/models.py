@@ -179,6 +179,13 @@ class PlateModel(_Tracked):
         hits = (g > 0) & (neighbours >= 2)
         if not hits.any():
             return gain, sigma, beta, None
+        if self._prev_area and not cfg.roi_shadow:
+            # Tracking: the region need not hold the cast shadow (often several times the
+            # person's box on a floor): the person's own changed samples, joined with the
+            # previous box, locate them; the full-frame fallback catches what they miss.
+            fg_hits = hits & fg.reshape(gshape)
+            if fg_hits.any():
+                hits = fg_hits
         # The person is the biggest cluster of hits, plus clusters near it (a part split off by
         # a garment of the background's colour); far, small clusters are other changes.
         n, _, stats, _ = cv2.connectedComponentsWithStats(hits.astype(np.uint8), connectivity=8)

@@ -67,16 +67,17 @@ def estimate_gain_noise(image_s: np.ndarray, plate_s: np.ndarray, background: np
     bg = background
     if np.count_nonzero(bg) < 30:
         bg = np.ones(len(image_s), bool)
-    # Channel-major copies: the medians then run over contiguous rows.
-    img = np.ascontiguousarray(image_s[bg].T)
-    pl = np.ascontiguousarray(plate_s[bg].T)
+    # Channel-major copies: the medians then run over contiguous rows. (np.compress: several
+    # times faster than boolean indexing, same result.)
+    img = np.ascontiguousarray(np.compress(bg, image_s, axis=0).T)
+    pl = np.ascontiguousarray(np.compress(bg, plate_s, axis=0).T)
     gain, sigma = _gain_noise(img, pl, config)
     # Once more without the outliers (foreground the caller did not know of): MAD is robust but
     # a fifth of outliers still inflates it by a third.
     inliers = np.all(np.abs(img - pl * gain.astype(np.float32)[:, None]) <= 4.0 * max(sigma, config.min_noise_sigma),
                      axis=0)
     if np.count_nonzero(inliers) >= 30:
-        gain, sigma = _gain_noise(img[:, inliers], pl[:, inliers], config)
+        gain, sigma = _gain_noise(np.compress(inliers, img, axis=1), np.compress(inliers, pl, axis=1), config)
     return gain, max(sigma, config.min_noise_sigma)
 
 
@@ -165,7 +166,7 @@ def _gain_noise(img: np.ndarray, pl: np.ndarray, config: SegmentationConfig) -> 
         # Ratios are meaningless on dark or clipped pixels.
         usable = (pl.min(axis=0) > 12.0) & (img.max(axis=0) < 250.0)
         if np.count_nonzero(usable) >= 30:
-            gain = _median_rows(img[:, usable] / pl[:, usable]).astype(np.float64)
+            gain = _median_rows(np.compress(usable, img, axis=1) / np.compress(usable, pl, axis=1)).astype(np.float64)
             gain = np.clip(gain, *config.gain_limits)
     diff = img - pl * gain.astype(np.float32)[:, None]
     mad = _median_rows(np.abs(diff - _median_rows(diff)[:, None]))

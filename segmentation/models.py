@@ -115,6 +115,9 @@ class PlateModel(_Tracked):
         else:
             self._grad = np.zeros(self.shape, np.float32)
         self._grad_s = self._grid.take(self._grad).ravel()
+        # Per-channel squares of the plate: |gain * plate|^2 of a region is then one weighted
+        # channel sum (cv2.transform), not a multiplication of the region per frame.
+        self._plate_sq3 = cv2.multiply(self._plate, self._plate)
         H, W = self.shape
         self._plate_half = cv2.resize(self._plate, ((W + 1) // 2, (H + 1) // 2), interpolation=cv2.INTER_AREA)
 
@@ -327,12 +330,16 @@ class PlateModel(_Tracked):
             return self._segment_region_c2f(image, roi, gain, sigma, beta, height)
         img = image[y0:y1, x0:x1].astype(np.float32)
         plate = self._plate[y0:y1, x0:x1]
+        g2 = np.ones((1, 3), np.float32)
         if self.config.gain_compensation:
             plate = cv2.multiply(plate, (float(gain[0]), float(gain[1]), float(gain[2]), 0.0))
+            g2 = np.square(np.asarray(gain, np.float32)).reshape(1, 3)
+        plate_sq = cv2.transform(self._plate_sq3[y0:y1, x0:x1], g2)
         # Noise per pixel: the sensor's, plus what edges of the plate add (codec, blur, jitter).
         sigma_map = sigma if (beta <= 0 or not self.config.edge_noise_dense) else \
             np.sqrt(sigma * sigma + np.square(beta * self._grad[y0:y1, x0:x1]))
-        fg, shadow = classify(img, plate, sigma_map, self.config, plate_sigma=min(self._plate_sigma, sigma))
+        fg, shadow = classify(img, plate, sigma_map, self.config, plate_sigma=min(self._plate_sigma, sigma),
+                              plate_sq=plate_sq)
         previous = self._prev_mask[y0:y1, x0:x1] if self._prev_area else None
         sub, n_comp, self._discarded_px = clean(fg, height, self.config, previous=previous, shadow=shadow)
         if n_comp > 1:

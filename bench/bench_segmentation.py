@@ -66,13 +66,16 @@ def gap_scores(pred: np.ndarray, truth: np.ndarray) -> tuple[float, int]:
 # only near the boundary), to compare with the default in one run.
 # "plate_r1" / "median_r1": the first round's method (every small hole filled, separate pieces
 # kept whatever surrounds them, the plain temporal median), to compare in one run.
-BENCH_KINDS = ("plate", "plate_r1", "plate_c2f", "median", "median_r1", "mog2", "knn")
+# "plate_r2": round 2's region of interest (grown by the grid's shadow candidates), round 3's speed-ups otherwise.
+BENCH_KINDS = ("plate", "plate_r1", "plate_r2", "plate_c2f", "median", "median_r1", "mog2", "knn")
 ROUND1 = dict(component_max_shadow_border=1.0, component_edge_noise=False, hole_changed_share=0.0)
 
 
 def _model(kind: str, plate: np.ndarray, frames: list[np.ndarray]):
     if kind == "plate_c2f":
         return make_background_model("plate", plate=plate, config=SegmentationConfig(coarse_to_fine=True))
+    if kind == "plate_r2":
+        return make_background_model("plate", plate=plate, config=SegmentationConfig(roi_shadow=True))
     if kind == "plate_r1":
         return make_background_model("plate", plate=plate, config=SegmentationConfig(**ROUND1))
     if kind == "median_r1":

@@ -300,3 +300,26 @@ def test_median_plate_resolves_a_subject_who_stayed_most_of_the_time():
         errors.append((float(np.mean(err[dwell] > 25)), float(np.mean(err[~dwell] > 25))))
     assert errors[0][0] > 0.5                       # without: the subject is in the plate
     assert errors[1][0] < 0.1 and errors[1][1] < 0.002
+
+
+def test_region_of_interest_leaves_the_cast_shadow_out_once_tracking(scene):
+    # Round 3: once a silhouette is tracked the region is the person's changed samples and the
+    # previous box, not the shadow too; the silhouette must not change for it.
+    _, plate, frames = scene
+    models = {flag: make_background_model("plate", plate=plate, config=SegmentationConfig(roi_shadow=flag))
+              for flag in (False, True)}
+    regions: dict[bool, list[int]] = {False: [], True: []}
+    for flag, model in models.items():
+        inner = model._segment_region
+
+        def record(image, roi, *rest, _inner=inner, _flag=flag):
+            regions[_flag].append((roi[2] - roi[0]) * (roi[3] - roi[1]))
+            return _inner(image, roi, *rest)
+
+        model._segment_region = record
+    for f in frames[:8]:
+        a, b = models[False].segment(f.image), models[True].segment(f.image)
+        assert np.count_nonzero(a.mask ^ b.mask) <= 0.005 * b.area_px
+    # (The synthetic shadow is short: the region shrinks by a few per cent here, by half on the
+    # rendered sessions, see docs/segmentation.md.)
+    assert sum(regions[False][1:]) < 0.99 * sum(regions[True][1:])

@@ -285,6 +285,8 @@ class Labeller:
             swap, why = self._global_swap(kind, fits, body_cues, continuous)
             if why:
                 frame_reasons.append(f"{kind}s: {why}")
+            if kind == "leg" and why.startswith("left/right re-decided"):
+                self._legs_redecided()
             if swap:
                 sides, fits = sides[::-1], fits[::-1]
             # sides[0] is now the left limb.
@@ -373,31 +375,48 @@ class Labeller:
 
         The roots (hips / shoulders) lie on the body's left / right: left = forward x up, with
         forward from these limbs and (for the arms) from the legs; for the arms also the hips'
-        left direction (the torso twists well under 90 degrees).
+        left direction (the torso twists well under 90 degrees). The sum of
+        :meth:`_anatomy_parts`.
+        """
+        own, hips = self._anatomy_parts(kind, fits, body_cues)
+        return own + hips
+
+    def _anatomy_parts(self, kind: str, fits: list[_Limb3D],
+                       body_cues: dict[str, np.ndarray]) -> tuple[float, float]:
+        """The anatomy vote split into (own, hips), their sum in [-1, 1].
+
+        *own* rests on cues that do not depend on the legs' labels (the forward direction from
+        the bends and feet of both legs together); *hips* on the legs' left direction, so it is
+        only as right as the legs' labels: when those are re-decided, votes already counted
+        from it turn sign (see :meth:`_global_swap`).
         """
         r0, r1 = fits[0].root, fits[1].root
         if not (np.all(np.isfinite(r0)) and np.all(np.isfinite(r1))):
-            return 0.0
+            return 0.0, 0.0
         sep = r0 - r1
         sep = sep - (sep @ _Z) * _Z
         ns = float(np.linalg.norm(sep))
         if ns < 1e-6:
-            return 0.0
-        vote = 0.0
+            return 0.0, 0.0
+        own = hips = 0.0
         fwd = self._forward(kind, fits) + body_cues.get("forward", np.zeros(3))
         nf = float(np.linalg.norm(fwd))
         if nf > 0.1:
             left = np.cross(fwd, _Z)
-            vote += float(np.tanh(3.0 * (sep @ left) / (float(np.linalg.norm(left)) * ns))) * min(1.0, nf)
+            own = float(np.tanh(3.0 * (sep @ left) / (float(np.linalg.norm(left)) * ns))) * min(1.0, nf)
         ld = body_cues.get("left")
         if ld is not None:
-            vote += 2.0 * float(np.tanh(3.0 * (sep @ ld) / (float(np.linalg.norm(ld)) * ns)))
+            hips = 2.0 * float(np.tanh(3.0 * (sep @ ld) / (float(np.linalg.norm(ld)) * ns)))
         # Roots from an inconsistent fit (its views' planes and rays disagree: e.g. one limb's
         # pieces grouped with the other's, an elbow seen as an extra tip) are guesses, and so
         # is the left / right they imply: the vote shrinks with the worse fit's cost (about
         # one unit per outlying plane or ray).
-        vote *= min(self._fit_weight(fits[0]), self._fit_weight(fits[1]))
-        return float(np.clip(vote, -1.0, 1.0))
+        w = min(self._fit_weight(fits[0]), self._fit_weight(fits[1]))
+        own, hips = w * own, w * hips
+        total = abs(own + hips)
+        if total > 1.0:
+            own, hips = own / total, hips / total
+        return float(own), float(hips)
 
     @staticmethod
     def _fit_weight(fit: _Limb3D) -> float:
@@ -445,24 +464,41 @@ class Labeller:
         over frames (decaying) in the continuity-chosen labelling, and flip it when they
         contradict it persistently (so one early mistake does not last).
         """
-        anat = self._anatomy(kind, fits, body_cues)
+        own, hips = self._anatomy_parts(kind, fits, body_cues)
+        anat = own + hips
         cont = self._continuity(kind, fits) if continuous else 0.0
-        ev = self._evidence.get(kind, 0.0)
+        # The evidence is kept in two parts: what rests on the legs' labels (the arms' "hips"
+        # vote) and the rest, so that when the legs are re-decided the arms' votes that came
+        # from the wrong hips turn sign with them (a leg mistake in the first frames otherwise
+        # holds the arms swapped long after the legs are fixed).
+        ev_own = self._evidence.get(kind, 0.0)
+        ev_hips = self._evidence.get(kind + "_hips", 0.0)
         if abs(cont) > 0.2:
             swapped = cont < 0
-            agree = anat if not swapped else -anat
-            ev = self.config.evidence_decay * ev + agree
-            if ev < -self.config.evidence_flip:
-                swapped, ev = not swapped, -ev
-                self._evidence[kind] = ev
+            sign = -1.0 if swapped else 1.0
+            ev_own = self.config.evidence_decay * ev_own + sign * own
+            ev_hips = self.config.evidence_decay * ev_hips + sign * hips
+            if ev_own + ev_hips < -self.config.evidence_flip:
+                swapped, ev_own, ev_hips = not swapped, -ev_own, -ev_hips
+                self._store_evidence(kind, ev_own, ev_hips)
                 return swapped, "left/right re-decided: anatomy contradicted continuity"
-            self._evidence[kind] = ev
+            self._store_evidence(kind, ev_own, ev_hips)
             return swapped, ""
         # Continuity unclear: anatomy decides; when it is weak too, the weak continuity vote
         # still beats the arbitrary order of the fits.
         swapped = (anat + cont) < 0 if abs(anat) <= 0.3 else anat < 0
-        self._evidence[kind] = abs(anat)
+        sign = -1.0 if swapped else 1.0
+        self._store_evidence(kind, sign * own, sign * hips)
         return swapped, "" if abs(anat) > 0.3 else "left/right weakly determined"
+
+    def _store_evidence(self, kind: str, own: float, hips: float) -> None:
+        self._evidence[kind] = own
+        self._evidence[kind + "_hips"] = hips
+
+    def _legs_redecided(self) -> None:
+        """The legs' labels flipped: the arms' evidence from the (old) hips' direction was wrong."""
+        if "arm_hips" in self._evidence:
+            self._evidence["arm_hips"] = -self._evidence["arm_hips"]
 
     def _inliers(self, cands: list[_Cand], fit: _Limb3D, lengths: np.ndarray) -> list[tuple[bool, bool, bool]]:
         """Per candidate: keep (distal segment, proximal segment, tip) after leave-one-out checks."""

@@ -139,3 +139,41 @@ def test_inconsistent_fit_does_not_decide_left_right():
     fits = [_Limb3D(np.array([0.22, 0.3, 1.0]), np.full((2, 3), np.nan), np.full(3, np.nan), z, -2.0, z),
             _Limb3D(np.array([0.18, 0.35, 1.0]), np.full((2, 3), np.nan), np.full(3, np.nan), z, 9.0, z)]
     assert lab._continuity("arm", fits) > 0.2
+
+
+def test_arms_follow_when_the_legs_are_re_decided():
+    """Arm votes that came from the hips' left direction are only as right as the legs' labels:
+    when the legs are re-decided, the arms' evidence from the hips turns sign with them, so the
+    arms are re-decided on the next frame instead of staying swapped for many frames."""
+    from centerline.label import _Limb3D
+
+    rng = np.random.default_rng(5)
+    z = np.zeros(3)
+    up = np.array([0.0, 0.0, 1.0])
+
+    def arm(x):
+        # Straight arm hanging down at x: no bend, so no cue of its own.
+        return _Limb3D(np.array([x, 0.0, 0.9]), np.stack([up, up]), np.array([x, 0.0, 1.45]), z, -2.0, z)
+
+    fits = [arm(0.2), arm(-0.2)]                 # fit 0 on +x
+    wrong_hips = {"left": np.array([-1.0, 0.0, 0.0])}   # legs mislabelled: "left" points to -x
+
+    def run(redecide: bool) -> list[bool]:
+        lab = Labeller(random_rig(rng, 4), BODY)
+        lab._prev["arm"] = np.stack([fits[1].tip, fits[0].tip])   # tracks follow the wrong labels
+        lab._prev["arm_root"] = np.stack([fits[1].root, fits[0].root])
+        lab._seen_frame["arm"] = np.zeros(2)
+        out = []
+        for f in range(1, 6):
+            lab._frame = f
+            out.append(lab._global_swap("arm", fits, wrong_hips, True)[0])
+        assert all(out)                          # wrong hips + continuity: fit 1 called left
+        if redecide:
+            lab._legs_redecided()
+        lab._frame = 6
+        # The legs are right now: "left" points to +x, and says fit 0 is the left arm.
+        right_hips = {"left": np.array([1.0, 0.0, 0.0])}
+        return out + [lab._global_swap("arm", fits, right_hips, True)[0]]
+
+    assert run(True)[-1] is False                # re-decided at once
+    assert run(False)[-1] is True                # without the legs' news: still the old labels

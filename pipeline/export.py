@@ -19,10 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from solver.errors import InputError
 from solver.names import JOINTS
 
-from .log import probe_writable, write_error
+from .log import check_output, write_error
 from .logread import PoseTrack
 
 FORMATS: tuple[str, ...] = ("csv", "json", "trc")
@@ -129,14 +128,8 @@ def render(track: PoseTrack, fmt: str, *, file_name: str = "", source: str = "")
 
 
 def check_writable(path: Path, *, force: bool) -> None:
-    """InputError when ``path`` exists and ``force`` is not given, or its folder does not exist."""
-    if path.is_dir():
-        raise InputError(str(path), "is a folder", "give a file name with -o")
-    if path.exists() and not force:
-        raise InputError(str(path), "already exists", "choose another -o or add --force to overwrite it")
-    if not path.parent.is_dir():
-        raise InputError(str(path), f"its folder {path.parent} does not exist", "create it first or choose another -o")
-    probe_writable(path)
+    """InputError when ``path`` is a folder, exists without ``force``, or cannot be written there."""
+    check_output(path, force=force, example=f"poses{path.suffix or '.csv'}")
 
 
 def write_bytes_atomic(path: Path, data: bytes, *, force: bool = False) -> None:

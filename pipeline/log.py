@@ -242,11 +242,14 @@ def _json_safe(value: Any) -> Any:
 
 # -- output path handling ---------------------------------------------------------------------------
 
-def check_output(path: "str | os.PathLike[str]", *, force: bool) -> Path:
-    """The output path, after checking it may be written: InputError if it exists without ``force``."""
+def check_output(path: "str | os.PathLike[str]", *, force: bool, example: str = "out.mcap") -> Path:
+    """The output path, after checking it may be written: InputError if it exists without ``force``.
+
+    ``example`` is the file name the message suggests when ``path`` is a folder.
+    """
     path = Path(path)
     if path.is_dir():
-        raise InputError(str(path), "is a folder", "give a file name for the log, e.g. -o out.mcap")
+        raise InputError(str(path), "is a folder", f"give a file name, e.g. -o {example}")
     if path.exists() and not force:
         raise InputError(str(path), "already exists", "pass --force to replace it, or choose another name with -o")
     if not path.parent.is_dir():

@@ -11,11 +11,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from solver.body import Body
+from .synthetic import DEFAULT_BODY
 
 # Dimensions of a 1.75 m subject (metres), the reference the random ones are scaled from.
-_REFERENCE = {"upper_arm": 0.30, "lower_arm": 0.25, "upper_leg": 0.44, "lower_leg": 0.42,
-              "chest_height": 0.33, "waist_height": 0.20, "shoulder_width": 0.37, "hip_width": 0.19,
-              "hand": 0.09}
+# (DEFAULT_BODY's lengths, in its field order: the random draws below follow that order.)
+_REFERENCE = dict(DEFAULT_BODY.to_dict()["body"])
 _REFERENCE_STATURE_M = 1.75
 
 

@@ -34,16 +34,20 @@ def rodrigues_vector(rot: np.ndarray) -> np.ndarray:
     """Rodrigues vector (3,) of a rotation matrix (3, 3); inverse of :func:`rodrigues`."""
     rot = np.asarray(rot, dtype=float)
     cos = np.clip((np.trace(rot) - 1.0) / 2.0, -1.0, 1.0)
-    theta = float(np.arccos(cos))
+    w = np.array([rot[2, 1] - rot[1, 2], rot[0, 2] - rot[2, 0], rot[1, 0] - rot[0, 1]])  # 2 sin(theta) k
+    # atan2 of sine and cosine, not arccos: arccos near +-1 loses half the digits of theta.
+    theta = float(np.arctan2(np.linalg.norm(w) / 2.0, cos))
     if theta < 1e-12:
         return np.zeros(3)
-    if np.pi - theta < 1e-6:
-        # Near 180 degrees the antisymmetric part vanishes: take the axis from R + I.
-        m = (rot + np.eye(3)) / 2.0
+    if theta > np.pi / 2:
+        # Near 180 degrees sin(theta) -> 0 and w loses its digits: take the axis from the
+        # symmetric part, (R + R^T)/2 - cos(theta) I = (1 - cos(theta)) k k^T, and only its sign from w.
+        m = (rot + rot.T) / 2.0 - cos * np.eye(3)
         axis = m[:, int(np.argmax(np.diag(m)))]
         axis = axis / np.linalg.norm(axis)
+        if axis @ w < 0:
+            axis = -axis
         return axis * theta
-    w = np.array([rot[2, 1] - rot[1, 2], rot[0, 2] - rot[2, 0], rot[1, 0] - rot[0, 1]])
     return w / (2.0 * np.sin(theta)) * theta
 
 

@@ -358,6 +358,8 @@ class TruthComparison:
     swaps : (4,) int64
         Per limb (:data:`solver.names.LIMBS`) pair, frames where the log's left and right limbs
         are closer to the truth's opposite side than to their own (left/right swapped).
+    swapped : (F, 2) bool
+        Per frame, the arms (column 0) and the legs (column 1) swapped by that rule.
     posture_agree : float
         Share of frames whose posture matches the truth's (NaN when the truth has none).
     """
@@ -367,6 +369,7 @@ class TruthComparison:
     coverage: np.ndarray
     swaps: np.ndarray
     posture_agree: float
+    swapped: np.ndarray
 
 
 def truth_path(session: Path) -> Path:
@@ -408,10 +411,6 @@ def read_truth(session: Path):
     return frames, joints, posture
 
 
-_SIDE_PAIRS = ((("left_wrist", "left_elbow"), ("right_wrist", "right_elbow")),
-               (("left_ankle", "left_knee"), ("right_ankle", "right_knee")))
-
-
 def compare_with_truth(poses, t_frames: np.ndarray, t_joints: np.ndarray, t_posture: np.ndarray) -> TruthComparison:
     """Per-joint errors of ``poses`` (a :class:`pipeline.logread.PoseTrack`) against the truth."""
     from solver.names import JOINT_INDEX, LIMB_JOINTS, LIMBS
@@ -422,6 +421,7 @@ def compare_with_truth(poses, t_frames: np.ndarray, t_joints: np.ndarray, t_post
     err = np.linalg.norm(est - tru, axis=-1)
     cov = np.isfinite(err).mean(axis=0) if common.size else np.zeros(est.shape[1])
     swaps = np.zeros(len(LIMBS), np.int64)
+    swapped = np.zeros((common.size, len(LIMBS) // 2), bool)
     # A limb pair is swapped when matching left<->right lowers the summed error of its end and middle
     # joints by more than half (a clear swap, not noise around the middle).
     for k in range(0, len(LIMBS), 2):
@@ -431,11 +431,12 @@ def compare_with_truth(poses, t_frames: np.ndarray, t_joints: np.ndarray, t_post
         crossed = np.linalg.norm(est[:, a] - tru[:, b], axis=-1).sum(-1) + np.linalg.norm(est[:, b] - tru[:, a], axis=-1).sum(-1)
         with np.errstate(invalid="ignore"):
             s = crossed < 0.5 * direct
-        swaps[k] = swaps[k + 1] = int(np.sum(s & np.isfinite(direct) & np.isfinite(crossed)))
+        swapped[:, k // 2] = s & np.isfinite(direct) & np.isfinite(crossed)
+        swaps[k] = swaps[k + 1] = int(np.sum(swapped[:, k // 2]))
     tp = t_posture[ti]
     has = np.array([x is not None for x in tp], bool)
     agree = float(np.mean(poses.posture[li][has] == tp[has])) if has.any() else math.nan
-    return TruthComparison(common, err, cov, swaps, agree)
+    return TruthComparison(common, err, cov, swaps, agree, swapped)
 
 
 def truth_text(cmp: TruthComparison, session: Path) -> str:

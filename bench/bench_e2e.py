@@ -1,0 +1,114 @@
+"""End to end: ``silmocap run`` on rendered sessions of every scenario, scored against their truth.
+
+``python -m bench e2e [--frames=N] [--seed=S] [--sessions=DIR,DIR] [--scenarios=a,b]``
+
+This is the figure users see: videos (mp4, every render effect on: shadows, sensor noise, flicker,
+lens distortion, compression) -> segmentation -> centre lines -> labelling -> solver, exactly as
+``silmocap run SESSION`` runs it with its defaults, in a fresh process. Without ``--sessions`` it
+renders (once, cached under ``$TMPDIR/silmocap_bench_e2e``) every scenario of
+:data:`data_tools.scenarios.SCENARIOS` with 4, 6 or 8 cameras at 640x480, from a seed
+(default 2027) that no other benchmark or test uses, so no stage was developed on these frames.
+
+Per session it prints the issues' end-to-end figures (centre-line issue, "end to end with the solver";
+pipeline issue, "run meets the end-to-end bounds"): mean and 95th percentile joint error over the
+determined joints of all frames (mm), the share of frames x joints determined, and the share of frames
+with a limb pair's left/right swapped (arms or legs: :func:`pipeline.commands.review.compare_with_truth`),
+then the pooled row over all sessions and the targets.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+CAMERAS = {"twisted": 4, "lateral": 6, "upright": 8, "tpose": 4, "arms_raised": 6, "straight_arms": 8,
+           "walk": 4, "mixed": 6}
+TARGETS = {"mean_mm": 25.0, "p95_mm": 60.0, "determined": 0.90, "swaps": 0.01}
+
+
+def _opt(argv: list[str], name: str, default: str) -> str:
+    for a in argv:
+        if a.startswith(f"--{name}="):
+            return a.split("=", 1)[1]
+    return default
+
+
+def _render(scenario: str, n_cameras: int, n_frames: int, seed: int, cache: Path) -> Path:
+    out = cache / f"{scenario}_{n_cameras}cam_{n_frames}f_s{seed}"
+    if (out / "truth" / "joints.json").exists():
+        return out
+    from data_tools.session_render import RenderOptions, render_session
+
+    render_session(out, RenderOptions(scenario=scenario, n_cameras=n_cameras, n_frames=n_frames, seed=seed),
+                   force=True)
+    return out
+
+
+def _run(session: Path, out: Path) -> tuple[float, float]:
+    """Run ``silmocap run`` as a user does; (wall s, CPU s of the run and its workers)."""
+    before = os.times()
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "pipeline.cli", "-q", "run", str(session), "-o", str(out), "--force"],
+                   check=True, cwd=REPO, stdout=subprocess.DEVNULL)
+    after = os.times()
+    cpu = (after.children_user - before.children_user) + (after.children_system - before.children_system)
+    return time.perf_counter() - t0, cpu
+
+
+def evaluate(session: Path, log: Path) -> dict[str, object]:
+    """The end-to-end figures of one run's log against the session's truth."""
+    from pipeline.commands.review import compare_with_truth, read_truth
+    from pipeline.logread import read_log
+
+    cmp = compare_with_truth(read_log(log).poses, *read_truth(session))
+    err = cmp.error_m
+    ok = np.isfinite(err)
+    return {"frames": int(cmp.frames.size), "errors_mm": err[ok] * 1000.0, "determined": float(ok.mean()),
+            "swapped": cmp.swapped.any(axis=1), "arm_swaps": int(cmp.swaps[0]), "leg_swaps": int(cmp.swaps[2])}
+
+
+def main(argv: list[str]) -> None:
+    n_frames = int(_opt(argv, "frames", "40"))
+    seed = int(_opt(argv, "seed", "2027"))
+    given = [Path(p) for p in _opt(argv, "sessions", "").split(",") if p]
+    if not given:
+        from data_tools.scenarios import SCENARIOS
+
+        chosen = [s for s in _opt(argv, "scenarios", ",".join(SCENARIOS)).split(",") if s]
+        cache = Path(os.environ.get("TMPDIR", tempfile.gettempdir())) / "silmocap_bench_e2e"
+        given = [_render(s, CAMERAS.get(s, 4), n_frames, seed, cache) for s in chosen]
+    print(f"command: python -m bench e2e {' '.join(argv)}".rstrip())
+    print("each session: `silmocap run SESSION` (default options), its log scored with `silmocap review --truth`'s rule\n")
+    print("| session | frames | joint mean (mm) | joint p95 (mm) | determined | swapped frames (arms / legs) | "
+          "run wall (s) | run CPU ms / frame |")
+    print("|---|---|---|---|---|---|---|---|")
+    pooled_err, pooled_det, pooled_swap = [], [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        for session in given:
+            log = Path(tmp) / f"{session.name}.mcap"
+            wall, cpu = _run(session, log)
+            r = evaluate(session, log)
+            e = r["errors_mm"]
+            pooled_err.append(e)
+            pooled_det.append((r["determined"], r["frames"]))
+            pooled_swap.append(r["swapped"])
+            print(f"| {session.name} | {r['frames']} | {np.mean(e):.1f} | {np.percentile(e, 95):.1f} | "
+                  f"{100 * r['determined']:.1f} % | {100 * r['swapped'].mean():.1f} % ({r['arm_swaps']} / {r['leg_swaps']}) | "
+                  f"{wall:.1f} | {1000 * cpu / max(r['frames'], 1):.0f} |", flush=True)
+    e = np.concatenate(pooled_err)
+    det = sum(d * f for d, f in pooled_det) / sum(f for _, f in pooled_det)
+    sw = np.concatenate(pooled_swap).mean()
+    print(f"| **all {len(given)} sessions** | {sum(f for _, f in pooled_det)} | {np.mean(e):.1f} | "
+          f"{np.percentile(e, 95):.1f} | {100 * det:.1f} % | {100 * sw:.1f} % | | |")
+    print(f"| target | | <= {TARGETS['mean_mm']:.0f} | <= {TARGETS['p95_mm']:.0f} | >= {100 * TARGETS['determined']:.0f} % | "
+          f"<= {100 * TARGETS['swaps']:.0f} % | | |")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

@@ -8,6 +8,7 @@ in :data:`solver.names.POINTS` order, raw (distorted) pixels, NaN = missing.
 """
 from __future__ import annotations
 
+import functools
 import logging
 from dataclasses import dataclass
 
@@ -102,6 +103,52 @@ class LimbSolution:
 
 # -- geometry helpers (vectorised) -----------------------------------------------------------------
 
+_EYE3 = np.eye(3)
+_EYE3.setflags(write=False)
+_LIMB_PTS = [POINT_INDEX[LIMB_JOINTS[l][0]] for l in LIMBS]  # each limb's end point (wrist / ankle)
+_LO = [2 * k for k in range(len(LIMBS))]  # distal segment of each limb
+_UP = [2 * k + 1 for k in range(len(LIMBS))]  # proximal segment
+_SEG_ENDS = np.array([[JOINT_INDEX[a], JOINT_INDEX[b]] for a, b in
+                      (LIMB_JOINTS[l][i:i + 2] for l in LIMBS for i in (0, 1))])  # (8, 2) joints of each segment
+_FMAX = float(np.finfo(float).max)
+
+
+def _nan0(a: np.ndarray) -> np.ndarray:
+    """``np.nan_to_num(a)`` for float arrays (NaN -> 0, +-inf -> +-max), in three ufunc calls."""
+    return np.clip(np.where(np.isnan(a), 0.0, a), -_FMAX, _FMAX)
+
+
+@dataclass(frozen=True, eq=False)
+class _RigArrays:
+    """The cameras' parameters stacked once (a call's rig is built per call; its cameras are not)."""
+
+    K: np.ndarray        # (C, 3, 3)
+    dist: np.ndarray     # (C, 5)
+    R: np.ndarray        # (C, 3, 3)
+    RT: np.ndarray       # (C, 3, 3) transposes
+    centers: np.ndarray  # (C, 3)
+    focal: np.ndarray    # (C,) fx, pixels
+    distorted: bool      # any lens distortion at all
+
+
+@functools.lru_cache(maxsize=64)
+def _rig_arrays_of(cameras: tuple) -> _RigArrays:
+    K = np.stack([c.matrix for c in cameras])
+    R = np.stack([c.R for c in cameras])
+    dist = np.stack([c.distortion for c in cameras])
+    out = _RigArrays(K, dist, R, np.ascontiguousarray(R.transpose(0, 2, 1)), np.stack([c.center for c in cameras]),
+                     K[:, 0, 0].copy(), bool(np.any(dist)))
+    for a in (out.K, out.dist, out.R, out.RT, out.centers, out.focal):
+        a.setflags(write=False)
+    return out
+
+
+def _rig_arrays(rig: Rig) -> _RigArrays:
+    # Keyed by the Camera objects (frozen, compared by identity): ``rig.subset`` makes a new Rig
+    # per call from the same cameras.
+    return _rig_arrays_of(tuple(rig.cameras))
+
+
 def undistorted(rig: Rig, pixels: np.ndarray) -> np.ndarray:
     """Undistorted normalised image coordinates of pixels ``(F, C, ..., 2)`` (camera axis 1).
 
@@ -109,26 +156,60 @@ def undistorted(rig: Rig, pixels: np.ndarray) -> np.ndarray:
     :meth:`solver.camera.Camera.undistort`, with per-camera intrinsics and lens broadcast).
     """
     px = np.asarray(pixels, dtype=float)
+    ra = _rig_arrays(rig)
     C = len(rig)
     shape = (1, C) + (1,) * (px.ndim - 3)
-    K = np.stack([c.matrix for c in rig.cameras])  # (C, 3, 3)
-    dist = np.stack([c.distortion for c in rig.cameras]).reshape(shape + (5,))
+    K = ra.K
     fx, fy, s, cx, cy = (K[:, 0, 0], K[:, 1, 1], K[:, 0, 1], K[:, 0, 2], K[:, 1, 2])
     yd = (px[..., 1] - cy.reshape(shape)) / fy.reshape(shape)
     xd = (px[..., 0] - cx.reshape(shape) - s.reshape(shape) * yd) / fx.reshape(shape)
-    if not np.any(dist):
+    if not ra.distorted:
         return np.stack([xd, yd], axis=-1)
-    x, y = undistort_normalised(xd, yd, np.broadcast_to(dist, xd.shape + (5,)))
+    x, y = undistort_normalised(xd, yd, ra.dist.reshape(shape + (5,)))
     return np.stack([x, y], axis=-1)
+
+
+def undistorted_all(rig: Rig, segments_px: np.ndarray, points_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`undistorted` of segments ``(F, C, 8, 2, 2)`` and points ``(F, C, 5, 2)`` in one call."""
+    F, C = segments_px.shape[:2]
+    S = segments_px.shape[2]
+    flat = np.concatenate([np.asarray(segments_px, float).reshape(F, C, 2 * S, 2),
+                           np.asarray(points_px, float).reshape(F, C, points_px.shape[2], 2)], axis=2)
+    xy = undistorted(rig, flat)
+    return xy[:, :, :2 * S].reshape(F, C, S, 2, 2), xy[:, :, 2 * S:]
 
 
 def world_rays(rig: Rig, xy: np.ndarray) -> np.ndarray:
     """Unit world ray directions ``(F, C, ..., 3)`` of undistorted normalised coordinates ``(F, C, ..., 2)``."""
-    R = np.stack([c.R for c in rig.cameras])  # (C, 3, 3)
+    R = _rig_arrays(rig).R  # (C, 3, 3)
     h = np.concatenate([xy, np.ones(xy.shape[:-1] + (1,))], axis=-1)
     shape = (1, len(rig)) + (1,) * (xy.ndim - 3) + (3, 3)
     d = np.einsum("...j,...jk->...k", h, R.reshape(shape))  # R^T h
-    return d / np.linalg.norm(d, axis=-1, keepdims=True)
+    return d / np.sqrt((d * d).sum(axis=-1, keepdims=True))
+
+
+def _world_rays2(ra: _RigArrays, xy_seg: np.ndarray, xy_pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`world_rays` of segment ends ``(F, C, S, 2, 2)`` and points ``(F, C, P, 2)`` in one product:
+    ``R^T h = x R[0] + y R[1] + R[2]`` (rows of R)."""
+    F, C = xy_seg.shape[:2]
+    xy = np.concatenate([xy_seg.reshape(F, C, 2 * xy_seg.shape[2], 2), xy_pts], axis=2)  # (F, C, N, 2)
+    R = ra.R[None, :, None]  # (1, C, 1, 3, 3)
+    d = xy[..., 0:1] * R[..., 0, :] + xy[..., 1:2] * R[..., 1, :] + R[..., 2, :]
+    d = d / np.sqrt((d * d).sum(axis=-1, keepdims=True))
+    n_seg = xy_seg.shape[2] * 2
+    return d[:, :, :n_seg].reshape(xy_seg.shape[:-1] + (3,)), d[:, :, n_seg:]
+
+
+def _planes_from_rays(rays: np.ndarray, centers: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Planes ``m . x = d`` of segments from their end rays ``(F, C, S, 2, 3)``: ``m = unit(r0 x r1)``."""
+    a, b = rays[..., 0, :], rays[..., 1, :]
+    n = np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+                  a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                  a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+    norm = np.sqrt((n * n).sum(axis=-1, keepdims=True))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n = np.where(norm > 1e-12, n / norm, np.nan)
+    return n, (n * centers[None, :, None, :]).sum(axis=-1)
 
 
 def segment_planes(rig: Rig, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -138,13 +219,7 @@ def segment_planes(rig: Rig, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ray(end))``), computed from coordinates undistorted once. Returns normals ``(F, C, S, 3)``
     and offsets ``(F, C, S)``; NaN where a point is missing or both ends coincide.
     """
-    rays = world_rays(rig, xy)  # (F, C, S, 2, 3)
-    n = np.cross(rays[..., 0, :], rays[..., 1, :])
-    norm = np.linalg.norm(n, axis=-1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        n = np.where(norm > 1e-12, n / norm, np.nan)
-    centers = rig.centers.reshape(1, len(rig), 1, 3)
-    return n, np.einsum("fcsi,fcsi->fcs", n, np.broadcast_to(centers, n.shape))
+    return _planes_from_rays(world_rays(rig, xy), _rig_arrays(rig).centers)
 
 
 def triangulate(rays: np.ndarray, centers: np.ndarray, min_ray_angle: float,
@@ -168,42 +243,79 @@ def triangulate(rays: np.ndarray, centers: np.ndarray, min_ray_angle: float,
     and with ``return_info`` the normal equations ``A (F, P, 3, 3)``, ``b (F, P, 3)`` (``A x = b``;
     ``A^-1`` times the rays' distance variance is the point's covariance).
     """
-    seen = np.all(np.isfinite(rays), axis=-1)
+    seen = np.isfinite(rays).all(axis=-1)
     r = np.where(seen[..., None], rays, 0.0)
     c = centers[None, :, None, :]
-    proj = (np.eye(3) - r[..., :, None] * r[..., None, :]) * seen[..., None, None]
-    lam = np.linalg.eigvalsh(proj.sum(axis=1))[..., 0]
-    if weights is not None:
-        proj = proj * np.where(seen, weights, 0.0)[..., None, None]
+    proj = (_EYE3 - r[..., :, None] * r[..., None, :]) * seen[..., None, None]
     A = proj.sum(axis=1)
-    b = np.einsum("fcpij,fcpj->fpi", proj, np.broadcast_to(c, r.shape))
+    lam = np.linalg.eigvalsh(A)[..., 0]
     views = seen.sum(axis=1)
     ok = (views >= 2) & (lam >= 1.0 - np.cos(min_ray_angle))
-    x = np.linalg.solve(np.where(ok[..., None, None], A, np.eye(3)), np.where(ok[..., None], b, 0.0)[..., None])[..., 0]
+    if weights is not None:
+        proj = proj * np.where(seen, weights, 0.0)[..., None, None]
+        A = proj.sum(axis=1)
+    return _triangulate_finish(proj, A, r, seen, c, views, ok, return_info)
+
+
+def _triangulate_finish(proj: np.ndarray, A: np.ndarray, r: np.ndarray, seen: np.ndarray, c: np.ndarray,
+                        views: np.ndarray, ok: np.ndarray, return_info: bool) -> tuple:
+    """The least squares of :func:`triangulate` from its (weighted) projectors ``proj (F, C, P, 3, 3)``."""
+    b = np.einsum("fcpij,fcpj->fpi", proj, np.broadcast_to(c, r.shape))
+    x = np.linalg.solve(np.where(ok[..., None, None], A, _EYE3), np.where(ok[..., None], b, 0.0)[..., None])[..., 0]
     x = np.where(ok[..., None], x, np.nan)
     diff = x[:, None] - c
-    perp = diff - np.einsum("fcpi,fcpi->fcp", diff, r)[..., None] * r
-    d2 = np.where(seen, np.einsum("fcpi,fcpi->fcp", perp, perp), 0.0)
+    perp = diff - (diff * r).sum(-1)[..., None] * r
+    d2 = np.where(seen, (perp * perp).sum(-1), 0.0)
     rms = np.where(ok, np.sqrt(d2.sum(axis=1) / np.maximum(views, 1)), np.nan)
     if return_info:
         return x, views, rms, A, b
     return x, views, rms
 
 
+def _triangulate_two_pass(rays: np.ndarray, ra: "_RigArrays", min_ray_angle: float) -> tuple:
+    """:func:`triangulate` unweighted, then with the depth weights ``(f / z)^2`` of that first
+    solution (the same two calls, sharing the rays' projectors and the conditioning test).
+
+    Returns the first pass' points and the second pass' ``(points, views, rms, A, b)`` and weights.
+    """
+    seen = np.isfinite(rays).all(axis=-1)
+    r = np.where(seen[..., None], rays, 0.0)
+    c = ra.centers[None, :, None, :]
+    proj = (_EYE3 - r[..., :, None] * r[..., None, :]) * seen[..., None, None]
+    A = proj.sum(axis=1)
+    lam = np.linalg.eigvalsh(A)[..., 0]
+    views = seen.sum(axis=1)
+    ok = (views >= 2) & (lam >= 1.0 - np.cos(min_ray_angle))
+    b = np.einsum("fcpij,fcpj->fpi", proj, np.broadcast_to(c, r.shape))
+    x0 = np.linalg.solve(np.where(ok[..., None, None], A, _EYE3), np.where(ok[..., None], b, 0.0)[..., None])[..., 0]
+    x0 = np.where(ok[..., None], x0, np.nan)
+    w = _depth_weights(x0, ra, ra.focal)
+    proj = proj * np.where(seen, w, 0.0)[..., None, None]
+    return x0, _triangulate_finish(proj, proj.sum(axis=1), r, seen, c, views, ok, True), w
+
+
 def _sym_eig(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Eigen-decomposition of symmetric (..., 3, 3) matrices; NaN-safe (NaN rows give NaN)."""
-    bad = ~np.all(np.isfinite(A), axis=(-1, -2))
-    w, v = np.linalg.eigh(np.where(bad[..., None, None], np.eye(3), A))
+    bad = ~np.isfinite(A).all(axis=(-1, -2))
+    w, v = np.linalg.eigh(np.where(bad[..., None, None], _EYE3, A))
     return np.where(bad[..., None], np.nan, w), np.where(bad[..., None, None], np.nan, v)
 
 
-def _depth_weights(points: np.ndarray, rig: Rig, focal: np.ndarray) -> np.ndarray:
+def _sym_eigvals(A: np.ndarray) -> np.ndarray:
+    """Eigenvalues (ascending) of symmetric (..., 3, 3) matrices; NaN-safe."""
+    bad = ~np.isfinite(A).all(axis=(-1, -2))
+    w = np.linalg.eigvalsh(np.where(bad[..., None, None], _EYE3, A))
+    return np.where(bad[..., None], np.nan, w)
+
+
+def _depth_weights(points: np.ndarray, rig: "Rig | _RigArrays", focal: np.ndarray) -> np.ndarray:
     """Weights ``(F, C, P)`` = ``(f_c / z_c)^2`` of points ``(F, P, 3)``, normalised to mean 1 over cameras.
 
     ``z_c`` is the distance of the point from camera ``c``; 1 where the point is unknown.
     """
-    z = np.linalg.norm(points[:, None] - rig.centers[None, :, None], axis=-1)  # (F, C, P)
-    w = (focal[None, :, None] / z) ** 2
+    centers = rig.centers if isinstance(rig, _RigArrays) else _rig_arrays(rig).centers
+    dz = points[:, None] - centers[None, :, None]
+    w = (focal[None, :, None] ** 2 / (dz * dz).sum(axis=-1))  # (F, C, P)
     with np.errstate(invalid="ignore"):
         w = w / np.mean(w, axis=1, keepdims=True)
     return np.where(np.isfinite(w), w, 1.0)
@@ -213,17 +325,18 @@ _LIMB_JOINT_IDX = np.array([[JOINT_INDEX[n] for n in LIMB_JOINTS[l]] for l in LI
 
 
 def _largest_sigma(cov: np.ndarray) -> np.ndarray:
-    """sqrt of the largest eigenvalue of covariances (F, 3, 3): the worst-direction std, metres."""
-    good = np.all(np.isfinite(cov), axis=(-1, -2))
-    w = np.linalg.eigvalsh(np.where(good[:, None, None], cov, np.eye(3)))[:, -1]
+    """sqrt of the largest eigenvalue of covariances (..., 3, 3): the worst-direction std, metres."""
+    good = np.isfinite(cov).all(axis=(-1, -2))
+    w = np.linalg.eigvalsh(np.where(good[..., None, None], cov, _EYE3))[..., -1]
     return np.where(good, np.sqrt(np.maximum(w, 0.0)), np.nan)
 
 
 def _safe_inv(A: np.ndarray) -> np.ndarray:
     """Inverses of (..., 3, 3) matrices; NaN where singular or not finite."""
-    good = np.all(np.isfinite(A), axis=(-1, -2))
-    good &= np.abs(np.linalg.det(np.where(good[..., None, None], A, np.eye(3)))) > 0
-    inv = np.linalg.inv(np.where(good[..., None, None], A, np.eye(3)))
+    good = np.isfinite(A).all(axis=(-1, -2))
+    A = np.where(good[..., None, None], A, _EYE3)
+    good &= np.abs(np.linalg.det(A)) > 0
+    inv = np.linalg.inv(np.where(good[..., None, None], A, _EYE3))
     return np.where(good[..., None, None], inv, np.nan)
 
 
@@ -238,14 +351,14 @@ def _noise(ax: dict, views: np.ndarray, rms: np.ndarray) -> tuple[np.ndarray, np
     """
     n = views.astype(float)
     dof_t = np.where(np.isfinite(rms) & (views >= 2), 2 * n - 3, 0.0)
-    num_t = np.where(dof_t > 0, np.nan_to_num(rms) ** 2 * n, 0.0).sum(axis=1)
+    num_t = np.where(dof_t > 0, _nan0(rms) ** 2 * n, 0.0).sum(axis=1)
     den_t = dof_t.sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         sd2 = np.where(den_t > 0, num_t / np.maximum(den_t, 1e-300), np.nan)
-    sd2 = np.maximum(np.nan_to_num(sd2, nan=1e-4**2), 1e-4**2)
+    sd2 = np.maximum(np.where(np.isnan(sd2), 1e-4**2, sd2), 1e-4**2)
     sv, resid = ax["views"], ax["weighted_residual"]
     dof = np.where(sv >= 3, sv - 2, 0)
-    num = np.where(dof > 0, np.nan_to_num(resid), 0.0).sum(axis=1)
+    num = np.where(dof > 0, _nan0(resid), 0.0).sum(axis=1)
     den = dof.sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         sm2 = np.where(den > 0, num / np.maximum(den, 1), np.nan)
@@ -253,22 +366,25 @@ def _noise(ax: dict, views: np.ndarray, rms: np.ndarray) -> tuple[np.ndarray, np
     return sd2, sm2
 
 
-def _axis_cov(ax: dict, s: int, sm2: np.ndarray) -> np.ndarray:
-    """Covariance (F, 3, 3) of segment ``s``'s unit axis: ``sm2 (v1 v1^T / lambda_1 + v2 v2^T / lambda_2)``
-    with the eigenpairs of its unweighted ``A`` (planes spanning a narrow angle: a large lambda_1^-1)."""
+def _axis_cov(ax: dict, s: "int | list[int]", sm2: np.ndarray) -> np.ndarray:
+    """Covariance (F, [K,] 3, 3) of segment ``s``'s unit axis (or of the segments ``s``):
+    ``sm2 (v1 v1^T / lambda_1 + v2 v2^T / lambda_2)`` with the eigenpairs of its unweighted ``A``
+    (planes spanning a narrow angle: a large lambda_1^-1)."""
     w, v = ax["eigenvalues"][:, s], ax["eigenvectors"][:, s]
     w = np.where(np.isfinite(w), w, 1.0)
-    v = np.where(np.isfinite(v), v, np.eye(3))
-    lam1, lam2 = np.maximum(w[:, 1], 1e-12), np.maximum(w[:, 2], 1e-12)
-    v1, v2 = v[:, :, 1], v[:, :, 2]
-    return sm2[:, None, None] * (v1[:, :, None] * v1[:, None, :] / lam1[:, None, None]
-                                 + v2[:, :, None] * v2[:, None, :] / lam2[:, None, None])
+    v = np.where(np.isfinite(v), v, _EYE3)
+    lam1, lam2 = np.maximum(w[..., 1], 1e-12), np.maximum(w[..., 2], 1e-12)
+    v1, v2 = v[..., :, 1], v[..., :, 2]
+    sm = sm2.reshape(sm2.shape + (1,) * (v.ndim - 1))
+    return sm * (v1[..., :, None] * v1[..., None, :] / lam1[..., None, None]
+                 + v2[..., :, None] * v2[..., None, :] / lam2[..., None, None])
 
 
 # -- the limb stage -------------------------------------------------------------------------------
 
 def segment_axes(rig: Rig, xy: np.ndarray, normals: np.ndarray, options: LimbOptions,
-                 weights: np.ndarray | None = None) -> dict[str, np.ndarray]:
+                 weights: np.ndarray | None = None, *,
+                 _seen: "tuple[np.ndarray, np.ndarray] | None" = None) -> dict[str, np.ndarray]:
     """Axis directions of the 8 segments (§2.2.1) with the distal -> proximal sign (§2.2.3).
 
     ``a`` = eigenvector of ``A = sum_i w_i m_i m_i^T`` with the smallest eigenvalue; ``weights``
@@ -285,15 +401,19 @@ def segment_axes(rig: Rig, xy: np.ndarray, normals: np.ndarray, options: LimbOpt
     the sum of squared sines between ``a`` and the planes), ``plane_ratio (F, 8)`` (lambda_1 /
     lambda_2), ``ok (F, 8)``, ``parallel (F, 8)``.
     """
-    seen = np.all(np.isfinite(normals), axis=-1)  # (F, C, 8)
-    m = np.where(seen[..., None], normals, 0.0)
+    if _seen is None:
+        seen = np.isfinite(normals).all(axis=-1)  # (F, C, 8)
+        m = np.where(seen[..., None], normals, 0.0)
+    else:
+        seen, m = _seen
     A = np.einsum("fcsi,fcsj->fsij", m, m)
     views = seen.sum(axis=1)
-    w, v = _sym_eig(A)
     ww = np.where(seen, 1.0 if weights is None else weights, 0.0)
     if weights is not None:
-        ww_eig, v = _sym_eig(np.einsum("fcsi,fcsj,fcs->fsij", m, m, ww))
+        w = _sym_eigvals(A)  # the unweighted eigenvalues for the parallel test only
+        ww_eig, v = _sym_eig(np.einsum("fcsi,fcsj->fsij", m * ww[..., None], m))
     else:
+        w, v = _sym_eig(A)
         ww_eig = w
     a = v[..., :, 0]
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -301,15 +421,15 @@ def segment_axes(rig: Rig, xy: np.ndarray, normals: np.ndarray, options: LimbOpt
     parallel = (views >= 2) & ~(ratio >= np.tan(options.min_plane_angle / 2.0) ** 2)
     ok = (views >= 2) & ~parallel
     # Sign rule, summed over views.
-    R = np.stack([c.R for c in rig.cameras])  # (C, 3, 3)
+    R = _rig_arrays(rig).R  # (C, 3, 3)
     a_cam = np.einsum("cij,fsj->fcsi", R, a)
     start, end = xy[..., 0, :], xy[..., 1, :]  # (F, C, 8, 2)
     tangent = a_cam[..., :2] - start * a_cam[..., 2:3]
-    dots = np.einsum("fcsi,fcsi->fcs", tangent, end - start)
+    dots = (tangent * (end - start)).sum(-1)
     s = np.where(seen, dots, 0.0).sum(axis=1)
     a = np.where((s < 0)[..., None], -a, a)
     a = np.where(ok[..., None], a, np.nan)
-    sq = np.where(seen, np.einsum("fcsi,fsi->fcs", m, np.nan_to_num(a)) ** 2, 0.0)
+    sq = np.where(seen, (m * _nan0(a)[:, None]).sum(-1) ** 2, 0.0)
     resid, wresid = sq.sum(axis=1), (sq * ww).sum(axis=1)
     return {"axes": a, "views": views, "eigen_residual": np.where(views >= 2, resid, np.nan),
             "plane_ratio": np.where(views >= 2, ratio, np.nan), "ok": ok, "parallel": parallel,
@@ -339,7 +459,9 @@ def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: 
 def _solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: Body,
                  options: LimbOptions) -> LimbSolution:
     """:func:`solve_limbs` without the warning guard."""
-    sol, inner = _solve_limbs_once(segments_px, points_px, rig, body, options)
+    # Undistorted once (segments and points in one call); the re-solves below reuse the coordinates.
+    xy_seg, xy_pts = undistorted_all(rig, segments_px, points_px)
+    sol, inner = _solve_limbs_once(segments_px, points_px, rig, body, options, (xy_seg, xy_pts))
     F, C = segments_px.shape[:2]
     seg_bad = np.zeros((F, C, len(SEGMENTS)), bool)
     pt_bad = np.zeros((F, C, len(POINTS)), bool)
@@ -363,7 +485,9 @@ def _solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body:
         todo = todo[redo]
         seg2 = np.where(seg_bad[todo][..., None, None], np.nan, segments_px[todo])
         pts2 = np.where(pt_bad[todo][..., None], np.nan, points_px[todo])
-        cur, cur_inner = _solve_limbs_once(seg2, pts2, rig, body, options)
+        xy2 = (np.where(seg_bad[todo][..., None, None], np.nan, xy_seg[todo]),
+               np.where(pt_bad[todo][..., None], np.nan, xy_pts[todo]))
+        cur, cur_inner = _solve_limbs_once(seg2, pts2, rig, body, options, xy2)
         sol = _merge(sol, cur, todo)
     sol.diagnostics["segment_views_rejected"] = seg_bad.sum(axis=1)
     sol.diagnostics["point_views_rejected"] = pt_bad.sum(axis=1)
@@ -400,12 +524,12 @@ def _robust_noise(inner: dict) -> tuple[np.ndarray, np.ndarray]:
     views = seen.sum(axis=1)
     dof_s = np.where(views >= 3, views - 2, 0)
     with np.errstate(invalid="ignore", divide="ignore"):
-        seg_var = np.nan_to_num(inner["wresid"]) / np.maximum(dof_s, 1) * views / np.maximum(w.sum(axis=1), 1e-300)
+        seg_var = _nan0(inner["wresid"]) / np.maximum(dof_s, 1) * views / np.maximum(w.sum(axis=1), 1e-300)
     sm2 = np.maximum(np.nan_to_num(_robust_pool(seg_var, dof_s), nan=np.inf), 1e-5**2)
     lp = inner["limb_pts"]
     pv, prms = inner["pviews"][:, lp], inner["prms"][:, lp]
     dof_p = np.where(np.isfinite(prms) & (pv >= 2), 2 * pv - 3, 0)
-    sd2 = _robust_pool(np.nan_to_num(prms) ** 2 * pv / np.maximum(dof_p, 1), dof_p)
+    sd2 = _robust_pool(_nan0(prms) ** 2 * pv / np.maximum(dof_p, 1), dof_p)
     sd2 = np.maximum(np.nan_to_num(sd2, nan=np.inf), 1e-4**2)
     return sm2, sd2
 
@@ -415,12 +539,12 @@ def _suspicious(sol: LimbSolution, inner: dict, p: float = 1e-3) -> np.ndarray:
     quantile at ``p`` (a screen for :func:`_outliers`; ``p`` far looser than its test)."""
     sm2, sd2 = _robust_noise(inner)
     m, seen, w = inner["m"], inner["seen"], np.where(inner["seen"], inner["wseg"], 0.0)
-    z = w * np.einsum("fcsi,fsi->fcs", m, np.nan_to_num(sol.axes)) ** 2 / sm2[:, None, None]
+    z = w * np.einsum("fcsi,fsi->fcs", m, _nan0(sol.axes)) ** 2 / sm2[:, None, None]
     z = np.where(seen & np.all(np.isfinite(sol.axes), axis=-1)[:, None], z, 0.0)
     lp = inner["limb_pts"]
     X = sol.joints_m[:, [JOINT_INDEX[POINTS[k]] for k in lp]]
     r = inner["rays"][:, :, lp]
-    r0 = np.nan_to_num(r)
+    r0 = _nan0(r)
     diff = X[:, None] - inner["centers"][None, :, None]
     perp = diff - np.einsum("fcpi,fcpi->fcp", diff, r0)[..., None] * r0
     zp = inner["wpts"][:, :, lp] * (perp**2).sum(-1) / sd2[:, None, None]
@@ -534,7 +658,8 @@ def _merge(sol: LimbSolution, again: LimbSolution, where: np.ndarray) -> LimbSol
 
 
 def _solve_limbs_once(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: Body,
-                      options: LimbOptions) -> tuple[LimbSolution, dict]:
+                      options: LimbOptions, xy: "tuple[np.ndarray, np.ndarray] | None" = None
+                      ) -> tuple[LimbSolution, dict]:
     """Wrists, elbows, shoulders, ankles, knees, hips of ``F`` frames (§2.2), one pass.
 
     Parameters
@@ -583,147 +708,152 @@ def _solve_limbs_once(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, 
     """
     if options.fusion not in ("covariance", "paper"):
         raise ValueError(f"LimbOptions.fusion is {options.fusion!r}; choose 'covariance' or 'paper'")
+    if xy is None:
+        xy = undistorted_all(rig, segments_px, points_px)
+    xy_seg, xy_pts = xy
     F, C = segments_px.shape[:2]
-    xy_seg = undistorted(rig, segments_px)
-    xy_pts = undistorted(rig, points_px)
-    normals, offsets = segment_planes(rig, xy_seg)
-    focal = np.array([c.matrix[0, 0] for c in rig.cameras])  # (C,) pixels
+    ra = _rig_arrays(rig)
+    centers, focal = ra.centers, ra.focal
+    # Rays of the segments' ends and of the points in one product.
+    rays_seg, rays_pts = _world_rays2(ra, xy_seg, xy_pts)
+    normals, offsets = _planes_from_rays(rays_seg, centers)
     # Two passes: unweighted, then each ray weighted by (f / z)^2 with z its point's distance from
     # the camera (a pixel's error in metres grows with depth), normalised per point.
-    rays_pts = world_rays(rig, xy_pts)
-    pts0, _, _ = triangulate(rays_pts, rig.centers, options.min_ray_angle)
-    pts, pviews, prms, tri_info, tri_rhs = triangulate(rays_pts, rig.centers, options.min_ray_angle,
-                                              weights=_depth_weights(pts0, rig, focal), return_info=True)
+    pts0, (pts, pviews, prms, tri_info, tri_rhs), wpts = _triangulate_two_pass(rays_pts, ra, options.min_ray_angle)
     # Plane weights: (f / z)^2, z from the limb's triangulated end (the elbow is within a forearm of
     # it), else the body's centre, else 1. A plane's distance error at the joint grows with z; so does
     # its tilt about the axis (the part that moves a): sigma_px z / (f L) whatever the foreshortening.
-    known = np.all(np.isfinite(pts0), axis=-1)  # (F, 5)
+    known = np.isfinite(pts0).all(axis=-1)  # (F, 5)
     n_known = known.sum(axis=1)
     centre = np.where(known[..., None], pts0, 0.0).sum(axis=1) / np.maximum(n_known, 1)[:, None]
     centre = np.where((n_known > 0)[:, None], centre, np.nan)
-    limb_ref = pts0[:, [POINT_INDEX[LIMB_JOINTS[l][0]] for l in LIMBS]]  # (F, 4, 3)
+    limb_pts = _LIMB_PTS  # not the navel guess: it is rough by design
+    limb_ref = pts0[:, limb_pts]  # (F, 4, 3)
     limb_ref = np.where(np.isfinite(limb_ref), limb_ref, centre[:, None])
-    wlimb = _depth_weights(limb_ref, rig, focal)  # (F, C, 4)
+    wlimb = _depth_weights(limb_ref, ra, focal)  # (F, C, 4)
     wseg = np.repeat(wlimb, 2, axis=-1)  # (F, C, 8)
-    ax = segment_axes(rig, xy_seg, normals, options, weights=wseg if options.fusion == "covariance" else None)
+    seen = np.isfinite(normals).all(axis=-1)
+    m = np.where(seen[..., None], normals, 0.0)
+    ax = segment_axes(rig, xy_seg, normals, options, weights=wseg if options.fusion == "covariance" else None,
+                      _seen=(seen, m))
     axes = ax["axes"]
-    limb_pts = [POINT_INDEX[LIMB_JOINTS[l][0]] for l in LIMBS]  # not the navel guess: it is rough by design
     sd2, sm2 = _noise(ax, pviews[:, limb_pts], prms[:, limb_pts])
 
-    joints = np.full((F, len(JOINTS), 3), np.nan)
-    reasons = np.full((F, len(JOINTS)), "", dtype=object)
     axis_reasons = np.full((F, len(SEGMENTS)), "", dtype=object)
-    for s, name in enumerate(SEGMENTS):
-        axis_reasons[:, s] = np.where(ax["views"][:, s] < 2, f"{name} seen in fewer than 2 views",
-                                      np.where(ax["parallel"][:, s], f"planes of {name} are parallel", ""))
+    few, par = ax["views"] < 2, ax["parallel"]
+    if few.any() or par.any():
+        for s, name in enumerate(SEGMENTS):
+            axis_reasons[:, s] = np.where(few[:, s], f"{name} seen in fewer than 2 views",
+                                          np.where(par[:, s], f"planes of {name} are parallel", ""))
 
-    seen = np.all(np.isfinite(normals), axis=-1)
-    m = np.where(seen[..., None], normals, 0.0)
     dd = np.where(seen, offsets, 0.0)
-    Ms = np.einsum("fcsi,fcsj,fcs->fsij", m, m, wseg)  # (F, 8, 3, 3)
-    bs = np.einsum("fcsi,fcs,fcs->fsi", m, dd, wseg)
+    mw = m * wseg[..., None]
+    Ms = np.einsum("fcsi,fcsj->fsij", mw, m)  # (F, 8, 3, 3)
+    bs = np.einsum("fcsi,fcs->fsi", mw, dd)
     lengths = body.limb_lengths()  # (4, 2)
-    cond_all = np.full((F, 4), np.nan)
-    straight_all = np.zeros((F, 4), bool)
-    inferred_all = np.zeros((F, 4), bool)
-    root_cov = np.full((F, 4, 3, 3), np.nan)
-    sig_all = np.full((F, 4, 3), np.nan)
-    eye = np.eye(3)
-    for k, limb in enumerate(LIMBS):
-        end_n, mid_n, root_n = LIMB_JOINTS[limb]
-        lo, up = 2 * k, 2 * k + 1
-        a_lo, a_up = axes[:, lo], axes[:, up]
-        end = pts[:, POINT_INDEX[end_n]]
-        end_info = tri_info[:, POINT_INDEX[end_n]]
-        L_lo, L_up = lengths[k]
-        if options.fusion == "covariance":
-            # The end point lies on the distal segment's axis, so on all its planes too.
-            tri_ok = np.all(np.isfinite(end), axis=-1)
-            fused_info = end_info + Ms[:, lo]
-            end = np.linalg.solve(np.where(tri_ok[:, None, None], fused_info, eye),
-                                  np.where(tri_ok[:, None], tri_rhs[:, POINT_INDEX[end_n]] + bs[:, lo], 0.0)[..., None])[..., 0]
-            end = np.where(tri_ok[:, None], end, np.nan)
-            end_info = np.where(tri_ok[:, None, None], fused_info, end_info)
-        M = Ms[:, lo] + Ms[:, up]
-        b = bs[:, lo] + bs[:, up]
-        w, _ = _sym_eig(M)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            cond = np.where(w[:, 2] > 0, w[:, 0] / w[:, 2], 0.0)
-        n_planes = ax["views"][:, lo] + ax["views"][:, up]
-        planes_ok = (n_planes >= 3) & (cond >= options.straight_condition)
-        prior = end + L_lo * a_lo  # NaN when the end or the lower axis is unknown
-        prior_ok = np.all(np.isfinite(prior), axis=-1)
-        # Covariances (first order): the end point's from its rays, the axes' from their planes.
-        cov_end = sd2[:, None, None] * _safe_inv(end_info)
-        cov_prior = cov_end + L_lo**2 * _axis_cov(ax, lo, sm2)
-        info_prior = np.where(prior_ok[:, None, None], _safe_inv(cov_prior), 0.0)
-        info_planes = M / sd2[:, None, None]
-        info = info_planes + info_prior
-        rhs = b / sd2[:, None] + np.einsum("fij,fj->fi", info_prior, np.nan_to_num(prior))
-        if options.fusion == "covariance":
-            # Planes and length prior, each by its information: smooth through straight limbs.
-            solvable = planes_ok | prior_ok
-            mid = np.linalg.solve(np.where(solvable[:, None, None], info, eye), np.where(solvable[:, None], rhs, 0.0)[..., None])[..., 0]
-            mid = np.where(solvable[:, None], mid, np.nan)
-        else:
-            # The paper: planes' least squares; the length fallback where they share one line.
-            Msafe = np.where(planes_ok[:, None, None], M, eye)
-            x_ls = np.linalg.solve(Msafe, np.where(planes_ok[:, None], b, 0.0)[..., None])[..., 0]
-            mid = np.where(planes_ok[:, None], x_ls, np.where(prior_ok[:, None], prior, np.nan))
-        cov_mid = _safe_inv(np.where(planes_ok[:, None, None], info, info + np.where(prior_ok[:, None, None], 0.0, eye)))
-        straight = ~planes_ok & (n_planes >= 2)
-        mid_ok = np.all(np.isfinite(mid), axis=-1)
-        # End point from the middle joint when its own triangulation failed.
-        end_ok = np.all(np.isfinite(end), axis=-1)
-        infer = ~end_ok & mid_ok & np.all(np.isfinite(a_lo), axis=-1)
-        end = np.where(infer[:, None], mid - L_lo * np.nan_to_num(a_lo), end)
-        root = mid + L_up * a_up
-        root_ok0 = np.all(np.isfinite(root), axis=-1)
-        cov_rp = cov_mid + L_up**2 * _axis_cov(ax, up, sm2)
-        info_rp = _safe_inv(cov_rp)
-        info_r = info_rp + Ms[:, up] / sd2[:, None, None]
-        if options.fusion == "covariance":
-            # The root also lies on every plane of the proximal segment: their offsets fix it across
-            # the axis (the eigenvector used only the normals). The model's length is kept: only
-            # the direction middle -> root is taken from the fusion.
-            rhs_r = np.einsum("fij,fj->fi", info_rp, np.nan_to_num(root)) + bs[:, up] / sd2[:, None]
-            xr = np.linalg.solve(np.where(root_ok0[:, None, None], info_r, eye), np.where(root_ok0[:, None], rhs_r, 0.0)[..., None])[..., 0]
-            xr = mid + L_up * (xr - mid) / np.linalg.norm(xr - mid, axis=-1, keepdims=True)
-            root = np.where(root_ok0[:, None], xr, np.nan)
-        root_cov[:, k] = _safe_inv(info_r)
-        sig_all[:, k, 0] = _largest_sigma(cov_end)
-        sig_all[:, k, 1] = _largest_sigma(cov_mid)
-        sig_all[:, k, 2] = _largest_sigma(root_cov[:, k])
-        J = JOINT_INDEX
-        joints[:, J[end_n]], joints[:, J[mid_n]], joints[:, J[root_n]] = end, mid, root
-        cond_all[:, k], straight_all[:, k], inferred_all[:, k] = cond, straight & mid_ok, infer
+    L_lo, L_up = lengths[:, 0][None, :, None], lengths[:, 1][None, :, None]  # (1, 4, 1)
+    lo, up = _LO, _UP
+    eye = _EYE3
+    # All four limbs at once: arrays (F, 4, ...), limb k made of segments 2k (distal), 2k + 1.
+    a_lo, a_up = axes[:, lo], axes[:, up]
+    end = pts[:, limb_pts]
+    end_info = tri_info[:, limb_pts]
+    Ms_lo, Ms_up, bs_lo, bs_up = Ms[:, lo], Ms[:, up], bs[:, lo], bs[:, up]
+    if options.fusion == "covariance":
+        # The end point lies on the distal segment's axis, so on all its planes too.
+        tri_ok = np.isfinite(end).all(axis=-1)
+        fused_info = end_info + Ms_lo
+        end = np.linalg.solve(np.where(tri_ok[..., None, None], fused_info, eye),
+                              np.where(tri_ok[..., None], tri_rhs[:, limb_pts] + bs_lo, 0.0)[..., None])[..., 0]
+        end = np.where(tri_ok[..., None], end, np.nan)
+        end_info = np.where(tri_ok[..., None, None], fused_info, end_info)
+    M = Ms_lo + Ms_up
+    b = bs_lo + bs_up
+    w = _sym_eigvals(M)
+    cond = np.where(w[..., 2] > 0, w[..., 0] / w[..., 2], 0.0)
+    n_planes = ax["views"][:, lo] + ax["views"][:, up]
+    planes_ok = (n_planes >= 3) & (cond >= options.straight_condition)
+    prior = end + L_lo * a_lo  # NaN when the end or the lower axis is unknown
+    prior_ok = np.isfinite(prior).all(axis=-1)
+    sd2_ = sd2[:, None, None, None]
+    # Covariances (first order): the end point's from its rays, the axes' from their planes.
+    cov_end = sd2_ * _safe_inv(end_info)
+    cov_prior = cov_end + L_lo[..., None] ** 2 * _axis_cov(ax, lo, sm2)
+    info_prior = np.where(prior_ok[..., None, None], _safe_inv(cov_prior), 0.0)
+    info_planes = M / sd2_
+    info = info_planes + info_prior
+    rhs = b / sd2[:, None, None] + np.einsum("fkij,fkj->fki", info_prior, _nan0(prior))
+    if options.fusion == "covariance":
+        # Planes and length prior, each by its information: smooth through straight limbs.
+        solvable = planes_ok | prior_ok
+        mid = np.linalg.solve(np.where(solvable[..., None, None], info, eye),
+                              np.where(solvable[..., None], rhs, 0.0)[..., None])[..., 0]
+        mid = np.where(solvable[..., None], mid, np.nan)
+    else:
+        # The paper: planes' least squares; the length fallback where they share one line.
+        Msafe = np.where(planes_ok[..., None, None], M, eye)
+        x_ls = np.linalg.solve(Msafe, np.where(planes_ok[..., None], b, 0.0)[..., None])[..., 0]
+        mid = np.where(planes_ok[..., None], x_ls, np.where(prior_ok[..., None], prior, np.nan))
+    cov_mid = _safe_inv(np.where(planes_ok[..., None, None], info,
+                                 info + np.where(prior_ok[..., None, None], 0.0, eye)))
+    straight = ~planes_ok & (n_planes >= 2)
+    mid_ok = np.isfinite(mid).all(axis=-1)
+    # End point from the middle joint when its own triangulation failed.
+    end_ok = np.isfinite(end).all(axis=-1)
+    infer = ~end_ok & mid_ok & np.isfinite(a_lo).all(axis=-1)
+    end = np.where(infer[..., None], mid - L_lo * _nan0(a_lo), end)
+    root = mid + L_up * a_up
+    root_ok0 = np.isfinite(root).all(axis=-1)
+    cov_rp = cov_mid + L_up[..., None] ** 2 * _axis_cov(ax, up, sm2)
+    info_rp = _safe_inv(cov_rp)
+    info_r = info_rp + Ms_up / sd2_
+    if options.fusion == "covariance":
+        # The root also lies on every plane of the proximal segment: their offsets fix it across
+        # the axis (the eigenvector used only the normals). The model's length is kept: only
+        # the direction middle -> root is taken from the fusion.
+        rhs_r = np.einsum("fkij,fkj->fki", info_rp, _nan0(root)) + bs_up / sd2[:, None, None]
+        xr = np.linalg.solve(np.where(root_ok0[..., None, None], info_r, eye),
+                             np.where(root_ok0[..., None], rhs_r, 0.0)[..., None])[..., 0]
+        dx = xr - mid
+        xr = mid + L_up * dx / np.sqrt((dx * dx).sum(-1, keepdims=True))
+        root = np.where(root_ok0[..., None], xr, np.nan)
+    root_cov = _safe_inv(info_r)
+    sig_all = _largest_sigma(np.stack([cov_end, cov_mid, root_cov], axis=2))  # (F, 4, 3)
+    joints = np.full((F, len(JOINTS), 3), np.nan)
+    joints[:, _LIMB_JOINT_IDX[:, 0]] = end
+    joints[:, _LIMB_JOINT_IDX[:, 1]] = mid
+    joints[:, _LIMB_JOINT_IDX[:, 2]] = root
+    cond_all, straight_all, inferred_all = cond, straight & mid_ok, infer
 
-        # Reasons, one per NaN joint.
-        lo_name, up_name = SEGMENTS[lo], SEGMENTS[up]
-        end_reason = np.where(pviews[:, POINT_INDEX[end_n]] < 2, f"{end_n} seen in fewer than 2 views",
-                              f"rays of {end_n} are parallel")
-        lo_reason = axis_reasons[:, lo]
-        why_planes = np.where(n_planes < 3, f"fewer than 3 planes of {lo_name} and {up_name}",
-                              f"planes of {lo_name} and {up_name} share one line (straight limb)")
-        why_fallback = np.where(~end_ok, end_reason, lo_reason)
-        mid_reason = np.char.add(np.char.add(np.char.add(f"{mid_n} undetermined: ", why_planes),
-                                             " and the length fallback lacks its input: "), why_fallback)
-        reasons[:, J[mid_n]] = np.where(mid_ok, "", mid_reason)
-        end_now = np.all(np.isfinite(end), axis=-1)
-        reasons[:, J[end_n]] = np.where(end_now, "", np.where(mid_ok, np.char.add(end_reason, f" and {lo_name} axis unknown"), end_reason))
-        root_ok = np.all(np.isfinite(root), axis=-1)
-        root_reason = np.where(~mid_ok, f"{mid_n} unknown", axis_reasons[:, up])
-        reasons[:, J[root_n]] = np.where(root_ok, "", root_reason)
+    reasons = np.full((F, len(JOINTS)), "", dtype=object)
+    end_now = np.isfinite(end).all(axis=-1)
+    root_ok = np.isfinite(root).all(axis=-1)
+    if not (end_now.all() and mid_ok.all() and root_ok.all()):
+        # Reasons, one per NaN joint (only where some joint is NaN: strings are slow).
+        for k, limb in enumerate(LIMBS):
+            end_n, mid_n, root_n = LIMB_JOINTS[limb]
+            J = JOINT_INDEX
+            lo_name, up_name = SEGMENTS[2 * k], SEGMENTS[2 * k + 1]
+            end_reason = np.where(pviews[:, POINT_INDEX[end_n]] < 2, f"{end_n} seen in fewer than 2 views",
+                                  f"rays of {end_n} are parallel")
+            lo_reason = axis_reasons[:, 2 * k]
+            why_planes = np.where(n_planes[:, k] < 3, f"fewer than 3 planes of {lo_name} and {up_name}",
+                                  f"planes of {lo_name} and {up_name} share one line (straight limb)")
+            why_fallback = np.where(~end_ok[:, k], end_reason, lo_reason)
+            mid_reason = np.char.add(np.char.add(np.char.add(f"{mid_n} undetermined: ", why_planes),
+                                                 " and the length fallback lacks its input: "), why_fallback)
+            reasons[:, J[mid_n]] = np.where(mid_ok[:, k], "", mid_reason)
+            reasons[:, J[end_n]] = np.where(end_now[:, k], "", np.where(mid_ok[:, k], np.char.add(end_reason, f" and {lo_name} axis unknown"), end_reason))
+            root_reason = np.where(~mid_ok[:, k], f"{mid_n} unknown", axis_reasons[:, 2 * k + 1])
+            reasons[:, J[root_n]] = np.where(root_ok[:, k], "", root_reason)
 
     # Plane residual: rms distance of each segment's solved end joints to its planes (metres).
-    seg_ends = np.array([[JOINT_INDEX[a], JOINT_INDEX[b]] for a, b in
-                         (LIMB_JOINTS[l][i:i + 2] for l in LIMBS for i in (0, 1))])
+    seg_ends = _SEG_ENDS
     ends = joints[:, seg_ends]  # (F, 8, 2, 3)
-    res = np.einsum("fcsi,fsei->fcse", m, np.nan_to_num(ends)) - dd[..., None]
+    res = np.einsum("fcsi,fsei->fcse", m, _nan0(ends)) - dd[..., None]
     res = np.where(seen[..., None], res, 0.0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        plane_rms = np.sqrt((res**2).sum(axis=(1, 3)) / (2 * np.maximum(ax["views"], 1)))
-    ends_ok = np.all(np.isfinite(ends), axis=(-1, -2))
+    plane_rms = np.sqrt((res * res).sum(axis=(1, 3)) / (2 * np.maximum(ax["views"], 1)))
+    ends_ok = np.isfinite(ends).all(axis=(-1, -2))
     plane_rms = np.where(ends_ok & (ax["views"] >= 1), plane_rms, np.nan)
 
     diagnostics = {
@@ -735,8 +865,8 @@ def _solve_limbs_once(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, 
     }
     navel = POINT_INDEX["navel"]
     inner = {"m": m, "dd": dd, "seen": seen, "wseg": wseg, "wresid": ax["weighted_residual"], "pviews": pviews,
-             "prms": prms, "limb_pts": limb_pts, "seg_ends": seg_ends, "rays": rays_pts, "centers": rig.centers,
-             "wpts": _depth_weights(pts0, rig, focal)}
+             "prms": prms, "limb_pts": limb_pts, "seg_ends": seg_ends, "rays": rays_pts, "centers": centers,
+             "wpts": wpts}
     return LimbSolution(joints, reasons, axes, axis_reasons, pts[:, navel], prms[:, navel], diagnostics, root_cov), inner
 
 

@@ -35,6 +35,38 @@ _LOWER = _LEFT_LEG + _RIGHT_LEG + [J["pelvis"]]
 _ROOTS = ("left_shoulder", "right_shoulder", "left_hip", "right_hip")
 
 
+_FMAX = float(np.finfo(float).max)
+_EYE3 = np.eye(3)
+_EYE3.setflags(write=False)
+
+
+def _norm(v: np.ndarray, axis: int = -1, keepdims: bool = False) -> np.ndarray:
+    """``np.linalg.norm(v, axis=axis)`` (the same sum of squares), without its per-call overhead."""
+    return np.sqrt((v * v).sum(axis=axis, keepdims=keepdims))
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of (..., 3) arrays (the same formula), without its per-call overhead."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+def _nan0(a: np.ndarray) -> np.ndarray:
+    """``np.nan_to_num(a)`` of a float array: NaN -> 0, +-inf -> +-max."""
+    return np.clip(np.where(np.isnan(a), 0.0, a), -_FMAX, _FMAX)
+
+
+def _nanto(a: np.ndarray, nan: float) -> np.ndarray:
+    """``np.nan_to_num(a, nan=nan)`` of a float array."""
+    return np.clip(np.where(np.isnan(a), nan, a), -_FMAX, _FMAX)
+
+
+def _nan_pinf0(a: np.ndarray) -> np.ndarray:
+    """``np.nan_to_num(a, nan=0.0, posinf=0.0)`` of a float array."""
+    return np.maximum(np.where(np.isnan(a) | (a == np.inf), 0.0, a), -_FMAX)
+
+
 @dataclass(frozen=True)
 class TorsoOptions:
     """Options of the torso stage.
@@ -163,18 +195,18 @@ def _quiet(fn):
 
 def _unit(v: np.ndarray) -> np.ndarray:
     with np.errstate(invalid="ignore", divide="ignore"):
-        return v / np.linalg.norm(v, axis=-1, keepdims=True)
+        return v / _norm(v, axis=-1, keepdims=True)
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.einsum("...i,...i->...", a, b)
+    return (a * b).sum(axis=-1)
 
 
 def _solve3(rows: np.ndarray, rhs: np.ndarray, ok: np.ndarray) -> np.ndarray:
     """Solutions (F, 3) of (F, 3, 3) systems where ``ok``; NaN elsewhere or where singular."""
     good = ok & np.all(np.isfinite(rows), axis=(-1, -2)) & np.all(np.isfinite(rhs), axis=-1)
-    good &= np.abs(np.linalg.det(np.where(good[:, None, None], rows, np.eye(3)))) > 1e-12
-    x = np.linalg.solve(np.where(good[:, None, None], rows, np.eye(3)), np.where(good[:, None], rhs, 0.0)[..., None])[..., 0]
+    good &= np.abs(np.linalg.det(np.where(good[:, None, None], rows, _EYE3))) > 1e-12
+    x = np.linalg.solve(np.where(good[:, None, None], rows, _EYE3), np.where(good[:, None], rhs, 0.0)[..., None])[..., 0]
     return np.where(good[:, None], x, np.nan)
 
 
@@ -207,8 +239,8 @@ def _frame(joints: np.ndarray, body: Body) -> _Frame:
         lam = 0.5 * (1.0 + (h1**2 - h2**2) / D2)
     p0 = p1 + lam[:, None] * d
     c = 0.5 * (_dot(p2, p2) - _dot(p1, p1) + h1**2 - h2**2)
-    m = np.cross(n1, n2)
-    sin = np.linalg.norm(m, axis=-1)
+    m = _cross(n1, n2)
+    sin = _norm(m, axis=-1)
     with np.errstate(invalid="ignore", divide="ignore"):
         cos = _dot(m, p1 - p2) / (sin * np.sqrt(D2))
     cos = np.where(sin > 0, cos, 0.0)
@@ -245,8 +277,8 @@ def _apply_corrections(joints: np.ndarray, fr: _Frame, body: Body, n1_new: np.nd
     """
     out = joints.copy()
     model = np.broadcast_to(np.asarray(model_widths, bool), (len(joints),))
-    l_meas = np.linalg.norm(joints[:, J["left_shoulder"]] - joints[:, J["right_shoulder"]], axis=-1) / 2.0
-    w_meas = np.linalg.norm(joints[:, J["left_hip"]] - joints[:, J["right_hip"]], axis=-1) / 2.0
+    l_meas = _norm(joints[:, J["left_shoulder"]] - joints[:, J["right_shoulder"]], axis=-1) / 2.0
+    w_meas = _norm(joints[:, J["left_hip"]] - joints[:, J["right_hip"]], axis=-1) / 2.0
     l = np.where(model, body.shoulder_half, l_meas)[:, None]
     w = np.where(model, body.hip_half, w_meas)[:, None]
     p1n, p2n = fr.p1 + d_upper, fr.p2 + d_lower
@@ -259,7 +291,7 @@ def _apply_corrections(joints: np.ndarray, fr: _Frame, body: Body, n1_new: np.nd
         delta = np.where(np.isfinite(delta), delta, 0.0)
         moving = chain if move_limbs else [J[root]]
         out[:, moving] = joints[:, moving] + delta[:, None]
-        moved[root] = np.linalg.norm(delta, axis=-1)
+        moved[root] = _norm(delta, axis=-1)
     out[:, J["neck"]] = np.where(sel[:, None], p1n, joints[:, J["neck"]])
     out[:, J["pelvis"]] = np.where(sel[:, None], p2n, joints[:, J["pelvis"]])
     return out, np.maximum(moved["left_shoulder"], moved["right_shoulder"]), np.maximum(moved["left_hip"], moved["right_hip"])
@@ -268,8 +300,8 @@ def _apply_corrections(joints: np.ndarray, fr: _Frame, body: Body, n1_new: np.nd
 def _nearer(a: np.ndarray, b: np.ndarray, guess: np.ndarray) -> np.ndarray:
     """Per frame, the one of ``a``, ``b`` (F, 3) nearer ``guess`` (F, 3); NaN where the guess is unknown
     and ``a`` and ``b`` differ."""
-    da, db = np.linalg.norm(a - guess, axis=-1), np.linalg.norm(b - guess, axis=-1)
-    same = np.linalg.norm(a - b, axis=-1) <= 1e-12
+    da, db = _norm(a - guess, axis=-1), _norm(b - guess, axis=-1)
+    same = _norm(a - b, axis=-1) <= 1e-12
     pick = np.where((da <= db)[:, None], a, b)
     return np.where(same[:, None], a, np.where(np.isfinite(da + db)[:, None], pick, np.nan))
 
@@ -291,9 +323,9 @@ def _finish(joints: np.ndarray, reasons: np.ndarray, fr: _Frame, navel: np.ndarr
         "torso_correction_chest_m": corr_chest + nan,
         "torso_correction_waist_m": corr_waist + nan,
         "torso_corrected": np.where(fr.ok, corrected, "").astype(object),
-        "torso_chest_residual_m": np.linalg.norm(navel - out[:, J["neck"]], axis=-1) - body.h1,
-        "torso_waist_residual_m": np.linalg.norm(navel - out[:, J["pelvis"]], axis=-1) - body.h2,
-        "navel_guess_distance_m": np.linalg.norm(navel - guess, axis=-1),
+        "torso_chest_residual_m": _norm(navel - out[:, J["neck"]], axis=-1) - body.h1,
+        "torso_waist_residual_m": _norm(navel - out[:, J["pelvis"]], axis=-1) - body.h2,
+        "navel_guess_distance_m": _norm(navel - guess, axis=-1),
     }
     return TorsoSolution(out, reasons, posture, diag)
 
@@ -355,12 +387,12 @@ def solve_torso_paper(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.n
                  np.stack([_dot(fr.n1, fr.p1), _dot(fr.m, fr.p1), fr.conn_offset], -1), lateral)
     q2 = _solve3(np.stack([fr.n2, fr.m, fr.conn_normal], 1),
                  np.stack([_dot(fr.n2, fr.p2), _dot(fr.m, fr.p2), fr.conn_offset], -1), lateral)
-    chest = np.linalg.norm(q1 - fr.p0, axis=-1) > np.linalg.norm(q2 - fr.p0, axis=-1)
+    chest = _norm(q1 - fr.p0, axis=-1) > _norm(q2 - fr.p0, axis=-1)
     q = np.where(chest[:, None], q2, q1)
     r1, r2 = _unit(q - fr.p1), _unit(q - fr.p2)
-    n1_lat = np.where(chest[:, None], _unit(np.cross(r1, np.cross(fr.n1, r1))), fr.n1)
-    n2_lat = np.where(chest[:, None], fr.n2, _unit(np.cross(r2, np.cross(fr.n2, r2))))
-    dist = np.linalg.norm(fr.p1 - q, axis=-1)
+    n1_lat = np.where(chest[:, None], _unit(_cross(r1, _cross(fr.n1, r1))), fr.n1)
+    n2_lat = np.where(chest[:, None], fr.n2, _unit(_cross(r2, _cross(fr.n2, r2))))
+    dist = _norm(fr.p1 - q, axis=-1)
     with np.errstate(invalid="ignore"):
         s = np.sqrt(np.maximum(h1**2 - dist**2, 0.0))
     mu = _unit(fr.m)
@@ -368,14 +400,14 @@ def solve_torso_paper(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.n
     navel = np.where(lateral[:, None], lat_navel, navel)
 
     # Upright (§2.3.3, §2.3.4).
-    nn1 = _unit(np.cross(fr.p1 - fr.p0, fr.n1))
-    nn2 = _unit(np.cross(fr.p2 - fr.p0, fr.n2))
-    p1u = fr.p0 + np.linalg.norm(fr.p1 - fr.p0, axis=-1)[:, None] * _unit(np.cross(fr.n1, nn1))
-    p2u = fr.p0 + np.linalg.norm(fr.p2 - fr.p0, axis=-1)[:, None] * _unit(np.cross(fr.n2, nn2))
-    d1 = np.linalg.norm(p1u - fr.p0, axis=-1)
+    nn1 = _unit(_cross(fr.p1 - fr.p0, fr.n1))
+    nn2 = _unit(_cross(fr.p2 - fr.p0, fr.n2))
+    p1u = fr.p0 + _norm(fr.p1 - fr.p0, axis=-1)[:, None] * _unit(_cross(fr.n1, nn1))
+    p2u = fr.p0 + _norm(fr.p2 - fr.p0, axis=-1)[:, None] * _unit(_cross(fr.n2, nn2))
+    d1 = _norm(p1u - fr.p0, axis=-1)
     with np.errstate(invalid="ignore"):
         su = np.sqrt(np.maximum(h1**2 - d1**2, 0.0))
-    side = np.cross(_unit(p1u - fr.p0), fr.n1)
+    side = _cross(_unit(p1u - fr.p0), fr.n1)
     up_navel = _nearer(fr.p0 + su[:, None] * side, fr.p0 - su[:, None] * side, navel_guess)
     navel = np.where(upright[:, None], up_navel, navel)
 
@@ -415,36 +447,42 @@ def _soft_sphere_refine(x: np.ndarray, fr: _Frame, body: Body, sr1: np.ndarray, 
     A step is kept only where it lowers the cost.
     """
     h1, h2 = body.h1, body.h2
-    has_g = np.all(np.isfinite(guess), axis=-1)
+    has_g = np.isfinite(guess).all(axis=-1)
     g = np.where(has_g[:, None], guess, 0.0)
     wg = np.where(has_g, 1.0 / sg, 0.0)
+    wg2 = (wg * wg)[:, None, None]
+    jn = np.stack([fr.n1 / s1[:, None], fr.n2 / s2[:, None]], 1)  # (F, 2, 3): the planes' rows
+    Hn = np.einsum("fki,fkj->fij", jn, jn)
 
-    def residuals(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def evaluate(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Cost (F,), Gauss-Newton matrix (F, 3, 3) and gradient (F, 3) at x (F, 3)."""
         v1, v2 = x - fr.p1, x - fr.p2
-        d1, d2 = np.linalg.norm(v1, axis=-1), np.linalg.norm(v2, axis=-1)
-        r = np.stack([_dot(fr.n1, v1) / s1, _dot(fr.n2, v2) / s2, (d1 - h1) / sr1, (d2 - h2) / sr2], -1)
-        r = np.concatenate([r, (x - g) * wg[:, None]], -1)  # (F, 7)
+        d1, d2 = _norm(v1), _norm(v2)
         with np.errstate(invalid="ignore", divide="ignore"):
             u1 = np.where((d1 > 0)[:, None], v1 / d1[:, None], 0.0)
             u2 = np.where((d2 > 0)[:, None], v2 / d2[:, None], 0.0)
-        Jm = np.stack([fr.n1 / s1[:, None], fr.n2 / s2[:, None], u1 / sr1[:, None], u2 / sr2[:, None]], 1)
-        Jm = np.concatenate([Jm, np.eye(3)[None] * wg[:, None, None]], 1)  # (F, 7, 3)
-        return r, Jm
+        r = np.stack([_dot(fr.n1, v1) / s1, _dot(fr.n2, v2) / s2, (d1 - h1) / sr1, (d2 - h2) / sr2], -1)  # (F, 4)
+        rg = (x - g) * wg[:, None]  # (F, 3): the guess' residuals (rows wg I)
+        ju = np.stack([u1 / sr1[:, None], u2 / sr2[:, None]], 1)  # (F, 2, 3): the spheres' rows
+        cost = (r * r).sum(-1) + (rg * rg).sum(-1)
+        H = Hn + np.einsum("fki,fkj->fij", ju, ju) + wg2 * _EYE3
+        grad = np.einsum("fki,fk->fi", jn, r[:, :2]) + np.einsum("fki,fk->fi", ju, r[:, 2:]) + rg * wg[:, None]
+        return cost, H, grad
 
+    cost, H, grad = evaluate(x)
     for _ in range(steps):
-        r, Jm = residuals(x)
-        cost = np.einsum("fk,fk->f", r, r)
-        H = np.einsum("fki,fkj->fij", Jm, Jm)
-        grad = np.einsum("fki,fk->fi", Jm, r)
-        good = np.all(np.isfinite(H), axis=(1, 2)) & np.all(np.isfinite(grad), axis=1)
-        H = np.where(good[:, None, None], H, np.eye(3))
+        good = np.isfinite(H).all(axis=(1, 2)) & np.isfinite(grad).all(axis=1)
+        Hs = np.where(good[:, None, None], H, _EYE3)
         # Tiny Levenberg damping keeps the 3x3 solvable when a direction is unconstrained.
-        H = H + 1e-9 * np.trace(H, axis1=1, axis2=2)[:, None, None] * np.eye(3)
-        step = np.linalg.solve(H, np.where(good[:, None], grad, 0.0)[..., None])[..., 0]
+        Hs = Hs + 1e-9 * np.trace(Hs, axis1=1, axis2=2)[:, None, None] * _EYE3
+        step = np.linalg.solve(Hs, np.where(good[:, None], grad, 0.0)[..., None])[..., 0]
         x_new = x - step
-        r_new, _ = residuals(x_new)
-        better = np.einsum("fk,fk->f", r_new, r_new) < cost
-        x = np.where((better & good)[:, None], x_new, x)
+        cost_new, H_new, grad_new = evaluate(x_new)
+        keep = (cost_new < cost) & good
+        x = np.where(keep[:, None], x_new, x)
+        cost = np.where(keep, cost_new, cost)
+        H = np.where(keep[:, None, None], H_new, H)
+        grad = np.where(keep[:, None], grad_new, grad)
     return x
 
 
@@ -468,15 +506,15 @@ def _width_constraint(joints: np.ndarray, cov: np.ndarray, body: Body) -> tuple[
         good = np.all(np.isfinite(np.concatenate([a, b], -1)), -1) & np.all(np.isfinite(Sa + Sb), axis=(1, 2))
         for _ in range(2):
             diff = a - b
-            dist = np.linalg.norm(diff, axis=-1)
+            dist = _norm(diff, axis=-1)
             u = _unit(diff)
             g = dist - width
             su = np.einsum("fij,fj->fi", Sa + Sb, u)
             sq = _dot(u, su)
             with np.errstate(invalid="ignore", divide="ignore"):
                 lam = np.where(good & (sq > 0), g / sq, 0.0)
-            a = a - np.nan_to_num(np.einsum("fij,fj->fi", Sa, u) * lam[:, None])
-            b = b + np.nan_to_num(np.einsum("fij,fj->fi", Sb, u) * lam[:, None])
+            a = a - _nan0(np.einsum("fij,fj->fi", Sa, u) * lam[:, None])
+            b = b + _nan0(np.einsum("fij,fj->fi", Sb, u) * lam[:, None])
         u = _unit(a - b)
         sa, sb = np.einsum("fij,fj->fi", Sa, u), np.einsum("fij,fj->fi", Sb, u)
         sq = np.where(good, _dot(u, sa + sb), 1.0)
@@ -484,7 +522,7 @@ def _width_constraint(joints: np.ndarray, cov: np.ndarray, body: Body) -> tuple[
         cov[:, kb] = np.where(good[:, None, None], Sb - sb[:, :, None] * sb[:, None, :] / sq[:, None, None], Sb)
         out[:, ia] = np.where(good[:, None], a, a0)
         out[:, ib] = np.where(good[:, None], b, b0)
-        moved.append(np.where(good, np.maximum(np.linalg.norm(a - a0, axis=-1), np.linalg.norm(b - b0, axis=-1)), 0.0))
+        moved.append(np.where(good, np.maximum(_norm(a - a0, axis=-1), _norm(b - b0, axis=-1)), 0.0))
     return out, cov, (moved[0], moved[1])
 
 
@@ -498,21 +536,21 @@ def _plane_sigmas(Sa: np.ndarray, Sb: np.ndarray, n: np.ndarray, towards: np.nda
     """
     Sp = (Sa + Sb) / 4.0
     y = h * _unit(towards)
-    P = np.eye(3) - n[:, :, None] * n[:, None, :]
+    P = _EYE3 - n[:, :, None] * n[:, None, :]
     Py = np.einsum("fij,fj->fi", P, y)
     var_plane = np.einsum("fi,fij,fj->f", n, Sp, n) + np.einsum("fi,fij,fj->f", Py, Sa + Sb, Py) / (4 * half**2)
     u = _unit(towards)
     var_along = np.einsum("fi,fij,fj->f", u, Sp, u)
     fl = floor**2 / 2.0
-    return (np.sqrt(np.maximum(np.nan_to_num(var_plane, nan=fl), fl)),
-            np.sqrt(np.maximum(np.nan_to_num(var_along, nan=fl), fl)))
+    return (np.sqrt(np.maximum(_nanto(var_plane, fl), fl)),
+            np.sqrt(np.maximum(_nanto(var_along, fl), fl)))
 
 
 def _circle_basis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two unit vectors (F, 3) orthogonal to unit ``axis`` (F, 3) and to each other."""
     helper = np.where((np.abs(axis[:, 0]) < 0.9)[:, None], np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]))
-    e1 = _unit(np.cross(axis, helper))
-    return e1, np.cross(axis, e1)
+    e1 = _unit(_cross(axis, helper))
+    return e1, _cross(axis, e1)
 
 
 @_quiet
@@ -594,7 +632,7 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
     rho = np.sqrt(np.where(ok & (rho2 > 0), rho2, 0.0))
 
     s = np.full(F, options.min_joint_sigma_m) if joint_sigma_m is None else \
-        np.maximum(np.nan_to_num(joint_sigma_m, nan=options.min_joint_sigma_m), options.min_joint_sigma_m)
+        np.maximum(_nanto(joint_sigma_m, options.min_joint_sigma_m), options.min_joint_sigma_m)
     s1 = np.sqrt(s**2 / 2.0 * (1.0 + (h1 / l) ** 2))
     s2 = np.sqrt(s**2 / 2.0 * (1.0 + (h2 / w) ** 2))
     sr1 = sr2 = s / np.sqrt(2.0)
@@ -607,7 +645,7 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
         n = np.asarray(navel_guess_views, float)
         with np.errstate(invalid="ignore", divide="ignore"):
             est = np.asarray(navel_guess_rms_m) * np.sqrt(3.0 / (2.0 * np.maximum(2.0 * n - 3.0, 1.0)))
-        sg = np.maximum(sg, np.nan_to_num(est, nan=0.0))
+        sg = np.maximum(sg, _nanto(est, 0.0))
     wg = np.where(guess_ok, 1.0 / sg**2, 0.0)
     g = np.where(guess_ok[:, None], navel_guess, 0.0)
 
@@ -615,37 +653,38 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
     def affine(nv: np.ndarray, base: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return _dot(nv, fr.p0 - base), rho * _dot(nv, e1), rho * _dot(nv, e2)
 
-    terms = [tuple(np.nan_to_num(v)[:, None] for v in affine(fr.n1, fr.p1) + (1.0 / s1**2,)),
-             tuple(np.nan_to_num(v)[:, None] for v in affine(fr.n2, fr.p2) + (1.0 / s2**2,))]
+    terms = [tuple(_nan0(v)[:, None] for v in affine(fr.n1, fr.p1) + (1.0 / s1**2,)),
+             tuple(_nan0(v)[:, None] for v in affine(fr.n2, fr.p2) + (1.0 / s2**2,))]
     # |x - g|^2 = |p0 - g|^2 + rho^2 - 2 rho (cos t (g - p0).e1 + sin t (g - p0).e2): linear part only.
-    gx = np.nan_to_num(rho * _dot(g - fr.p0, e1) * wg)[:, None]
-    gy = np.nan_to_num(rho * _dot(g - fr.p0, e2) * wg)[:, None]
+    gx = _nan0(rho * _dot(g - fr.p0, e1) * wg)[:, None]
+    gy = _nan0(rho * _dot(g - fr.p0, e2) * wg)[:, None]
+
+    # The quadratic part as a trigonometric polynomial of degree 2 (one set of coefficients per
+    # frame): sum wt (a + b cos t + c sin t)^2 - 2 (gx cos t + gy sin t)
+    #   = K0 + P cos t + Q sin t + U cos 2t + V sin 2t.
+    K0 = sum(wt * (a * a + (b * b + c * c) / 2.0) for a, b, c, wt in terms)
+    P = sum(2.0 * wt * a * b for a, b, c, wt in terms) - 2.0 * gx
+    Q = sum(2.0 * wt * a * c for a, b, c, wt in terms) - 2.0 * gy
+    U = sum(wt * (b * b - c * c) / 2.0 for a, b, c, wt in terms)
+    V = sum(wt * b * c for a, b, c, wt in terms)
 
     def energy(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """E, dE/dt, d2E/dt2 at angles t (F, K) (up to a constant)."""
         ct, st = np.cos(t), np.sin(t)
-        E = np.zeros_like(t)
-        dE = np.zeros_like(t)
-        d2E = np.zeros_like(t)
-        for a, b, c, wt in terms:
-            r = a + b * ct + c * st
-            dr = -b * st + c * ct
-            d2r = -b * ct - c * st
-            E += wt * r * r
-            dE += 2 * wt * r * dr
-            d2E += 2 * wt * (dr * dr + r * d2r)
+        c2, s2 = ct * ct - st * st, 2.0 * st * ct
+        p1, q1, u2, v2 = P * ct + Q * st, Q * ct - P * st, U * c2 + V * s2, V * c2 - U * s2
+        E = K0 + p1 + u2
+        dE = q1 + 2.0 * v2
+        d2E = -p1 - 4.0 * u2
         if bow_prior:
             o = bx[:, None] * ct + by[:, None] * st  # navel offset along "forward"
-            do = -bx[:, None] * st + by[:, None] * ct
+            do = by[:, None] * ct - bx[:, None] * st
             ex = o - o_max
             op = np.maximum(ex, 0.0)
-            E += wb * op * op
-            dE += 2 * wb * op * do
-            d2E += 2 * wb * ((ex > 0) * do * do + op * (-o))
-        lin = -2.0 * (gx * ct + gy * st)
-        E += lin
-        dE += -2.0 * (-gx * st + gy * ct)
-        d2E += -lin
+            wop = wb * op
+            E = E + wop * op
+            dE = dE + 2.0 * wop * do
+            d2E = d2E + 2.0 * wb * ((ex > 0) * do * do - op * o)
         return E, dE, d2E
 
     # Anatomical tie-break (robust torso only): a forward bow by beta puts the navel behind the line
@@ -654,8 +693,8 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
     # a ``max_backward_bow`` extension in front of p1p2 is penalised (one-sided, angular scale
     # ``backward_bow_sigma``); within it the guess alone decides. The penalty only chooses the basin:
     # the soft-sphere refinement below leaves it out, so exact data stay exact.
-    fwd = _unit(np.cross(fr.p1 - fr.p2, fr.n1))
-    bx, by = np.nan_to_num(rho * _dot(fwd, e1)), np.nan_to_num(rho * _dot(fwd, e2))
+    fwd = _unit(_cross(fr.p1 - fr.p2, fr.n1))
+    bx, by = _nan0(rho * _dot(fwd, e1)), _nan0(rho * _dot(fwd, e2))
     bmax = options.max_backward_bow
     d_model = np.sqrt(h1**2 + h2**2 + 2 * h1 * h2 * np.cos(bmax))
     o_max = h1 * h2 * np.sin(bmax) / d_model
@@ -690,7 +729,7 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
         E, dE, d2E = (np.where(accept, a, b) for a, b in ((E_new, E), (dE_new, dE), (d2E_new, d2E)))
     o2 = bx[:, None] * np.cos(t) + by[:, None] * np.sin(t)  # (F, 2) forward offsets, metres
     choice = np.argmin(E, axis=1)  # the lower energy: the single-frame rule
-    message = np.where(ok[:, None], np.nan_to_num(E - np.min(E, axis=1, keepdims=True), nan=0.0, posinf=0.0), np.nan)
+    message = np.where(ok[:, None], _nan_pinf0(E - np.min(E, axis=1, keepdims=True)), np.nan)
     if options.temporal and (F > 1 or prior is not None) and frames is not None:
         choice, message = _temporal_choice(E, o2, choice, ok, fr, np.asarray(frames), prior, body, options)
     t = t[rows, choice]
@@ -712,14 +751,14 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
     joints, _, _ = _apply_corrections(joints, fr, body, n1_new, n2_new, zero3, zero3, ok,
                                       move_limbs=options.corrections_move_limbs)
     # Correction sizes: width step and turn together, against the limb stage's roots.
-    moved = np.nan_to_num(np.linalg.norm(joints - limb_joints, axis=-1))
+    moved = _nan0(_norm(joints - limb_joints, axis=-1))
     cc = np.where(ok, np.maximum(moved[:, J["left_shoulder"]], moved[:, J["right_shoulder"]]), 0.0)
     cw = np.where(ok, np.maximum(moved[:, J["left_hip"]], moved[:, J["right_hip"]]), 0.0)
 
-    m_new = np.cross(n1_new, n2_new)
-    sin_new = np.linalg.norm(m_new, axis=-1)
+    m_new = _cross(n1_new, n2_new)
+    sin_new = _norm(m_new, axis=-1)
     with np.errstate(invalid="ignore", divide="ignore"):
-        cos_new = np.where(sin_new > 0, _dot(m_new, fr.p1 - fr.p2) / (sin_new * np.linalg.norm(fr.p1 - fr.p2, axis=-1)), 0.0)
+        cos_new = np.where(sin_new > 0, _dot(m_new, fr.p1 - fr.p2) / (sin_new * _norm(fr.p1 - fr.p2, axis=-1)), 0.0)
     thr_sin = np.full(F, options.parallel_threshold)
     thr_cos = np.full(F, options.line_plane_threshold)
     if options.adaptive_labels:
@@ -730,10 +769,9 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
             # From the (width-conditioned) root covariances: a line a - b of length 2 half turns by
             # P (da - db) / (2 half); per axis orthogonal to it, tr(P (Sa + Sb) P) / 2 / (2 half)^2.
             def line_var(Sa: np.ndarray, Sb: np.ndarray, n: np.ndarray, half: float) -> np.ndarray:
-                P = np.eye(3) - n[:, :, None] * n[:, None, :]
+                P = _EYE3 - n[:, :, None] * n[:, None, :]
                 return np.trace(P @ (Sa + Sb) @ P, axis1=1, axis2=2) / 2.0 / (2.0 * half) ** 2
-            s_theta = np.sqrt(np.nan_to_num(line_var(cov[:, 0], cov[:, 1], fr.n1, l) + line_var(cov[:, 2], cov[:, 3], fr.n2, w),
-                                            nan=0.0))
+            s_theta = np.sqrt(_nan0(line_var(cov[:, 0], cov[:, 1], fr.n1, l) + line_var(cov[:, 2], cov[:, 3], fr.n2, w)))
         # Tests at the 1 % level: |m| of two noisy unit vectors that are parallel is Rayleigh
         # (1 % beyond 3.03 sigma); cos(phi) about Gaussian (1 % beyond 2.58 sigma).
         thr_sin = np.maximum(thr_sin, options.label_k_sin * s_theta)
@@ -787,7 +825,7 @@ def _linked(p1a, p2a, n1a, n2a, p1b, p2b, n1b, n2b, gap, body: Body, options: To
     cos_turn = np.cos(np.minimum(options.link_max_turn * gap, np.pi))
     with np.errstate(invalid="ignore"):
         return ((gap >= 1) & (gap <= options.link_max_gap)
-                & (np.linalg.norm(p1a - p1b, axis=-1) < move) & (np.linalg.norm(p2a - p2b, axis=-1) < move)
+                & (_norm(p1a - p1b, axis=-1) < move) & (_norm(p2a - p2b, axis=-1) < move)
                 & (_dot(n1a, n1b) > cos_turn) & (_dot(n2a, n2b) > cos_turn))
 
 
@@ -797,7 +835,7 @@ def _temporal_choice(E: np.ndarray, o2: np.ndarray, choice: np.ndarray, ok: np.n
     """2-state Viterbi over linked consecutive frames (see ``TorsoOptions.temporal``)."""
     F = E.shape[0]
     cost = np.where(ok[:, None], E - np.min(E, axis=1, keepdims=True), 0.0)
-    cost = np.nan_to_num(cost, nan=0.0, posinf=0.0)
+    cost = _nan_pinf0(cost)
     gap = np.zeros(F)
     gap[1:] = np.diff(frames.astype(float))
     link = np.zeros(F, bool)
@@ -859,7 +897,7 @@ def sequence_prior(poses, previous: "SequencePrior | None" = None) -> "SequenceP
     if not (np.all(np.isfinite(cand)) and np.all(np.isfinite(msg))):
         cand, msg = np.array([fwd[k], fwd[k]]), np.zeros(2)
     return SequencePrior(int(poses.frames[k]), float(fwd[k]), cand, msg, j[k, J["neck"]].copy(), j[k, J["pelvis"]].copy(),
-                         n1[k] / np.linalg.norm(n1[k]), n2[k] / np.linalg.norm(n2[k]))
+                         n1[k] / _norm(n1[k]), n2[k] / _norm(n2[k]))
 
 
 __all__ = ["SequencePrior", "TorsoOptions", "TorsoSolution", "sequence_prior", "solve_torso_paper", "solve_torso_robust"]

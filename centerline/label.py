@@ -28,6 +28,7 @@ from solver.names import POINTS, SEGMENTS
 from solver.observations import Observations
 
 from .config import CenterlineConfig
+from .fit3d import CandidateArrays, fit_subsets, leave_one_out_planes
 from .features import FrameObservation, LimbCandidate, ViewFeatures, ViewLabels
 
 log = logging.getLogger(__name__)
@@ -45,6 +46,7 @@ class _Cand:
     ray: np.ndarray         # (6,): camera centre, unit direction of the tip; NaN if missing
     toe: np.ndarray         # (6,): camera centre, unit direction of the toe; NaN if missing
     weight: np.ndarray      # (3,): confidences of the two segments and the tip
+    flat: int = -1          # row in the frame's CandidateArrays of its kind
 
 
 @dataclass
@@ -110,47 +112,79 @@ class Labeller:
         self._prev_frame = None
 
     # -- geometry -----------------------------------------------------------------------------------
-    def _prepare(self, c: int, j: int, cand: LimbCandidate) -> _Cand:
-        cam = self.rig.cameras[c]
-        planes = np.full((2, 4), np.nan)
-        orient = np.full((2, 3), np.nan)
-        for s in range(2):
-            seg = cand.segments_px[s]
-            if np.all(np.isfinite(seg)):
-                m, d = cam.segment_planes(seg[0], seg[1])
-                planes[s, :3], planes[s, 3] = m, d
-                r = cam.rays(seg)
-                orient[s] = r[1] - r[0]
-        ray = np.full(6, np.nan)
-        if np.all(np.isfinite(cand.tip_px)):
-            ray[:3], ray[3:] = cam.center, cam.rays(cand.tip_px)
-        toe = np.full(6, np.nan)
-        if np.all(np.isfinite(cand.toe_px)):
-            toe[:3], toe[3:] = cam.center, cam.rays(cand.toe_px)
-        w = np.r_[cand.segment_confidence, cand.tip_confidence]
-        return _Cand(c, j, planes, orient, ray, toe, w)
+    def _prepare_views(self, views: Sequence[ViewFeatures | None]
+                       ) -> tuple[dict[str, tuple[list[list[_Cand]], list[int]]], np.ndarray]:
+        """Back-project every candidate of the frame: per kind (per-view candidate lists, their
+        view indices), and the triangulated navel guess (3,) (NaN if unknown).
 
-    def _fit(self, cands: list[_Cand], lengths: np.ndarray, *, with_foot: bool = False) -> _Limb3D:
-        """3D limb from the candidates given one label, with its disagreement cost (m^2)."""
-        tau2 = (0.05 * float(lengths[0])) ** 2
-        tau2_ray = (self.config.tip_tolerance * float(lengths[0])) ** 2
-        cost = 0.0
-        tip, c_tip = _triangulate([c.ray for c in cands], tau2_ray)
-        cost += c_tip
-        axes = np.full((2, 3), np.nan)
-        for s in range(2):
-            pl = np.array([c.planes[s] for c in cands if np.all(np.isfinite(c.planes[s]))])
-            if len(pl) >= 2:
-                M = pl[:, :3]
-                w, v = np.linalg.eigh(M.T @ M)
-                a = v[:, 0]
-                o = np.array([c.orient[s] for c in cands if np.all(np.isfinite(c.planes[s]))])
-                if float((o @ a).sum()) < 0:
-                    a = -a
-                axes[s] = a
-                cost += _score((M @ a) ** 2 * float(lengths[s]) ** 2, tau2, dof=len(M) - 2)
-                if s == 0 and np.all(np.isfinite(tip)):
-                    cost += _score((M @ tip - pl[:, 3]) ** 2, tau2_ray, dof=len(M) - 1)
+        All of a camera's points (segment ends, tips, toes, navel) are undistorted in one call.
+        """
+        out: dict[str, tuple[list[list[_Cand]], list[int]]] = {"arm": ([], []), "leg": ([], [])}
+        C = len(self.rig)
+        navel_rays = np.full((C, 3), np.nan)
+        for c, vf in enumerate(views):
+            if vf is None:
+                continue
+            cam = self.rig.cameras[c]
+            cands = [("leg", j, cd) for j, cd in enumerate(vf.legs)] + [("arm", j, cd) for j, cd in enumerate(vf.arms)]
+            px = np.full((6 * len(cands) + 1, 2), np.nan)
+            for i, (_, _, cd) in enumerate(cands):
+                px[6 * i:6 * i + 4] = cd.segments_px.reshape(4, 2)
+                px[6 * i + 4] = cd.tip_px
+                px[6 * i + 5] = cd.toe_px
+            px[-1] = vf.navel_px
+            if not np.any(np.isfinite(px)):
+                continue
+            rays = cam.rays(px)
+            navel_rays[c] = rays[-1]
+            if not cands:
+                continue
+            r = rays[:-1].reshape(len(cands), 6, 3)
+            ra, rb = r[:, 0:4:2], r[:, 1:4:2]                     # (n, 2, 3) segment starts, ends
+            nrm = np.cross(ra, rb)
+            norm = np.linalg.norm(nrm, axis=-1, keepdims=True)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                nrm = np.where(norm > 1e-12, nrm / norm, np.nan)
+            off = nrm @ cam.center
+            orient = rb - ra
+            for i, (kind, j, cd) in enumerate(cands):
+                planes = np.full((2, 4), np.nan)
+                ori = np.full((2, 3), np.nan)
+                for s in range(2):
+                    if np.all(np.isfinite(cd.segments_px[s])):
+                        planes[s, :3], planes[s, 3] = nrm[i, s], off[i, s]
+                        ori[s] = orient[i, s]
+                ray = np.full(6, np.nan)
+                if np.all(np.isfinite(cd.tip_px)):
+                    ray[:3], ray[3:] = cam.center, r[i, 4]
+                toe = np.full(6, np.nan)
+                if np.all(np.isfinite(cd.toe_px)):
+                    toe[:3], toe[3:] = cam.center, r[i, 5]
+                w = np.r_[cd.segment_confidence, cd.tip_confidence]
+                per_view, ids = out[kind]
+                if not ids or ids[-1] != c:
+                    per_view.append([])
+                    ids.append(c)
+                per_view[-1].append(_Cand(c, j, planes, ori, ray, toe, w))
+        return out, self._triangulate_navel(navel_rays)
+
+    def _triangulate_navel(self, rays: np.ndarray) -> np.ndarray:
+        """:meth:`Rig.triangulate` of one point from its rays (C, 3) (NaN = not seen)."""
+        seen = np.all(np.isfinite(rays), axis=-1)
+        if seen.sum() < 2:
+            return np.full(3, np.nan)
+        rays = np.where(seen[:, None], rays, 0.0)
+        centers = self.rig.centers
+        proj = (np.eye(3) - rays[:, :, None] * rays[:, None, :]) * seen[:, None, None]
+        A = proj.sum(axis=0)
+        b = (proj @ centers[..., None]).sum(axis=0)[..., 0]
+        if np.linalg.eigvalsh(A)[0] <= 1e-10:
+            return np.full(3, np.nan)
+        return np.linalg.solve(A, b)
+
+    def _limb(self, cands: list[_Cand], tip: np.ndarray, axes: np.ndarray, cost: float,
+              lengths: np.ndarray, *, with_foot: bool = False) -> _Limb3D:
+        """The 3D limb of a fitted subset: its root (tip + segment lengths along the axes), bend and foot."""
         root = np.full(3, np.nan)
         bend = np.zeros(3)
         ax = np.where(np.isfinite(axes), axes, axes[::-1])  # a missing axis: assume a straight limb
@@ -160,69 +194,93 @@ class Labeller:
             bend = axes[0] - axes[1]
         foot = np.zeros(3)
         if with_foot and np.all(np.isfinite(tip)):
+            tau2_ray = (self.config.tip_tolerance * float(lengths[0])) ** 2
             toe, _ = _triangulate([c.toe for c in cands], tau2_ray)
             if np.all(np.isfinite(toe)):
                 foot = toe - tip
-        return _Limb3D(tip, axes, root, bend, cost, foot)
+        return _Limb3D(tip, axes, root, bend, float(cost), foot)
 
-    def _assign(self, per_view: list[list[_Cand]], lengths: np.ndarray,
-                prev: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    def _fit(self, cands: list[_Cand], lengths: np.ndarray, *, with_foot: bool = False) -> _Limb3D:
+        """3D limb from the candidates given one label, with its disagreement cost."""
+        data = _arrays(cands)
+        cost, tip, axes = fit_subsets(np.ones((1, len(cands)), bool), data, lengths, self.config.tip_tolerance)
+        return self._limb(cands, tip[0], axes[0], cost[0], lengths, with_foot=with_foot)
+
+    def _assign(self, per_view: list[list[_Cand]], lengths: np.ndarray, prev: np.ndarray | None = None
+                ) -> tuple[np.ndarray, float, list[_Limb3D], CandidateArrays | None]:
         """Best per-view swap bits (V,) for views holding candidates, up to a global swap.
 
         ``prev`` (2, 3): the previous frame's two tips; a grouping whose tip rays pass near one
         previous tip each (in either global orientation) costs less, so a limb seen in few views
         is not split off its own earlier track.
+
+        Returns the bits, their cost, the two sides' fitted limbs (side of candidate j of a view
+        with bit b: (j + b) % 2) and the candidates' arrays (rows: :attr:`_Cand.flat`).
         """
         V = len(per_view)
         if V == 0:
-            return np.zeros(0, int), 0.0
-        tau2 = (self.config.track_tolerance * float(lengths[0])) ** 2
-
-        def track(sides: list[list[_Cand]], order: tuple[int, int]) -> float:
-            total = 0.0
-            for side, k in zip(sides, order):
+            return np.zeros(0, int), 0.0, [], None
+        flat = [c for cs in per_view for c in cs]
+        for i, c in enumerate(flat):
+            c.flat = i
+        data = _arrays(flat)
+        vidx = np.array([v for v, cs in enumerate(per_view) for _ in cs])
+        jidx = np.array([j for cs in per_view for j in range(len(cs))])
+        T = None
+        if prev is not None:
+            tau2 = (self.config.track_tolerance * float(lengths[0])) ** 2
+            T = np.zeros((len(flat), 2))
+            for k in range(2):
                 p = prev[k]
                 if not np.all(np.isfinite(p)):
                     continue
-                for c in side:
-                    if np.all(np.isfinite(c.ray)):
-                        diff = p - c.ray[:3]
-                        perp = diff - (diff @ c.ray[3:]) * c.ray[3:]
-                        total += min(float(perp @ perp) / tau2, 1.0)
-            return total
+                diff = p[None] - data.center
+                perp = diff - (diff * data.direction).sum(1, keepdims=True) * data.direction
+                T[:, k] = np.where(data.has_ray, np.minimum((perp ** 2).sum(1) / tau2, 1.0), 0.0)
 
-        def cost(bits: np.ndarray) -> float:
-            sides: list[list[_Cand]] = [[], []]
-            for b, cs in zip(bits, per_view):
-                for j, c in enumerate(cs):
-                    sides[(j + b) % 2].append(c)
-            geo = self._fit(sides[0], lengths).cost + self._fit(sides[1], lengths).cost
-            if prev is not None:
-                geo += min(track(sides, (0, 1)), track(sides, (1, 0)))
-            return geo
+        def evaluate(bits: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+            side = (jidx[None] + bits[:, vidx]) % 2               # (K, N)
+            S = np.concatenate([side == 0, side == 1])
+            fit = fit_subsets(S, data, lengths, self.config.tip_tolerance)
+            K = len(bits)
+            total = fit[0][:K] + fit[0][K:]
+            if T is not None:
+                s0, s1 = (side == 0).astype(float), (side == 1).astype(float)
+                total = total + np.minimum(s0 @ T[:, 0] + s1 @ T[:, 1], s0 @ T[:, 1] + s1 @ T[:, 0])
+            return np.where(np.isnan(total), np.inf, total), fit
 
         if V - 1 <= self.config.max_views_exhaustive:
-            best, best_bits = np.inf, np.zeros(V, int)
-            for rest in itertools.product((0, 1), repeat=V - 1):
-                bits = np.array((0,) + rest)
-                c = cost(bits)
-                if c < best:
-                    best, best_bits = c, bits
-            return best_bits, best
-        bits = np.zeros(V, int)
-        best = cost(bits)
-        for _ in range(3):
-            improved = False
-            for v in range(1, V):
-                bits[v] ^= 1
-                c = cost(bits)
-                if c < best:
-                    best, improved = c, True
-                else:
+            rest = np.array(list(itertools.product((0, 1), repeat=V - 1)), int).reshape(2 ** (V - 1), V - 1)
+            all_bits = np.concatenate([np.zeros((len(rest), 1), int), rest], axis=1)
+            total, fit = evaluate(all_bits)
+            k = int(np.argmin(total))
+            best_bits, best = all_bits[k], float(total[k])
+            K = len(all_bits)
+            parts = [(fit[0][k], fit[1][k], fit[2][k]), (fit[0][K + k], fit[1][K + k], fit[2][K + k])]
+        else:
+            bits = np.zeros(V, int)
+            total, fit = evaluate(bits[None])
+            best = float(total[0])
+            for _ in range(3):
+                improved = False
+                for v in range(1, V):
                     bits[v] ^= 1
-            if not improved:
-                break
-        return bits, best
+                    t, _f = evaluate(bits[None])
+                    if float(t[0]) < best:
+                        best, improved = float(t[0]), True
+                    else:
+                        bits[v] ^= 1
+                if not improved:
+                    break
+            best_bits = bits
+            _, fit = evaluate(bits[None])
+            parts = [(fit[0][0], fit[1][0], fit[2][0]), (fit[0][1], fit[1][1], fit[2][1])]
+        sides: list[list[_Cand]] = [[], []]
+        for b, cs in zip(best_bits, per_view):
+            for j, cd in enumerate(cs):
+                sides[(j + b) % 2].append(cd)
+        fits = [self._limb(sides[i], parts[i][1], parts[i][2], parts[i][0], lengths, with_foot=True) for i in range(2)]
+        return best_bits, best, fits, data
 
     # -- the frame ---------------------------------------------------------------------------------
     def label(self, frame: int, views: Sequence[ViewFeatures | None]) -> FrameObservation:
@@ -259,29 +317,23 @@ class Labeller:
             if vf is not None and np.all(np.isfinite(vf.navel_px)):
                 pts[0, c, POINTS.index("navel")] = vf.navel_px
                 pconf[0, c, POINTS.index("navel")] = vf.navel_confidence
-        navel_m, _, _ = self.rig.triangulate(pts[0, :, POINTS.index("navel")])
+        prepared, navel_m = self._prepare_views(views)
         points_m[POINTS.index("navel")] = navel_m
         for kind in ("leg", "arm"):
             limb0 = 0 if kind == "arm" else 2  # left limb index in LIMBS
             lengths = self.body.limb_lengths()[limb0]
-            per_view: list[list[_Cand]] = []
-            view_ids: list[int] = []
             for c, vf in enumerate(views):
-                cands = [] if vf is None else list(vf.arms if kind == "arm" else vf.legs)
-                labels_out[kind][c] = ["dropped"] * len(cands)
-                if cands:
-                    per_view.append([self._prepare(c, j, cd) for j, cd in enumerate(cands)])
-                    view_ids.append(c)
+                labels_out[kind][c] = ["dropped"] * (0 if vf is None else len(vf.arms if kind == "arm" else vf.legs))
+            per_view, view_ids = prepared[kind]
             if not per_view:
                 frame_reasons.append(f"{kind}s: no candidates in any view")
                 continue
-            bits, cost = self._assign(per_view, lengths, self._prev.get(kind) if continuous else None)
+            bits, cost, fits, data = self._assign(per_view, lengths, self._prev.get(kind) if continuous else None)
             total_cost += cost
             sides: list[list[_Cand]] = [[], []]
             for b, cs in zip(bits, per_view):
                 for j, cd in enumerate(cs):
                     sides[(j + b) % 2].append(cd)
-            fits = [self._fit(sides[0], lengths, with_foot=True), self._fit(sides[1], lengths, with_foot=True)]
             swap, why = self._global_swap(kind, fits, body_cues, continuous)
             if why:
                 frame_reasons.append(f"{kind}s: {why}")
@@ -302,7 +354,7 @@ class Labeller:
             reach = (b.h1 + b.shoulder_half + float(lengths.sum()) + float(b.hand.max())) if kind == "arm" \
                 else (b.h2 + b.hip_half + float(lengths.sum()))
             for side in range(2):
-                keep = self._inliers(sides[side], fits[side], lengths)
+                keep = self._inliers(sides[side], fits[side], lengths, data)
                 tip = fits[side].tip
                 if np.all(np.isfinite(tip)) and np.all(np.isfinite(navel_m)) and \
                         float(np.linalg.norm(tip - navel_m)) > 1.25 * reach + 0.1:
@@ -500,34 +552,37 @@ class Labeller:
         if "arm_hips" in self._evidence:
             self._evidence["arm_hips"] = -self._evidence["arm_hips"]
 
-    def _inliers(self, cands: list[_Cand], fit: _Limb3D, lengths: np.ndarray) -> list[tuple[bool, bool, bool]]:
+    def _inliers(self, cands: list[_Cand], fit: _Limb3D, lengths: np.ndarray,
+                 data: CandidateArrays | None = None) -> list[tuple[bool, bool, bool]]:
         """Per candidate: keep (distal segment, proximal segment, tip) after leave-one-out checks."""
         cfg = self.config
-        out = []
+        if data is None:
+            data = _arrays(cands)
+            member = np.arange(len(cands))
+        else:
+            member = np.array([c.flat for c in cands], int)
         lim = np.sin(np.radians(cfg.plane_outlier_deg))
+        ks = [leave_one_out_planes(member, data, s, lim) for s in range(2)]
+        out = []
+        tip_ok = bool(np.all(np.isfinite(fit.tip)))
         for i, cd in enumerate(cands):
-            others = [c for j, c in enumerate(cands) if j != i]
-            ks = []
-            for s in range(2):
-                if not np.all(np.isfinite(cd.planes[s])):
-                    ks.append(False)
-                    continue
-                pl = np.array([c.planes[s] for c in others if np.all(np.isfinite(c.planes[s]))])
-                if len(pl) < 2:
-                    ks.append(True)
-                    continue
-                w, v = np.linalg.eigh(pl[:, :3].T @ pl[:, :3])
-                # Judge only against a well-conditioned axis of the others (planes from
-                # well-separated views) that agree among themselves.
-                weak = w[1] < np.sin(np.radians(20.0)) ** 2 or w[0] > len(pl) * lim ** 2
-                ks.append(bool(weak or abs(float(cd.planes[s, :3] @ v[:, 0])) <= lim))
             kt = True
-            if np.all(np.isfinite(cd.ray)) and np.all(np.isfinite(fit.tip)):
-                diff = fit.tip - cd.ray[:3]
-                perp = diff - (diff @ cd.ray[3:]) * cd.ray[3:]
+            if tip_ok and data.has_ray[member[i]]:
+                d = data.direction[member[i]]
+                diff = fit.tip - data.center[member[i]]
+                perp = diff - (diff @ d) * d
                 kt = bool(np.linalg.norm(perp) <= cfg.point_outlier_fraction * float(lengths[0]))
-            out.append((ks[0], ks[1], kt))
+            out.append((bool(ks[0][i]), bool(ks[1][i]), kt))
         return out
+
+
+def _arrays(cands: list[_Cand]) -> CandidateArrays:
+    """The candidates' geometry as arrays (rows in list order)."""
+    if not cands:
+        z = np.zeros((0, 6))
+        return CandidateArrays.build(z, np.zeros((0, 2, 4)), np.zeros((0, 2, 3)))
+    return CandidateArrays.build(np.array([c.ray for c in cands]), np.array([c.planes for c in cands]),
+                                 np.array([c.orient for c in cands]))
 
 
 __all__ = ["Labeller"]

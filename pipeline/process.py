@@ -101,8 +101,13 @@ def progress(total: int, *, quiet: bool, desc: str, unit: str = "frame"):
     """A tqdm bar on stderr (frames done, frames/s, time left); disabled when quiet or not a TTY."""
     from tqdm import tqdm
 
+    class _Bar(tqdm):
+        # No monitor thread (tqdm starts one per process, even for a disabled bar): 'run' forks
+        # its workers after the bar exists, and a process should fork with no other thread alive.
+        monitor_interval = 0
+
     disable = quiet or not sys.stderr.isatty()
-    return tqdm(total=total, desc=desc, unit=unit, disable=disable, dynamic_ncols=True, leave=False)
+    return _Bar(total=total, desc=desc, unit=unit, disable=disable, dynamic_ncols=True, leave=False)
 
 
 _AXIS_NAMES = (("segment_", SEGMENTS), ("point_", POINTS), ("limb_", LIMBS), ("joint_", JOINTS))

@@ -96,6 +96,11 @@ class FrameWriter:
         # carries the choice from one batch to the next (solver.sequence_prior).
         self.prior: Any = None
 
+    def mark(self) -> None:
+        """Start counting the labelling's CPU from now (e.g. once the workers have started: the
+        main process's share of their start-up, the JIT warm-up, is not the first frame's)."""
+        self._cpu_mark = time.thread_time()
+
     def add(self, frame: int, views: list, fo: Any, *, label_s: float) -> None:
         now = time.thread_time()
         self.pending.append((frame, views, fo, label_s, now - self._cpu_mark))

@@ -9,6 +9,14 @@ view's features (:func:`centerline.extract_view`) and encodes what the log needs
 optional JPEG), so only small results cross process boundaries. :func:`iter_views` yields
 frames strictly in order with a bounded number of blocks in flight: memory is constant in the
 video's length. The stateful cross-view labelling and the solver stay in the main process.
+
+Worker processes are forked (POSIX) from the main process once it has imported everything and
+compiled the centre-line code's numba JIT (:func:`warm_up`), so the workers inherit both instead of
+paying them again (a spawned worker re-imports numpy / OpenCV / scikit-image / skan and re-compiles
+skan's jitclass: ~3 s of CPU each). Forking is made safe by (a) OpenCV's thread pool being shut
+down in the main process first (``cv2.setNumThreads(1)``: a child forked while the parent's pool
+exists deadlocks in it), (b) every worker forked before any thread of the pools starts, and (c) no
+other thread doing work then. ``SILMOCAP_WORKER_START=spawn`` starts them the old way.
 """
 from __future__ import annotations
 
@@ -18,6 +26,8 @@ import logging
 import multiprocessing as mp
 import os
 import signal
+import sys
+import threading
 import time
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures import TimeoutError as FutureTimeout
@@ -38,6 +48,17 @@ STALL_TIMEOUT_ENV = "SILMOCAP_STALL_TIMEOUT_S"
 STALL_TIMEOUT_S = 120.0
 TEST_STALL_ENV = "SILMOCAP_TEST_WORKER_STALL_AT"
 """Test hook: a worker process sleeps (as if stuck) when asked for a block starting at or after this frame."""
+START_METHOD_ENV = "SILMOCAP_WORKER_START"
+"""How worker processes start: ``fork`` (default where the platform has it) or ``spawn``."""
+
+
+def start_method() -> str:
+    """The worker processes' start method: :data:`START_METHOD_ENV` if valid, else ``fork`` where available."""
+    available = mp.get_all_start_methods()
+    wanted = os.environ.get(START_METHOD_ENV, "").strip().lower()
+    if wanted in ("fork", "spawn") and wanted in available:
+        return wanted
+    return "fork" if "fork" in available else "spawn"
 
 
 def stall_timeout_s() -> float:
@@ -258,6 +279,9 @@ _WORKER: ViewWorker | None = None
 def _init_worker(session: Session, cameras: list[str], frames: range, settings: ViewSettings) -> None:
     # Ctrl-C is the main process's to handle: it finishes the log and stops the workers.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # A forked worker inherits the main process's SIGTERM handler (SIGTERM as Ctrl-C): a worker
+    # told to stop stops.
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     # SIGUSR1 prints every thread's Python stack on stderr: what the stall guard asks a stuck
     # worker for (with -vv) before stopping it, so a hang leaves a trace to act on.
     import faulthandler
@@ -274,9 +298,9 @@ def _init_worker(session: Session, cameras: list[str], frames: range, settings: 
         # its decoding threads are stopped and joined first, so none is inside OpenCV / FFmpeg
         # (holding their locks) while the interpreter and the libraries' destructors tear down.
         atexit.register(_close_worker)
-        if settings.extract:
+        if settings.extract and not _WARM:
             # The JIT compilation of the skeleton code (skan's numba jitclass, not cacheable on
-            # disk) happens here, while the main process starts up, not on the first frame.
+            # disk) happens here, not on the first frame (a forked worker inherits it compiled).
             warm_up(session)
     except InputError as exc:
         _WORKER = _WorkerError("input", exc.source, exc.problem, exc.fix)  # type: ignore[assignment]
@@ -305,10 +329,15 @@ def _run_block(n: int) -> "list[tuple[int, list[ViewResult]]] | _WorkerError":
         return _WorkerError("other", "", f"a worker failed: {type(exc).__name__}: {exc}", "")
 
 
+_WARM = False
+"""True once :func:`warm_up` has run in this process (inherited by forked workers)."""
+
+
 def warm_up(session: Session) -> None:
     """Run the centre-line extraction once on a drawn stick figure, so its JIT compilation happens here."""
     import cv2
 
+    global _WARM
     try:
         from centerline import extract_view
 
@@ -323,6 +352,7 @@ def warm_up(session: Session) -> None:
             cv2.line(mask, p[a], p[b], 255, max(2, int(s * 0.4)))
         cv2.circle(mask, p["head"], max(2, int(s * 0.6)), 255, -1)
         extract_view(mask > 0, cam, session.body)
+        _WARM = True
     except Exception as exc:  # noqa: BLE001 - only a speed-up; the real frames report real problems
         log.debug("warm-up of the centre-line extraction failed: %s", exc)
 
@@ -369,13 +399,23 @@ def iter_views(session: Session, frames: range, settings: ViewSettings, *, worke
     groups = split_cameras(cameras, workers)
     order = {c: i for i, c in enumerate(cameras)}
     stall_s = stall_timeout_s() if stall_timeout is None else float(stall_timeout)
-    # spawn, not fork: a forked child deadlocks in OpenCV's thread pool once the parent has used it.
-    ctx = mp.get_context("spawn")
-    pools = [ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_init_worker,
-                                 initargs=(session, g, frames, settings)) for g in groups]
+    method = start_method()
+    pools: list[ProcessPoolExecutor] = []
     pending: list[list[Future]] = [[] for _ in groups]
     finished = False
+    cv_threads = _prepare_fork(session, settings) if method == "fork" else None
     try:
+        ctx = mp.get_context(method)
+        with _one_thread_per_library():
+            for g in groups:
+                pools.append(ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_init_worker,
+                                                 initargs=(session, g, frames, settings)))
+            if method == "fork":
+                # Every worker is forked now, before the first submission starts the first pool's
+                # manager thread: a child forked while another thread runs may inherit a lock that
+                # thread held (CPython issue 90622; ProcessPoolExecutor asserts it for one pool).
+                for p in pools:
+                    _launch(p)
         remaining = len(frames)
         queued = 0
 
@@ -388,7 +428,7 @@ def iter_views(session: Session, frames: range, settings: ViewSettings, *, worke
                 queued += n
 
         with _one_thread_per_library():
-            top_up()  # the first submissions start the worker processes (spawn: their environment is copied then)
+            top_up()  # the first submissions start spawned worker processes (their environment is copied then)
         while pending[0]:
             parts = []
             for k, q in enumerate(pending):
@@ -424,6 +464,44 @@ def iter_views(session: Session, frames: range, settings: ViewSettings, *, worke
         # early close their blocks in progress are of no use: they are stopped at once, so the
         # log is finished without waiting for them.
         stop_pools(pools, grace_s=5.0 if finished else 0.0)
+        if cv_threads is not None:
+            import cv2
+
+            cv2.setNumThreads(cv_threads)
+
+
+def _prepare_fork(session: Session, settings: ViewSettings) -> int:
+    """Make this process safe and worth forking workers from; returns OpenCV's thread count to restore.
+
+    OpenCV's thread pool is shut down (``setNumThreads(1)`` joins its threads): a child forked
+    while it exists finds its state but not its threads, and the child's own ``setNumThreads(1)``
+    then waits for them for ever (measured: both children hung; with the pool shut down first,
+    neither). The main process works single-threaded while the workers run anyway: they hold
+    the cores. The centre-line code is JIT-compiled here once, for every worker. Buffered output
+    is flushed so that no child writes it a second time.
+    """
+    import cv2
+
+    previous = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    if settings.extract and not _WARM:
+        warm_up(session)
+    others = [t.name for t in threading.enumerate() if t is not threading.current_thread()]
+    if others:
+        log.debug("forking workers with other threads alive: %s", ", ".join(others))
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError, AttributeError):
+            pass
+    return previous
+
+
+def _launch(pool: ProcessPoolExecutor) -> None:
+    """Fork a pool's worker processes now (CPython's private methods: 3.11+ ``_launch_processes``, 3.10 ``_adjust_process_count``)."""
+    launch = getattr(pool, "_launch_processes", None) or getattr(pool, "_adjust_process_count", None)
+    if launch is not None:
+        launch()
 
 
 _LIBRARY_THREADS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")

@@ -196,6 +196,7 @@ def main(args: argparse.Namespace) -> int:
                     for frame, views in frames_views:
                         if frame == frames.start:
                             bar.set_description("run", refresh=False)  # the workers' start-up is over
+                            writer.mark()
                         t0 = time.perf_counter()
                         fo = label_frame(labeller, session, frame, views, logger)
                         writer.add(frame, views, fo, label_s=time.perf_counter() - t0)

@@ -75,6 +75,31 @@ def _edges(body: Body) -> list[tuple[str, str, float]]:
     return e
 
 
+def _body_key(body: Body) -> tuple[float, ...]:
+    return tuple(float(v) for v in body.limb_lengths().ravel()) + (body.shoulder_half, body.hip_half, body.h1, body.h2)
+
+
+_PATHS: dict = {}
+
+
+def _path_tables(body: Body) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`path_lengths` and its extension by the navel guess as a 16th point (read-only, cached
+    per body dimensions: a few bodies per process)."""
+    key = _body_key(body)
+    hit = _PATHS.get(key)
+    if hit is None:
+        D, adj = path_lengths(body)
+        D16 = np.block([[D, D[:, J["navel"]][:, None]], [D[J["navel"]][None, :], np.zeros((1, 1))]])
+        adj16 = np.pad(adj, ((0, 1), (0, 1)))
+        hit = (D, adj, D16, adj16)
+        for a in hit:
+            a.setflags(write=False)
+        if len(_PATHS) > 64:
+            _PATHS.clear()
+        _PATHS[key] = hit
+    return hit
+
+
 def path_lengths(body: Body) -> tuple[np.ndarray, np.ndarray]:
     """Model path lengths (15, 15) between joints along the kinematic tree, metres, and the
     adjacency mask (15, 15) bool (bones)."""
@@ -131,7 +156,7 @@ def gate_reach(joints: np.ndarray, reasons: np.ndarray, sigma_m: np.ndarray, bod
     -------
     joints, reasons, and ``gated (F, 15)`` bool (removed or recomputed by this check).
     """
-    D, adj = path_lengths(body)
+    D, adj, D16, adj16 = _path_tables(body)
     joints = joints.copy()
     reasons = reasons.copy()
     F = joints.shape[0]
@@ -139,7 +164,7 @@ def gate_reach(joints: np.ndarray, reasons: np.ndarray, sigma_m: np.ndarray, bod
     # A joint's predicted noise widens its tolerance only up to the model's own slack at the trunk's
     # scale: a joint predicted to be decimetres uncertain is no evidence against anything.
     sig_cap = (options.rel_tol * (body.h1 + body.h2) + options.abs_tol_m) / options.k_sigma
-    sig = np.minimum(np.nan_to_num(sigma_m, nan=0.0), sig_cap)
+    sig = np.minimum(np.where(np.isnan(sigma_m), 0.0, sigma_m), sig_cap)
     gated = np.zeros((F, n), bool)
     names = list(JOINTS)
     # Priority on ties: ends before middles before roots before the torso (ends are single
@@ -150,7 +175,7 @@ def gate_reach(joints: np.ndarray, reasons: np.ndarray, sigma_m: np.ndarray, bod
             order[J[name]] = 0.3 - 0.1 * rank
     order = np.broadcast_to(order, (F, n))
     if suspicion is not None:
-        sus = np.nan_to_num(suspicion, nan=0.0)
+        sus = np.where(np.isnan(suspicion), 0.0, suspicion)
         order = 0.5 * sus / (1.0 + sus) + 0.1 * order  # in [0, 0.53): never outweighs one violation
     pts = joints
     if anchor_m is not None:
@@ -158,37 +183,42 @@ def gate_reach(joints: np.ndarray, reasons: np.ndarray, sigma_m: np.ndarray, bod
         # uncertainty: an independent anchor where few joints are determined. On ties it wins when
         # ``anchor_trusted`` (seen in 3 or more views: its rays agree with each other), else it is
         # removed first (it is rough). Never emitted.
-        D = np.block([[D, D[:, J["navel"]][:, None]], [D[J["navel"]][None, :], np.zeros((1, 1))]])
-        adj = np.pad(adj, ((0, 1), (0, 1)))
-        sig = np.concatenate([sig, np.nan_to_num(anchor_sigma_m, nan=0.0)[:, None]], axis=1)
+        D, adj = D16, adj16
+        sig = np.concatenate([sig, np.where(np.isnan(anchor_sigma_m), 0.0, anchor_sigma_m)[:, None]], axis=1)
         trusted = np.ones(F, bool) if anchor_trusted is None else np.asarray(anchor_trusted, bool)
         order = np.concatenate([order, np.where(trusted, -0.5, 0.55)[:, None]], axis=1)
         pts = np.concatenate([joints, anchor_m[:, None]], axis=1)
         names.append("the navel guess")
     pair_sig = np.sqrt(sig[:, :, None] ** 2 + sig[:, None, :] ** 2)
     tol = options.rel_tol * D[None] + options.abs_tol_m + options.k_sigma * pair_sig  # (F, n, n)
+    upper, lower = D[None] + tol, D[None] - tol
+    act = np.arange(F)  # frames that may still violate: one without a violation never gets one
     for _ in range(len(names)):
-        ok = np.all(np.isfinite(pts), axis=-1)
-        dist = np.linalg.norm(pts[:, :, None] - pts[:, None, :], axis=-1)
+        pa = pts[act]
+        ok = np.isfinite(pa).all(axis=-1)
+        diff = pa[:, :, None] - pa[:, None, :]
+        dist = np.sqrt((diff * diff).sum(axis=-1))
         pair_ok = ok[:, :, None] & ok[:, None, :]
         with np.errstate(invalid="ignore"):
-            too_far = pair_ok & (dist > D[None] + tol)
-            too_short = pair_ok & adj[None] & (dist < D[None] - tol)
+            too_far = pair_ok & (dist > upper[act])
+            too_short = pair_ok & adj[None] & (dist < lower[act])
         bad = too_far | too_short
         count = bad.sum(axis=2)
-        if not np.any(count):
+        viol = count.max(axis=1) > 0
+        if not viol.any():
             break
-        score = np.where(count > 0, count + order, -1.0)
+        score = np.where(count > 0, count + order[act], -1.0)
         worst = np.argmax(score, axis=1)
-        f = np.nonzero(count.max(axis=1) > 0)[0]
-        j = worst[f]
+        fl = np.nonzero(viol)[0]  # local rows
+        f = act[fl]
+        j = worst[fl]
         # The partner with the largest excess, for the reason.
-        excess = np.where(bad[f, j], np.abs(dist[f, j] - D[j]) - tol[f, j], -np.inf)
+        excess = np.where(bad[fl, j], np.abs(dist[fl, j] - D[j]) - tol[f, j], -np.inf)
         p = np.argmax(excess, axis=1)
-        for fi, ji, pi in zip(f, j, p):  # only frames with a violation; reasons are strings
+        for fli, fi, ji, pi in zip(fl, f, j, p):  # only frames with a violation; reasons are strings
             if ji >= n:
                 continue  # the anchor: not a joint
-            d, model = dist[fi, ji, pi], D[ji, pi]
+            d, model = dist[fli, ji, pi], D[ji, pi]
             if adj[ji, pi]:
                 what = f"{names[ji]} inconsistent with the bone to {names[pi]} ({_fmt(d)} m from it, model {_fmt(model)} m)"
             else:
@@ -197,6 +227,7 @@ def gate_reach(joints: np.ndarray, reasons: np.ndarray, sigma_m: np.ndarray, bod
         pts[f, j] = np.nan
         real = j < n
         gated[f[real], j[real]] = True
+        act = f
     joints = pts[:, :n]
     # A root hangs off its middle joint (root = middle + len_up a_up): it goes with it.
     for limb in LIMBS:

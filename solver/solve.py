@@ -6,7 +6,6 @@ torso (:mod:`solver.torso`, ``"robust"`` by default or the paper's ``"paper"``).
 from __future__ import annotations
 
 import logging
-import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -52,6 +51,31 @@ class SolverOptions:
     def __post_init__(self) -> None:
         if self.torso not in TORSO_METHODS:
             raise ValueError(f"SolverOptions.torso is {self.torso!r}; choose one of {', '.join(TORSO_METHODS)}")
+
+
+_LIMB_IDX_FLAT = _LIMB_JOINT_IDX.ravel()
+_END_PTS = [POINT_INDEX[LIMB_JOINTS[l][0]] for l in LIMBS]  # each limb's end point (wrist / ankle)
+
+
+def _nan0(a: np.ndarray) -> np.ndarray:
+    """``np.nan_to_num(a)`` of a float array (NaN -> 0, +-inf -> +-max)."""
+    big = np.finfo(float).max
+    return np.minimum(np.maximum(np.where(np.isnan(a), 0.0, a), -big), big)
+
+
+def _nanmedian_rows(values: np.ndarray) -> np.ndarray:
+    """``np.nanmedian(values, axis=1)`` of (F, K) (NaN for all-NaN rows), without its masked-array
+    overhead: sorted with NaN last, the middle finite entry (mean of the two middle ones)."""
+    F = values.shape[0]
+    if F == 0:
+        return np.zeros(0)
+    srt = np.sort(values, axis=1)  # NaN sort last
+    n = np.isfinite(values).sum(axis=1)
+    rows = np.arange(F)
+    lo = np.maximum((n - 1) // 2, 0)
+    hi = np.maximum(n // 2, 0)
+    med = (srt[rows, lo] + srt[rows, hi]) / 2.0
+    return np.where(n > 0, med, np.nan)
 
 
 def _finite_rms(values: np.ndarray) -> np.ndarray:
@@ -129,24 +153,23 @@ def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = S
     limb_joints, limb_reasons, root_cov = limbs.joints_m, limbs.reasons, limbs.root_cov_m2
     # Predicted std per joint: the limb stage's worst-direction std, at least the frame's noise. The
     # frame's noise here is the median over segments (one wrong segment inflates the rms by itself).
-    with np.errstate(invalid="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN frames
-        robust_sigma = np.nanmedian(limbs.diagnostics["segment_plane_rms_m"], axis=1) if F else np.zeros(0)
-    joint_sig = np.repeat(np.nan_to_num(robust_sigma, nan=0.0)[:, None], len(JOINTS), axis=1)
-    lsig = np.nan_to_num(limbs.diagnostics["limb_joint_sigma_m"], nan=0.0)
-    joint_sig[:, _LIMB_JOINT_IDX.ravel()] = np.maximum(joint_sig[:, _LIMB_JOINT_IDX.ravel()], lsig.reshape(F, 12))
+    robust_sigma = _nanmedian_rows(limbs.diagnostics["segment_plane_rms_m"])
+    robust_sigma0 = np.where(np.isnan(robust_sigma), 0.0, robust_sigma)
+    joint_sig = np.repeat(robust_sigma0[:, None], len(JOINTS), axis=1)
+    lsig = limbs.diagnostics["limb_joint_sigma_m"]
+    lsig = np.where(np.isnan(lsig), 0.0, lsig)
+    joint_sig[:, _LIMB_IDX_FLAT] = np.maximum(joint_sig[:, _LIMB_IDX_FLAT], lsig.reshape(F, 12))
     # Suspicion per joint: residuals of its data over the frame's (robust) noise.
     sus = np.zeros((F, len(JOINTS)))
     with np.errstate(invalid="ignore", divide="ignore"):
-        scale = np.maximum(np.nan_to_num(robust_sigma, nan=0.0), options.torso_options.min_joint_sigma_m)[:, None]
+        scale = np.maximum(robust_sigma0, options.torso_options.min_joint_sigma_m)[:, None]
         prms = limbs.diagnostics["point_rms_m"] / scale
         srms = limbs.diagnostics["segment_plane_rms_m"] / scale
-    for k, limb in enumerate(LIMBS):
-        end_n, mid_n, root_n = LIMB_JOINTS[limb]
-        sus[:, JOINT_INDEX[end_n]] = np.nan_to_num(prms[:, POINT_INDEX[end_n]])
-        sus[:, JOINT_INDEX[mid_n]] = np.fmax(srms[:, 2 * k], srms[:, 2 * k + 1])
-        sus[:, JOINT_INDEX[root_n]] = np.nan_to_num(srms[:, 2 * k + 1])
-    sus = np.nan_to_num(sus)
+    # Per limb: end <- its rays' rms, middle <- the worse of both segments' planes, root <- the upper's.
+    sus[:, _LIMB_JOINT_IDX[:, 0]] = prms[:, _END_PTS]
+    sus[:, _LIMB_JOINT_IDX[:, 1]] = np.fmax(srms[:, 0::2], srms[:, 1::2])
+    sus[:, _LIMB_JOINT_IDX[:, 2]] = srms[:, 1::2]
+    sus = _nan0(sus)
     # The navel guess' uncertainty as the robust torso takes it (at least a tenth of the trunk).
     guess_sig = np.full(F, options.torso_options.navel_guess_sigma * (body.h1 + body.h2))
     swapped = np.zeros((F, 2), int)
@@ -158,11 +181,13 @@ def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = S
         # by far more than the frame's other segments do has a wrong plane among them; its middle
         # joint (the planes' intersection) and the root placed from it are not emitted.
         limb_joints, limb_reasons = limb_joints.copy(), limb_reasons.copy()
-        plane_bad = srms > gate.k_sigma  # srms is in units of the frame's median segment rms
-        for k, limb in enumerate(LIMBS):
+        with np.errstate(invalid="ignore"):
+            plane_bad = srms > gate.k_sigma  # srms is in units of the frame's median segment rms
+            point_bad = prms[:, _END_PTS] > gate.k_sigma
+        for k, limb in enumerate(LIMBS if (plane_bad.any() or point_bad.any()) else ()):
             end_n, mid_n, root_n = LIMB_JOINTS[limb]
             for s_ in (2 * k, 2 * k + 1):
-                bad = np.nan_to_num(plane_bad[:, s_]) & np.all(np.isfinite(limb_joints[:, JOINT_INDEX[mid_n]]), -1)
+                bad = plane_bad[:, s_] & np.all(np.isfinite(limb_joints[:, JOINT_INDEX[mid_n]]), -1)
                 if not np.any(bad):
                     continue
                 rms_m = limbs.diagnostics["segment_plane_rms_m"][bad, s_]
@@ -175,7 +200,7 @@ def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = S
                             limb_reasons[f_, JOINT_INDEX[n_]] = why
                             gated[f_, JOINT_INDEX[n_]] = True
             # Likewise a wrist / ankle whose rays miss it by far more: from its elbow / knee instead.
-            pb = np.nan_to_num(prms[:, POINT_INDEX[end_n]]) > gate.k_sigma
+            pb = point_bad[:, k].copy()
             e_, m_ = JOINT_INDEX[end_n], JOINT_INDEX[mid_n]
             pb &= np.all(np.isfinite(limb_joints[:, e_]), -1)
             if np.any(pb):

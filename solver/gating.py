@@ -116,6 +116,14 @@ def path_lengths(body: Body) -> tuple[np.ndarray, np.ndarray]:
     return D, adj
 
 
+# Priority on ties: ends before middles before roots before the torso (see gate_reach).
+_TIE_ORDER = np.zeros(len(JOINTS))
+for _limb in LIMBS:
+    for _rank, _name in enumerate(LIMB_JOINTS[_limb]):
+        _TIE_ORDER[J[_name]] = 0.3 - 0.1 * _rank
+_TIE_ORDER.setflags(write=False)
+
+
 def _fmt(x: float) -> str:
     return f"{x:.2f}"
 
@@ -169,11 +177,7 @@ def gate_reach(joints: np.ndarray, reasons: np.ndarray, sigma_m: np.ndarray, bod
     names = list(JOINTS)
     # Priority on ties: ends before middles before roots before the torso (ends are single
     # triangulations; roots and the torso rest on more views).
-    order = np.zeros(n)
-    for limb in LIMBS:
-        for rank, name in enumerate(LIMB_JOINTS[limb]):
-            order[J[name]] = 0.3 - 0.1 * rank
-    order = np.broadcast_to(order, (F, n))
+    order = np.broadcast_to(_TIE_ORDER, (F, n))
     if suspicion is not None:
         sus = np.where(np.isnan(suspicion), 0.0, suspicion)
         order = 0.5 * sus / (1.0 + sus) + 0.1 * order  # in [0, 0.53): never outweighs one violation
@@ -229,6 +233,8 @@ def gate_reach(joints: np.ndarray, reasons: np.ndarray, sigma_m: np.ndarray, bod
         gated[f[real], j[real]] = True
         act = f
     joints = pts[:, :n]
+    if not gated.any():
+        return joints, reasons, gated
     # A root hangs off its middle joint (root = middle + len_up a_up): it goes with it.
     for limb in LIMBS:
         _, mid, root = LIMB_JOINTS[limb]

@@ -535,7 +535,7 @@ def _robust_pool(values: np.ndarray, dof: np.ndarray, q: float = 0.25) -> np.nda
     ok = np.isfinite(v)
     n = ok.sum(axis=1)
     srt = np.sort(np.where(ok, v, np.inf), axis=1)
-    pos = np.clip(q * (n - 1), 0, None)
+    pos = np.maximum(q * (n - 1), 0)
     lo = np.floor(pos).astype(int)
     hi = np.minimum(lo + 1, np.maximum(n - 1, 0))
     rows = np.arange(len(v))
@@ -552,12 +552,13 @@ def _robust_noise(inner: dict) -> tuple[np.ndarray, np.ndarray]:
     dof_s = np.where(views >= 3, views - 2, 0)
     with np.errstate(invalid="ignore", divide="ignore"):
         seg_var = _nan0(inner["wresid"]) / np.maximum(dof_s, 1) * views / np.maximum(w.sum(axis=1), 1e-300)
-    sm2 = np.maximum(np.nan_to_num(_robust_pool(seg_var, dof_s), nan=np.inf), 1e-5**2)
+    sm2 = _robust_pool(seg_var, dof_s)
+    sm2 = np.maximum(np.where(np.isnan(sm2), np.inf, sm2), 1e-5**2)
     lp = inner["limb_pts"]
     pv, prms = inner["pviews"][:, lp], inner["prms"][:, lp]
     dof_p = np.where(np.isfinite(prms) & (pv >= 2), 2 * pv - 3, 0)
     sd2 = _robust_pool(_nan0(prms) ** 2 * pv / np.maximum(dof_p, 1), dof_p)
-    sd2 = np.maximum(np.nan_to_num(sd2, nan=np.inf), 1e-4**2)
+    sd2 = np.maximum(np.where(np.isnan(sd2), np.inf, sd2), 1e-4**2)
     return sm2, sd2
 
 
@@ -657,6 +658,7 @@ def _outliers(sol: LimbSolution, inner: dict, options: LimbOptions) -> tuple[np.
     return seg_bad, pt_bad
 
 
+@functools.lru_cache(maxsize=16)
 def _chi2_1_quantile(p: float) -> float:
     """x with P(chi2_1 > x) = p: the square of the standard normal's two-sided quantile."""
     # Inverse of erfc by bisection (numpy only; 60 halvings, exact to double precision).

@@ -33,6 +33,7 @@ _RIGHT_LEG = [J["right_ankle"], J["right_knee"], J["right_hip"]]
 _UPPER = _LEFT_ARM + _RIGHT_ARM + [J["neck"]]
 _LOWER = _LEFT_LEG + _RIGHT_LEG + [J["pelvis"]]
 _ROOTS = ("left_shoulder", "right_shoulder", "left_hip", "right_hip")
+_ROOT_IDX = [J[n] for n in _ROOTS]
 
 
 _FMAX = float(np.finfo(float).max)
@@ -251,7 +252,13 @@ def _base_reasons(joints: np.ndarray, reasons: np.ndarray) -> tuple[np.ndarray, 
     """Neck / pelvis (midpoints) and their reasons; the navel's reason when the torso cannot start."""
     out = joints.copy()
     rs = reasons.copy()
-    known = {n: np.all(np.isfinite(joints[:, J[n]]), axis=-1) for n in _ROOTS}
+    roots_known = np.isfinite(joints[:, _ROOT_IDX]).all(axis=-1)  # (F, 4)
+    if roots_known.all():  # the usual case: no strings to build
+        out[:, J["neck"]] = (joints[:, J["left_shoulder"]] + joints[:, J["right_shoulder"]]) / 2.0
+        out[:, J["pelvis"]] = (joints[:, J["left_hip"]] + joints[:, J["right_hip"]]) / 2.0
+        rs[:, [J["neck"], J["pelvis"], J["navel"]]] = ""
+        return out, rs
+    known = {n: roots_known[:, i] for i, n in enumerate(_ROOTS)}
     for mid, (a, b) in (("neck", ("left_shoulder", "right_shoulder")), ("pelvis", ("left_hip", "right_hip"))):
         out[:, J[mid]] = (joints[:, J[a]] + joints[:, J[b]]) / 2.0
         why = np.where(~known[a], np.where(~known[b], f"{a} and {b} unknown", f"{a} unknown"), f"{b} unknown")
@@ -450,36 +457,47 @@ def _soft_sphere_refine(x: np.ndarray, fr: _Frame, body: Body, sr1: np.ndarray, 
     has_g = np.isfinite(guess).all(axis=-1)
     g = np.where(has_g[:, None], guess, 0.0)
     wg = np.where(has_g, 1.0 / sg, 0.0)
-    wg2 = (wg * wg)[:, None, None]
     jn = np.stack([fr.n1 / s1[:, None], fr.n2 / s2[:, None]], 1)  # (F, 2, 3): the planes' rows
-    Hn = np.einsum("fki,fkj->fij", jn, jn)
+    Hn = np.einsum("fki,fkj->fij", jn, jn) + (wg * wg)[:, None, None] * _EYE3
+    # Per-frame constants, restricted below to the frames still moving.
+    const = (fr.p1, fr.p2, fr.n1, fr.n2, s1, s2, sr1, sr2, g, wg, jn, Hn)
 
-    def evaluate(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Cost (F,), Gauss-Newton matrix (F, 3, 3) and gradient (F, 3) at x (F, 3)."""
-        v1, v2 = x - fr.p1, x - fr.p2
+    def evaluate(x: np.ndarray, c: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Cost (A,), Gauss-Newton matrix (A, 3, 3) and gradient (A, 3) at x (A, 3)."""
+        p1, p2, n1, n2, s1_, s2_, sr1_, sr2_, g_, wg_, jn_, Hn_ = c
+        v1, v2 = x - p1, x - p2
         d1, d2 = _norm(v1), _norm(v2)
         with np.errstate(invalid="ignore", divide="ignore"):
             u1 = np.where((d1 > 0)[:, None], v1 / d1[:, None], 0.0)
             u2 = np.where((d2 > 0)[:, None], v2 / d2[:, None], 0.0)
-        r = np.stack([_dot(fr.n1, v1) / s1, _dot(fr.n2, v2) / s2, (d1 - h1) / sr1, (d2 - h2) / sr2], -1)  # (F, 4)
-        rg = (x - g) * wg[:, None]  # (F, 3): the guess' residuals (rows wg I)
-        ju = np.stack([u1 / sr1[:, None], u2 / sr2[:, None]], 1)  # (F, 2, 3): the spheres' rows
+        r = np.stack([_dot(n1, v1) / s1_, _dot(n2, v2) / s2_, (d1 - h1) / sr1_, (d2 - h2) / sr2_], -1)  # (A, 4)
+        rg = (x - g_) * wg_[:, None]  # (A, 3): the guess' residuals (rows wg I)
+        ju = np.stack([u1 / sr1_[:, None], u2 / sr2_[:, None]], 1)  # (A, 2, 3): the spheres' rows
         cost = (r * r).sum(-1) + (rg * rg).sum(-1)
-        H = Hn + np.einsum("fki,fkj->fij", ju, ju) + wg2 * _EYE3
-        grad = np.einsum("fki,fk->fi", jn, r[:, :2]) + np.einsum("fki,fk->fi", ju, r[:, 2:]) + rg * wg[:, None]
+        H = Hn_ + np.einsum("fki,fkj->fij", ju, ju)
+        grad = np.einsum("fki,fk->fi", jn_, r[:, :2]) + np.einsum("fki,fk->fi", ju, r[:, 2:]) + rg * wg_[:, None]
         return cost, H, grad
 
-    cost, H, grad = evaluate(x)
+    x = np.array(x, dtype=float, copy=True)
+    act = np.arange(len(x))
+    cost, H, grad = evaluate(x, const)
     for _ in range(steps):
         good = np.isfinite(H).all(axis=(1, 2)) & np.isfinite(grad).all(axis=1)
         Hs = np.where(good[:, None, None], H, _EYE3)
         # Tiny Levenberg damping keeps the 3x3 solvable when a direction is unconstrained.
         Hs = Hs + 1e-9 * np.trace(Hs, axis1=1, axis2=2)[:, None, None] * _EYE3
         step = np.linalg.solve(Hs, np.where(good[:, None], grad, 0.0)[..., None])[..., 0]
-        x_new = x - step
-        cost_new, H_new, grad_new = evaluate(x_new)
-        keep = (cost_new < cost) & good
-        x = np.where(keep[:, None], x_new, x)
+        # Frames whose step is below 1e-13 m have converged (NaN compares False): they stop here.
+        moving = (np.abs(step) > 1e-13).any(axis=1) & good
+        if not moving.any():
+            break
+        if not moving.all():
+            act, step, cost, H, grad = act[moving], step[moving], cost[moving], H[moving], grad[moving]
+            const = tuple(v[moving] for v in const)
+        x_new = x[act] - step
+        cost_new, H_new, grad_new = evaluate(x_new, const)
+        keep = cost_new < cost
+        x[act[keep]] = x_new[keep]
         cost = np.where(keep, cost_new, cost)
         H = np.where(keep[:, None, None], H_new, H)
         grad = np.where(keep[:, None], grad_new, grad)
@@ -497,33 +515,35 @@ def _width_constraint(joints: np.ndarray, cov: np.ndarray, body: Body) -> tuple[
     """
     out = joints.copy()
     cov = cov.copy()
-    moved = []
-    for (ia, ib), (ka, kb), width in (((J["left_shoulder"], J["right_shoulder"]), (0, 1), body.shoulder_width),
-                                      ((J["left_hip"], J["right_hip"]), (2, 3), body.hip_width)):
-        a0, b0 = joints[:, ia], joints[:, ib]
-        a, b = a0.copy(), b0.copy()
-        Sa, Sb = cov[:, ka], cov[:, kb]
-        good = np.all(np.isfinite(np.concatenate([a, b], -1)), -1) & np.all(np.isfinite(Sa + Sb), axis=(1, 2))
-        for _ in range(2):
-            diff = a - b
-            dist = _norm(diff, axis=-1)
-            u = _unit(diff)
-            g = dist - width
-            su = np.einsum("fij,fj->fi", Sa + Sb, u)
-            sq = _dot(u, su)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                lam = np.where(good & (sq > 0), g / sq, 0.0)
-            a = a - _nan0(np.einsum("fij,fj->fi", Sa, u) * lam[:, None])
-            b = b + _nan0(np.einsum("fij,fj->fi", Sb, u) * lam[:, None])
-        u = _unit(a - b)
-        sa, sb = np.einsum("fij,fj->fi", Sa, u), np.einsum("fij,fj->fi", Sb, u)
-        sq = np.where(good, _dot(u, sa + sb), 1.0)
-        cov[:, ka] = np.where(good[:, None, None], Sa - sa[:, :, None] * sa[:, None, :] / sq[:, None, None], Sa)
-        cov[:, kb] = np.where(good[:, None, None], Sb - sb[:, :, None] * sb[:, None, :] / sq[:, None, None], Sb)
-        out[:, ia] = np.where(good[:, None], a, a0)
-        out[:, ib] = np.where(good[:, None], b, b0)
-        moved.append(np.where(good, np.maximum(_norm(a - a0, axis=-1), _norm(b - b0, axis=-1)), 0.0))
-    return out, cov, (moved[0], moved[1])
+    # Both pairs at once: axis 1 = (shoulders, hips).
+    ia, ib = [J["left_shoulder"], J["left_hip"]], [J["right_shoulder"], J["right_hip"]]
+    ka, kb = [0, 2], [1, 3]
+    width = np.array([body.shoulder_width, body.hip_width])
+    a0, b0 = joints[:, ia], joints[:, ib]  # (F, 2, 3)
+    a, b = a0, b0
+    Sa, Sb = cov[:, ka], cov[:, kb]  # (F, 2, 3, 3)
+    S = Sa + Sb
+    good = np.isfinite(a0).all(-1) & np.isfinite(b0).all(-1) & np.isfinite(S).all(axis=(-1, -2))
+    for _ in range(2):
+        diff = a - b
+        dist = _norm(diff)
+        u = diff / dist[..., None]
+        g = dist - width
+        sq = _dot(u, np.einsum("fkij,fkj->fki", S, u))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            lam = np.where(good & (sq > 0), g / sq, 0.0)
+        a = a - _nan0(np.einsum("fkij,fkj->fki", Sa, u) * lam[..., None])
+        b = b + _nan0(np.einsum("fkij,fkj->fki", Sb, u) * lam[..., None])
+    u = _unit(a - b)
+    sa, sb = np.einsum("fkij,fkj->fki", Sa, u), np.einsum("fkij,fkj->fki", Sb, u)
+    sq = np.where(good, _dot(u, sa + sb), 1.0)[..., None, None]
+    g4 = good[..., None, None]
+    cov[:, ka] = np.where(g4, Sa - sa[..., :, None] * sa[..., None, :] / sq, Sa)
+    cov[:, kb] = np.where(g4, Sb - sb[..., :, None] * sb[..., None, :] / sq, Sb)
+    out[:, ia] = np.where(good[..., None], a, a0)
+    out[:, ib] = np.where(good[..., None], b, b0)
+    moved = np.where(good, np.maximum(_norm(a - a0), _norm(b - b0)), 0.0)
+    return out, cov, (moved[:, 0], moved[:, 1])
 
 
 def _plane_sigmas(Sa: np.ndarray, Sb: np.ndarray, n: np.ndarray, towards: np.ndarray, h: float, half: float,
@@ -668,17 +688,19 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
     U = sum(wt * (b * b - c * c) / 2.0 for a, b, c, wt in terms)
     V = sum(wt * b * c for a, b, c, wt in terms)
 
-    def energy(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """E, dE/dt, d2E/dt2 at angles t (F, K) (up to a constant)."""
+    def energy(t: np.ndarray, c: "tuple | None" = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """E, dE/dt, d2E/dt2 at angles t (F, K) (up to a constant); ``c`` = the coefficients
+        (K0, P, Q, U, V, bx, by) broadcast against t (default: all frames, (F, 1) each)."""
+        K0_, P_, Q_, U_, V_, bx_, by_ = (K0, P, Q, U, V, bx[:, None], by[:, None]) if c is None else c
         ct, st = np.cos(t), np.sin(t)
         c2, s2 = ct * ct - st * st, 2.0 * st * ct
-        p1, q1, u2, v2 = P * ct + Q * st, Q * ct - P * st, U * c2 + V * s2, V * c2 - U * s2
-        E = K0 + p1 + u2
+        p1, q1, u2, v2 = P_ * ct + Q_ * st, Q_ * ct - P_ * st, U_ * c2 + V_ * s2, V_ * c2 - U_ * s2
+        E = K0_ + p1 + u2
         dE = q1 + 2.0 * v2
         d2E = -p1 - 4.0 * u2
         if bow_prior:
-            o = bx[:, None] * ct + by[:, None] * st  # navel offset along "forward"
-            do = by[:, None] * ct - bx[:, None] * st
+            o = bx_ * ct + by_ * st  # navel offset along "forward"
+            do = by_ * ct - bx_ * st
             ex = o - o_max
             op = np.maximum(ex, 0.0)
             wop = wb * op
@@ -716,17 +738,33 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
     i_front = np.where(np.any(o_grid >= 0, axis=1), i_front, i_best)
     t = np.stack([grid[rows, i_front], grid[rows, i_back]], axis=1)
     step_max = 2 * np.pi / K
-    # One evaluation per step: the trial point's E, dE, d2E are kept where it is accepted.
+    # One evaluation per step: the trial point's E, dE, d2E are kept where it is accepted. Newton
+    # runs on the candidates (frame, front / back) still moving, flattened: one whose last step
+    # was rejected or below 1e-15 rad would repeat it (the same state gives the same step).
     E, dE, d2E = energy(t)
+    shape = t.shape
+    t, E, dE, d2E = t.ravel(), E.ravel(), dE.ravel(), d2E.ravel()
+    coef_all = tuple(np.repeat(np.broadcast_to(v, (F, 1)), 2, axis=1).ravel() for v in (K0, P, Q, U, V, bx[:, None], by[:, None]))
+    act = np.arange(t.size)
+    coef = coef_all
+    ta, Ea, dEa, d2Ea = t, E, dE, d2E
     for _ in range(options.newton_steps):
-        step = np.where(d2E > 0, -dE / np.where(d2E > 0, d2E, 1.0), -np.sign(dE) * step_max)
-        t_new = t + np.clip(step, -step_max, step_max)
-        E_new, dE_new, d2E_new = energy(t_new)
-        accept = E_new <= E
-        if not np.any(accept & (np.abs(t_new - t) > 1e-15)):
+        step = np.where(d2Ea > 0, -dEa / np.where(d2Ea > 0, d2Ea, 1.0), -np.sign(dEa) * step_max)
+        t_new = ta + np.minimum(np.maximum(step, -step_max), step_max)
+        E_new, dE_new, d2E_new = energy(t_new, coef)
+        accept = E_new <= Ea
+        moving = accept & (np.abs(t_new - ta) > 1e-15)
+        if not moving.any():
             break  # converged everywhere (at most newton_steps steps)
-        t = np.where(accept, t_new, t)
-        E, dE, d2E = (np.where(accept, a, b) for a, b in ((E_new, E), (dE_new, dE), (d2E_new, d2E)))
+        idx = act[moving]
+        t[idx], E[idx], dE[idx], d2E[idx] = t_new[moving], E_new[moving], dE_new[moving], d2E_new[moving]
+        if moving.all():
+            ta, Ea, dEa, d2Ea = t_new, E_new, dE_new, d2E_new
+        else:
+            act = idx
+            coef = tuple(v[act] for v in coef_all)
+            ta, Ea, dEa, d2Ea = t[act], E[act], dE[act], d2E[act]
+    t, E = t.reshape(shape), E.reshape(shape)
     o2 = bx[:, None] * np.cos(t) + by[:, None] * np.sin(t)  # (F, 2) forward offsets, metres
     choice = np.argmin(E, axis=1)  # the lower energy: the single-frame rule
     message = np.where(ok[:, None], _nan_pinf0(E - np.min(E, axis=1, keepdims=True)), np.nan)

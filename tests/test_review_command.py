@@ -174,6 +174,24 @@ def test_truth_table(known, tmp_path, capsys):
     assert "posture agrees with truth: 83.3%" in out
 
 
+def test_truth_swaps_counted_with_a_joint_missing():
+    from types import SimpleNamespace
+
+    from pipeline.commands.review import compare_with_truth
+
+    rng = np.random.default_rng(0)
+    truth = rng.normal(0.0, 0.4, (5, len(JOINTS), 3))
+    est = truth + rng.normal(0.0, 0.01, truth.shape)  # 1 cm noise: never a swap
+    L, R = [JOINTS.index(n) for n in ("left_wrist", "left_elbow")], [JOINTS.index(n) for n in ("right_wrist", "right_elbow")]
+    est[2, L], est[2, R] = est[2, R].copy(), est[2, L].copy()      # arms swapped ...
+    est[2, JOINTS.index("left_elbow")] = np.nan                      # ... with one elbow undetermined
+    est[3, L + R] = np.nan                                           # no arm at all: not a swap
+    poses = SimpleNamespace(frames=np.arange(5), joints_m=est, posture=np.array([None] * 5, object))
+    cmp = compare_with_truth(poses, np.arange(5), truth, np.array([None] * 5, object))
+    assert cmp.swapped[:, 0].tolist() == [False, False, True, False, False]
+    assert not cmp.swapped[:, 1].any() and cmp.swaps.tolist() == [1, 1, 0, 0]
+
+
 @pytest.mark.parametrize("case", ["missing", "not_mcap", "no_pose", "bad_frame", "overlay_no_o"])
 def test_bad_inputs_exit_2_one_line(tmp_path, capsys, case, known):
     from mcap.writer import Writer

@@ -423,15 +423,19 @@ def compare_with_truth(poses, t_frames: np.ndarray, t_joints: np.ndarray, t_post
     swaps = np.zeros(len(LIMBS), np.int64)
     swapped = np.zeros((common.size, len(LIMBS) // 2), bool)
     # A limb pair is swapped when matching left<->right lowers the summed error of its end and middle
-    # joints by more than half (a clear swap, not noise around the middle).
+    # joints by more than half (a clear swap, not noise around the middle). Joints the log leaves
+    # undetermined drop out of both sums alike, so a swap with an elbow missing still counts.
     for k in range(0, len(LIMBS), 2):
         a = [JOINT_INDEX[n] for n in LIMB_JOINTS[LIMBS[k]][:2]]
         b = [JOINT_INDEX[n] for n in LIMB_JOINTS[LIMBS[k + 1]][:2]]
-        direct = np.linalg.norm(est[:, a] - tru[:, a], axis=-1).sum(-1) + np.linalg.norm(est[:, b] - tru[:, b], axis=-1).sum(-1)
-        crossed = np.linalg.norm(est[:, a] - tru[:, b], axis=-1).sum(-1) + np.linalg.norm(est[:, b] - tru[:, a], axis=-1).sum(-1)
-        with np.errstate(invalid="ignore"):
-            s = crossed < 0.5 * direct
-        swapped[:, k // 2] = s & np.isfinite(direct) & np.isfinite(crossed)
+        direct = np.concatenate([np.linalg.norm(est[:, a] - tru[:, a], axis=-1),
+                                 np.linalg.norm(est[:, b] - tru[:, b], axis=-1)], axis=1)
+        crossed = np.concatenate([np.linalg.norm(est[:, a] - tru[:, b], axis=-1),
+                                  np.linalg.norm(est[:, b] - tru[:, a], axis=-1)], axis=1)
+        seen = np.isfinite(direct) & np.isfinite(crossed)
+        d = np.where(seen, direct, 0.0).sum(-1)
+        c = np.where(seen, crossed, 0.0).sum(-1)
+        swapped[:, k // 2] = seen.any(-1) & (c < 0.5 * d)
         swaps[k] = swaps[k + 1] = int(np.sum(swapped[:, k // 2]))
     tp = t_posture[ti]
     has = np.array([x is not None for x in tp], bool)

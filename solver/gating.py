@@ -200,8 +200,11 @@ def gate_reach(joints: np.ndarray, reasons: np.ndarray, sigma_m: np.ndarray, bod
     for _ in range(len(names)):
         pa = pts[act]
         ok = np.isfinite(pa).all(axis=-1)
-        diff = pa[:, :, None] - pa[:, None, :]
-        dist = np.sqrt((diff * diff).sum(axis=-1))
+        # Component by component (a reduction over a last axis of 3 is slow on large batches).
+        d0 = pa[:, :, None, 0] - pa[:, None, :, 0]
+        d1 = pa[:, :, None, 1] - pa[:, None, :, 1]
+        d2 = pa[:, :, None, 2] - pa[:, None, :, 2]
+        dist = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
         pair_ok = ok[:, :, None] & ok[:, None, :]
         with np.errstate(invalid="ignore"):
             too_far = pair_ok & (dist > upper[act])

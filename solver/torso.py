@@ -474,8 +474,8 @@ def _soft_sphere_refine(x: np.ndarray, fr: _Frame, body: Body, sr1: np.ndarray, 
         rg = (x - g_) * wg_[:, None]  # (A, 3): the guess' residuals (rows wg I)
         ju = np.stack([u1 / sr1_[:, None], u2 / sr2_[:, None]], 1)  # (A, 2, 3): the spheres' rows
         cost = (r * r).sum(-1) + (rg * rg).sum(-1)
-        H = Hn_ + np.einsum("fki,fkj->fij", ju, ju)
-        grad = np.einsum("fki,fk->fi", jn_, r[:, :2]) + np.einsum("fki,fk->fi", ju, r[:, 2:]) + rg * wg_[:, None]
+        H = Hn_ + np.matmul(ju.transpose(0, 2, 1), ju)
+        grad = (np.matmul(r[:, None, :2], jn_) + np.matmul(r[:, None, 2:], ju))[:, 0] + rg * wg_[:, None]
         return cost, H, grad
 
     x = np.array(x, dtype=float, copy=True)

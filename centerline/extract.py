@@ -22,7 +22,6 @@ import cv2
 import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
-from skan import Skeleton
 from skimage.morphology import skeletonize
 
 from solver.body import Body
@@ -30,8 +29,20 @@ from solver.camera import Camera
 
 from .config import CenterlineConfig
 from .features import NAN2, LimbCandidate, ViewFeatures
+from .graph import branches, pixel_graph
 
 log = logging.getLogger(__name__)
+
+
+def _median(x: np.ndarray) -> float:
+    """np.median of a 1-D array (NaN if it holds a NaN or is empty), without np.median's
+    per-call overhead (~20 us; this stage calls it ~30 times per view on short arrays)."""
+    v = np.sort(np.asarray(x, float).ravel())
+    n = v.size
+    if n == 0 or v[-1] != v[-1]:
+        return float("nan")
+    h = n // 2
+    return float(v[h]) if n % 2 else 0.5 * (float(v[h - 1]) + float(v[h]))
 
 
 # -- geometry of the subject in this view -----------------------------------------------------------
@@ -58,7 +69,12 @@ def subject_frame(pix: np.ndarray, camera: Camera, body: Body, config: Centerlin
         up0 = _up_at(camera, X)
         # Better: the lowest pixel is the foot on the floor (z = 0).
         h = pix @ up0
-        low = pix[h <= np.quantile(h, 0.002) + 0.5].mean(0)
+        # (np.quantile(h, 0.002), linear, from a partial sort: cheaper on ~10^4 pixels.)
+        q = 0.002 * (len(h) - 1)
+        i = int(q)
+        part = np.partition(h, [i, min(i + 1, len(h) - 1)])
+        h_low = float(part[i]) + (q - i) * (float(part[min(i + 1, len(h) - 1)]) - float(part[i]))
+        low = pix[h <= h_low + 0.5].mean(0)
         r_low = camera.rays(low)
         if r_low[2] < -0.05:
             t = -c[2] / r_low[2]
@@ -75,8 +91,7 @@ def subject_frame(pix: np.ndarray, camera: Camera, body: Body, config: Centerlin
 
 
 def _up_at(camera: Camera, X: np.ndarray) -> np.ndarray:
-    a = camera.project(X)
-    b = camera.project(X + np.array([0.0, 0.0, 0.5]))
+    a, b = camera.project(np.stack([X, X + np.array([0.0, 0.0, 0.5])]))
     d = b - a
     n = float(np.linalg.norm(d))
     return d / n if n > 1e-9 and np.all(np.isfinite(d)) else np.array([0.0, -1.0])
@@ -104,27 +119,31 @@ def _skeleton(crop: np.ndarray, factor: float, spur_px: float) -> _Graph | None:
     skel = skeletonize(small)
     if skel.sum() < 3:
         return None
-    sk = Skeleton(skel)
-    deg = sk.degrees
-    lengths = sk.path_lengths()
+    # skan's pixel graph and branches (centerline.graph: same result, a fifth of the CPU, no numba).
+    G, coordinates, deg = pixel_graph(skel)
     keep = np.ones(len(deg), bool)
     paths = []
-    # Spurs: paths from a tip to a junction, short (skan's branch type 1; computed here rather
-    # than with skan.summarize, which needs pandas and is slower). One pass, on the graph.
-    for i in range(sk.n_paths):
-        idx = sk.path(i)
+    all_paths = branches(G, deg)
+    # Spurs: paths from a tip to a junction, short (skan's branch type 1). One pass, on the graph.
+    for idx in all_paths:
         ends = deg[idx[[0, -1]]]
-        if sk.n_paths > 1 and min(ends) == 1 and max(ends) >= 3 and lengths[i] < spur_px * factor:
-            keep[idx[deg[idx] <= 2]] = False
-        else:
-            paths.append(idx)
-    G = sk.graph.tocsr()
+        if len(all_paths) > 1 and min(ends) == 1 and max(ends) >= 3:
+            # Its length: consecutive pixels are 8-neighbours, 1 or sqrt 2 apart (G's weights).
+            step = np.abs(np.diff(coordinates[idx], axis=0)).sum(1)
+            if float(np.where(step == 2, np.sqrt(2.0), 1.0).sum()) < spur_px * factor:
+                keep[idx[deg[idx] <= 2]] = False
+                continue
+        paths.append(idx)
     if not keep.all():
         new_index = np.cumsum(keep) - 1
-        G = G[keep][:, keep]
+        src = np.repeat(np.arange(len(deg)), np.diff(G.indptr))
+        e = keep[src] & keep[G.indices]
+        n = int(keep.sum())
+        indptr = np.r_[0, np.cumsum(np.bincount(new_index[src[e]], minlength=n))]
+        G = csr_matrix((G.data[e], new_index[G.indices[e]], indptr), shape=(n, n))
         paths = [new_index[p[keep[p]]] for p in paths]
     degrees = np.diff(G.indptr)
-    return _Graph(G, sk.coordinates[keep], degrees, tuple(paths), _loop_pixels(paths, len(degrees)))
+    return _Graph(G, coordinates[keep], degrees, tuple(paths), _loop_pixels(paths, len(degrees)))
 
 
 def _loop_pixels(paths: list[np.ndarray], n: int) -> np.ndarray:
@@ -166,11 +185,13 @@ def _fill_small_holes(crop: np.ndarray, max_area_px: float) -> np.ndarray:
     return crop | inner[lab]
 
 
-def _trace(pred: np.ndarray, start: int, stop: int) -> np.ndarray:
+def _trace(pred: list[int], start: int, stop: int) -> np.ndarray:
+    """Pixel indices from ``start`` back to ``stop`` along the predecessors ``pred`` (a list:
+    plain ints are much cheaper to follow than numpy scalars)."""
     out = [start]
     i = start
     while i != stop and i >= 0:
-        i = int(pred[i])
+        i = pred[i]
         out.append(i)
     return np.array(out if out[-1] == stop else out[:-1], dtype=int)
 
@@ -190,20 +211,29 @@ def _sample(mask: np.ndarray, pts: np.ndarray) -> np.ndarray:
 def _sections(mask: np.ndarray, p0: np.ndarray, d: np.ndarray, s: np.ndarray, half_w: float) -> tuple[np.ndarray, np.ndarray]:
     """Midpoints (S, 2) and widths (S,) of the mask's cross-sections at stations ``s`` along p0 + s d.
 
-    NaN where the section's run around the line is not closed within ``half_w`` pixels.
+    ``s`` (S,) must be evenly spaced. NaN where the section's run around the line is not closed
+    within ``half_w`` pixels. The sections are sampled every 1/4 px (nearest pixel): the grid of
+    stations x offsets is an affine image of the mask, so one ``cv2.warpAffine`` samples it
+    (the same samples as indexing the mask at the rounded points, in C).
     """
     n = np.array([-d[1], d[0]])
     step = 0.25
     k = int(np.ceil(half_w / step))
-    o = np.arange(-k, k + 1) * step
-    pts = p0[None, None] + s[:, None, None] * d + o[None, :, None] * n
-    inside = _sample(mask, pts)
+    S = len(s)
+    ds = float(s[1] - s[0]) if S > 1 else 1.0
+    # Output pixel (column j, row i) samples p0 + (s0 + i ds) d + (j - k) step n.
+    q0 = p0 + float(s[0]) * d - k * step * n
+    M = np.array([[step * n[0], ds * d[0], q0[0]], [step * n[1], ds * d[1], q0[1]]])
+    m8 = mask.view(np.uint8) if mask.dtype == bool and mask.flags.c_contiguous else np.ascontiguousarray(mask, np.uint8)
+    inside = cv2.warpAffine(m8, M, (2 * k + 1, S), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+                            borderMode=cv2.BORDER_CONSTANT, borderValue=0).reshape(S, 2 * k + 1) != 0
     c0 = k
     left = inside[:, c0::-1]
     right = inside[:, c0:]
-    ok = inside[:, c0] & ~left.all(1) & ~right.all(1)
-    nl = np.argmin(left, axis=1)   # index of first outside sample going left
+    nl = np.argmin(left, axis=1)   # index of first outside sample going left (0 if none)
     nr = np.argmin(right, axis=1)
+    rows = np.arange(S)
+    ok = inside[:, c0] & ~left[rows, nl] & ~right[rows, nr]
     lo = -(nl - 0.5) * step
     hi = (nr - 0.5) * step
     mid = (lo + hi) / 2.0
@@ -229,37 +259,44 @@ def fit_segment_line(mask: np.ndarray, a: np.ndarray, b: np.ndarray, radius_px: 
     p0 = a
     half_w = 3.0 * max(radius_px, 1.0) + 3.0
     n_used = 0
+    wt, tt = config.width_tolerance, config.taper_tolerance
     for _ in range(2):
         s = np.arange(0.0, L + 1e-9, 1.0)
         mids, width = _sections(mask, p0, d, s, half_w)
         good = np.isfinite(width)
-        if good.sum() < config.min_sections:
-            return NAN2, NAN2, 0.0, int(good.sum()), "no clean cross-sections (touches another part)"
-        med = float(np.median(width[good]))
-        good &= np.abs(width - med) <= config.width_tolerance * med + 1.0
-        if good.sum() < config.min_sections:
-            return NAN2, NAN2, 0.0, int(good.sum()), "no clean cross-sections (touches another part)"
+        ng = int(np.count_nonzero(good))
+        if ng < config.min_sections:
+            return NAN2, NAN2, 0.0, ng, "no clean cross-sections (touches another part)"
+        med = float(_median(width[good]))
+        good &= np.abs(width - med) <= wt * med + 1.0
+        si = np.flatnonzero(good)
+        if si.size < config.min_sections:
+            return NAN2, NAN2, 0.0, int(si.size), "no clean cross-sections (touches another part)"
         # Limbs taper linearly; where another part touches, the width departs from that line
         # (and the midpoints are pulled towards the other part): keep sections near the line
         # fitted to the central sections.
-        si = np.nonzero(good)[0]
-        core = si[(si >= si[0] + 0.2 * (si[-1] - si[0])) & (si <= si[0] + 0.8 * (si[-1] - si[0]))]
+        lo_s, span = si[0], si[-1] - si[0]
+        core = si[(si >= lo_s + 0.2 * span) & (si <= lo_s + 0.8 * span)]
         if core.size >= 3:
-            coef = np.polyfit(s[core], width[core], 1)
-            pred = np.polyval(coef, s)
-            good &= np.abs(width - pred) <= config.taper_tolerance * pred + 1.0
-            if good.sum() < config.min_sections:
-                return NAN2, NAN2, 0.0, int(good.sum()), "no clean cross-sections (touches another part)"
+            # Least-squares line width = w0 + slope * s (closed form of np.polyfit(.., 1)).
+            x, y = s[core], width[core]
+            xm, ym = x.mean(), y.mean()
+            slope = float(((x - xm) * (y - ym)).sum() / max(float(((x - xm) ** 2).sum()), 1e-12))
+            pred = ym + slope * (s - xm)
+            good &= np.abs(width - pred) <= tt * pred + 1.0
+            ng = int(np.count_nonzero(good))
+            if ng < config.min_sections:
+                return NAN2, NAN2, 0.0, ng, "no clean cross-sections (touches another part)"
         m = mids[good]
         c = m.mean(0)
-        u, sv, vt = np.linalg.svd(m - c, full_matrices=False)
-        nd = vt[0] if vt[0] @ d > 0 else -vt[0]
+        nd = _principal(m - c)
+        nd = nd if nd @ d > 0 else -nd
         # New station frame: along the refitted line, same extent.
         ta, tb = (a - c) @ nd, (b - c) @ nd
         p0 = c + ta * nd
         L = float(tb - ta)
         d = nd
-        n_used = int(good.sum())
+        n_used = len(m)
         if L < 2.0:
             return NAN2, NAN2, 0.0, n_used, "too short in this view"
     resid = float(np.sqrt(np.mean(((m - c) @ np.array([-d[1], d[0]])) ** 2)))
@@ -269,6 +306,14 @@ def fit_segment_line(mask: np.ndarray, a: np.ndarray, b: np.ndarray, radius_px: 
         return NAN2, NAN2, 0.0, n_used, "mostly hidden (few clean cross-sections)"
     conf = float(np.clip(coverage, 0.0, 1.0) * np.exp(-resid / 2.0) * min(1.0, n_used / (3.0 * config.min_sections)))
     return start, end, conf, n_used, ""
+
+
+def _principal(x: np.ndarray) -> np.ndarray:
+    """Unit principal direction (2,) of centred points x (N, 2) (the first right-singular vector,
+    from the 2x2 scatter matrix in closed form)."""
+    sxx, syy, sxy = float(x[:, 0] @ x[:, 0]), float(x[:, 1] @ x[:, 1]), float(x[:, 0] @ x[:, 1])
+    t = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
+    return np.array([np.cos(t), np.sin(t)])
 
 
 # -- one limb --------------------------------------------------------------------------------------
@@ -414,9 +459,9 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
         return LimbCandidate(kind, segs, conf, NAN2, 0.0, NAN2, path[-1], False, path, ("path too short",))
     # Bend analysis on the path without its root end, where the skeleton curves into the
     # junction with the torso or the other leg (about two radii).
-    r_end = float(np.median(radii[-max(3, N // 5):]))
-    n_eff = int(np.searchsorted(seg_len, total - 2.0 * min(r_end, 3.0 * float(np.median(radii)))))
-    n_eff = int(np.clip(n_eff, min(N, 6), N))
+    r_end = float(_median(radii[-max(3, N // 5):]))
+    n_eff = int(np.searchsorted(seg_len, total - 2.0 * min(r_end, 3.0 * float(_median(radii)))))
+    n_eff = min(max(n_eff, min(N, 6)), N)
     sub = path[:n_eff]
     chord_e = sub[-1] - sub[0]
     cl_e = max(float(np.linalg.norm(chord_e)), 1e-9)
@@ -434,13 +479,13 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
         lo = int(np.searchsorted(seg_len, 0.15 * seg_len[n_eff - 1]))
         hi = int(np.searchsorted(seg_len, 0.9 * seg_len[n_eff - 1]))
         k, _ = _two_line_split(sub, lo, hi)
-    k = int(np.clip(k, 1, N - 2))
+    k = min(max(int(k), 1), N - 2)
     bend = path[k]
     r_bend = float(radii[k])
-    r_tip = float(np.median(radii[: max(2, k // 3)]))
+    r_tip = float(_median(radii[: max(2, k // 3)]))
     trim_joint = config.trim_radii * r_bend
     # Distal segment: from the tip (its round end skipped) to the bend (trimmed).
-    r_root = float(np.median(radii[k:])) if N - k > 2 else r_bend
+    r_root = float(_median(radii[k:])) if N - k > 2 else r_bend
     r_root = min(r_root, 2.0 * r_bend)
     # The root end is not a joint (the path stops where it meets the torso or the other leg):
     # sections there that touch the torso fail the width test anyway, so trim little.
@@ -462,7 +507,7 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
             continue
         a = _at(path, seg_len, s0)
         b = _at(path, seg_len, s1)
-        r = float(np.median(radii[max(0, int(np.searchsorted(seg_len, s0))): int(np.searchsorted(seg_len, s1)) + 1]))
+        r = float(_median(radii[max(0, int(np.searchsorted(seg_len, s0))): int(np.searchsorted(seg_len, s1)) + 1]))
         start, end, c, _, why = fit_segment_line(mask, a, b, r, config)
         if why:
             reasons.append(f"{'lower' if j == 0 else 'upper'} {kind}: {why}")
@@ -525,8 +570,15 @@ def _direction(pts: np.ndarray) -> np.ndarray:
 
 
 def _at(path: np.ndarray, seg_len: np.ndarray, s: float) -> np.ndarray:
-    s = float(np.clip(s, 0.0, seg_len[-1]))
-    return np.stack([np.interp(s, seg_len, path[:, 0]), np.interp(s, seg_len, path[:, 1])])
+    """The point (2,) at arc length ``s`` along ``path`` (N, 2) with cumulative lengths
+    ``seg_len`` (N,) (strictly increasing): linear interpolation, clamped to the ends."""
+    s = min(max(float(s), 0.0), float(seg_len[-1]))
+    i = int(np.searchsorted(seg_len, s, side="right"))
+    if i >= len(seg_len):
+        return path[-1].astype(float)
+    s0, s1 = float(seg_len[i - 1]), float(seg_len[i])
+    t = (s - s0) / (s1 - s0)
+    return path[i - 1] + t * (path[i] - path[i - 1])
 
 
 # -- the view --------------------------------------------------------------------------------------
@@ -561,17 +613,28 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
     pad = 3
     xa, ya = max(0, int(cols[0]) - pad), max(0, int(rows[0]) - pad)
     xb, yb = min(W, int(cols[-1]) + 1 + pad), min(H, int(rows[-1]) + 1 + pad)
-    # The largest component (the subject), within the foreground's bounding box.
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(np.ascontiguousarray(mask[ya:yb, xa:xb]).view(np.uint8), connectivity=8)
-    k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    x0, y0, w, h = (int(v) for v in stats[k, :4])
-    crop = labels[max(0, y0 - pad):y0 + h + pad, max(0, x0 - pad):x0 + w + pad] == k
-    xa, ya = xa + max(0, x0 - pad), ya + max(0, y0 - pad)
+    # The largest component (the subject), within the foreground's bounding box. Its contours
+    # first (cheap): one outer contour means one (8-connected) component, the box is its box,
+    # and no inner contour means no holes to fill.
+    sub = np.ascontiguousarray(mask[ya:yb, xa:xb])
+    cs, hier = cv2.findContours(sub.view(np.uint8), cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+    outer = [c for c, hc in zip(cs, hier[0]) if hc[3] < 0]
+    if len(outer) == 1:
+        crop, holes, outer_contour = sub, len(cs) > 1, outer[0]
+        w, h = int(cols[-1] - cols[0]) + 1, int(rows[-1] - rows[0]) + 1
+    else:
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(sub.view(np.uint8), connectivity=8)
+        k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+        x0, y0, w, h = (int(v) for v in stats[k, :4])
+        crop = labels[max(0, y0 - pad):y0 + h + pad, max(0, x0 - pad):x0 + w + pad] == k
+        xa, ya = xa + max(0, x0 - pad), ya + max(0, y0 - pad)
+        holes, outer_contour = True, None
     offset = np.array([xa, ya], float)
     rows, cols = np.nonzero(crop[::2, ::2])
     pix = np.stack([cols * 2 + offset[0], rows * 2 + offset[1]], -1).astype(float)
     _, up, scale = subject_frame(pix, camera, body, config, hint_m)
-    crop = _fill_small_holes(crop, (config.hole_fraction * body.shoulder_width * scale) ** 2)
+    if holes:
+        crop = _fill_small_holes(crop, (config.hole_fraction * body.shoulder_width * scale) ** 2)
     fullmask = np.zeros_like(mask)
     fullmask[ya:ya + crop.shape[0], xa:xa + crop.shape[1]] = crop
     if max(w, h) < 20:
@@ -600,7 +663,8 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
     def height(i: int | np.ndarray) -> np.ndarray:
         return ((uv[i] - uv[torso]) @ up) / scale
 
-    paths = {int(t): _trace(pred, int(t), torso) for t in tips}
+    pred_l = pred.tolist()
+    paths = {int(t): _trace(pred_l, int(t), torso) for t in tips}
     def branch(t: int) -> np.ndarray:
         p = paths[t]
         inside = np.nonzero(core[p])[0]
@@ -661,7 +725,7 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
         for p, i in ((pa, ia), (pb, ib)):
             lo = int(0.55 * (i + 1))
             thigh.append(radius[p[lo: max(int(0.85 * (i + 1)), lo + 1)]])
-        pelvis = uv[merge] + up * float(np.median(np.concatenate(thigh)))
+        pelvis = uv[merge] + up * float(_median(np.concatenate(thigh)))
         # The legs part at the torso (not lower down, overlapping): each path is a whole leg.
         separate = float((uv[merge] - cc) @ axis) - float(proj.min()) < config.leg_merge_fraction * float(body.upper_leg.mean()) * scale
         for p, i in ((pa, ia), (pb, ib)):
@@ -675,6 +739,7 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
     arm_tips = sorted(rest, key=lambda t: -len(branch(t)))
     arm_len = float(body.upper_arm.mean() + body.lower_arm.mean())
     arms: list[LimbCandidate] = []
+    arm_paths: list[np.ndarray] = []
     for t in arm_tips:
         p = branch(t)
         seg = uv[p]
@@ -685,13 +750,16 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
             reasons.append("arms: more than two arm-like branches; kept the two longest")
             break
         arms.append(_limb("arm", fullmask, seg, radius[p], body, scale, config, on_loop=sk.on_loop[p]))
+        arm_paths.append(p)
     if arms and config.upper_arm_from_edge:
-        cs, _ = cv2.findContours(crop.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-        contour = max(cs, key=len)[:, 0, :].astype(float) + offset
+        if outer_contour is None:
+            cs, _ = cv2.findContours(crop.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+            outer_contour = max(cs, key=len)
+        contour = outer_contour[:, 0, :].astype(float) + offset
         top = cc + axis * float(proj.max())
-        for i, a in enumerate(arms):
-            k_el = len(a.path_px) // 2
-            r_el = float(np.median(radius[[int(np.argmin(np.linalg.norm(uv - q, axis=1))) for q in a.path_px[: max(3, k_el)]]]))
+        for i, (a, p) in enumerate(zip(arms, arm_paths)):
+            # The arm's radius near the elbow: its skeleton path's (an arm's path_px is uv[p]).
+            r_el = float(_median(radius[p[: max(3, len(p) // 2)]]))
             arms[i] = _outer_upper_arm(a, contour, cc, axis, top, r_el, body, scale, config)
     if len(arms) < 2:
         reasons.append(f"arms: {len(arms)} arm branch(es) seen (others cross the torso or are foreshortened)")

@@ -178,3 +178,46 @@ def test_navel_guess_from_the_legs_junction(p):
     truth = exact_observations(Rig((cam,)), joints[None]).points_px[0, 0, 4]
     assert len(vf.legs) == 2
     assert np.linalg.norm(vf.navel_px - truth) < 0.07 * vf.scale_px_per_m
+
+
+def _random_skeletons(n: int, seed: int = 0) -> list[np.ndarray]:
+    """Skeletons of random blobby masks (junction clusters, loops, spurs, isolated pixels)."""
+    import cv2
+    from skimage.morphology import skeletonize
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        im = rng.random((48, 40)) < rng.uniform(0.35, 0.6)
+        im = cv2.morphologyEx(im.view(np.uint8), cv2.MORPH_OPEN, np.ones((2, 2), np.uint8)) > 0
+        out.append(skeletonize(im))
+    return out
+
+
+def test_pixel_graph_and_branches_equal_skans():
+    """centerline.graph builds skan's graph (skeleton_to_csgraph) and paths (Skeleton), cheaper."""
+    import cv2
+    from skan import Skeleton
+
+    from centerline.graph import branches, pixel_graph
+
+    def canon(p):
+        t = tuple(int(i) for i in p)
+        return min(t, t[::-1])
+
+    pruned = 0
+    for skel in _random_skeletons(60):
+        if skel.sum() < 3:
+            continue
+        sk = Skeleton(skel)
+        g, coords, deg = pixel_graph(skel)
+        np.testing.assert_array_equal(coords, sk.coordinates)
+        np.testing.assert_array_equal(deg, sk.degrees)
+        np.testing.assert_array_equal(g.indptr, sk.graph.indptr)
+        np.testing.assert_array_equal(g.indices, sk.graph.indices)
+        np.testing.assert_allclose(g.data, sk.graph.data)
+        assert sorted(canon(p) for p in branches(g, deg)) == sorted(canon(sk.path(i)) for i in range(sk.n_paths))
+        # All 8-neighbour pairs, before the junction clusters' spanning trees.
+        nb = cv2.filter2D(skel.view(np.uint8), cv2.CV_16S, np.ones((3, 3), np.float32), borderType=cv2.BORDER_CONSTANT)
+        pruned += int((nb[skel] - 1).sum()) > g.nnz
+    assert pruned > 5  # the masks do have junction clusters, where the spanning tree matters

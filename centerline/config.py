@@ -97,6 +97,13 @@ class CenterlineConfig:
         continuity keeps.
     evidence_flip : float
         Accumulated contrary evidence (in units of one clear frame) that flips the labels.
+    forward_by_consistency : bool
+        The legs' forward cue passed on to the arms counts each leg's foot and knee bend by that
+        leg's 3D fit consistency (1 / (1 + cost)), as its left / right vote does (round 4; False:
+        round 3's unweighted sum).
+    foot_needs_shank : bool
+        A foot (ankle -> toe in 3D) is a forward cue only if the shank's axis is known and the
+        angle between foot and shank lies between 37 and 143 degrees (|cos| < 0.8); round 4.
     """
 
     subject_height_m: float | None = None
@@ -129,6 +136,8 @@ class CenterlineConfig:
     point_outlier_fraction: float = 0.25
     evidence_decay: float = 0.85
     evidence_flip: float = 2.0
+    forward_by_consistency: bool = True
+    foot_needs_shank: bool = True
 
 
 __all__ = ["CenterlineConfig"]

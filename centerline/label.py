@@ -198,6 +198,13 @@ class Labeller:
             toe, _ = _triangulate([c.toe for c in cands], tau2_ray)
             if np.all(np.isfinite(toe)):
                 foot = toe - tip
+                if self.config.foot_needs_shank:
+                    # A foot leaves the shank at roughly a right angle (the ankle's range is ~ 60-140 deg);
+                    # toe points that are not (or a shank not seen in 2 views) are no forward cue:
+                    # with the legs merged in the silhouettes the "toes" are other parts.
+                    n = float(np.linalg.norm(foot))
+                    if not (np.all(np.isfinite(axes[0])) and n > 0 and abs(float(foot @ axes[0])) < 0.8 * n):
+                        foot = np.zeros(3)
         return _Limb3D(tip, axes, root, bend, float(cost), foot)
 
     def _fit(self, cands: list[_Cand], lengths: np.ndarray, *, with_foot: bool = False) -> _Limb3D:
@@ -343,7 +350,7 @@ class Labeller:
                 sides, fits = sides[::-1], fits[::-1]
             # sides[0] is now the left limb.
             if kind == "leg":
-                body_cues["forward"] = self._forward(kind, fits)
+                body_cues["forward"] = self._forward(kind, fits, weighted=self.config.forward_by_consistency)
                 if all(np.all(np.isfinite(f.root)) for f in fits):
                     ld = fits[0].root - fits[1].root
                     ld = ld - (ld @ _Z) * _Z
@@ -407,19 +414,24 @@ class Labeller:
                                   tuple(seg_reason[c])) for c in range(C))
         return FrameObservation(obs, tuple(views), labels, points_m, total_cost, tuple(frame_reasons))
 
-    @staticmethod
-    def _forward(kind: str, fits: list[_Limb3D]) -> np.ndarray:
-        """Horizontal body-forward estimate (unnormalised; ~0 when there is no cue)."""
+    def _forward(self, kind: str, fits: list[_Limb3D], *, weighted: bool = False) -> np.ndarray:
+        """Horizontal body-forward estimate (unnormalised; ~0 when there is no cue).
+
+        ``weighted``: each limb's cue counts by its fit's consistency (:meth:`_fit_weight`), for
+        the legs' forward passed on to the arms (the limbs' own vote is weighted as a whole in
+        :meth:`_anatomy_parts`): a foot or bend from views whose planes and rays disagree is a guess.
+        """
         fwd = np.zeros(3)
+        w = [self._fit_weight(f) if weighted else 1.0 for f in fits]
         if kind == "leg":
             # Feet point forwards; knees bend backwards (a_lower - a_upper points forwards).
-            for f in fits:
+            for f, wf in zip(fits, w):
                 n = float(np.linalg.norm(f.foot))
                 if n > 1e-6:
-                    fwd += 2.0 * f.foot / n
-            fwd += fits[0].bend + fits[1].bend
+                    fwd += 2.0 * wf * f.foot / n
+            fwd += w[0] * fits[0].bend + w[1] * fits[1].bend
         else:
-            fwd = -(fits[0].bend + fits[1].bend)     # elbows bend the other way
+            fwd = -(w[0] * fits[0].bend + w[1] * fits[1].bend)     # elbows bend the other way
         return fwd - (fwd @ _Z) * _Z
 
     def _anatomy(self, kind: str, fits: list[_Limb3D], body_cues: dict[str, np.ndarray]) -> float:

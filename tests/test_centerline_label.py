@@ -177,3 +177,121 @@ def test_arms_follow_when_the_legs_are_re_decided():
 
     assert run(True)[-1] is False                # re-decided at once
     assert run(False)[-1] is True                # without the legs' news: still the old labels
+
+
+def _reference_fit(cands, lengths, tip_tolerance):
+    """Round 3's one-grouping-at-a-time fit (the scalar code the batched fit replaced)."""
+    from centerline.label import _score, _triangulate
+
+    tau2 = (0.05 * float(lengths[0])) ** 2
+    tau2_ray = (tip_tolerance * float(lengths[0])) ** 2
+    tip, cost = _triangulate([c.ray for c in cands], tau2_ray)
+    axes = np.full((2, 3), np.nan)
+    for s in range(2):
+        use = [c for c in cands if np.all(np.isfinite(c.planes[s]))]
+        if len(use) >= 2:
+            pl = np.array([c.planes[s] for c in use])
+            M = pl[:, :3]
+            a = np.linalg.eigh(M.T @ M)[1][:, 0]
+            if float((np.array([c.orient[s] for c in use]) @ a).sum()) < 0:
+                a = -a
+            axes[s] = a
+            cost += _score((M @ a) ** 2 * float(lengths[s]) ** 2, tau2, dof=len(M) - 2)
+            if s == 0 and np.all(np.isfinite(tip)):
+                cost += _score((M @ tip - pl[:, 3]) ** 2, tau2_ray, dof=len(M) - 1)
+    return cost, tip, axes
+
+
+def test_batched_fits_equal_the_one_at_a_time_fits():
+    """fit_subsets (all groupings of a frame in one batched call) gives round 3's per-grouping
+    fits: same costs, tips and axes, for random candidates with missing parts and outliers."""
+    from centerline.fit3d import CandidateArrays, fit_subsets
+    from centerline.label import _Cand
+
+    rng = np.random.default_rng(7)
+    rig = random_rig(rng, 6, distortion=True)
+    lengths = BODY.limb_lengths()[0]
+    p = pose()
+    joints = forward(BODY, p)[0]
+    truth = exact_observations(rig, joints[None])
+    lab = Labeller(rig, BODY)
+    cands = []
+    for c in range(len(rig)):
+        for limb in (0, 1):                       # left and right arm: both sides mixed
+            segs = truth.segments_px[0, c, 2 * limb:2 * limb + 2] + rng.normal(0, 1.5, (2, 2, 2))
+            tip = truth.points_px[0, c, limb] + rng.normal(0, 2.0, 2)
+            if rng.random() < 0.2:
+                segs[1] = np.nan
+            if rng.random() < 0.2:
+                tip = np.full(2, np.nan)
+            from centerline.features import LimbCandidate
+
+            cd = LimbCandidate("arm", segs, np.ones(2), tip, 1.0, tip, tip, False, np.zeros((0, 2)))
+            view = dataclasses.replace(_views_stub(rig.names[c]), arms=(cd,))
+            prepared, _ = lab._prepare_views([view if k == c else None for k in range(len(rig))])
+            cands.append(prepared["arm"][0][0][0])
+    from centerline.label import _arrays
+
+    data = _arrays(cands)
+    S = rng.random((40, len(cands))) < 0.5
+    cost, tip, axes = fit_subsets(S, data, lengths, lab.config.tip_tolerance)
+    for q in range(len(S)):
+        ref = _reference_fit([cd for cd, m in zip(cands, S[q]) if m], lengths, lab.config.tip_tolerance)
+        assert abs(cost[q] - ref[0]) < 1e-6 * max(1.0, abs(ref[0]))
+        np.testing.assert_allclose(tip[q], ref[1], atol=1e-9)
+        np.testing.assert_allclose(axes[q], ref[2], atol=1e-9)
+
+
+def _views_stub(name):
+    from centerline.features import ViewFeatures
+
+    return ViewFeatures(name)
+
+
+def test_a_foot_needs_a_seen_shank_at_a_right_angle():
+    """Toe points that leave the shank along it, or with no shank seen, are no forward cue
+    (with the legs merged in the silhouettes the 'toes' are other parts)."""
+    from centerline.label import _Cand
+
+    rng = np.random.default_rng(1)
+    rig = random_rig(rng, 4)
+    lab = Labeller(rig, BODY)
+    lengths = BODY.limb_lengths()[2]
+    ankle = np.array([0.1, 0.0, 0.08])
+
+    def cands_seeing(toe):
+        out = []
+        for cam in rig.cameras[:3]:
+            d = toe - cam.center
+            out.append(_Cand(0, 0, np.full((2, 4), np.nan), np.full((2, 3), np.nan), np.full(6, np.nan),
+                             np.r_[cam.center, d / np.linalg.norm(d)], np.ones(3)))
+        return out
+
+    up = np.array([0.0, 0.0, 1.0])
+    axes = np.stack([up, up])
+    forward_toe = ankle + np.array([0.0, 0.15, -0.05])
+    along_toe = ankle + np.array([0.0, 0.02, 0.2])
+    assert np.linalg.norm(lab._limb(cands_seeing(forward_toe), ankle, axes, -1.0, lengths, with_foot=True).foot) > 0.1
+    assert not np.any(lab._limb(cands_seeing(along_toe), ankle, axes, -1.0, lengths, with_foot=True).foot)
+    no_shank = np.full((2, 3), np.nan)
+    assert not np.any(lab._limb(cands_seeing(forward_toe), ankle, no_shank, -1.0, lengths, with_foot=True).foot)
+    old = Labeller(rig, BODY, config=dataclasses.replace(lab.config, foot_needs_shank=False))
+    assert np.linalg.norm(old._limb(cands_seeing(along_toe), ankle, axes, -1.0, lengths, with_foot=True).foot) > 0.1
+
+
+def test_legs_forward_passed_to_the_arms_counts_by_consistency():
+    """The legs' forward cue given to the arms is scaled by each leg's fit consistency; the
+    legs' own vote is not weighted twice."""
+    from centerline.label import _Limb3D
+
+    lab = Labeller(random_rig(np.random.default_rng(2), 4), BODY)
+    z = np.zeros(3)
+    foot = np.array([0.0, 0.2, 0.0])
+
+    def leg(cost):
+        return _Limb3D(np.zeros(3), np.full((2, 3), np.nan), np.full(3, np.nan), z, cost, foot)
+
+    clean = lab._forward("leg", [leg(-2.0), leg(-2.0)], weighted=True)
+    doubtful = lab._forward("leg", [leg(9.0), leg(9.0)], weighted=True)
+    assert np.linalg.norm(doubtful) < 0.15 * np.linalg.norm(clean)
+    np.testing.assert_allclose(lab._forward("leg", [leg(9.0), leg(9.0)]), clean)

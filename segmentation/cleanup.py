@@ -191,12 +191,10 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
     # Work on the silhouette's box (plus the ring and the window) only.
     half = int(config.boundary_window_px) // 2
     H, W = mask.shape
-    bx0, by0, bx1, by1 = _box(mask)
+    bx, by, bw, bh = cv2.boundingRect(mask.view(np.uint8))
     pad = half + r + 1
-    bx0, by0, bx1, by1 = max(bx0 - pad, 0), max(by0 - pad, 0), min(bx1 + pad, W), min(by1 + pad, H)
-    m8 = mask[by0:by1, bx0:bx1].astype(np.uint8)
-    img = np.asarray(image[by0:by1, bx0:bx1], np.float32)
-    pl = plate[by0:by1, bx0:bx1]
+    bx0, by0, bx1, by1 = max(bx - pad, 0), max(by - pad, 0), min(bx + bw + pad, W), min(by + bh + pad, H)
+    m8 = np.ascontiguousarray(mask[by0:by1, bx0:bx1]).view(np.uint8)
     # uint8 OpenCV operations throughout: the box is large, the ring small.
     ring = cv2.subtract(m8, cv2.erode(m8, _disk(2 * r + 1)))
     if config.boundary_grow:
@@ -213,41 +211,44 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
     q = 4
     hs, ws = -(-h // q), -(-w // q)
     padded = (hs * q, ws * q)
-    wsum = np.zeros(img.shape, np.float32)
-    cv2.copyTo(img, inner8, wsum)
-    inner_p = inner8.astype(np.float32)
-    if padded != (h, w):
-        wsum = cv2.copyMakeBorder(wsum, 0, padded[0] - h, 0, padded[1] - w, cv2.BORDER_CONSTANT, value=0)
-        inner_p = cv2.copyMakeBorder(inner_p, 0, padded[0] - h, 0, padded[1] - w, cv2.BORDER_CONSTANT, value=0)
+    img_box = image[by0:by1, bx0:bx1]
+    wsum = np.zeros((padded[0], padded[1], 3), np.float32)
+    inner_p = np.zeros(padded, np.float32)
+    # The image's interior pixels only (the box padded with zeros to whole blocks).
+    cv2.copyTo(np.asarray(img_box, np.float32), inner8, wsum[:h, :w])
+    inner_p[:h, :w] = inner8
     blocks_c = cv2.blur(cv2.resize(wsum, (ws, hs), interpolation=cv2.INTER_AREA), (3, 3),
                         borderType=cv2.BORDER_CONSTANT)
     blocks_n = cv2.blur(cv2.resize(inner_p, (ws, hs), interpolation=cv2.INTER_AREA), (3, 3),
                         borderType=cv2.BORDER_CONSTANT)
-    by, bxx = ys // q, xs // q
-    count = blocks_n[by, bxx]
+    # Flat indices and np.take: several times cheaper than 2-D fancy indexing.
+    bflat = (ys // q) * ws + xs // q
+    count = np.take(blocks_n.reshape(-1), bflat)
     has = count > 1e-3
     if not has.any():
         return mask
-    ys, xs = ys[has], xs[has]
-    local = blocks_c[by[has], bxx[has]] / count[has, None]
+    ys, xs, bflat, count = ys[has], xs[has], bflat[has], count[has]
+    local = np.take(blocks_c.reshape(-1, 3), bflat, axis=0) / count[:, None]
     flat = ys * w + xs
-    b = pl[ys, xs].astype(np.float32)
+    full = (ys + by0) * W + (xs + bx0)
+    b = np.take(np.asarray(plate).reshape(-1, 3), (ys + by0) * plate.shape[1] + xs + bx0, axis=0).astype(np.float32)
     if gain is not None:
         b = b * np.asarray(gain, np.float32)
-    d = img[ys, xs] - b
+    d = np.take(np.asarray(image).reshape(-1, 3), (ys + by0) * image.shape[1] + xs + bx0, axis=0).astype(np.float32) - b
     fb = local - b
     c2 = np.einsum("ij,ij->i", fb, fb)
     share = np.einsum("ij,ij->i", d, fb) / np.maximum(c2, 1e-6)
     decisive = c2 > (config.boundary_contrast_k * sigma) ** 2
-    was = m8.reshape(-1)[flat] > 0
-    out = mask.copy()
+    was = np.take(m8.reshape(-1), flat) > 0
+    out = np.ascontiguousarray(mask).copy()
+    flat_out = out.reshape(-1)
     drop = was & decisive & (share < config.boundary_share)
-    out[by0 + ys[drop], bx0 + xs[drop]] = False
+    flat_out[full[drop]] = False
     if config.boundary_grow:
         # Just outside: pixels that are more than half person (and differ from the plate) join.
         changed = np.einsum("ij,ij->i", d, d) > (config.noise_k * sigma) ** 2
         add = ~was & decisive & changed & (share >= config.boundary_share)
-        out[by0 + ys[add], bx0 + xs[add]] = True
+        flat_out[full[add]] = True
     return out
 
 

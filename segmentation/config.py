@@ -111,7 +111,15 @@ class SegmentationConfig:
         the rendered sessions it saved about 10 % of the time and cost 0.004 of IoU (shadow and
         texture decisions at half resolution).
     roi_margin_frac : float
-        Margin of the region of interest, fraction of the person's box size.
+        Margin of the region of interest, fraction of the person's box size ...
+    roi_margin_steps : int
+        ... plus this many steps of the sparse grid (round 3: 0.05 and 2; round 4: 0.03 and 2,
+        a region about 10 % smaller; what the grid misses, the fallback finds). Much tighter,
+        and a cast shadow cut by the region's edge splits into pieces that the texture test
+        pools apart: the silhouette would then differ from the whole frame's.
+    roi_fallback_full : bool
+        When the silhouette reaches an inner edge of the region, redo the whole frame at once
+        (round 3); else (round 4) first a region grown by a quarter of the person's height.
     roi_shadow : bool
         Let the grid's shadow candidates enlarge the region of interest once a silhouette is
         tracked (round 1-2 behaviour). Off (round 3): the region is the person's changed samples
@@ -188,7 +196,9 @@ class SegmentationConfig:
     boundary_grow: bool = True
     use_roi: bool = True
     coarse_to_fine: bool = False
-    roi_margin_frac: float = 0.05
+    roi_margin_frac: float = 0.03
+    roi_margin_steps: int = 2
+    roi_fallback_full: bool = False
     roi_shadow: bool = False
     adaptation_rate: float = 0.002
     adaptation_every: int = 10

@@ -41,8 +41,10 @@ class Grid:
         return cls(np.arange(step // 2, h, step), np.arange(step // 2, w, step), step)
 
     def take(self, image: np.ndarray) -> np.ndarray:
-        """The grid's pixels of an (H, W, ...) array, shape (len(ys), len(xs), ...)."""
-        return image[self.ys[:, None], self.xs[None, :]]
+        """The grid's pixels of an (H, W, ...) array, shape (len(ys), len(xs), ...) (a copy)."""
+        # The grid is regular: a strided slice, far cheaper than fancy indexing.
+        s = self.step
+        return np.ascontiguousarray(image[self.ys[0]:self.ys[-1] + 1:s, self.xs[0]:self.xs[-1] + 1:s])
 
 
 def estimate_gain_noise(image_s: np.ndarray, plate_s: np.ndarray, background: np.ndarray,
@@ -282,9 +284,88 @@ def classify(image: np.ndarray, plate: np.ndarray, sigma: float | np.ndarray, co
     return foreground, shadow
 
 
+def classify_region(image: np.ndarray, plate: np.ndarray, gain: np.ndarray, sigma: float, config: SegmentationConfig,
+                    *, texture: bool = True, plate_sigma: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`classify` of a dense region with one noise level, computed where it can matter.
+
+    The same decisions as :func:`classify` (up to the plate's rounding to integers, below half a
+    grey level), several times cheaper on a region that is mostly unchanged background: a pixel
+    whose largest channel difference to the plate is at most ``noise_k * sigma / sqrt(3)`` has
+    ``|I - B| <= noise_k * sigma``, so neither of its distortions can exceed the threshold and
+    it is unchanged. That bound is tested first in uint8 (OpenCV ``transform`` / ``absdiff`` /
+    ``threshold``, the gain-compensated plate rounded to integers, the rounding's half grey
+    level allowed for); the brightness ratio and the distortions are computed, in float, only
+    for the pixels that pass it (the person, their shadow and some of the background's noise).
+
+    Parameters
+    ----------
+    image : (h, w, 3) uint8, C-contiguous
+    plate : (h, w, 3) uint8, C-contiguous
+        The plate (not gain-compensated).
+    gain : (3,) float
+        Per-channel exposure gain applied to ``plate``.
+    sigma : float
+        Noise level, grey levels per channel.
+    texture, plate_sigma
+        As in :func:`classify`.
+
+    Returns
+    -------
+    foreground, shadow : (h, w) bool
+    """
+    h, w = image.shape[:2]
+    t2 = float(config.noise_k * sigma) ** 2
+    g3 = np.asarray(gain, np.float32).reshape(3)
+    # Gain-compensated plate, rounded (|error| <= 0.5) and saturated at 255.
+    plate8 = cv2.transform(plate, np.diag(g3))
+    d = cv2.absdiff(image, plate8)
+    thr = int(np.floor(np.sqrt(t2 / 3.0) - 0.5))
+    hit = cv2.threshold(d, thr, 255, cv2.THRESH_BINARY)[1]
+    if float(g3.max()) > 1.0:
+        # Where the compensated plate saturated, the rounded plate understates the difference:
+        # always compute those.
+        hit = cv2.bitwise_or(hit, cv2.threshold(plate8, 254, 255, cv2.THRESH_BINARY)[1])
+    pre = cv2.threshold(cv2.cvtColor(hit, cv2.COLOR_BGR2GRAY), 0, 1, cv2.THRESH_BINARY)[1]
+    idx = np.flatnonzero(pre.view(bool).reshape(-1))
+    changed_d = np.zeros(h * w, np.uint8)
+    cand_d = np.zeros(h * w, np.uint8)
+    if idx.size:
+        im = np.take(image.reshape(-1, 3), idx, axis=0).astype(np.float32).reshape(-1, 1, 3)
+        pl = cv2.multiply(np.take(plate.reshape(-1, 3), idx, axis=0).astype(np.float32).reshape(-1, 1, 3),
+                          (float(g3[0]), float(g3[1]), float(g3[2]), 0.0))
+        ib = cv2.transform(cv2.multiply(im, pl), _SUM3).reshape(-1)
+        ii = cv2.transform(cv2.multiply(im, im), _SUM3).reshape(-1)
+        bb = cv2.transform(cv2.multiply(pl, pl), _SUM3).reshape(-1)
+        alpha = ib / np.maximum(bb, np.float32(1.0))
+        cd2 = np.maximum(ii - alpha * ib, np.float32(0.0))
+        am1 = alpha - np.float32(1.0)
+        bd2 = am1 * am1 * bb
+        changed = (cd2 > t2) | (bd2 > t2)
+        # Scattering values at all indices is several times cheaper than at a boolean selection.
+        changed_d[idx] = changed.view(np.uint8)
+        if config.shadow:
+            lo, hi = config.shadow_ratio
+            tol2 = np.float32(config.shadow_chroma_tol ** 2) * alpha * alpha * bb
+            cand = changed & (alpha >= lo) & (alpha <= hi) & (cd2 <= np.maximum(np.float32(t2), tol2))
+            cand_d[idx] = cand.view(np.uint8)
+    changed_m = changed_d.reshape(h, w).view(bool)
+    cand_m = cand_d.reshape(h, w).view(bool)
+    shadow = cand_m
+    if config.shadow and texture and idx.size and cand_d.any():
+        alpha_d = np.ones(h * w, np.float32)
+        alpha_d[idx] = alpha
+        not_cand = cv2.subtract(changed_d, cand_d).reshape(h, w).view(bool)
+        keeps = _keeps_texture(image, plate, alpha_d.reshape(h, w), cand_m, not_cand,
+                               np.float32(t2 / config.noise_k ** 2), plate_sigma, config, plate_gain=g3)
+        shadow = cand_m & keeps
+    foreground = changed_m & ~shadow
+    return foreground, shadow
+
+
 def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, candidates: np.ndarray,
                    foreground: np.ndarray, var: np.ndarray, plate_sigma: float,
-                   config: SegmentationConfig, *, reduce: bool = True) -> np.ndarray:
+                   config: SegmentationConfig, *, reduce: bool = True, plate_gain: np.ndarray | None = None
+                   ) -> np.ndarray:
     """(h, w) bool: True where a shadow candidate still shows the plate's local texture.
 
     A shadow only scales the background (``I = alpha B``): through it the plate's texture stays
@@ -300,22 +381,23 @@ def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, cand
     ok = np.ones((h, w), bool)
     # Isolated candidates are noise, whatever they are called; test only the bulk (an opened copy)
     # so that the texture windows cover a small box, not the whole region.
-    bulk = cv2.morphologyEx(candidates.astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
-    if not bulk.any():
+    bulk = cv2.morphologyEx(candidates.view(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    bx, by, bw, bh = cv2.boundingRect(bulk)
+    if bw == 0:
         return ok
     win = max(5, int(round(config.texture_window_frac * np.hypot(*image.shape[:2]))) | 1)
-    rows = np.flatnonzero(bulk.any(axis=1))
-    cols = np.flatnonzero(bulk.any(axis=0))
     r = win // 2
-    y0, y1 = max(rows[0] - r, 0), min(rows[-1] + r + 1, h)
-    x0, x1 = max(cols[0] - r, 0), min(cols[-1] + r + 1, w)
-    gi = cv2.transform(image[y0:y1, x0:x1], _SUM3 / 3.0)
-    gb = cv2.transform(plate[y0:y1, x0:x1], _SUM3 / 3.0)
+    y0, y1 = max(by - r, 0), min(by + bh + r, h)
+    x0, x1 = max(bx - r, 0), min(bx + bw + r, w)
+    gi = cv2.transform(np.asarray(image[y0:y1, x0:x1], np.float32), _SUM3 / 3.0)
+    # (``plate_gain``: ``plate`` is not gain-compensated yet; its grey level is the weighted sum.)
+    gw = _SUM3 / 3.0 if plate_gain is None else np.asarray(plate_gain, np.float32).reshape(1, 3) / 3.0
+    gb = cv2.transform(np.asarray(plate[y0:y1, x0:x1], np.float32), gw)
     wgt = candidates[y0:y1, x0:x1].astype(np.float32)
     a = alpha[y0:y1, x0:x1]
     v = var[y0:y1, x0:x1] if var.ndim else var
     blk = bulk[y0:y1, x0:x1]
-    fgd = foreground[y0:y1, x0:x1].astype(np.uint8)
+    fgd = np.ascontiguousarray(foreground[y0:y1, x0:x1]).view(np.uint8)
     # Noise variances of the grey plate (its own) and of the grey frame (the rest of ``var``).
     pv = np.float32(plate_sigma * plate_sigma / 3.0)
     v = np.maximum(v - np.float32(plate_sigma * plate_sigma), v / np.float32(4.0))
@@ -329,9 +411,12 @@ def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, cand
         v = (cv2.resize(v, half, interpolation=cv2.INTER_AREA) if np.ndim(v) else v) / np.float32(4.0)
         pv = pv / np.float32(4.0)
         win = max(5, (win // 2) | 1)
-        blk = (cv2.resize(blk.astype(np.float32), half, interpolation=cv2.INTER_AREA) > 0.5).astype(np.uint8)
-        # Thin foreground (an arm, a neck) must survive the reduction: any quarter counts.
-        fgd = (cv2.resize(fgd.astype(np.float32), half, interpolation=cv2.INTER_AREA) > 0.2).astype(np.uint8)
+        # uint8 0 / 255 masks averaged (OpenCV's fast uint8 path): > 128 = more than half of the
+        # 2 x 2 block; thin foreground (an arm, a neck) must survive: > 51 = any quarter counts.
+        blk = cv2.threshold(cv2.resize(cv2.threshold(blk, 0, 255, cv2.THRESH_BINARY)[1], half,
+                                       interpolation=cv2.INTER_AREA), 128, 1, cv2.THRESH_BINARY)[1]
+        fgd = cv2.threshold(cv2.resize(cv2.threshold(fgd, 0, 255, cv2.THRESH_BINARY)[1], half,
+                                       interpolation=cv2.INTER_AREA), 51, 1, cv2.THRESH_BINARY)[1]
     # Statistics over the candidate pixels of each window only (weighted by the share of
     # candidates): near a garment's edge the window must not borrow the texture of the
     # unchanged background next to it.
@@ -401,4 +486,5 @@ def _region_decisions(pixel_says: np.ndarray, rho: np.ndarray, bulk: np.ndarray,
     return np.where(decision < 0, pixel_says, decision > 0)
 
 
-__all__ = ["Grid", "estimate_gain_noise", "estimate_edge_noise", "plate_gradient", "distortions", "classify"]
+__all__ = ["Grid", "estimate_gain_noise", "estimate_edge_noise", "plate_gradient", "distortions", "classify",
+           "classify_region"]

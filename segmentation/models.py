@@ -16,7 +16,8 @@ import numpy as np
 
 from .cleanup import clean, refine_boundary
 from .config import SegmentationConfig
-from .difference import Grid, classify, estimate_edge_noise, estimate_gain_noise, image_noise, plate_gradient
+from .difference import (Grid, classify, classify_region, estimate_edge_noise, estimate_gain_noise, image_noise,
+                         plate_gradient)
 from .silhouette import Silhouette, assess, iou, mask_bbox
 
 _MAD = 1.4826
@@ -107,19 +108,38 @@ class PlateModel(_Tracked):
         self._beta = 0.0
         self._sampled()
 
-    def _sampled(self) -> None:
-        """Refresh what is derived from the plate: grid samples, gradient map."""
+    def _sampled(self, gradient: bool = True) -> None:
+        """Refresh what is derived from the plate: grid samples, rounded plate, gradient map."""
         self._plate_s = self._grid.take(self._plate).reshape(-1, 3)
-        if self.config.edge_noise:
-            self._grad = plate_gradient(self._plate)
+        # The plate rounded to integers (the given plate is uint8; adaptation moves it by
+        # fractions): the dense pass's uint8 operations and gathers use it.
+        self._plate8 = cv2.convertScaleAbs(self._plate)
+        if not gradient:
+            pass
+        elif self.config.edge_noise:
+            self._grad = plate_gradient(self._plate8)
         else:
             self._grad = np.zeros(self.shape, np.float32)
         self._grad_s = self._grid.take(self._grad).ravel()
-        # Per-channel squares of the plate: |gain * plate|^2 of a region is then one weighted
-        # channel sum (cv2.transform), not a multiplication of the region per frame.
-        self._plate_sq3 = cv2.multiply(self._plate, self._plate)
-        H, W = self.shape
-        self._plate_half = cv2.resize(self._plate, ((W + 1) // 2, (H + 1) // 2), interpolation=cv2.INTER_AREA)
+        # Derived full-frame arrays that only the non-default passes use: computed on demand.
+        self._sq3_cache: np.ndarray | None = None
+        self._half_cache: np.ndarray | None = None
+
+    @property
+    def _plate_sq3(self) -> np.ndarray:
+        """(H, W, 3) float32 per-channel squares of the plate: |gain * plate|^2 of a region is then
+        one weighted channel sum (cv2.transform), not a multiplication of the region per frame."""
+        if self._sq3_cache is None:
+            self._sq3_cache = cv2.multiply(self._plate, self._plate)
+        return self._sq3_cache
+
+    @property
+    def _plate_half(self) -> np.ndarray:
+        """(ceil(H/2), ceil(W/2), 3) float32: the plate averaged over 2 x 2 pixels (coarse to fine)."""
+        if self._half_cache is None:
+            H, W = self.shape
+            self._half_cache = cv2.resize(self._plate, ((W + 1) // 2, (H + 1) // 2), interpolation=cv2.INTER_AREA)
+        return self._half_cache
 
     @property
     def plate(self) -> np.ndarray:
@@ -143,8 +163,15 @@ class PlateModel(_Tracked):
             roi = self._region(coarse)
         mask, n_comp, shadow_px = self._segment_region(image_bgr, roi, gain, sigma, beta, height)
         if roi != (0, 0, W, H) and _reaches_inner_edge(mask, roi, (H, W)):
-            roi = (0, 0, W, H)
+            # The silhouette goes on beyond the region: first a region grown by a quarter of the
+            # person's height on every side (a limb the grid missed), then the whole frame.
+            g = max(int(0.25 * height), 4 * self._grid.step)
+            roi = (0, 0, W, H) if cfg.roi_fallback_full else \
+                (max(roi[0] - g, 0), max(roi[1] - g, 0), min(roi[2] + g, W), min(roi[3] + g, H))
             mask, n_comp, shadow_px = self._segment_region(image_bgr, roi, gain, sigma, beta, height)
+            if roi != (0, 0, W, H) and _reaches_inner_edge(mask, roi, (H, W)):
+                roi = (0, 0, W, H)
+                mask, n_comp, shadow_px = self._segment_region(image_bgr, roi, gain, sigma, beta, height)
         self._adapt(image_bgr, mask, gain)
         extra.extend(_elsewhere(self._discarded_px, mask))
         return self._finish(mask, n_comp, shadow_px, sigma=sigma, gain=float(np.mean(gain)), extra=tuple(extra))
@@ -216,7 +243,7 @@ class PlateModel(_Tracked):
         if self._prev_area:
             px0, py0, px1, py1 = self._prev_bbox
             x0, y0, x1, y1 = min(x0, px0), min(y0, py0), max(x1, px1), max(y1, py1)
-        m = int(self.config.roi_margin_frac * max(x1 - x0, y1 - y0)) + 2 * self._grid.step
+        m = int(self.config.roi_margin_frac * max(x1 - x0, y1 - y0)) + self.config.roi_margin_steps * self._grid.step
         return (max(x0 - m, 0), max(y0 - m, 0), min(x1 + m, W), min(y1 + m, H))
 
     def _half_sigma(self, image: np.ndarray, gain: np.ndarray, sigma: float) -> float:
@@ -301,22 +328,25 @@ class PlateModel(_Tracked):
         """
         if beta <= 0 or not self.config.edge_noise or not self.config.component_edge_noise:
             return sub, n_comp
-        n, labels, stats, _ = cv2.connectedComponentsWithStats(sub.view(np.uint8), connectivity=8)
-        if n <= 2:
+        # The pieces from their outer contours (cheaper than labelling the whole region).
+        contours, _ = cv2.findContours(sub.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        if len(contours) <= 1:
             return sub, n_comp
         x0, y0, x1, y1 = roi
-        main = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+        main = int(np.argmax([cv2.contourArea(c) for c in contours]))
         g3 = np.asarray(gain if self.config.gain_compensation else np.ones(3), np.float32)
         out = sub
-        for j in range(1, n):
+        for j, c in enumerate(contours):
             if j == main:
                 continue
-            cx, cy, cw, ch = (int(v) for v in stats[j, :4])
-            piece = labels[cy:cy + ch, cx:cx + cw] == j
+            cx, cy, cw, ch = cv2.boundingRect(c)
+            piece8 = np.zeros((ch, cw), np.uint8)
+            cv2.drawContours(piece8, [c], -1, 1, thickness=cv2.FILLED, offset=(-cx, -cy))
+            piece = (piece8 > 0) & sub[cy:cy + ch, cx:cx + cw]
             sl = (slice(y0 + cy, y0 + cy + ch), slice(x0 + cx, x0 + cx + cw))
             d = np.abs(image[sl].astype(np.float32) - self._plate[sl] * g3).max(axis=2)[piece]
             bound = self.config.noise_k * np.sqrt(sigma * sigma + np.square(beta * self._grad[sl][piece]))
-            if np.mean(d <= bound) >= 0.5:
+            if d.size and np.mean(d <= bound) >= 0.5:
                 if out is sub:
                     out = sub.copy()
                 out[cy:cy + ch, cx:cx + cw][piece] = False
@@ -328,6 +358,8 @@ class PlateModel(_Tracked):
         x0, y0, x1, y1 = roi
         if self.config.coarse_to_fine and min(x1 - x0, y1 - y0) >= 16:
             return self._segment_region_c2f(image, roi, gain, sigma, beta, height)
+        if not (self.config.edge_noise_dense and beta > 0):
+            return self._segment_region_fast(image, roi, gain, sigma, beta, height)
         img = image[y0:y1, x0:x1].astype(np.float32)
         plate = self._plate[y0:y1, x0:x1]
         g2 = np.ones((1, 3), np.float32)
@@ -351,6 +383,26 @@ class PlateModel(_Tracked):
         self._last_shadow = (roi, shadow.view(np.uint8))
         return mask, n_comp, int(np.count_nonzero(shadow))
 
+    def _segment_region_fast(self, image: np.ndarray, roi: Box, gain: np.ndarray, sigma: float, beta: float,
+                             height: float) -> tuple[np.ndarray, int, int]:
+        """The default dense pass (one noise level): :func:`classify_region` on the region."""
+        cfg = self.config
+        x0, y0, x1, y1 = roi
+        img8 = np.ascontiguousarray(image[y0:y1, x0:x1])
+        plate8 = np.ascontiguousarray(self._plate8[y0:y1, x0:x1])
+        g3 = np.asarray(gain if cfg.gain_compensation else np.ones(3), np.float32)
+        fg, shadow = classify_region(img8, plate8, g3, sigma, cfg, plate_sigma=min(self._plate_sigma, sigma))
+        previous = self._prev_mask[y0:y1, x0:x1] if self._prev_area else None
+        sub, n_comp, self._discarded_px = clean(fg, height, cfg, previous=previous, shadow=shadow)
+        if n_comp > 1:
+            sub, n_comp = self._drop_edge_noise(sub, n_comp, image, roi, gain, sigma, beta)
+        sub = refine_boundary(sub, img8, plate8, sigma, cfg, gain=g3)
+        mask = np.zeros(self.shape, bool)
+        mask[y0:y1, x0:x1] = sub
+        shadow = shadow & ~sub
+        self._last_shadow = (roi, shadow.view(np.uint8))
+        return mask, n_comp, int(np.count_nonzero(shadow))
+
     def _adapt(self, image: np.ndarray, mask: np.ndarray, gain: np.ndarray) -> None:
         """Slow plate update everywhere but near the silhouette and its shadow.
 
@@ -363,14 +415,17 @@ class PlateModel(_Tracked):
             return
         x0, y0, x1, y1 = mask_bbox(mask)
         k = max(3, int(0.25 * (y1 - y0)) | 1)
-        person = mask.astype(np.uint8)
+        person = mask.view(np.uint8).copy()
         (rx0, ry0, rx1, ry1), shadow = self._last_shadow
         person[ry0:ry1, rx0:rx1] |= shadow
         near = cv2.dilate(person, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)))
-        frame = cv2.multiply(image.astype(np.float32), tuple((1.0 / gain).tolist()) + (0.0,))
+        frame = cv2.transform(image, np.diag((1.0 / np.asarray(gain, np.float64)).astype(np.float32)).astype(np.float32))
         cv2.accumulateWeighted(frame, self._plate, cfg.adaptation_rate * max(cfg.adaptation_every, 1),
-                               mask=(near == 0).astype(np.uint8))
-        self._sampled()
+                               mask=cv2.compare(near, 0, cv2.CMP_EQ))
+        # The plate moves by a few per cent per update: its gradient (the edge-noise model's
+        # input) is refreshed at every tenth update only.
+        self._n_adapted = getattr(self, "_n_adapted", 0) + 1
+        self._sampled(gradient=self._n_adapted % 10 == 0)
 
 
 def _elsewhere(discarded_px: int, mask: np.ndarray) -> list[tuple[float, str]]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from .config import SegmentationConfig
@@ -58,11 +59,9 @@ class Silhouette:
 
 def mask_bbox(mask: np.ndarray) -> tuple[int, int, int, int]:
     """End-exclusive ``(x0, y0, x1, y1)`` of a (H, W) bool mask's True pixels; zeros when empty."""
-    rows = np.flatnonzero(mask.any(axis=1))
-    if rows.size == 0:
-        return (0, 0, 0, 0)
-    cols = np.flatnonzero(mask[rows[0]:rows[-1] + 1].any(axis=0))
-    return (int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1)
+    m = np.ascontiguousarray(mask)
+    x, y, w, h = cv2.boundingRect(m.view(np.uint8) if m.dtype == bool else (m != 0).view(np.uint8))
+    return (0, 0, 0, 0) if w == 0 else (int(x), int(y), int(x + w), int(y + h))
 
 
 def iou(a: np.ndarray, b: np.ndarray, box_a: tuple[int, int, int, int], box_b: tuple[int, int, int, int]) -> float:

@@ -1,31 +1,39 @@
-"""End-to-end throughput of ``silmocap run``: frames per second, split by stage, against decoding alone.
+"""End-to-end throughput of ``silmocap run``: frames per second, CPU per frame, stages, against decoding alone.
 
 On one rendered session (default ``/work/renders/bench4``: ``silmocap render mixed --cameras 4
 --frames 300``, 640 x 480 mp4; rendered first if missing), in one run:
 
 1. **decode alone**: a ``cv2.VideoCapture`` read loop over every camera's video, one after the other
-   (the floor any pipeline on these files pays);
-2. **``silmocap run``** in a child process (default options: 2 worker processes, robust torso,
-   batches of 8), wall time from outside (process start to exit) and the run's own figure;
-3. the **stages** of that run from its log's ``/metrics`` topic (``timings_s``: decode, segmentation,
-   centre lines, encoding of masks / overlays, labelling, solver, log writing; ms per frame, summed
-   over cameras, across processes; medians and means over frames);
-4. if the run is below 30 frames/s, a **profile** (cProfile, the top functions by own time) of
-   ``silmocap run --workers 1`` on the first ``--profile-frames`` frames, so every stage is in one
-   process (imports and the centre-line code's JIT warm-up done before the profiler starts).
+   (the floor any pipeline on these files pays), its wall and CPU time;
+2. **``silmocap run``** in a child process (default options: 2 worker processes, robust torso), wall
+   time from outside (process start to exit), and the CPU of the whole run (user + system of the
+   run and its workers: ``getrusage(RUSAGE_CHILDREN)``); also a **1-frame run**, whose CPU is the
+   start-up (imports, workers, JIT warm-up), so that the steady state per frame is
+   ``(CPU(N frames) - CPU(1 frame)) / (N - 1)``;
+3. from the CPU, the frame rate **if the run had the machine's cores to itself** ("CPU-bound"):
+   ``cores x frames / CPU`` for the whole run, ``cores / steady CPU per frame`` for a long one, and
+   the bound set by the busiest process (the main process's or a worker's CPU per frame: one
+   process cannot use more than one core) from the run's closing line;
+4. the **stages** of that run from its log's ``/metrics`` (``cpu_s``: CPU of the thread doing the
+   work; ``timings_s``: wall), ms per frame summed over cameras, medians over frames;
+5. a **CPU profile** (cProfile timed with ``time.thread_time``, so waiting for a core is not
+   counted) of ``silmocap run --workers 1`` on the first ``--profile-frames`` frames (every stage in
+   one thread; imports and the JIT warm-up done before the profiler starts), as the top functions
+   by own time and as own time summed by area (a library call's time goes to the project code that
+   called it).
 
-Wall times on shared cores include waiting for a core, so CPU times are reported beside them: the
-whole run's (user + system of the run and its workers, from ``getrusage``), hence the frame rate the
-run would reach if the machine's cores were all its own, and each stage's (``/metrics`` ``cpu_s``).
-``--baseline DIR`` runs another checkout alternately with this one (before / after in one run).
+The machine's cores are shared with other work, so wall times include waiting for a core: the
+CPU-bound figures are the ones to compare between runs. ``--baseline DIR`` (repeatable) runs other
+checkouts alternately with this one (before / after in one run, the same load on both).
 
-Run: ``python -m bench throughput [--session=DIR] [--workers=2] [--profile-frames=90] [--baseline=DIR] [--repeat=N]``.
+Run: ``python -m bench throughput [--session=DIR] [--workers=2] [--profile-frames=60] [--baseline=DIR ...] [--repeat=N]``.
 """
 from __future__ import annotations
 
 import argparse
 import os
 import platform
+import re
 import subprocess
 import sys
 import tempfile
@@ -37,6 +45,7 @@ import numpy as np
 DEFAULT_SESSION = Path("/work/renders/bench4")
 STAGES = ("decode", "segmentation", "centerline", "encode", "label", "solve", "log")
 _VIDEO_EXT = (".mp4", ".avi", ".mkv", ".mov")
+_CPU_LINE = re.compile(r"main process ([0-9.]+), worker processes ([0-9.]+)")
 
 
 def _python() -> str:
@@ -59,11 +68,15 @@ def videos_of(session: Path) -> list[Path]:
     return vids
 
 
-def decode_alone(videos: list[Path]) -> tuple[int, float]:
-    """Frames per camera and wall seconds of reading every video in turn with ``cv2.VideoCapture``."""
+def decode_alone(videos: list[Path]) -> tuple[int, float, float]:
+    """Frames per camera, wall seconds and CPU seconds (this process, all threads) of reading every
+    video in turn with ``cv2.VideoCapture``."""
+    import resource
+
     import cv2
 
     counts = []
+    r0 = resource.getrusage(resource.RUSAGE_SELF)
     t0 = time.perf_counter()
     for v in videos:
         cap = cv2.VideoCapture(str(v))
@@ -75,7 +88,9 @@ def decode_alone(videos: list[Path]) -> tuple[int, float]:
             n += 1
         cap.release()
         counts.append(n)
-    return min(counts), time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_SELF)
+    return min(counts), wall, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
 
 
 def run_pipeline(session: Path, out: Path, *, workers: int, timeout_s: float, extra: "list[str]" = (),
@@ -84,7 +99,7 @@ def run_pipeline(session: Path, out: Path, *, workers: int, timeout_s: float, ex
     ``silmocap run`` in a child process (killed after ``timeout_s``).
 
     ``tree``: another checkout to run instead of this one (its ``pipeline`` package is imported:
-    the child's working directory comes first on ``sys.path``, and spawned workers inherit it).
+    the child's working directory comes first on ``sys.path``, and its workers inherit it).
     """
     import resource
 
@@ -122,85 +137,203 @@ def stage_times(log: Path, key: str = "timings_s") -> tuple[int, dict[str, tuple
     return contents.poses.n_frames, out
 
 
-def profile_run(session: Path, out: Path, frames: int, top: int, timeout_s: float) -> str:
-    """cProfile's top ``top`` functions (own time) of ``silmocap run --workers 1`` on ``frames`` frames."""
-    code = (
-        "import cProfile, pstats, io, sys\n"
-        "from pipeline.cli import main\n"
-        "import pipeline.commands.run, pipeline.log, pipeline.runner, segmentation, centerline, solver.solve\n"
-        "from pipeline.session import load_session\n"
-        "from pipeline.stages import warm_up\n"
-        # The skeleton code's numba JIT compiles on first use (seconds): done before profiling.
-        f"warm_up(load_session({str(session)!r}))\n"
-        "pr = cProfile.Profile()\n"
-        f"pr.enable(); main(['-q', 'run', {str(session)!r}, '-o', {str(out)!r}, '--force', '--workers', '1', "
-        f"'--frames', '0:{frames}']); pr.disable()\n"
-        "s = io.StringIO(); st = pstats.Stats(pr, stream=s); st.sort_stats('tottime').print_stats(" + str(top) + ")\n"
-        "print(s.getvalue())\n"
-    )
-    proc = subprocess.run([_python(), "-c", code], capture_output=True, text=True, timeout=timeout_s,
-                          env=dict(os.environ, TQDM_DISABLE="1"))
-    if proc.returncode != 0:
+# -- the CPU profile ------------------------------------------------------------------------------------
+_PROFILE_CODE = """
+import cProfile, marshal, sys, time
+from pipeline.cli import main
+import pipeline.commands.run, pipeline.log, pipeline.runner, segmentation, centerline, solver
+from pipeline.session import load_session
+from pipeline.stages import warm_up
+session, out, frames, dump = sys.argv[1:5]
+warm_up(load_session(session))  # the JIT compilation (if any) is start-up, not per frame
+pr = cProfile.Profile(time.thread_time)
+pr.enable()
+main(['-q', 'run', session, '-o', out, '--force', '--workers', '1', '--frames', '0:' + frames])
+pr.disable()
+pr.dump_stats(dump)
+"""
+
+_AREAS = (  # (substring of the file name, area); the first match wins
+    ("/segmentation/", "segmentation (`segmentation/`)"),
+    ("/centerline/label", "labeller (`centerline/label.py`)"),
+    ("/centerline/", "centre lines (`centerline/` but the labeller)"),
+    ("/solver/camera", "camera model (`solver/camera.py`: undistortion, projection; called by the labeller, centre lines, solver, log)"),
+    ("/solver/", "solver (`solver/`)"),
+    ("/pipeline/log", "log writing (`pipeline/log.py`)"),
+    ("/pipeline/", "pipeline glue (`pipeline/`)"),
+)
+
+
+def _area(filename: str) -> "str | None":
+    """The project area of a function's file; None for libraries, the standard library and built-ins
+    (their time goes to the project code that called them)."""
+    if "site-packages" in filename or filename.startswith(("~", "<")):
+        return None
+    for key, name in _AREAS:
+        if key in filename:
+            return name
+    return None
+
+
+def profile_by_area(stats) -> dict[str, float]:
+    """Own time (s) summed by project area; a library function hands its own time to its callers in
+    proportion to the time spent in it from each (up to 8 levels): skan's time is the centre lines',
+    OpenCV's the segmentation's or the centre lines', numpy's whoever called it."""
+    table = stats.stats  # (file, line, name) -> (cc, nc, tt, ct, callers)
+    out: dict[str, float] = {}
+
+    def give(func, seconds: float, depth: int) -> None:
+        area = _area(func[0])
+        callers = table.get(func, (0, 0, 0.0, 0.0, {}))[4]
+        if area is None and callers and depth < 8:
+            weights = {c: max(v[3], 0.0) for c, v in callers.items()}  # cumulative time from that caller
+            total = sum(weights.values())
+            if total > 0:
+                for c, w in weights.items():
+                    give(c, seconds * w / total, depth + 1)
+                return
+        name = area or "other (libraries called from outside the project, imports)"
+        out[name] = out.get(name, 0.0) + seconds
+
+    for func, (_cc, _nc, tt, _ct, _callers) in table.items():
+        if tt > 0:
+            give(func, tt, 0)
+    return out
+
+
+def profile_run(session: Path, tmp: Path, frames: int, top: int, timeout_s: float, tree: "Path | None" = None) -> str:
+    """A markdown section: the CPU profile of ``silmocap run --workers 1`` on ``frames`` frames."""
+    import io
+    import pstats
+
+    dump = tmp / "profile.pstats"
+    env = dict(os.environ, TQDM_DISABLE="1")
+    if tree is not None:
+        env["PYTHONPATH"] = str(tree)
+    proc = subprocess.run([_python(), "-c", _PROFILE_CODE, str(session), str(tmp / "profile.mcap"), str(frames), str(dump)],
+                          capture_output=True, text=True, timeout=timeout_s, env=env, cwd=str(tree) if tree else None)
+    if proc.returncode != 0 or not dump.exists():
         return f"(profile failed: {proc.stderr.strip().splitlines()[-1:]})"
-    lines = proc.stdout.splitlines()
-    start = next((i for i, l in enumerate(lines) if l.strip().startswith("ncalls")), 0)
-    total = next((l.strip() for l in lines if "function calls" in l), "")
-    return "\n".join([total, ""] + lines[start:start + top + 1])
+    s = io.StringIO()
+    st = pstats.Stats(str(dump), stream=s)
+    total = sum(v[2] for v in st.stats.values())
+    areas = profile_by_area(st)
+    lines = [f"CPU profile of `silmocap run --workers 1 --frames 0:{frames}` (cProfile timed by `time.thread_time`: "
+             f"the CPU of the thread doing every stage; {total:.2f} s = {1e3 * total / frames:.1f} ms per frame with "
+             "the profiler's overhead; decoding runs in other threads and is not in it):", "",
+             "| area | CPU ms / frame | share |", "| --- | --- | --- |"]
+    for name, sec in sorted(areas.items(), key=lambda kv: -kv[1]):
+        lines.append(f"| {name} | {1e3 * sec / frames:.1f} | {100 * sec / total:.0f} % |")
+    st.sort_stats("tottime").print_stats(top)
+    text = s.getvalue().splitlines()
+    start = next((i for i, line in enumerate(text) if line.strip().startswith("ncalls")), 0)
+    head = next((line.strip() for line in text if "function calls" in line), "")
+    lines += ["", "Top functions by own CPU time:", "", "```", head, ""]
+    lines += [re.sub(r"/\S*/site-packages/", "", line) for line in text[start:start + top + 1]]
+    lines.append("```")
+    return "\n".join(lines)
+
+
+def _median(values: list) -> float:
+    return float(np.median(values)) if values else float("nan")
 
 
 def main(argv: list[str]) -> None:
     p = argparse.ArgumentParser(prog="python -m bench throughput", description=__doc__.splitlines()[0])
     p.add_argument("--session", type=Path, default=DEFAULT_SESSION)
     p.add_argument("--workers", type=int, default=2, help="worker processes of the run (its default: 2)")
-    p.add_argument("--profile-frames", type=int, default=90, help="frames profiled with --workers 1 (0 = no profile)")
+    p.add_argument("--profile-frames", type=int, default=60, help="frames profiled with --workers 1 (0 = no profile)")
     p.add_argument("--timeout", type=float, default=900.0, help="seconds before a run is killed")
-    p.add_argument("--baseline", type=Path, default=None,
-                   help="another checkout (e.g. an older commit's tree) run alternately with this one, for before/after")
+    p.add_argument("--baseline", type=Path, action="append", default=[],
+                   help="another checkout (e.g. an older commit's tree) run alternately with this one; repeatable")
     p.add_argument("--repeat", type=int, default=1, help="runs of each variant, alternated (medians reported)")
     args = p.parse_args(argv)
     ensure_session(args.session)
     vids = videos_of(args.session)
-    n_dec, t_dec = decode_alone(vids)
-    variants: list[tuple[str, "Path | None"]] = []
-    if args.baseline is not None:
-        variants.append((f"baseline `{args.baseline}`", args.baseline.resolve()))
+    cores = os.cpu_count() or 1
+    load_start = os.getloadavg()[0]
+    n_dec, t_dec, c_dec = decode_alone(vids)
+    variants: list[tuple[str, "Path | None"]] = [(f"baseline `{b}`", b.resolve()) for b in args.baseline]
     variants.append(("this tree", None))
-    results: dict[str, dict] = {name: {"wall": [], "cpu": [], "n": 0, "wall_st": {}, "cpu_st": {}, "line": ""} for name, _ in variants}
+    results: dict[str, dict] = {name: {"wall": [], "cpu": [], "wall1": [], "cpu1": [], "main": [], "workers": [],
+                                       "main1": [], "workers1": [], "n": 0,
+                                       "wall_st": {}, "cpu_st": {}, "line": ""} for name, _ in variants}
+    t_bench = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(max(1, args.repeat)):
             for name, tree in variants:
-                log = Path(tmp) / f"bench{r}_{len(results[name]['wall'])}.mcap"
+                res = results[name]
+                log = Path(tmp) / f"bench{r}.mcap"
+                wall1, cpu1, stdout1 = run_pipeline(args.session, log, workers=args.workers, timeout_s=args.timeout, tree=tree,
+                                                    extra=["--frames", "0:1"])
                 wall, cpu, stdout = run_pipeline(args.session, log, workers=args.workers, timeout_s=args.timeout, tree=tree)
                 n, wall_st = stage_times(log, "timings_s")
                 _, cpu_st = stage_times(log, "cpu_s")
-                res = results[name]
                 res["wall"].append(wall)
                 res["cpu"].append(cpu)
+                res["wall1"].append(wall1)
+                res["cpu1"].append(cpu1)
                 res["n"] = n
+                m, m1 = _CPU_LINE.search(stdout), _CPU_LINE.search(stdout1)
+                if m and m1:
+                    res["main"].append(float(m.group(1)))
+                    res["workers"].append(float(m.group(2)))
+                    res["main1"].append(float(m1.group(1)))
+                    res["workers1"].append(float(m1.group(2)))
                 for k, v in wall_st.items():
                     res["wall_st"].setdefault(k, []).append(v[0])
                 for k, v in cpu_st.items():
                     res["cpu_st"].setdefault(k, []).append(v[0])
                 res["line"] = " ".join(stdout.strip().splitlines()[:1])
-        mine = results["this tree"]
-        fps = mine["n"] / float(np.median(mine["wall"]))
         prof = ""
-        if fps < 30 and args.profile_frames > 0:
-            prof = profile_run(args.session, Path(tmp) / "profile.mcap", min(args.profile_frames, mine["n"]), 18, args.timeout)
-    cores = os.cpu_count() or 1
+        if args.profile_frames > 0:
+            prof = profile_run(args.session, Path(tmp), min(args.profile_frames, results["this tree"]["n"]), 18, args.timeout)
+    wall_bench = time.perf_counter() - t_bench
+
     dec_fps = n_dec / t_dec
-    print(f"| what | frames | wall (s, median) | frames / s ({len(vids)} cameras) | CPU s / frame (all processes) | "
-          f"frames / s if the {cores} cores were free (CPU-bound) |")
-    print("| --- | --- | --- | --- | --- | --- |")
-    print(f"| decode alone (cv2.VideoCapture read loop, cameras in turn) | {n_dec} | {t_dec:.1f} | {dec_fps:.1f} | | |")
+    dec_ms = 1e3 * c_dec / n_dec
+    print(f"| what | frames | wall (s, median) | frames / s ({len(vids)} cameras, wall) | CPU s, whole run (all processes) | "
+          f"CPU ms / frame | start-up CPU s (1-frame run) | steady CPU ms / frame | frames / s CPU-bound on {cores} free cores "
+          "(whole run / steady) |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print(f"| decode alone (cv2.VideoCapture read loop, cameras in turn) | {n_dec} | {t_dec:.1f} | {dec_fps:.0f} | {c_dec:.1f} | "
+          f"{dec_ms:.1f} | | | {1e3 * cores / dec_ms:.0f} |")
+    bounds = {}
     for name, _ in variants:
         res = results[name]
-        w, c, n = float(np.median(res["wall"])), float(np.median(res["cpu"])), res["n"]
+        n = res["n"]
+        w, c, c1, w1 = _median(res["wall"]), _median(res["cpu"]), _median(res["cpu1"]), _median(res["wall1"])
+        steady_ms = 1e3 * (c - c1) / max(n - 1, 1)
+        bounds[name] = (cores * n / c, 1e3 * cores / steady_ms, steady_ms, c, c1, w, w1)
         print(f"| `silmocap run --workers {args.workers}`, {name} ({len(res['wall'])} run(s)) | {n} | {w:.1f} | {n / w:.2f} | "
-              f"{1e3 * c / n:.0f} ms | {cores * n / c:.1f} |")
-    print(f"| ratio run (this tree) / decode alone | | | {fps / dec_fps:.3f} ({dec_fps / fps:.0f}x slower) | | |")
+              f"{c:.1f} | {1e3 * c / n:.0f} | {c1:.1f} ({w1:.1f} s wall) | {steady_ms:.0f} | "
+              f"{bounds[name][0]:.1f} / {bounds[name][1]:.1f} |")
+    mine = results["this tree"]
+    fps = mine["n"] / _median(mine["wall"])
     print()
-    head = "| stage |" + "".join(f" {name}: wall ms | {name}: CPU ms |" for name, _ in variants)
+    print(f"Ratio to decoding alone (this tree): wall {fps / dec_fps:.3f} ({dec_fps / fps:.0f}x slower); CPU per frame "
+          f"{1e3 * _median(mine['cpu']) / mine['n'] / dec_ms:.0f}x decoding's ({dec_ms:.1f} ms); CPU-bound whole run "
+          f"{bounds['this tree'][0] / (1e3 * cores / dec_ms):.3f} of decoding's CPU-bound rate.")
+    print()
+    k = max(1, min(args.workers, len(vids)))
+    print("| variant | start-up CPU s: main / workers (1-frame run) | steady CPU ms / frame: main process | "
+          f"steady CPU ms / frame: {k} worker processes (sum) | busiest process (ms / frame) | steady frames / s bound: "
+          f"min({cores} cores / steady CPU, 1 / busiest process) |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for name, _ in variants:
+        res = results[name]
+        n = res["n"]
+        if not res["main"]:
+            print(f"| {name} | n/a (its run does not print its processes' CPU) | | | | |")
+            continue
+        main_ms = 1e3 * (_median(res["main"]) - _median(res["main1"])) / max(n - 1, 1)
+        work_ms = 1e3 * (_median(res["workers"]) - _median(res["workers1"])) / max(n - 1, 1)
+        busiest = max(main_ms, work_ms / k)
+        bound = min(bounds[name][1], 1e3 / busiest)
+        print(f"| {name} | {_median(res['main1']):.1f} / {_median(res['workers1']):.1f} | {main_ms:.1f} | {work_ms:.1f} | "
+              f"{busiest:.1f} ({'main' if main_ms >= work_ms / k else 'a worker'}) | {bound:.1f} |")
+    print()
+    head = "| stage |" + "".join(f" {name}: CPU ms | {name}: wall ms |" for name, _ in variants)
     print(head)
     print("| --- |" + " --- | --- |" * len(variants))
     names = list(STAGES) + sorted(set().union(*(set(r["wall_st"]) | set(r["cpu_st"]) for r in results.values())) - set(STAGES))
@@ -208,24 +341,35 @@ def main(argv: list[str]) -> None:
         row = f"| {stage} |"
         for name, _ in variants:
             res = results[name]
-            w = res["wall_st"].get(stage)
             c = res["cpu_st"].get(stage)
-            row += f" {1e3 * float(np.median(w)):.1f} |" if w else " |"
-            row += f" {1e3 * float(np.median(c)):.1f} |" if c else " n/a |"
+            w = res["wall_st"].get(stage)
+            row += f" {1e3 * _median(c):.1f} |" if c else " n/a |"
+            row += f" {1e3 * _median(w):.1f} |" if w else " |"
         print(row)
+    row = "| sum of the stages |"
+    for name, _ in variants:
+        res = results[name]
+        row += f" {sum(1e3 * _median(v) for v in res['cpu_st'].values()):.1f} | {sum(1e3 * _median(v) for v in res['wall_st'].values()):.1f} |"
+    print(row)
     print()
-    print("Per-frame medians over the log's `/metrics` (`timings_s` wall, `cpu_s` CPU of the thread doing the work), "
-          "summed over cameras; decode, segmentation, centerline and encode run in the worker processes (decode in "
-          "threads ahead of use, so `decode` is only the wait for a decoded frame; its CPU is in the whole-run figure); "
-          "label (with the receiving of the views), solve and log in the main process. The runs' own lines: "
+    print(f"How the figures are derived. CPU = user + system time of the run's processes (`getrusage(RUSAGE_CHILDREN)` "
+          f"around the child process, which waits for its workers), so waiting for a core on this shared machine is not "
+          f"in it. *CPU-bound frames / s* = {cores} cores x frames / CPU: the rate if the run had the cores to itself and "
+          f"kept them all busy (whole run: start-up included; steady: `(CPU(N frames) - CPU(1 frame)) / (N - 1)` per frame). "
+          f"One process cannot use more than one core, hence the second table's bound by the busiest process (main: "
+          f"labeller, solver, log; each of the {args.workers} workers: decoding, segmentation, centre lines of its cameras), "
+          f"from the run's closing line. Stages: per-frame medians of the log's `/metrics` `cpu_s` (CPU of the thread doing "
+          f"the work) and `timings_s` (wall), summed over cameras; `label` includes receiving the views from the workers; "
+          f"`decode` wall is only the wait for a decoded frame (its CPU is in the whole-run figure, ~{dec_ms:.1f} ms per frame "
+          f"from the decode-alone row). The runs' own lines: "
           + "; ".join(f"{name}: {results[name]['line']}" for name, _ in variants))
     if prof:
-        print(f"\nProfile of `silmocap run --workers 1 --frames 0:{min(args.profile_frames, mine['n'])}` (cProfile, top functions by own time):\n")
-        print("```\n" + prof + "\n```")
+        print()
+        print(prof)
     cmd = "python -m bench throughput" + (" " + " ".join(argv) if argv else "")
     print(f"\nCommand: `{cmd}`")
-    print(f"Session {args.session} ({len(vids)} cameras); {cores} cores shared with other work (load average at the end "
-          f"{os.getloadavg()[0]:.1f}); Python {platform.python_version()}.")
+    print(f"Session {args.session} ({len(vids)} cameras); {cores} cores shared with other work (load average "
+          f"{load_start:.1f} at the start, {os.getloadavg()[0]:.1f} at the end, {wall_bench:.0f} s); Python {platform.python_version()}.")
 
 
 if __name__ == "__main__":

@@ -117,11 +117,18 @@ def test_demo_runs_twice(session, tmp_path, monkeypatch, capsys):
         assert main(["demo", "--workers", "1"]) == 0
     text = capsys.readouterr().out
     assert (tmp_path / "out" / "demo.mcap").is_file() and "frames: 4" in text
+    # The closing lines give the CPU of the main process and of the workers (the wall time on
+    # shared cores includes waiting for one).
+    assert "CPU s (user + system, start-up included): main process" in text
     # Where to go next, naming a camera the session has.
     assert "next: 'silmocap review out/demo.mcap'" in text and "--overlay cam0" in text
 
 
-def test_views_in_worker_processes_match_one_process(session):
+@pytest.mark.parametrize("start", ["fork", "spawn"])
+def test_views_in_worker_processes_match_one_process(session, monkeypatch, start):
+    from pipeline.stages import START_METHOD_ENV
+
+    monkeypatch.setenv(START_METHOD_ENV, start)
     s = load_session(session)
     settings = ViewSettings(background="plate", extract=False, masks=True)
     one = list(iter_views(s, range(1, 4), settings, workers=1))
@@ -233,3 +240,23 @@ def test_a_stuck_worker_fails_the_run_instead_of_hanging_it(session, monkeypatch
     assert got == [0, 1]
     # The stuck workers were stopped (killed), not left behind to hang the interpreter's exit.
     assert time.monotonic() - t0 < 60 and not multiprocessing.active_children()
+
+
+def test_frames_waiting_too_long_are_solved_before_the_batch_is_full():
+    from pipeline.runner import FrameWriter
+
+    class Recording(FrameWriter):
+        flushed: list = []
+
+        def flush(self):
+            self.flushed.append([f for f, *_ in self.pending])
+            self.pending = []
+
+    w = Recording(None, None, 30.0, solve=None, options=None)
+    w.flush_stale(0.0)  # nothing pending: nothing to do
+    w.add(5, [], None, label_s=0.0)
+    w.add(6, [], None, label_s=0.0)
+    w.flush_stale(60.0)  # fresh frames wait for a fuller batch
+    assert w.flushed == []
+    w.flush_stale(0.0)
+    assert w.flushed == [[5, 6]] and w.pending == []

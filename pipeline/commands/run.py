@@ -77,9 +77,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--fps", type=float, default=None, metavar="F",
                    help="frames per second for the log times (default: the videos' rate; image sequences: "
                         "calibration.toml [metadata] fps, else 30)")
-    g.add_argument("--batch", type=int, default=8, metavar="N",
-                   help="frames solved together by the vectorised solver (default: 8; larger = more "
-                        "frames lost to a crash, slightly faster)")
+    g.add_argument("--batch", type=int, default=16, metavar="N",
+                   help="frames solved together by the vectorised solver, at most (default: 16; frames "
+                        "waiting longer than 0.5 s are solved without waiting for a full batch; larger = "
+                        "more frames lost to a crash, slightly faster)")
     add_output_flags(parser)
 
 
@@ -192,7 +193,7 @@ def main(args: argparse.Namespace) -> int:
                                  hull_check=hull_check, progress=bar)
             try:
                 # closing(): the worker processes stop as soon as the loop ends, also on an exception.
-                with contextlib.closing(iter_views(session, frames, settings, workers=args.workers, on_wait=writer.flush)) as frames_views:
+                with contextlib.closing(iter_views(session, frames, settings, workers=args.workers, on_wait=writer.flush_stale)) as frames_views:
                     for frame, views in frames_views:
                         if frame == frames.start:
                             bar.set_description("run", refresh=False)  # the workers' start-up is over
@@ -221,7 +222,13 @@ def main(args: argparse.Namespace) -> int:
         raise
     elapsed = time.perf_counter() - t_start
     if not args.quiet:
+        import resource
+
         n = out.frames_written
+        own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
         print(f"silmocap run: {n} frames -> {out_path} ({elapsed:.1f} s, {n / max(elapsed, 1e-9):.1f} frames/s)")
         print("  " + writer.summary())
+        # On shared cores the wall time includes waiting for a core; the CPU time does not.
+        print(f"  CPU s (user + system, start-up included): main process {own.ru_utime + own.ru_stime:.1f}, "
+              f"worker processes {children.ru_utime + children.ru_stime:.1f}")
     return 0

@@ -1,6 +1,7 @@
 """Centre lines on rendered sessions: accuracy against the truth, end to end through the solver, speed.
 
 ``python -m bench observe [--frames=N] [--sessions=DIR,DIR] [--masks=truth/masks|segmented]``
+``python -m bench observe --speed [--against=TREE] [--every=K]``
 
 Without ``--sessions`` it renders (once, cached under ``$TMPDIR/silmocap_bench_observe``) every
 scenario of :data:`data_tools.scenarios.SCENARIOS` with 4, 6 or 8 cameras at 640x480, and uses the
@@ -14,6 +15,13 @@ segment is nearer the other side's truth); and, through :func:`solver.solve`, th
 percentile joint error, the share of frames x joints determined and frames with a left/right swap
 in 3D; the median image distance of the navel guess from the projected truth navel; the median CPU time (``time.process_time``, so other jobs on the machine do not count) of
 :func:`centerline.extract_view` per view, one thread, and of the segmentation when it runs.
+
+``--speed`` times :func:`centerline.extract_view` alone on the truth masks of the sessions (every
+K-th frame, all cameras; K = 3): CPU median / p90 per view, one thread, and the start-up cost of a
+fresh worker process (``import centerline`` + its first view, CPU). ``--against=TREE`` loads the
+``centerline`` package of another copy of the tree (e.g. a ``git archive`` of an older commit) under
+another name and times it on the same masks, interleaved view by view (so the machine's load hits
+both alike), and reports how far its segment lines are from this tree's.
 """
 from __future__ import annotations
 
@@ -212,11 +220,104 @@ def evaluate(root: Path, n_frames: int | None, mask_dir: str = "truth/masks",
     }
 
 
+def _load_tree_package(tree: Path, name: str):
+    """The ``centerline`` package of another tree, imported as ``name`` (its ``solver`` imports
+    resolve to this tree's solver)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, tree / "centerline" / "__init__.py",
+                                                  submodule_search_locations=[str(tree / "centerline")])
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _startup_cpu(tree: Path, root: Path) -> float:
+    """CPU seconds of a fresh process importing ``tree``'s centerline and extracting one view
+    (what every spawned worker pays once; numpy / OpenCV imports excluded)."""
+    import subprocess
+
+    code = (
+        "import time, tomllib, cv2, numpy as np\n"
+        "from pathlib import Path\n"
+        "from solver.body import Body\nfrom solver.camera import Rig\n"
+        f"root = Path({str(root)!r})\n"
+        "rig = Rig.from_dict(tomllib.loads((root / 'calibration.toml').read_text()))\n"
+        "body = Body.from_dict(tomllib.loads((root / 'body.toml').read_text()))\n"
+        "cam = rig.cameras[0]\n"
+        "m = cv2.imread(str(root / 'truth/masks' / cam.name / '000000.png'), cv2.IMREAD_GRAYSCALE) > 127\n"
+        "t0 = time.process_time()\n"
+        "import centerline\n"
+        "centerline.extract_view(m, cam, body)\n"
+        "print(time.process_time() - t0)\n")
+    out = subprocess.run([sys.executable, "-c", code], cwd=tree, capture_output=True, text=True, check=True,
+                         env={**os.environ, "PYTHONPATH": str(tree)})
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def speed(sessions: list[Path], against: Path | None, every: int = 3, n_frames: int = 30) -> None:
+    """Print the ``--speed`` table (see the module docstring)."""
+    import centerline
+
+    views = []
+    for root in sessions:
+        rig, body, _, frames = _load(root)
+        for f in frames[:n_frames:every]:
+            for cam in rig.cameras:
+                img = cv2.imread(str(root / "truth" / "masks" / cam.name / f"{f:06d}.png"), cv2.IMREAD_GRAYSCALE)
+                if img is not None:
+                    views.append((cam, body, img > 127))
+    impls = [("this tree", centerline)]
+    if against is not None:
+        impls.append((f"{against}", _load_tree_package(against, "centerline_against")))
+    times: dict[str, list[float]] = {name: [] for name, _ in impls}
+    outs: dict[str, list] = {name: [] for name, _ in impls}
+    for name, mod in impls:  # warm up (imports, first-call costs)
+        mod.extract_view(views[0][2], views[0][0], views[0][1])
+    for cam, body, mask in views:
+        for name, mod in impls:
+            t0 = time.process_time()
+            vf = mod.extract_view(mask, cam, body)
+            times[name].append(time.process_time() - t0)
+            outs[name].append(vf)
+    print(f"extract_view on {len(views)} truth-mask views (frames 0, {every}, {2 * every}, ... of {len(sessions)} sessions), "
+          "CPU per view, one thread\n")
+    print("| tree | CPU median (ms) | CPU p90 (ms) | start-up of a fresh process (s CPU) | segments found |")
+    print("|---|---|---|---|---|")
+    for name, _ in impls:
+        t = np.array(times[name]) * 1000
+        tree = Path(__file__).resolve().parents[1] if name == "this tree" else against
+        n_seg = sum(int(np.isfinite(c.segments_px[:, 0, 0]).sum()) for vf in outs[name] for c in vf.arms + vf.legs)
+        print(f"| {name} | {np.median(t):.2f} | {np.percentile(t, 90):.2f} | {_startup_cpu(tree, sessions[0]):.2f} | {n_seg} |")
+    if against is not None:
+        diffs = []
+        for a, b in zip(outs["this tree"], outs[f"{against}"]):
+            ca, cb = a.arms + a.legs, b.arms + b.legs
+            if len(ca) != len(cb):
+                diffs.append(np.inf)
+                continue
+            for x, y in zip(ca, cb):
+                e = np.abs(x.segments_px - y.segments_px).max(axis=(1, 2))
+                diffs.extend(e[np.isfinite(e)])
+                diffs.extend([np.inf] * int(np.sum(np.isfinite(x.segments_px[:, 0, 0]) != np.isfinite(y.segments_px[:, 0, 0]))))
+        d = np.array(diffs)
+        print(f"\nsegment end points, this tree vs {against}: median {np.median(d):.3f} px, max {np.max(d):.2f} px "
+              f"({int(np.sum(~np.isfinite(d)))} segments or candidates only on one side)")
+
+
 def main(argv: list[str]) -> None:
     n_frames = 30
     sessions: list[Path] = []
     mask_dir = "truth/masks"
+    speed_mode, against, every = False, None, 3
     for arg in argv:
+        if arg == "--speed":
+            speed_mode = True
+        elif arg.startswith("--against="):
+            against = Path(arg.split("=", 1)[1])
+        elif arg.startswith("--every="):
+            every = int(arg.split("=", 1)[1])
         if arg.startswith("--frames="):
             n_frames = int(arg.split("=", 1)[1])
         elif arg.startswith("--sessions="):
@@ -229,6 +330,10 @@ def main(argv: list[str]) -> None:
         cache = Path(os.environ.get("TMPDIR", tempfile.gettempdir())) / "silmocap_bench_observe"
         sessions = [_render(s, CAMERAS.get(s, 4), n_frames, cache) for s in SCENARIOS]
     cv2.setNumThreads(1)  # one core: the budget is per view on one core
+    if speed_mode:
+        print(f"command: python -m bench observe {' '.join(argv)}".rstrip() + "\n")
+        speed(sessions, against, every, n_frames)
+        return
     print(f"command: python -m bench observe {' '.join(argv)}".rstrip())
     print(f"masks: {mask_dir}; frames per session: {n_frames}\n")
     print("| session | cams | frames | line angle med / p90 (deg) | found (visible) | view swaps | "

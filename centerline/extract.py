@@ -55,16 +55,19 @@ def subject_frame(pix: np.ndarray, camera: Camera, body: Body, config: Centerlin
     """
     z0 = config.subject_height_m if config.subject_height_m is not None else \
         float(body.upper_leg.mean() + body.lower_leg.mean() + body.waist_height)
-    centroid = pix.mean(0)
+    # (Column-major pixels, matrix products for the sums: numpy's axis-0 reductions of an
+    # (N, 2) array are ~30x slower on the ~10^4 pixels.)
+    pix = np.asfortranarray(pix, float)
+    centroid = np.ones(len(pix)) @ pix / len(pix)
     fx = float(camera.matrix[0, 0])
     if hint_m is not None:
         X = np.asarray(hint_m, float)
     else:
-        ray = camera.rays(centroid)
+        ray = _ray(camera, centroid)
         c = camera.center
         # First guess: depth from the silhouette's extent (a standing body ~ its height).
         height_m = z0 + body.chest_height + 0.3
-        ext = float(np.hypot(np.ptp(pix[:, 0]), np.ptp(pix[:, 1])))
+        ext = float(np.hypot(np.ptp(pix[:, 0]), np.ptp(pix[:, 1])))  # contiguous columns
         X = c + ray * fx * height_m / max(ext, 1.0)
         up0 = _up_at(camera, X)
         # Better: the lowest pixel is the foot on the floor (z = 0).
@@ -75,7 +78,7 @@ def subject_frame(pix: np.ndarray, camera: Camera, body: Body, config: Centerlin
         part = np.partition(h, [i, min(i + 1, len(h) - 1)])
         h_low = float(part[i]) + (q - i) * (float(part[min(i + 1, len(h) - 1)]) - float(part[i]))
         low = pix[h <= h_low + 0.5].mean(0)
-        r_low = camera.rays(low)
+        r_low = _ray(camera, low)
         if r_low[2] < -0.05:
             t = -c[2] / r_low[2]
             foot = c + t * r_low
@@ -88,6 +91,25 @@ def subject_frame(pix: np.ndarray, camera: Camera, body: Body, config: Centerlin
     up = _up_at(camera, X)
     depth = float(camera.world_to_camera(X)[2])
     return X, up, fx / max(depth, 1e-3)
+
+
+def _ray(camera: Camera, px: np.ndarray) -> np.ndarray:
+    """Unit world ray (3,) through raw pixel ``px`` (2,), for the rough subject frame only.
+
+    ``Camera.rays`` to ~1e-10: the distortion is inverted by OpenCV's fixed-point iteration
+    (``cv2.undistortPoints`` run to convergence, on normalised coordinates, so any skew is kept) instead of
+    ``Camera.undistort``'s Newton steps in numpy (~10 us against ~170 us for one point; the
+    exact version matters for the solver's planes, not for a rough position).
+    """
+    K = camera.matrix
+    yd = (float(px[1]) - K[1, 2]) / K[1, 1]
+    xd = (float(px[0]) - K[0, 2] - K[0, 1] * yd) / K[0, 0]
+    if np.any(camera.distortion):
+        xy = cv2.undistortPoints(np.array([[[xd, yd]]]), np.eye(3), np.asarray(camera.distortion, float), None, None, None,
+                                 (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-14))
+        xd, yd = float(xy[0, 0, 0]), float(xy[0, 0, 1])
+    d = np.array([xd, yd, 1.0]) @ camera.R
+    return d / np.linalg.norm(d)
 
 
 def _up_at(camera: Camera, X: np.ndarray) -> np.ndarray:
@@ -208,103 +230,133 @@ def _sample(mask: np.ndarray, pts: np.ndarray) -> np.ndarray:
     return out
 
 
-def _sections(mask: np.ndarray, p0: np.ndarray, d: np.ndarray, s: np.ndarray, half_w: float) -> tuple[np.ndarray, np.ndarray]:
-    """Midpoints (S, 2) and widths (S,) of the mask's cross-sections at stations ``s`` along p0 + s d.
+_STEP = 0.25  # cross-section sampling step across the line, pixels
 
-    ``s`` (S,) must be evenly spaced. NaN where the section's run around the line is not closed
-    within ``half_w`` pixels. The sections are sampled every 1/4 px (nearest pixel): the grid of
-    stations x offsets is an affine image of the mask, so one ``cv2.warpAffine`` samples it
-    (the same samples as indexing the mask at the rounded points, in C).
+
+def _section_runs(m8: np.ndarray, p0: np.ndarray, d: np.ndarray, S: int, ds: float,
+                  half_w: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The mask's cross-sections at S stations p0 + i ds d (i = 0..S-1), perpendicular to d.
+
+    Each section is sampled every 1/4 px (nearest pixel) out to ``half_w`` on either side: the
+    grid of stations x offsets is an affine image of the mask, so one ``cv2.warpAffine`` per side
+    samples it (the same samples as indexing the mask at the rounded points, in C).
+
+    Returns
+    -------
+    ok : (S,) bool
+        The station lies inside and its run is closed on both sides within ``half_w``.
+    mid : (S,) float64
+        The run's midpoint, pixels along the normal n = (-d_y, d_x) from the station.
+    width : (S,) float64
+        The run's width, pixels (meaningless where not ``ok``).
     """
-    n = np.array([-d[1], d[0]])
-    step = 0.25
-    k = int(np.ceil(half_w / step))
+    n0, n1 = -float(d[1]), float(d[0])
+    k = int(np.ceil(half_w / _STEP))
+    x0, y0 = float(p0[0]), float(p0[1])
+    flags = cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP
+    # Output (column j, row i) samples p0 + i ds d +- j step n: column 0 is the station.
+    right = cv2.warpAffine(m8, np.array([[_STEP * n0, ds * d[0], x0], [_STEP * n1, ds * d[1], y0]]), (k + 1, S),
+                           flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=0).reshape(S, k + 1)
+    left = cv2.warpAffine(m8, np.array([[-_STEP * n0, ds * d[0], x0], [-_STEP * n1, ds * d[1], y0]]), (k + 1, S),
+                          flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=0).reshape(S, k + 1)
+    nl = left.argmin(1)   # first outside sample on each side (0 if none)
+    nr = right.argmin(1)
+    rows = np.arange(S)
+    ok = (right[:, 0] != 0) & (left[rows, nl] == 0) & (right[rows, nr] == 0)
+    mid = (nr - nl) * (0.5 * _STEP)
+    width = (nl + nr - 1.0) * _STEP
+    return ok, mid, width
+
+
+def _mask8(mask: np.ndarray) -> np.ndarray:
+    return mask.view(np.uint8) if mask.dtype == bool and mask.flags.c_contiguous else np.ascontiguousarray(mask, np.uint8)
+
+
+def _sections(mask: np.ndarray, p0: np.ndarray, d: np.ndarray, s: np.ndarray, half_w: float) -> tuple[np.ndarray, np.ndarray]:
+    """Midpoints (S, 2) and widths (S,) of the mask's cross-sections at stations ``s`` (S,),
+    evenly spaced, along p0 + s d; NaN where the section's run around the line is not closed
+    within ``half_w`` pixels (:func:`_section_runs`)."""
     S = len(s)
     ds = float(s[1] - s[0]) if S > 1 else 1.0
-    # Output pixel (column j, row i) samples p0 + (s0 + i ds) d + (j - k) step n.
-    q0 = p0 + float(s[0]) * d - k * step * n
-    M = np.array([[step * n[0], ds * d[0], q0[0]], [step * n[1], ds * d[1], q0[1]]])
-    m8 = mask.view(np.uint8) if mask.dtype == bool and mask.flags.c_contiguous else np.ascontiguousarray(mask, np.uint8)
-    inside = cv2.warpAffine(m8, M, (2 * k + 1, S), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
-                            borderMode=cv2.BORDER_CONSTANT, borderValue=0).reshape(S, 2 * k + 1) != 0
-    c0 = k
-    left = inside[:, c0::-1]
-    right = inside[:, c0:]
-    nl = np.argmin(left, axis=1)   # index of first outside sample going left (0 if none)
-    nr = np.argmin(right, axis=1)
-    rows = np.arange(S)
-    ok = inside[:, c0] & ~left[rows, nl] & ~right[rows, nr]
-    lo = -(nl - 0.5) * step
-    hi = (nr - 0.5) * step
-    mid = (lo + hi) / 2.0
-    width = hi - lo
+    ok, mid, width = _section_runs(_mask8(mask), p0 + float(s[0]) * d, d, S, ds, half_w)
+    n = np.array([-d[1], d[0]])
     mids = p0[None] + s[:, None] * d + mid[:, None] * n
     mids[~ok] = np.nan
-    width = np.where(ok, width, np.nan)
-    return mids, width
+    return mids, np.where(ok, width, np.nan)
 
 
 def fit_segment_line(mask: np.ndarray, a: np.ndarray, b: np.ndarray, radius_px: float,
                      config: CenterlineConfig) -> tuple[np.ndarray, np.ndarray, float, int, str]:
     """Refit the centre line of the part of ``mask`` between image points a, b (distal, proximal).
 
+    Cross-sections perpendicular to a -> b every pixel; sections whose run is not closed, whose
+    width departs from the median by ``width_tolerance`` or from the linear taper fitted to the
+    central sections by ``taper_tolerance`` are rejected (another part touches there); the line is
+    the principal axis of the accepted midpoints; then once more along that line.
+
     Returns the line's two points (the projections of a and b), a confidence in [0, 1], the
     number of cross-sections used, and a reason ("" if the line is good).
     """
     d = b - a
-    L = float(np.linalg.norm(d))
+    L = float(np.hypot(d[0], d[1]))
     if not np.isfinite(L) or L < 2.0:
         return NAN2, NAN2, 0.0, 0, "too short in this view"
     d = d / L
     p0 = a
     half_w = 3.0 * max(radius_px, 1.0) + 3.0
-    n_used = 0
-    wt, tt = config.width_tolerance, config.taper_tolerance
+    m8 = _mask8(mask)
+    wt, tt, n_min = config.width_tolerance, config.taper_tolerance, config.min_sections
+    hidden = "no clean cross-sections (touches another part)"
     for _ in range(2):
-        s = np.arange(0.0, L + 1e-9, 1.0)
-        mids, width = _sections(mask, p0, d, s, half_w)
-        good = np.isfinite(width)
-        ng = int(np.count_nonzero(good))
-        if ng < config.min_sections:
-            return NAN2, NAN2, 0.0, ng, "no clean cross-sections (touches another part)"
-        med = float(_median(width[good]))
-        good &= np.abs(width - med) <= wt * med + 1.0
+        S = int(np.ceil(L + 1e-9))  # stations 0, 1, ..., <= L (np.arange(0, L + 1e-9, 1))
+        ok, mid, width = _section_runs(m8, p0, d, S, 1.0, half_w)
+        ng = int(np.count_nonzero(ok))
+        if ng < n_min:
+            return NAN2, NAN2, 0.0, ng, hidden
+        med = _median(width[ok])
+        good = ok & (np.abs(width - med) <= wt * med + 1.0)
         si = np.flatnonzero(good)
-        if si.size < config.min_sections:
-            return NAN2, NAN2, 0.0, int(si.size), "no clean cross-sections (touches another part)"
+        if si.size < n_min:
+            return NAN2, NAN2, 0.0, int(si.size), hidden
         # Limbs taper linearly; where another part touches, the width departs from that line
         # (and the midpoints are pulled towards the other part): keep sections near the line
-        # fitted to the central sections.
+        # fitted to the central sections (least squares, closed form).
         lo_s, span = si[0], si[-1] - si[0]
         core = si[(si >= lo_s + 0.2 * span) & (si <= lo_s + 0.8 * span)]
         if core.size >= 3:
-            # Least-squares line width = w0 + slope * s (closed form of np.polyfit(.., 1)).
-            x, y = s[core], width[core]
-            xm, ym = x.mean(), y.mean()
-            slope = float(((x - xm) * (y - ym)).sum() / max(float(((x - xm) ** 2).sum()), 1e-12))
-            pred = ym + slope * (s - xm)
+            x, y = core.astype(float), width[core]
+            xm, ym = float(x.sum()) / x.size, float(y.sum()) / y.size
+            dx = x - xm
+            slope = float(dx @ (y - ym)) / max(float(dx @ dx), 1e-12)
+            pred = ym + slope * (np.arange(S) - xm)
             good &= np.abs(width - pred) <= tt * pred + 1.0
-            ng = int(np.count_nonzero(good))
-            if ng < config.min_sections:
-                return NAN2, NAN2, 0.0, ng, "no clean cross-sections (touches another part)"
-        m = mids[good]
-        c = m.mean(0)
-        nd = _principal(m - c)
-        nd = nd if nd @ d > 0 else -nd
+            si = np.flatnonzero(good)
+            if si.size < n_min:
+                return NAN2, NAN2, 0.0, int(si.size), hidden
+        # Principal axis of the midpoints, in the station frame (along d, along n): the
+        # midpoint of station i is p0 + i d + mid_i n.
+        t, q = si.astype(float), mid[si]
+        tm, qm = float(t.sum()) / t.size, float(q.sum()) / q.size
+        t, q = t - tm, q - qm
+        ang = 0.5 * np.arctan2(2.0 * float(t @ q), float(t @ t) - float(q @ q))
+        ca, sa = float(np.cos(ang)), float(np.sin(ang))   # cos >= 0: along d
+        n = np.array([-d[1], d[0]])
+        c = p0 + tm * d + qm * n
+        nd = ca * d + sa * n
         # New station frame: along the refitted line, same extent.
-        ta, tb = (a - c) @ nd, (b - c) @ nd
+        ta, tb = float((a - c) @ nd), float((b - c) @ nd)
         p0 = c + ta * nd
-        L = float(tb - ta)
+        L = tb - ta
+        n_used = int(si.size)
+        resid = float(np.sqrt(np.mean((ca * q - sa * t) ** 2)))   # distances to the new line
         d = nd
-        n_used = len(m)
         if L < 2.0:
             return NAN2, NAN2, 0.0, n_used, "too short in this view"
-    resid = float(np.sqrt(np.mean(((m - c) @ np.array([-d[1], d[0]])) ** 2)))
     start, end = p0, p0 + L * d
     coverage = n_used / max(L, 1.0)
     if coverage < config.min_coverage:
         return NAN2, NAN2, 0.0, n_used, "mostly hidden (few clean cross-sections)"
-    conf = float(np.clip(coverage, 0.0, 1.0) * np.exp(-resid / 2.0) * min(1.0, n_used / (3.0 * config.min_sections)))
+    conf = float(min(max(coverage, 0.0), 1.0) * np.exp(-resid / 2.0) * min(1.0, n_used / (3.0 * n_min)))
     return start, end, conf, n_used, ""
 
 
@@ -563,9 +615,7 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
 
 def _direction(pts: np.ndarray) -> np.ndarray:
     """Unit principal direction (2,) of points (N, 2), pointing from the first to the last."""
-    c = pts.mean(0)
-    _, _, vt = np.linalg.svd(pts - c, full_matrices=False)
-    d = vt[0]
+    d = _principal(pts - pts.mean(0))
     return d if (pts[-1] - pts[0]) @ d >= 0 else -d
 
 
@@ -631,7 +681,9 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
         holes, outer_contour = True, None
     offset = np.array([xa, ya], float)
     rows, cols = np.nonzero(crop[::2, ::2])
-    pix = np.stack([cols * 2 + offset[0], rows * 2 + offset[1]], -1).astype(float)
+    pix = np.empty((len(rows), 2), order="F")
+    pix[:, 0] = cols * 2 + offset[0]
+    pix[:, 1] = rows * 2 + offset[1]
     _, up, scale = subject_frame(pix, camera, body, config, hint_m)
     if holes:
         crop = _fill_small_holes(crop, (config.hole_fraction * body.shoulder_width * scale) ** 2)
@@ -676,8 +728,8 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
     cpts = uv[core]
     if len(cpts) >= 3:
         cc = cpts.mean(0)
-        _, _, vt = np.linalg.svd(cpts - cc, full_matrices=False)
-        axis = vt[0] if vt[0] @ up >= 0 else -vt[0]
+        v0 = _principal(cpts - cc)
+        axis = v0 if v0 @ up >= 0 else -v0
         if abs(float(axis @ up)) < 0.5:
             axis = up
     else:

@@ -48,6 +48,7 @@ class Tally:
     errors_m: list = field(default_factory=list)      # (15,) per frame, NaN = not determined
     postures: list = field(default_factory=list)
     batched_s: float = float("nan")
+    batched8_s: float = float("nan")
 
     def add(self, err: np.ndarray, posture: np.ndarray, times: "list[tuple[float, float]]") -> None:
         self.errors_m.extend(err)
@@ -64,6 +65,7 @@ class Tally:
             "median_ms": 1e3 * float(np.median(self.times_s)),
             "median_wall_ms": 1e3 * float(np.median(self.wall_s)),
             "batched_ms": 1e3 * self.batched_s / len(e) if np.isfinite(self.batched_s) else float("nan"),
+            "batched8_ms": 1e3 * self.batched8_s / len(e) if np.isfinite(self.batched8_s) else float("nan"),
             "mean_mm": 1e3 * float(np.nanmean(e)),
             "median_worst_mm": 1e3 * float(np.nanmedian(worst)),
             "worst_mm": 1e3 * float(np.nanmax(worst)),
@@ -75,10 +77,11 @@ class Tally:
 
 
 def _closed_form():
-    """``(solve, SolverOptions)`` of ``solver.solve`` if it exists yet (written in parallel), else None."""
+    """``(solve, SolverOptions, sequence_prior)`` of ``solver`` if it exists yet (written in parallel), else None."""
     try:
         mod = importlib.import_module("solver.solve")
-        return mod.solve, mod.SolverOptions
+        prior_fn = getattr(importlib.import_module("solver"), "sequence_prior", None)
+        return mod.solve, mod.SolverOptions, prior_fn
     except (ImportError, AttributeError):
         return None
 
@@ -121,6 +124,15 @@ def run(args: argparse.Namespace) -> tuple[dict, float]:
             for key, options in variants.items():
                 poses, (cpu, _) = _timed(cf[0], obs, rig, body, options=options)
                 tallies[key].batched_s = np.nan_to_num(tallies[key].batched_s) + cpu
+                # Batches of 8 with the sequence prior carried on: how `silmocap run` calls it (--batch 8).
+                prior, cpu8 = None, 0.0
+                for s in range(0, n, 8):
+                    kw = {"prior": prior} if cf[2] is not None else {}
+                    part, (c8, _) = _timed(cf[0], obs.select_frames(slice(s, s + 8)), rig, body, options=options, **kw)
+                    cpu8 += c8
+                    if cf[2] is not None:
+                        prior = cf[2](part, prior)
+                tallies[key].batched8_s = np.nan_to_num(tallies[key].batched8_s) + cpu8
                 times = [_timed(cf[0], one, rig, body, options=options)[1] for one in ones]
                 tallies[key].add(_errors(poses.joints_m, truth), labels, times)
             for key, opts, stride in fits:
@@ -152,17 +164,18 @@ def _fmt(v: float, spec: str) -> str:
 
 def table(results: dict) -> str:
     lines = ["| noise (px) | method | frames | median CPU time / frame (ms) | median wall time / frame (ms) "
-             "| batched CPU time / frame (ms) | mean joint error (mm) "
+             "| batched CPU time / frame (ms) | batches of 8: CPU time / frame (ms) | mean joint error (mm) "
              "| median worst joint (mm) | worst joint (mm) | wrong minima (worst > 100 mm) | unsolved frames |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for sigma, rows in results.items():
         for k, r in rows.items():
             lines.append(f"| {sigma:g} | {NAMES[k]} | {r['frames']} | {_fmt(r['median_ms'], '.3f')} | {_fmt(r['median_wall_ms'], '.3f')} "
-                         f"| {_fmt(r['batched_ms'], '.4f')} "
+                         f"| {_fmt(r['batched_ms'], '.4f')} | {_fmt(r['batched8_ms'], '.4f')} "
                          f"| {_fmt(r['mean_mm'], '.2f')} | {_fmt(r['median_worst_mm'], '.3g')} | {_fmt(r['worst_mm'], '.1f')} "
                          f"| {100 * r['wrong']:.1f} % | {100 * r['unsolved']:.1f} % |")
-    lines += ["", "| noise (px) | speed-up (median CPU time: iterative / closed form) | per frame | batched |",
-              "| --- | --- | --- | --- |"]
+    lines += ["", "| noise (px) | speed-up (median CPU time: iterative / closed form) | per frame (1-frame calls) "
+              "| batched (100-frame calls) | batches of 8 |",
+              "| --- | --- | --- | --- | --- |"]
     for sigma, rows in results.items():
         for ck in ("closed", "paper"):
             if ck not in rows:
@@ -172,7 +185,7 @@ def table(results: dict) -> str:
                 if ik in rows:
                     i = rows[ik]
                     lines.append(f"| {sigma:g} | {NAMES[ck]} vs {NAMES[ik]} | {i['median_ms'] / c['median_ms']:.0f}x "
-                                 f"| {i['median_ms'] / c['batched_ms']:.0f}x |")
+                                 f"| {i['median_ms'] / c['batched_ms']:.0f}x | {i['median_ms'] / c['batched8_ms']:.0f}x |")
     lines += ["", "| noise (px) | method | wrong minima: twisted | lateral | upright |", "| --- | --- | --- | --- | --- |"]
     for sigma, rows in results.items():
         for k, r in rows.items():

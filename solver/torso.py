@@ -131,6 +131,15 @@ class TorsoOptions:
     soft_spheres_steps : int
         Robust torso: Gauss-Newton steps from the circle solution with the spheres as soft
         constraints (0 = keep the navel on the circle); see ``_soft_sphere_refine``.
+    choice_plane_variance_scale : float
+        Robust torso: the choice between the two mirror candidates (and the temporal costs) weighs
+        the mid-plane terms with their variances times this factor; the candidates themselves and
+        the refinement keep the propagated variances. 1.4: the first-order covariances come out
+        about 1.4x too small in variance (measured, the same figure behind ``label_k_*``; the
+        normalised mid-plane residuals at the true navel measured 1.4-2.0x on 4,000 random frames
+        at 1 px, seeds 1-4). With the planes overconfident, their noise (a second-order effect in
+        upright frames, where both candidates fit them) outvoted the guess: at 1 px the mirror
+        choice was wrong more often than the guess alone would choose. 1.0 = the plain energy.
     """
 
     parallel_threshold: float = 0.05
@@ -140,6 +149,7 @@ class TorsoOptions:
     samples: int = 64
     newton_steps: int = 30
     soft_spheres_steps: int = 5
+    choice_plane_variance_scale: float = 1.4
     width_constraint: bool = True
     corrections_move_limbs: bool = False
     label_k_sin: float = 3.03
@@ -766,6 +776,20 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
             ta, Ea, dEa, d2Ea = t[act], E[act], dE[act], d2E[act]
     t, E = t.reshape(shape), E.reshape(shape)
     o2 = bx[:, None] * np.cos(t) + by[:, None] * np.sin(t)  # (F, 2) forward offsets, metres
+    cv = options.choice_plane_variance_scale
+    if cv != 1.0:
+        # The choice between the two candidates (found above with the propagated variances) weighs
+        # the mid-planes with calibrated variances: the first-order propagation understates them
+        # (measured ~1.4-2x, see TorsoOptions), and overconfident planes turn their noise into a
+        # preference for one mirror candidate. Only the choice changes, never a candidate's position.
+        wt_scale = 1.0 / cv - 1.0
+        dK0 = sum(wt * (a * a + (b * b + c * c) / 2.0) for a, b, c, wt in terms)
+        dP = sum(2.0 * wt * a * b for a, b, c, wt in terms)
+        dQ = sum(2.0 * wt * a * c for a, b, c, wt in terms)
+        dU = sum(wt * (b * b - c * c) / 2.0 for a, b, c, wt in terms)
+        dV = sum(wt * b * c for a, b, c, wt in terms)
+        ct_, st_ = np.cos(t), np.sin(t)
+        E = E + wt_scale * (dK0 + dP * ct_ + dQ * st_ + dU * (ct_ * ct_ - st_ * st_) + dV * (2.0 * st_ * ct_))
     choice = np.argmin(E, axis=1)  # the lower energy: the single-frame rule
     message = np.where(ok[:, None], _nan_pinf0(E - np.min(E, axis=1, keepdims=True)), np.nan)
     if options.temporal and (F > 1 or prior is not None) and frames is not None:

@@ -104,6 +104,14 @@ class CenterlineConfig:
     foot_needs_shank : bool
         A foot (ankle -> toe in 3D) is a forward cue only if the shank's axis is known and the
         angle between foot and shank lies between 37 and 143 degrees (|cos| < 0.8); round 4.
+    continuity_2d_weight : float
+        The continuity vote also compares, per view, the candidates' tip and bend pixels with
+        that view's labelled ones of the last 3 frames; weight of that image vote against the
+        3D vote's 1 (0 disables; round 4).
+    flip_t : float
+        Besides ``evidence_flip``, the labels flip when the recent anatomy votes' mean is this
+        many standard errors against them (a sequential t test over the decayed votes, at least
+        3 of them; 0 disables; round 4).
     """
 
     subject_height_m: float | None = None
@@ -138,6 +146,8 @@ class CenterlineConfig:
     evidence_flip: float = 2.0
     forward_by_consistency: bool = True
     foot_needs_shank: bool = True
+    continuity_2d_weight: float = 3.0
+    flip_t: float = 3.0
 
 
 __all__ = ["CenterlineConfig"]

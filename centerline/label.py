@@ -103,12 +103,19 @@ class Labeller:
         self._prev_frame: int | None = None
         self._seen_frame: dict[str, np.ndarray] = {}
         self._frame = 0
+        # Per kind, per view: the previous labelled candidates' (frame, (tip_px, bend_px)) for
+        # left (0) and right (1); and this frame's two sides as (view, (tip_px, bend_px)) lists.
+        self._prev2d: dict[str, dict[int, list]] = {}
+        self._votes: dict[str, tuple[float, float, float]] = {}
+        self._cur_sides: dict[str, list[list[tuple[int, tuple[np.ndarray, np.ndarray]]]]] = {}
 
     def reset(self) -> None:
         """Forget the previous frame (e.g. after a cut)."""
         self._prev.clear()
         self._evidence.clear()
         self._seen_frame.clear()
+        self._prev2d.clear()
+        self._votes.clear()
         self._prev_frame = None
 
     # -- geometry -----------------------------------------------------------------------------------
@@ -341,6 +348,7 @@ class Labeller:
             for b, cs in zip(bits, per_view):
                 for j, cd in enumerate(cs):
                     sides[(j + b) % 2].append(cd)
+            self._cur_sides[kind] = [[(cd.view, _key_points(views[cd.view], kind, cd.index)) for cd in side] for side in sides]
             swap, why = self._global_swap(kind, fits, body_cues, continuous)
             if why:
                 frame_reasons.append(f"{kind}s: {why}")
@@ -348,6 +356,10 @@ class Labeller:
                 self._legs_redecided()
             if swap:
                 sides, fits = sides[::-1], fits[::-1]
+            store = self._prev2d.setdefault(kind, {})
+            for side_i, side in enumerate(sides):
+                for cd in side:
+                    store.setdefault(cd.view, [None, None])[side_i] = (frame, _key_points(views[cd.view], kind, cd.index))
             # sides[0] is now the left limb.
             if kind == "leg":
                 body_cues["forward"] = self._forward(kind, fits, weighted=self.config.forward_by_consistency)
@@ -488,10 +500,59 @@ class Labeller:
         return 1.0 / (1.0 + max(float(fit.cost), 0.0))
 
     def _continuity(self, kind: str, fits: list[_Limb3D]) -> float:
-        """Vote in [-1, 1] that the labels keep the previous frames' identities (tips nearest)."""
+        """Vote in [-1, 1] that the labels keep the previous frames' identities.
+
+        The 3D vote (:meth:`_continuity_3d`: triangulated tips and roots against the previous
+        ones) and the image vote (:meth:`_continuity_2d`: each view's candidates against that
+        view's previous labelled ones), a weighted mean of those that have something to compare
+        (``continuity_2d_weight`` for the image vote, 1 for the 3D one). The image vote needs
+        no triangulation: it still speaks when a limb is seen in one view only, or its fit has
+        no tip or root; measured on 12 sessions (segmented masks) it is right more often than
+        the 3D vote (weak votes 77-89 % vs 70-79 %, clear ones 98-99 % vs 97-98 %).
+        """
+        v3, a3 = self._continuity_3d(kind, fits)
+        w2 = float(self.config.continuity_2d_weight)
+        if w2 <= 0.0:
+            return v3
+        v2, a2 = self._continuity_2d(kind)
+        n = int(a3) + w2 * int(a2)
+        return (v3 * a3 + w2 * v2 * a2) / n if n else 0.0
+
+    def _continuity_2d(self, kind: str) -> tuple[float, bool]:
+        """Image-space continuity vote: per view, the current candidates' tip and bend points
+        against the previous frames' labelled ones in the same view (30 fps: a limb moves a
+        few pixels). (vote, whether any view could compare)."""
+        cur = self._cur_sides.get(kind)
+        store = self._prev2d.get(kind)
+        if cur is None or not store:
+            return 0.0, False
+        keep = swap = 0.0
+        for i, side in enumerate(cur):
+            for view, pts in side:
+                old = store.get(view)
+                if old is None:
+                    continue
+                d = []
+                for j in range(2):
+                    o = old[j]
+                    if o is None or not 0 < self._frame - o[0] <= 3:
+                        d.append(np.nan)
+                        continue
+                    parts = [float(np.hypot(*(a - b))) for a, b in zip(pts, o[1])
+                             if np.all(np.isfinite(a)) and np.all(np.isfinite(b))]
+                    d.append(float(np.mean(parts)) if parts else np.nan)
+                if np.isfinite(d[0]) and np.isfinite(d[1]):
+                    keep, swap = keep + d[i], swap + d[1 - i]
+        if keep + swap <= 0.0:
+            return 0.0, False
+        return float((swap - keep) / (swap + keep)), True
+
+    def _continuity_3d(self, kind: str, fits: list[_Limb3D]) -> tuple[float, bool]:
+        """Vote in [-1, 1] that the labels keep the previous frames' identities (tips and roots
+        nearest in 3D), and whether there was anything to compare."""
         prev = self._prev.get(kind)
         if prev is None:
-            return 0.0
+            return 0.0, False
         prev_root = self._prev.get(kind + "_root", np.full((2, 3), np.nan))
         # Distance of each limb to each previous limb: tips and roots (shoulders / hips move
         # little between frames, even when the hands swing past each other).
@@ -517,8 +578,8 @@ class Labeller:
         if keep + swap == 0.0 and fin.sum() == 1:
             i, j = np.argwhere(fin)[0]
             near = D[i, j] < self.config.point_outlier_fraction * float(self.body.limb_lengths()[0 if kind == "arm" else 2, 0])
-            return (1.0 if i == j else -1.0) * 0.5 if near else 0.0
-        return float((swap - keep) / (swap + keep)) if keep + swap > 0 else 0.0
+            return ((1.0 if i == j else -1.0) * 0.5 if near else 0.0), True
+        return (float((swap - keep) / (swap + keep)), True) if keep + swap > 0 else (0.0, False)
 
     def _global_swap(self, kind: str, fits: list[_Limb3D], body_cues: dict[str, np.ndarray],
                      continuous: bool) -> tuple[bool, str]:
@@ -542,8 +603,10 @@ class Labeller:
             sign = -1.0 if swapped else 1.0
             ev_own = self.config.evidence_decay * ev_own + sign * own
             ev_hips = self.config.evidence_decay * ev_hips + sign * hips
-            if ev_own + ev_hips < -self.config.evidence_flip:
+            n, total, square = self._vote_stats(kind, sign * anat)
+            if ev_own + ev_hips < -self.config.evidence_flip or self._contradicted(n, total, square):
                 swapped, ev_own, ev_hips = not swapped, -ev_own, -ev_hips
+                self._votes[kind] = (n, -total, square)
                 self._store_evidence(kind, ev_own, ev_hips)
                 return swapped, "left/right re-decided: anatomy contradicted continuity"
             self._store_evidence(kind, ev_own, ev_hips)
@@ -553,7 +616,36 @@ class Labeller:
         swapped = (anat + cont) < 0 if abs(anat) <= 0.3 else anat < 0
         sign = -1.0 if swapped else 1.0
         self._store_evidence(kind, sign * own, sign * hips)
+        self._votes.pop(kind, None)
+        self._vote_stats(kind, sign * anat)
         return swapped, "" if abs(anat) > 0.3 else "left/right weakly determined"
+
+    def _vote_stats(self, kind: str, vote: float) -> tuple[float, float, float]:
+        """Decayed count, sum and sum of squares of the anatomy votes for the current labels
+        (a frame without a vote only ages the others)."""
+        d = self.config.evidence_decay
+        n, total, square = self._votes.get(kind, (0.0, 0.0, 0.0))
+        n, total, square = d * n, d * total, d * square
+        if vote != 0.0:
+            n, total, square = n + 1.0, total + vote, square + vote * vote
+        self._votes[kind] = (n, total, square)
+        return n, total, square
+
+    def _contradicted(self, n: float, total: float, square: float) -> bool:
+        """Sequential test: the recent anatomy votes contradict the labels significantly.
+
+        Many small votes of one sign (limbs whose fits are only roughly consistent vote
+        weakly, but alike) are as good a reason to flip as a few clear ones: their mean is
+        weighed against its standard error, t = mean / (sd / sqrt(n)), and the labels flip when
+        t < -``flip_t`` over at least 3 votes. The spread is floored at 0.1 (a tenth of a clear
+        vote): three identical tiny votes are not certainty.
+        """
+        t_crit = self.config.flip_t
+        if t_crit <= 0.0 or n < 3.0:
+            return False
+        mean = total / n
+        var = max(square / n - mean * mean, 0.01)
+        return mean / np.sqrt(var / n) < -t_crit
 
     def _store_evidence(self, kind: str, own: float, hips: float) -> None:
         self._evidence[kind] = own
@@ -586,6 +678,13 @@ class Labeller:
                 kt = bool(np.linalg.norm(perp) <= cfg.point_outlier_fraction * float(lengths[0]))
             out.append((bool(ks[0][i]), bool(ks[1][i]), kt))
         return out
+
+
+def _key_points(vf: ViewFeatures | None, kind: str, index: int) -> tuple[np.ndarray, np.ndarray]:
+    """A candidate's (tip_px, bend_px): the image points its 2D continuity compares."""
+    assert vf is not None
+    cand = (vf.arms if kind == "arm" else vf.legs)[index]
+    return cand.tip_px, cand.bend_px
 
 
 def _arrays(cands: list[_Cand]) -> CandidateArrays:

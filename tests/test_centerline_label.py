@@ -295,3 +295,65 @@ def test_legs_forward_passed_to_the_arms_counts_by_consistency():
     doubtful = lab._forward("leg", [leg(9.0), leg(9.0)], weighted=True)
     assert np.linalg.norm(doubtful) < 0.15 * np.linalg.norm(clean)
     np.testing.assert_allclose(lab._forward("leg", [leg(9.0), leg(9.0)]), clean)
+
+
+def test_image_continuity_speaks_where_3d_has_nothing():
+    """With no triangulated tip or root (each limb seen in one view), the image vote still
+    keeps each view's limbs on their previous labels."""
+    from centerline.label import _Limb3D
+
+    lab = Labeller(random_rig(np.random.default_rng(4), 4), BODY)
+    nan3, z = np.full(3, np.nan), np.zeros(3)
+    fits = [_Limb3D(nan3, np.full((2, 3), np.nan), nan3, z, -1.0, z) for _ in range(2)]
+    lab._frame = 10
+    lab._prev["arm"] = np.full((2, 3), np.nan)
+    # View 2 saw the left arm at x = 100 px, the right one at x = 300 px in frame 9.
+    lab._prev2d["arm"] = {2: [(9, (np.array([100.0, 200.0]), np.array([110.0, 150.0]))),
+                              (9, (np.array([300.0, 200.0]), np.array([290.0, 150.0])))]}
+    near_left = (np.array([104.0, 202.0]), np.array([113.0, 151.0]))
+    near_right = (np.array([297.0, 199.0]), np.array([288.0, 152.0]))
+    lab._cur_sides["arm"] = [[(2, near_left)], [(2, near_right)]]
+    assert lab._continuity("arm", fits) > 0.9
+    lab._cur_sides["arm"] = [[(2, near_right)], [(2, near_left)]]
+    assert lab._continuity("arm", fits) < -0.9
+    off = Labeller(lab.rig, BODY, config=dataclasses.replace(lab.config, continuity_2d_weight=0.0))
+    off._prev, off._prev2d, off._cur_sides, off._frame = lab._prev, lab._prev2d, lab._cur_sides, 10
+    assert off._continuity("arm", fits) == 0.0
+
+
+def test_many_small_contrary_votes_flip_the_labels():
+    """Weak but consistent anatomy against the labels continuity keeps (legs whose fits are
+    only roughly consistent vote ~0.15 each) flips them by the sequential test; the fixed
+    threshold alone (decayed sum < -2) never would (its steady state is 0.15 / 0.15 = 1)."""
+    from centerline.label import _Limb3D
+
+    def run(flip_t):
+        from centerline import CenterlineConfig
+
+        lab = Labeller(random_rig(np.random.default_rng(6), 4), BODY, config=CenterlineConfig(flip_t=flip_t))
+        z = np.zeros(3)
+        up = np.array([0.0, 0.0, 1.0])
+
+        def leg(x):
+            return _Limb3D(np.array([x, 0.0, 0.1]), np.stack([up, up]), np.array([x, 0.0, 0.9]), z, -2.0, z)
+
+        fits = [leg(0.1), leg(-0.1)]
+        lab._prev["leg"] = np.stack([f.tip for f in fits])
+        lab._prev["leg_root"] = np.stack([f.root for f in fits])
+        lab._seen_frame["leg"] = np.zeros(2)
+        lab._anatomy_parts = lambda kind, fits, cues: (-0.15, 0.0)   # weak, always contrary
+        out = []
+        for f in range(1, 30):
+            lab._frame = f
+            swapped, why = lab._global_swap("leg", fits, {}, True)
+            out.append(swapped)
+            if swapped:
+                # Once re-decided, the tracks follow the new labels.
+                lab._prev["leg"] = lab._prev["leg"][::-1]
+                lab._prev["leg_root"] = lab._prev["leg_root"][::-1]
+                break
+        return out
+
+    assert run(0.0) == [False] * 29
+    flipped = run(3.0)
+    assert flipped[-1] is True and len(flipped) <= 6

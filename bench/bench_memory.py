@@ -9,7 +9,10 @@ a child process; two figures per run:
 - ``ru_maxrss``: ``resource.getrusage(RUSAGE_CHILDREN).ru_maxrss`` read by a fresh wrapper process
   after the run: the peak resident set of the *largest single* process of the run (main or a worker);
 - tree peak: the largest sum of ``VmRSS`` over the run's process tree (main + workers), sampled
-  from ``/proc`` every 0.2 s (Linux only; may miss short spikes).
+  from ``/proc`` every 0.2 s (Linux only; may miss short spikes). Forked workers share the main
+  process's pages until either writes them, and VmRSS counts a shared page in every process, so
+  the tree's **PSS** (``/proc/PID/smaps_rollup``: each shared page divided among its sharers) is
+  sampled beside it: the memory the run really occupies.
 
 Run: ``python -m bench memory [--session=DIR] [--short=300] [--workers=2]``.
 """
@@ -40,8 +43,20 @@ print(json.dumps({"rc": proc.returncode, "maxrss_kib": ru.ru_maxrss, "wall_s": w
 """
 
 
-def _tree_rss_kib(root: int) -> int:
-    """Summed VmRSS (KiB) of ``root`` and all its descendants, from /proc."""
+def _pss_kib(pid: int) -> int:
+    """Proportional set size (KiB) of one process (0 if unreadable)."""
+    try:
+        with open(f"/proc/{pid}/smaps_rollup") as f:
+            for line in f:
+                if line.startswith("Pss:"):
+                    return int(line.split()[1])
+    except (OSError, ValueError):
+        pass
+    return 0
+
+
+def _tree_rss_kib(root: int) -> "tuple[int, int]":
+    """Summed VmRSS and PSS (KiB) of ``root`` and all its descendants, from /proc."""
     children: dict[int, list[int]] = {}
     rss: dict[int, int] = {}
     for entry in os.listdir("/proc"):
@@ -61,25 +76,27 @@ def _tree_rss_kib(root: int) -> int:
         rss[pid] = kib
         if ppid is not None:
             children.setdefault(ppid, []).append(pid)
-    total, stack = 0, [root]
+    total, pss, stack = 0, 0, [root]
     while stack:
         pid = stack.pop()
         total += rss.get(pid, 0)
+        pss += _pss_kib(pid)
         stack.extend(children.get(pid, []))
-    return total
+    return total, pss
 
 
 def measure(cmd: list[str], timeout_s: float) -> dict:
     """Run ``cmd`` under the wrapper; its ru_maxrss (KiB), wall time and the sampled tree peak (KiB)."""
     wrapper = subprocess.Popen([sys.executable, "-c", _WRAPPER, *cmd], stdout=subprocess.PIPE, text=True,
                                env=dict(os.environ, TQDM_DISABLE="1"))
-    peak = [0]
+    peak = [0, 0]
     done = threading.Event()
 
     def sample() -> None:
         while not done.is_set():
             try:
-                peak[0] = max(peak[0], _tree_rss_kib(wrapper.pid))
+                rss, pss = _tree_rss_kib(wrapper.pid)
+                peak[0], peak[1] = max(peak[0], rss), max(peak[1], pss)
             except OSError:
                 pass
             done.wait(0.2)
@@ -95,6 +112,7 @@ def measure(cmd: list[str], timeout_s: float) -> dict:
             wrapper.kill()
     result = json.loads(out.strip().splitlines()[-1])
     result["tree_peak_kib"] = peak[0]
+    result["tree_pss_peak_kib"] = peak[1]
     return result
 
 
@@ -132,14 +150,16 @@ def main(argv: list[str]) -> None:
 
             n = read_log(log).poses.n_frames
             rows.append((label, n, r, log.stat().st_size))
-    print("| run | frames | wall (s) | frames / s | ru_maxrss, largest process (MiB) | tree peak, all processes (MiB) | log size (MiB) |")
-    print("| --- | --- | --- | --- | --- | --- | --- |")
+    print("| run | frames | wall (s) | frames / s | ru_maxrss, largest process (MiB) | tree peak VmRSS, all processes (MiB) "
+          "| tree peak PSS, all processes (MiB) | log size (MiB) |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for label, n, r, size in rows:
         print(f"| {label} | {n} | {r['wall_s']:.0f} | {n / r['wall_s']:.1f} | {r['maxrss_kib'] / 1024:.0f} "
-              f"| {r['tree_peak_kib'] / 1024:.0f} | {size / 2**20:.1f} |")
+              f"| {r['tree_peak_kib'] / 1024:.0f} | {r['tree_pss_peak_kib'] / 1024:.0f} | {size / 2**20:.1f} |")
     (_, n0, r0, _), (_, n1, r1, _) = rows
     print(f"\nGrowth from {n0} to {n1} frames: ru_maxrss {(r1['maxrss_kib'] - r0['maxrss_kib']) / 1024:+.0f} MiB, "
-          f"tree peak {(r1['tree_peak_kib'] - r0['tree_peak_kib']) / 1024:+.0f} MiB.")
+          f"tree peak VmRSS {(r1['tree_peak_kib'] - r0['tree_peak_kib']) / 1024:+.0f} MiB, "
+          f"tree peak PSS {(r1['tree_pss_peak_kib'] - r0['tree_pss_peak_kib']) / 1024:+.0f} MiB.")
     cmd = "python -m bench memory" + (" " + " ".join(argv) if argv else "")
     print(f"\nCommand: `{cmd}`")
     print(f"Session {args.session}; {args.workers} workers; {os.cpu_count()} cores shared; Python {platform.python_version()}.")

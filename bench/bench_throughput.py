@@ -15,7 +15,7 @@ On one rendered session (default ``/work/renders/bench4``: ``silmocap render mix
    the bound set by the busiest process (the main process's or a worker's CPU per frame: one
    process cannot use more than one core) from the run's closing line;
 4. the **stages** of that run from its log's ``/metrics`` (``cpu_s``: CPU of the thread doing the
-   work; ``timings_s``: wall), ms per frame summed over cameras, medians over frames;
+   work, means over frames; ``timings_s``: wall, medians), ms per frame summed over cameras;
 5. a **CPU profile** (cProfile timed with ``time.thread_time``, so waiting for a core is not
    counted) of ``silmocap run --workers 1`` on the first ``--profile-frames`` frames (every stage in
    one thread; imports and the JIT warm-up done before the profiler starts), as the top functions
@@ -283,7 +283,8 @@ def main(argv: list[str]) -> None:
                 for k, v in wall_st.items():
                     res["wall_st"].setdefault(k, []).append(v[0])
                 for k, v in cpu_st.items():
-                    res["cpu_st"].setdefault(k, []).append(v[0])
+                    # Means, not medians: their sum is comparable with the whole run's CPU per frame.
+                    res["cpu_st"].setdefault(k, []).append(v[1])
                 res["line"] = " ".join(stdout.strip().splitlines()[:1])
         prof = ""
         if args.profile_frames > 0:
@@ -358,8 +359,9 @@ def main(argv: list[str]) -> None:
           f"kept them all busy (whole run: start-up included; steady: `(CPU(N frames) - CPU(1 frame)) / (N - 1)` per frame). "
           f"One process cannot use more than one core, hence the second table's bound by the busiest process (main: "
           f"labeller, solver, log; each of the {args.workers} workers: decoding, segmentation, centre lines of its cameras), "
-          f"from the run's closing line. Stages: per-frame medians of the log's `/metrics` `cpu_s` (CPU of the thread doing "
-          f"the work) and `timings_s` (wall), summed over cameras; `label` includes receiving the views from the workers; "
+          f"from the run's closing line. Stages: per-frame means of the log's `/metrics` `cpu_s` (CPU of the thread doing "
+          f"the work; means, so that they add up to the whole run's CPU per frame) and medians of `timings_s` (wall), "
+          f"summed over cameras; `label` includes receiving the views from the workers; "
           f"`decode` wall is only the wait for a decoded frame (its CPU is in the whole-run figure, ~{dec_ms:.1f} ms per frame "
           f"from the decode-alone row). The runs' own lines: "
           + "; ".join(f"{name}: {results[name]['line']}" for name, _ in variants))

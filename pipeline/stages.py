@@ -11,12 +11,14 @@ frames strictly in order with a bounded number of blocks in flight: memory is co
 video's length. The stateful cross-view labelling and the solver stay in the main process.
 
 Worker processes are forked (POSIX) from the main process once it has imported everything and
-compiled the centre-line code's numba JIT (:func:`warm_up`), so the workers inherit both instead of
-paying them again (a spawned worker re-imports numpy / OpenCV / scikit-image / skan and re-compiles
-skan's jitclass: ~3 s of CPU each). Forking is made safe by (a) OpenCV's thread pool being shut
-down in the main process first (``cv2.setNumThreads(1)``: a child forked while the parent's pool
-exists deadlocks in it), (b) every worker forked before any thread of the pools starts, and (c) no
-other thread doing work then. ``SILMOCAP_WORKER_START=spawn`` starts them the old way.
+run the centre-line code once (:func:`warm_up`: any JIT compilation or lazy import happens there),
+so the workers inherit it all instead of paying it again (a spawned worker re-imports numpy /
+OpenCV / scikit-image / the project: ~0.5-1 s of CPU each, and ~3 s more while the centre lines
+used skan's numba code). Forking is made safe by (a) OpenCV's thread pool being shut down in the
+main process first (``cv2.setNumThreads(1)``: a child forked while the parent's pool exists
+deadlocks in it, measured), (b) every worker forked before any thread of the pools starts, and
+(c) forking only a process without other Python threads (else the workers are spawned).
+``SILMOCAP_WORKER_START=spawn`` spawns them always.
 """
 from __future__ import annotations
 
@@ -400,6 +402,13 @@ def iter_views(session: Session, frames: range, settings: ViewSettings, *, worke
     order = {c: i for i, c in enumerate(cameras)}
     stall_s = stall_timeout_s() if stall_timeout is None else float(stall_timeout)
     method = start_method()
+    others = [t.name for t in threading.enumerate() if t is not threading.current_thread()]
+    if method == "fork" and others:
+        # A thread of this process could hold a lock the children need (and Python 3.12+ warns):
+        # fork only a single-threaded process. 'run' and 'observe' have no other thread here.
+        log.debug("workers spawned, not forked: other threads alive (%s)", ", ".join(others))
+        method = "spawn"
+    log.debug("%d worker processes started by %s", len(groups), method)
     pools: list[ProcessPoolExecutor] = []
     pending: list[list[Future]] = [[] for _ in groups]
     finished = False
@@ -486,9 +495,6 @@ def _prepare_fork(session: Session, settings: ViewSettings) -> int:
     cv2.setNumThreads(1)
     if settings.extract and not _WARM:
         warm_up(session)
-    others = [t.name for t in threading.enumerate() if t is not threading.current_thread()]
-    if others:
-        log.debug("forking workers with other threads alive: %s", ", ".join(others))
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()

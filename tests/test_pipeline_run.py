@@ -125,14 +125,21 @@ def test_demo_runs_twice(session, tmp_path, monkeypatch, capsys):
 
 
 @pytest.mark.parametrize("start", ["fork", "spawn"])
-def test_views_in_worker_processes_match_one_process(session, monkeypatch, start):
+def test_views_in_worker_processes_match_one_process(session, monkeypatch, caplog, start):
+    import logging
+    import threading
+
     from pipeline.stages import START_METHOD_ENV
 
     monkeypatch.setenv(START_METHOD_ENV, start)
     s = load_session(session)
     settings = ViewSettings(background="plate", extract=False, masks=True)
     one = list(iter_views(s, range(1, 4), settings, workers=1))
-    two = list(iter_views(s, range(1, 4), settings, workers=2, block=2))
+    # Forked only from a single-threaded process (another test may have left a thread behind).
+    alone = threading.active_count() == 1
+    with caplog.at_level(logging.DEBUG, logger="pipeline.stages"):
+        two = list(iter_views(s, range(1, 4), settings, workers=2, block=2))
+    assert f"2 worker processes started by {start if alone else 'spawn'}" in caplog.text
     assert [f for f, _ in two] == [1, 2, 3] == [f for f, _ in one]
     for (_, a), (_, b) in zip(one, two):
         assert [v.camera for v in b] == ["cam0", "cam1", "cam2"]

@@ -4,7 +4,8 @@ Steps (all in pixels of the full image unless said):
 1. the largest component's bounding box; the subject's rough 3D position from the camera (the
    mask's lowest pixel back-projected to the floor, the subject centre above it), hence the image
    *up* (projection of world +Z) and scale (pixels per metre);
-2. the skeleton (scikit-image) of the cropped mask, downscaled for speed, spurs pruned with skan;
+2. the skeleton (scikit-image) of the cropped mask, downscaled for speed, as a pixel graph
+   (:mod:`centerline.graph`: skan's graph and branches, vectorised), spurs pruned;
 3. shortest paths on the skeleton graph from the torso centre (the deepest skeleton pixel) to every
    tip; tips classified as head, legs (lowest, far below the torso) and arms (the rest);
 4. each limb path split at its bend (two-line fit), or, if straight, by the body's length ratio;
@@ -123,7 +124,8 @@ def _up_at(camera: Camera, X: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class _Graph:
-    """The pruned skeleton as a pixel graph (skan's csgraph with the spur pixels removed)."""
+    """The pruned skeleton as a pixel graph (skan's csgraph, :func:`centerline.graph.pixel_graph`,
+    with the spur pixels removed)."""
 
     graph: csr_matrix          # (P, P) edge lengths, pixels of the small image
     coordinates: np.ndarray    # (P, 2) row, col of the small image
@@ -205,6 +207,23 @@ def _fill_small_holes(crop: np.ndarray, max_area_px: float) -> np.ndarray:
     if not inner.any():
         return crop
     return crop | inner[lab]
+
+
+def _fill_small_holes_from(crop: np.ndarray, holes: list[np.ndarray], max_area_px: float) -> np.ndarray:
+    """:func:`_fill_small_holes` from the holes' contours (``cv2.findContours``' inner contours
+    of ``crop``): each hole's pixels are the background pixels inside its contour (exactly the
+    4-connected background component it bounds), counted in its bounding box only."""
+    out = crop
+    for c in holes:
+        x, y, w, h = cv2.boundingRect(c)
+        roi = np.zeros((h, w), np.uint8)
+        cv2.drawContours(roi, [c], -1, 1, -1, offset=(-x, -y))
+        hole = roi.view(bool) & ~crop[y:y + h, x:x + w]
+        if np.count_nonzero(hole) < max_area_px:
+            if out is crop:
+                out = crop.copy()
+            out[y:y + h, x:x + w] |= hole
+    return out
 
 
 def _trace(pred: list[int], start: int, stop: int) -> np.ndarray:
@@ -670,7 +689,8 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
     cs, hier = cv2.findContours(sub.view(np.uint8), cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
     outer = [c for c, hc in zip(cs, hier[0]) if hc[3] < 0]
     if len(outer) == 1:
-        crop, holes, outer_contour = sub, len(cs) > 1, outer[0]
+        crop, outer_contour = sub, outer[0]
+        holes = [c for c, hc in zip(cs, hier[0]) if hc[3] >= 0]
         w, h = int(cols[-1] - cols[0]) + 1, int(rows[-1] - rows[0]) + 1
     else:
         n, labels, stats, _ = cv2.connectedComponentsWithStats(sub.view(np.uint8), connectivity=8)
@@ -678,15 +698,19 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
         x0, y0, w, h = (int(v) for v in stats[k, :4])
         crop = labels[max(0, y0 - pad):y0 + h + pad, max(0, x0 - pad):x0 + w + pad] == k
         xa, ya = xa + max(0, x0 - pad), ya + max(0, y0 - pad)
-        holes, outer_contour = True, None
+        crop = np.ascontiguousarray(crop)
+        cs, hier = cv2.findContours(crop.view(np.uint8), cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+        outer_contour = max((c for c, hc in zip(cs, hier[0]) if hc[3] < 0), key=len)
+        holes = [c for c, hc in zip(cs, hier[0]) if hc[3] >= 0]
     offset = np.array([xa, ya], float)
     rows, cols = np.nonzero(crop[::2, ::2])
     pix = np.empty((len(rows), 2), order="F")
     pix[:, 0] = cols * 2 + offset[0]
     pix[:, 1] = rows * 2 + offset[1]
     _, up, scale = subject_frame(pix, camera, body, config, hint_m)
+    max_hole = (config.hole_fraction * body.shoulder_width * scale) ** 2
     if holes:
-        crop = _fill_small_holes(crop, (config.hole_fraction * body.shoulder_width * scale) ** 2)
+        crop = _fill_small_holes_from(crop, holes, max_hole)
     fullmask = np.zeros_like(mask)
     fullmask[ya:ya + crop.shape[0], xa:xa + crop.shape[1]] = crop
     if max(w, h) < 20:
@@ -804,9 +828,6 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
         arms.append(_limb("arm", fullmask, seg, radius[p], body, scale, config, on_loop=sk.on_loop[p]))
         arm_paths.append(p)
     if arms and config.upper_arm_from_edge:
-        if outer_contour is None:
-            cs, _ = cv2.findContours(crop.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-            outer_contour = max(cs, key=len)
         contour = outer_contour[:, 0, :].astype(float) + offset
         top = cc + axis * float(proj.max())
         for i, (a, p) in enumerate(zip(arms, arm_paths)):

@@ -221,3 +221,25 @@ def test_pixel_graph_and_branches_equal_skans():
         nb = cv2.filter2D(skel.view(np.uint8), cv2.CV_16S, np.ones((3, 3), np.float32), borderType=cv2.BORDER_CONSTANT)
         pruned += int((nb[skel] - 1).sum()) > g.nnz
     assert pruned > 5  # the masks do have junction clusters, where the spanning tree matters
+
+
+def test_holes_filled_from_contours_as_by_components():
+    """Small holes filled from the contours (cheap) exactly as from 4-connected background components."""
+    import cv2
+
+    from centerline.extract import _fill_small_holes, _fill_small_holes_from
+
+    rng = np.random.default_rng(3)
+    n_filled = 0
+    for _ in range(40):
+        crop = np.zeros((60, 50), bool)
+        crop[5:55, 5:45] = True
+        crop &= rng.random(crop.shape) > rng.uniform(0.02, 0.2)  # specks and bigger holes
+        crop[20:30, 10:30] = False                                 # one large hole
+        crop = np.ascontiguousarray(crop)
+        cs, hier = cv2.findContours(crop.view(np.uint8), cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+        holes = [c for c, h in zip(cs, hier[0]) if h[3] >= 0]
+        want = _fill_small_holes(crop, 12.0)
+        np.testing.assert_array_equal(_fill_small_holes_from(crop, holes, 12.0), want)
+        n_filled += int(want.sum() - crop.sum())
+    assert n_filled > 100

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import itertools
 import logging
+import math
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -33,6 +34,22 @@ from .features import FrameObservation, LimbCandidate, ViewFeatures, ViewLabels
 
 log = logging.getLogger(__name__)
 _Z = np.array([0.0, 0.0, 1.0])
+
+
+def _ok(a: np.ndarray) -> bool:
+    """All entries finite: ``np.all(np.isfinite(a))`` without numpy's per-call overhead, for
+    the 2-6 element arrays of the labeller's inner loops (a NaN or inf makes the sum non-finite)."""
+    return math.isfinite(sum(a.ravel().tolist()))
+
+
+def _norm(a: np.ndarray) -> float:
+    """``np.linalg.norm`` of a 1-D vector (the same sqrt of its dot product), without the overhead."""
+    return math.sqrt(float(a @ a))
+
+
+def _dist(a: np.ndarray, b: np.ndarray) -> float:
+    """Euclidean distance of two small vectors, in plain floats."""
+    return math.sqrt(sum((x - y) * (x - y) for x, y in zip(a.tolist(), b.tolist())))
 
 
 @dataclass
@@ -61,7 +78,7 @@ class _Limb3D:
 
 def _triangulate(rays: list[np.ndarray], tau2: float) -> tuple[np.ndarray, float]:
     """Least-squares point of rays (each (6,): centre, unit direction; NaN = absent) and its robust cost."""
-    R = np.array([r for r in rays if np.all(np.isfinite(r))])
+    R = np.array([r for r in rays if _ok(r)])
     if len(R) < 2:
         return np.full(3, np.nan), 0.0
     P = np.eye(3)[None] - R[:, 3:, None] * R[:, None, 3:]
@@ -148,7 +165,10 @@ class Labeller:
                 continue
             r = rays[:-1].reshape(len(cands), 6, 3)
             ra, rb = r[:, 0:4:2], r[:, 1:4:2]                     # (n, 2, 3) segment starts, ends
-            nrm = np.cross(ra, rb)
+            nrm = np.empty_like(ra)             # ra x rb (np.cross's formula, without its overhead)
+            nrm[..., 0] = ra[..., 1] * rb[..., 2] - ra[..., 2] * rb[..., 1]
+            nrm[..., 1] = ra[..., 2] * rb[..., 0] - ra[..., 0] * rb[..., 2]
+            nrm[..., 2] = ra[..., 0] * rb[..., 1] - ra[..., 1] * rb[..., 0]
             norm = np.linalg.norm(nrm, axis=-1, keepdims=True)
             with np.errstate(invalid="ignore", divide="ignore"):
                 nrm = np.where(norm > 1e-12, nrm / norm, np.nan)
@@ -158,16 +178,16 @@ class Labeller:
                 planes = np.full((2, 4), np.nan)
                 ori = np.full((2, 3), np.nan)
                 for s in range(2):
-                    if np.all(np.isfinite(cd.segments_px[s])):
+                    if _ok(cd.segments_px[s]):
                         planes[s, :3], planes[s, 3] = nrm[i, s], off[i, s]
                         ori[s] = orient[i, s]
                 ray = np.full(6, np.nan)
-                if np.all(np.isfinite(cd.tip_px)):
+                if _ok(cd.tip_px):
                     ray[:3], ray[3:] = cam.center, r[i, 4]
                 toe = np.full(6, np.nan)
-                if np.all(np.isfinite(cd.toe_px)):
+                if _ok(cd.toe_px):
                     toe[:3], toe[3:] = cam.center, r[i, 5]
-                w = np.r_[cd.segment_confidence, cd.tip_confidence]
+                w = np.array([*cd.segment_confidence.tolist(), float(cd.tip_confidence)])
                 per_view, ids = out[kind]
                 if not ids or ids[-1] != c:
                     per_view.append([])
@@ -195,22 +215,22 @@ class Labeller:
         root = np.full(3, np.nan)
         bend = np.zeros(3)
         ax = np.where(np.isfinite(axes), axes, axes[::-1])  # a missing axis: assume a straight limb
-        if np.all(np.isfinite(tip)) and np.all(np.isfinite(ax)):
+        if _ok(tip) and _ok(ax):
             root = tip + lengths[0] * ax[0] + lengths[1] * ax[1]
-        if np.all(np.isfinite(axes)):
+        if _ok(axes):
             bend = axes[0] - axes[1]
         foot = np.zeros(3)
-        if with_foot and np.all(np.isfinite(tip)):
+        if with_foot and _ok(tip):
             tau2_ray = (self.config.tip_tolerance * float(lengths[0])) ** 2
             toe, _ = _triangulate([c.toe for c in cands], tau2_ray)
-            if np.all(np.isfinite(toe)):
+            if _ok(toe):
                 foot = toe - tip
                 if self.config.foot_needs_shank:
                     # A foot leaves the shank at roughly a right angle (the ankle's range is ~ 60-140 deg);
                     # toe points that are not (or a shank not seen in 2 views) are no forward cue:
                     # with the legs merged in the silhouettes the "toes" are other parts.
-                    n = float(np.linalg.norm(foot))
-                    if not (np.all(np.isfinite(axes[0])) and n > 0 and abs(float(foot @ axes[0])) < 0.8 * n):
+                    n = _norm(foot)
+                    if not (_ok(axes[0]) and n > 0 and abs(float(foot @ axes[0])) < 0.8 * n):
                         foot = np.zeros(3)
         return _Limb3D(tip, axes, root, bend, float(cost), foot)
 
@@ -246,7 +266,7 @@ class Labeller:
             T = np.zeros((len(flat), 2))
             for k in range(2):
                 p = prev[k]
-                if not np.all(np.isfinite(p)):
+                if not _ok(p):
                     continue
                 diff = p[None] - data.center
                 perp = diff - (diff * data.direction).sum(1, keepdims=True) * data.direction
@@ -328,7 +348,7 @@ class Labeller:
         total_cost = 0.0
         body_cues: dict[str, np.ndarray] = {}
         for c, vf in enumerate(views):
-            if vf is not None and np.all(np.isfinite(vf.navel_px)):
+            if vf is not None and _ok(vf.navel_px):
                 pts[0, c, POINTS.index("navel")] = vf.navel_px
                 pconf[0, c, POINTS.index("navel")] = vf.navel_confidence
         prepared, navel_m = self._prepare_views(views)
@@ -363,11 +383,11 @@ class Labeller:
             # sides[0] is now the left limb.
             if kind == "leg":
                 body_cues["forward"] = self._forward(kind, fits, weighted=self.config.forward_by_consistency)
-                if all(np.all(np.isfinite(f.root)) for f in fits):
+                if all(_ok(f.root) for f in fits):
                     ld = fits[0].root - fits[1].root
                     ld = ld - (ld @ _Z) * _Z
                     # Only hips about a hip width apart are a trustworthy left direction.
-                    if 0.5 * self.body.hip_width < float(np.linalg.norm(ld)) < 2.0 * self.body.hip_width:
+                    if 0.5 * self.body.hip_width < _norm(ld) < 2.0 * self.body.hip_width:
                         body_cues["left"] = ld
             b = self.body
             reach = (b.h1 + b.shoulder_half + float(lengths.sum()) + float(b.hand.max())) if kind == "arm" \
@@ -375,19 +395,19 @@ class Labeller:
             for side in range(2):
                 keep = self._inliers(sides[side], fits[side], lengths, data)
                 tip = fits[side].tip
-                if np.all(np.isfinite(tip)) and np.all(np.isfinite(navel_m)) and \
-                        float(np.linalg.norm(tip - navel_m)) > 1.25 * reach + 0.1:
+                if _ok(tip) and _ok(navel_m) and \
+                        _norm(tip - navel_m) > 1.25 * reach + 0.1:
                     # A tip out of the body's reach: a wrong correspondence or an ill-conditioned
                     # triangulation; its views' points are dropped.
                     keep = [(a, p, False) for a, p, _ in keep]
                     fits[side] = _Limb3D(np.full(3, np.nan), fits[side].axes, np.full(3, np.nan),
                                          fits[side].bend, fits[side].cost, fits[side].foot)
                     frame_reasons.append(f"{('left', 'right')[side]} {kind}: tip out of reach, dropped")
-                n_rays = sum(bool(np.all(np.isfinite(c.ray))) for c in sides[side])
-                if not np.all(np.isfinite(tip)) and n_rays >= 2:
+                n_rays = sum(bool(_ok(c.ray)) for c in sides[side])
+                if not _ok(tip) and n_rays >= 2:
                     # Rays too close to parallel to triangulate: leave one view's point only, so
                     # that no later stage triangulates them either.
-                    best = max(range(len(keep)), key=lambda i: sides[side][i].weight[2] if np.all(np.isfinite(sides[side][i].ray)) else -1.0)
+                    best = max(range(len(keep)), key=lambda i: sides[side][i].weight[2] if _ok(sides[side][i].ray) else -1.0)
                     keep = [(a, p, t and i == best) for i, (a, p, t) in enumerate(keep)]
                 limb = limb0 + side
                 for cd, (ks0, ks1, kt) in zip(sides[side], keep):
@@ -397,18 +417,18 @@ class Labeller:
                     labels_out[kind][cd.view][cd.index] = ("left", "right")[side]
                     for s, ok in ((0, ks0), (1, ks1)):
                         si = 2 * limb + s
-                        if np.all(np.isfinite(cand.segments_px[s])):
+                        if _ok(cand.segments_px[s]):
                             if ok:
                                 seg[0, cd.view, si] = cand.segments_px[s]
                                 sconf[0, cd.view, si] = cand.segment_confidence[s]
                             else:
                                 seg_reason[cd.view][si] = "plane disagrees with the other views"
                     pi = POINTS.index(("left_" if side == 0 else "right_") + ("wrist" if kind == "arm" else "ankle"))
-                    if np.all(np.isfinite(cand.tip_px)) and kt:
+                    if _ok(cand.tip_px) and kt:
                         pts[0, cd.view, pi] = cand.tip_px
                         pconf[0, cd.view, pi] = cand.tip_confidence
                 points_m[POINTS.index(("left_" if side == 0 else "right_") + ("wrist" if kind == "arm" else "ankle"))] = fits[side].tip
-            seen = np.array([bool(np.all(np.isfinite(f.tip))) for f in fits])
+            seen = np.array([bool(_ok(f.tip)) for f in fits])
             last = self._seen_frame.get(kind, np.full(2, frame))
             self._seen_frame[kind] = np.where(seen, frame, last)
             for key, now in ((kind, np.stack([f.tip for f in fits])), (kind + "_root", np.stack([f.root for f in fits]))):
@@ -416,9 +436,10 @@ class Labeller:
                 if prev is not None:
                     now = np.where(np.isfinite(now), now, prev)  # keep a side's last known point
                 self._prev[key] = now
+        present = np.isfinite(seg[0]).all(axis=(-1, -2)).tolist()       # (C, 8)
         for c in range(C):
             for si in range(len(SEGMENTS)):
-                if not np.all(np.isfinite(seg[0, c, si])) and not seg_reason[c][si]:
+                if not present[c][si] and not seg_reason[c][si]:
                     seg_reason[c][si] = "not seen in this view"
         self._prev_frame = frame
         obs = Observations(self.rig.names, np.array([frame]), seg, pts, sconf, pconf)
@@ -438,7 +459,7 @@ class Labeller:
         if kind == "leg":
             # Feet point forwards; knees bend backwards (a_lower - a_upper points forwards).
             for f, wf in zip(fits, w):
-                n = float(np.linalg.norm(f.foot))
+                n = _norm(f.foot)
                 if n > 1e-6:
                     fwd += 2.0 * wf * f.foot / n
             fwd += w[0] * fits[0].bend + w[1] * fits[1].bend
@@ -467,22 +488,22 @@ class Labeller:
         from it turn sign (see :meth:`_global_swap`).
         """
         r0, r1 = fits[0].root, fits[1].root
-        if not (np.all(np.isfinite(r0)) and np.all(np.isfinite(r1))):
+        if not (_ok(r0) and _ok(r1)):
             return 0.0, 0.0
         sep = r0 - r1
         sep = sep - (sep @ _Z) * _Z
-        ns = float(np.linalg.norm(sep))
+        ns = _norm(sep)
         if ns < 1e-6:
             return 0.0, 0.0
         own = hips = 0.0
         fwd = self._forward(kind, fits) + body_cues.get("forward", np.zeros(3))
-        nf = float(np.linalg.norm(fwd))
+        nf = _norm(fwd)
         if nf > 0.1:
             left = np.cross(fwd, _Z)
-            own = float(np.tanh(3.0 * (sep @ left) / (float(np.linalg.norm(left)) * ns))) * min(1.0, nf)
+            own = float(np.tanh(3.0 * (sep @ left) / (_norm(left) * ns))) * min(1.0, nf)
         ld = body_cues.get("left")
         if ld is not None:
-            hips = 2.0 * float(np.tanh(3.0 * (sep @ ld) / (float(np.linalg.norm(ld)) * ns)))
+            hips = 2.0 * float(np.tanh(3.0 * (sep @ ld) / (_norm(ld) * ns)))
         # Roots from an inconsistent fit (its views' planes and rays disagree: e.g. one limb's
         # pieces grouped with the other's, an elbow seen as an extra tip) are guesses, and so
         # is the left / right they imply: the vote shrinks with the worse fit's cost (about
@@ -538,9 +559,9 @@ class Labeller:
                     if o is None or not 0 < self._frame - o[0] <= 3:
                         d.append(np.nan)
                         continue
-                    parts = [float(np.hypot(*(a - b))) for a, b in zip(pts, o[1])
-                             if np.all(np.isfinite(a)) and np.all(np.isfinite(b))]
-                    d.append(float(np.mean(parts)) if parts else np.nan)
+                    parts = [_dist(a, b) for a, b in zip(pts, o[1])
+                             if _ok(a) and _ok(b)]
+                    d.append(sum(parts) / len(parts) if parts else math.nan)
                 if np.isfinite(d[0]) and np.isfinite(d[1]):
                     keep, swap = keep + d[i], swap + d[1 - i]
         if keep + swap <= 0.0:
@@ -559,10 +580,10 @@ class Labeller:
         D = np.full((2, 2), np.nan)
         for i, f in enumerate(fits):
             for j in range(2):
-                parts = [float(np.linalg.norm(a - b)) for a, b in ((f.tip, prev[j]), (f.root, prev_root[j]))
-                         if np.all(np.isfinite(a)) and np.all(np.isfinite(b))]
+                parts = [_dist(a, b) for a, b in ((f.tip, prev[j]), (f.root, prev_root[j]))
+                         if _ok(a) and _ok(b)]
                 if parts:
-                    D[i, j] = float(np.mean(parts))
+                    D[i, j] = sum(parts) / len(parts)
         # A track last seen k frames ago may have moved k times as far: its distances count less.
         age = np.maximum(self._frame - self._seen_frame.get(kind, np.full(2, self._frame)), 1)
         D = D / np.sqrt(age)[None, :]
@@ -668,14 +689,14 @@ class Labeller:
         lim = np.sin(np.radians(cfg.plane_outlier_deg))
         ks = [leave_one_out_planes(member, data, s, lim) for s in range(2)]
         out = []
-        tip_ok = bool(np.all(np.isfinite(fit.tip)))
+        tip_ok = bool(_ok(fit.tip))
         for i, cd in enumerate(cands):
             kt = True
             if tip_ok and data.has_ray[member[i]]:
                 d = data.direction[member[i]]
                 diff = fit.tip - data.center[member[i]]
                 perp = diff - (diff @ d) * d
-                kt = bool(np.linalg.norm(perp) <= cfg.point_outlier_fraction * float(lengths[0]))
+                kt = bool(_norm(perp) <= cfg.point_outlier_fraction * float(lengths[0]))
             out.append((bool(ks[0][i]), bool(ks[1][i]), kt))
         return out
 

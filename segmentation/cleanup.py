@@ -56,7 +56,7 @@ def clean(raw: np.ndarray, person_height_px: float, config: SegmentationConfig, 
         Approximate area of the big components (at least ``component_min_frac`` of the kept
         one) that were left out: changes elsewhere in the scene.
     """
-    m = raw.astype(np.uint8)
+    m = raw.view(np.uint8) if raw.dtype == bool and raw.flags.c_contiguous else (np.asarray(raw) != 0).view(np.uint8)
     k_open, k_close = kernel_sizes(person_height_px, config)
     if k_open >= 2:
         m = cv2.morphologyEx(m, cv2.MORPH_OPEN, _disk(k_open))
@@ -65,7 +65,14 @@ def clean(raw: np.ndarray, person_height_px: float, config: SegmentationConfig, 
         p = k_close
         closed = cv2.morphologyEx(cv2.copyMakeBorder(m, p, p, p, p, cv2.BORDER_CONSTANT, value=0),
                                   cv2.MORPH_CLOSE, _disk(k_close))[p:-p, p:-p]
-        m = closed if shadow is None else (m | (closed & (shadow == 0))).astype(np.uint8)
+        if shadow is None:
+            m = np.ascontiguousarray(closed)
+        else:
+            # Closing adds no shadow pixel (uint8 0 / 1 masks: saturating subtraction).
+            sh = shadow.view(np.uint8) if shadow.dtype == bool else (np.asarray(shadow) != 0).view(np.uint8)
+            m = cv2.bitwise_or(m, cv2.subtract(closed, sh))
+    if m is raw or (raw.dtype == bool and np.shares_memory(m, raw)):
+        m = m.copy()
     # Contours rather than connected-component labelling: several times faster on a silhouette.
     contours, hierarchy = cv2.findContours(m, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
     if not contours:
@@ -212,15 +219,28 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
     hs, ws = -(-h // q), -(-w // q)
     padded = (hs * q, ws * q)
     img_box = image[by0:by1, bx0:bx1]
-    wsum = np.zeros((padded[0], padded[1], 3), np.float32)
-    inner_p = np.zeros(padded, np.float32)
-    # The image's interior pixels only (the box padded with zeros to whole blocks).
-    cv2.copyTo(np.asarray(img_box, np.float32), inner8, wsum[:h, :w])
-    inner_p[:h, :w] = inner8
-    blocks_c = cv2.blur(cv2.resize(wsum, (ws, hs), interpolation=cv2.INTER_AREA), (3, 3),
-                        borderType=cv2.BORDER_CONSTANT)
-    blocks_n = cv2.blur(cv2.resize(inner_p, (ws, hs), interpolation=cv2.INTER_AREA), (3, 3),
-                        borderType=cv2.BORDER_CONSTANT)
+    if img_box.dtype == np.uint8:
+        # The interior's pixels (uint8, zeros elsewhere), padded to whole blocks; exact block sums
+        # from the integral image (int32), as means per pixel like INTER_AREA's.
+        masked = cv2.copyMakeBorder(cv2.bitwise_and(img_box, img_box, mask=inner8), 0, padded[0] - h, 0,
+                                    padded[1] - w, cv2.BORDER_CONSTANT, value=0)
+        integ = cv2.integral(masked, sdepth=cv2.CV_32S)
+        sums = (integ[q::q, q::q] - integ[:-q:q, q::q] - integ[q::q, :-q:q] + integ[:-q:q, :-q:q])
+        blocks = sums.astype(np.float32) * np.float32(1.0 / (q * q))
+        n_integ = cv2.integral(cv2.copyMakeBorder(inner8, 0, padded[0] - h, 0, padded[1] - w, cv2.BORDER_CONSTANT,
+                                                  value=0), sdepth=cv2.CV_32S)
+        counts = (n_integ[q::q, q::q] - n_integ[:-q:q, q::q] - n_integ[q::q, :-q:q]
+                  + n_integ[:-q:q, :-q:q]).astype(np.float32) * np.float32(1.0 / (q * q))
+    else:
+        wsum = np.zeros((padded[0], padded[1], 3), np.float32)
+        inner_p = np.zeros(padded, np.float32)
+        # The image's interior pixels only (the box padded with zeros to whole blocks).
+        cv2.copyTo(np.asarray(img_box, np.float32), inner8, wsum[:h, :w])
+        inner_p[:h, :w] = inner8
+        blocks = cv2.resize(wsum, (ws, hs), interpolation=cv2.INTER_AREA)
+        counts = cv2.resize(inner_p, (ws, hs), interpolation=cv2.INTER_AREA)
+    blocks_c = cv2.blur(blocks, (3, 3), borderType=cv2.BORDER_CONSTANT)
+    blocks_n = cv2.blur(counts, (3, 3), borderType=cv2.BORDER_CONSTANT)
     # Flat indices and np.take: several times cheaper than 2-D fancy indexing.
     bflat = (ys // q) * ws + xs // q
     count = np.take(blocks_n.reshape(-1), bflat)

@@ -284,26 +284,21 @@ def classify(image: np.ndarray, plate: np.ndarray, sigma: float | np.ndarray, co
     return foreground, shadow
 
 
-def classify_region(image: np.ndarray, plate: np.ndarray, gain: np.ndarray, sigma: float, config: SegmentationConfig,
-                    *, texture: bool = True, plate_sigma: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`classify` of a dense region with one noise level, computed where it can matter.
+def classify_region(image: np.ndarray, plate: np.ndarray, sigma: float, config: SegmentationConfig, *,
+                    texture: bool = True, plate_sigma: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`classify` of a dense region with one noise level, in few OpenCV passes.
 
-    The same decisions as :func:`classify` (up to the plate's rounding to integers, below half a
-    grey level), several times cheaper on a region that is mostly unchanged background: a pixel
-    whose largest channel difference to the plate is at most ``noise_k * sigma / sqrt(3)`` has
-    ``|I - B| <= noise_k * sigma``, so neither of its distortions can exceed the threshold and
-    it is unchanged. That bound is tested first in uint8 (OpenCV ``transform`` / ``absdiff`` /
-    ``threshold``, the gain-compensated plate rounded to integers, the rounding's half grey
-    level allowed for); the brightness ratio and the distortions are computed, in float, only
-    for the pixels that pass it (the person, their shadow and some of the background's noise).
+    The same decisions as :func:`classify` (up to float rounding; the texture test from 2 x 2
+    averages in uint8, :func:`_keeps_texture_half`), with the arithmetic rearranged so that
+    every step is one OpenCV call on the region (no numpy temporaries): with ``p = alpha I.B``
+    (``= alpha^2 |B|^2``), ``CD^2 = |I|^2 - p`` and the shadow's chromaticity allowance
+    ``tol^2 alpha^2 |B|^2 = tol^2 p``; the brightness-ratio range is one ``inRange``.
 
     Parameters
     ----------
-    image : (h, w, 3) uint8, C-contiguous
-    plate : (h, w, 3) uint8, C-contiguous
-        The plate (not gain-compensated).
-    gain : (3,) float
-        Per-channel exposure gain applied to ``plate``.
+    image : (h, w, 3) uint8
+    plate : (h, w, 3) float32
+        The gain-compensated plate, grey levels.
     sigma : float
         Noise level, grey levels per channel.
     texture, plate_sigma
@@ -315,50 +310,36 @@ def classify_region(image: np.ndarray, plate: np.ndarray, gain: np.ndarray, sigm
     """
     h, w = image.shape[:2]
     t2 = float(config.noise_k * sigma) ** 2
-    g3 = np.asarray(gain, np.float32).reshape(3)
-    # Gain-compensated plate, rounded (|error| <= 0.5) and saturated at 255.
-    plate8 = cv2.transform(plate, np.diag(g3))
-    d = cv2.absdiff(image, plate8)
-    thr = int(np.floor(np.sqrt(t2 / 3.0) - 0.5))
-    hit = cv2.threshold(d, thr, 255, cv2.THRESH_BINARY)[1]
-    if float(g3.max()) > 1.0:
-        # Where the compensated plate saturated, the rounded plate understates the difference:
-        # always compute those.
-        hit = cv2.bitwise_or(hit, cv2.threshold(plate8, 254, 255, cv2.THRESH_BINARY)[1])
-    pre = cv2.threshold(cv2.cvtColor(hit, cv2.COLOR_BGR2GRAY), 0, 1, cv2.THRESH_BINARY)[1]
-    idx = np.flatnonzero(pre.view(bool).reshape(-1))
-    changed_d = np.zeros(h * w, np.uint8)
-    cand_d = np.zeros(h * w, np.uint8)
-    if idx.size:
-        im = np.take(image.reshape(-1, 3), idx, axis=0).astype(np.float32).reshape(-1, 1, 3)
-        pl = cv2.multiply(np.take(plate.reshape(-1, 3), idx, axis=0).astype(np.float32).reshape(-1, 1, 3),
-                          (float(g3[0]), float(g3[1]), float(g3[2]), 0.0))
-        ib = cv2.transform(cv2.multiply(im, pl), _SUM3).reshape(-1)
-        ii = cv2.transform(cv2.multiply(im, im), _SUM3).reshape(-1)
-        bb = cv2.transform(cv2.multiply(pl, pl), _SUM3).reshape(-1)
-        alpha = ib / np.maximum(bb, np.float32(1.0))
-        cd2 = np.maximum(ii - alpha * ib, np.float32(0.0))
-        am1 = alpha - np.float32(1.0)
-        bd2 = am1 * am1 * bb
-        changed = (cd2 > t2) | (bd2 > t2)
-        # Scattering values at all indices is several times cheaper than at a boolean selection.
-        changed_d[idx] = changed.view(np.uint8)
-        if config.shadow:
-            lo, hi = config.shadow_ratio
-            tol2 = np.float32(config.shadow_chroma_tol ** 2) * alpha * alpha * bb
-            cand = changed & (alpha >= lo) & (alpha <= hi) & (cd2 <= np.maximum(np.float32(t2), tol2))
-            cand_d[idx] = cand.view(np.uint8)
-    changed_m = changed_d.reshape(h, w).view(bool)
-    cand_m = cand_d.reshape(h, w).view(bool)
+    f32 = cv2.CV_32F
+    ib = cv2.transform(cv2.multiply(image, plate, dtype=f32), _SUM3)
+    ii = cv2.transform(cv2.multiply(image, image, dtype=f32), _SUM3)
+    bb = cv2.transform(cv2.multiply(plate, plate), _SUM3)
+    alpha = cv2.divide(ib, cv2.max(bb, 1.0))
+    p = cv2.multiply(alpha, ib)
+    cd2 = cv2.subtract(ii, p)
+    am1 = cv2.subtract(alpha, 1.0)
+    bd2 = cv2.multiply(cv2.multiply(am1, am1), bb)
+    chroma_small = cv2.compare(cd2, t2, cv2.CMP_LE)                  # 255 where CD^2 <= t^2
+    changed = cv2.bitwise_or(cv2.bitwise_not(chroma_small), cv2.compare(bd2, t2, cv2.CMP_GT))
+    if not config.shadow:
+        return changed.view(bool) & True, np.zeros((h, w), bool)
+    lo, hi = config.shadow_ratio
+    # Shadow candidate: changed, darker by a plausible ratio, chromaticity unchanged within the
+    # noise (CD^2 <= t^2) or within tol of its brightness (CD^2 <= tol^2 p, i.e.
+    # |I|^2 <= (1 + tol^2) p).
+    chroma_ok = cv2.bitwise_or(chroma_small,
+                               cv2.compare(ii, cv2.multiply(p, 1.0 + config.shadow_chroma_tol ** 2), cv2.CMP_LE))
+    cand = cv2.bitwise_and(cv2.bitwise_and(changed, chroma_ok), cv2.inRange(alpha, lo, hi))
+    cand01 = cv2.threshold(cand, 0, 1, cv2.THRESH_BINARY)[1]
+    changed01 = cv2.threshold(changed, 0, 1, cv2.THRESH_BINARY)[1]
+    cand_m = cand01.view(bool)
     shadow = cand_m
-    if config.shadow and texture and idx.size and cand_d.any():
-        alpha_d = np.ones(h * w, np.float32)
-        alpha_d[idx] = alpha
-        not_cand = cv2.subtract(changed_d, cand_d).reshape(h, w).view(bool)
-        keeps = _keeps_texture(image, plate, alpha_d.reshape(h, w), cand_m, not_cand,
-                               np.float32(t2 / config.noise_k ** 2), plate_sigma, config, plate_gain=g3)
+    if texture and cv2.countNonZero(cand01):
+        not_cand = cv2.subtract(changed01, cand01).view(bool)
+        var = np.float32(sigma * sigma)
+        keeps = _keeps_texture(image, plate, alpha, cand_m, not_cand, var, plate_sigma, config)
         shadow = cand_m & keeps
-    foreground = changed_m & ~shadow
+    foreground = changed01.view(bool) & ~shadow
     return foreground, shadow
 
 
@@ -389,6 +370,13 @@ def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, cand
     r = win // 2
     y0, y1 = max(by - r, 0), min(by + bh + r, h)
     x0, x1 = max(bx - r, 0), min(bx + bw + r, w)
+    if reduce:
+        # Even sizes where the region allows: OpenCV's exact 2 x 2 averaging path, several times
+        # faster than its general area resampling.
+        if (y1 - y0) & 1:
+            y1, y0 = (y1 + 1, y0) if y1 < h else (y1, max(y0 - 1, 0))
+        if (x1 - x0) & 1:
+            x1, x0 = (x1 + 1, x0) if x1 < w else (x1, max(x0 - 1, 0))
     gi = cv2.transform(np.asarray(image[y0:y1, x0:x1], np.float32), _SUM3 / 3.0)
     # (``plate_gain``: ``plate`` is not gain-compensated yet; its grey level is the weighted sum.)
     gw = _SUM3 / 3.0 if plate_gain is None else np.asarray(plate_gain, np.float32).reshape(1, 3) / 3.0
@@ -424,8 +412,13 @@ def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, cand
     n = np.maximum(cv2.blur(wgt, box), 1e-3)
     wi, wb = gi * wgt, gb * wgt
     mi, mb = cv2.blur(wi, box) / n, cv2.blur(wb, box) / n
-    # The plate's texture: its local variance less its own noise.
-    vb = np.maximum(cv2.blur(wb * gb, box) / n - mb * mb - pv, 0.0)
+    # The plate's texture: its local variance less its own noise, and less twice the standard
+    # error of that noise's variance over the window's (weighted) pixels: on a flat wall the
+    # local variance of a noisy plate scatters around its noise, and without the margin one
+    # window in six or seven passes for texture.
+    n_eff = n * np.float32(win * win)
+    pv_eff = pv * (np.float32(1.0) + np.float32(2.0 * np.sqrt(2.0)) / np.sqrt(np.maximum(n_eff, np.float32(1.0))))
+    vb = np.maximum(cv2.blur(wb * gb, box) / n - mb * mb - pv_eff, 0.0)
     cov = cv2.blur(wi * gb, box) / n - mi * mb
     # Grey = mean of 3 channels: its noise is sigma / sqrt(3) for independent channel noise.
     rho = a * np.sqrt(vb) / np.sqrt(a * a * vb + v / np.float32(3.0))

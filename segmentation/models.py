@@ -111,13 +111,10 @@ class PlateModel(_Tracked):
     def _sampled(self, gradient: bool = True) -> None:
         """Refresh what is derived from the plate: grid samples, rounded plate, gradient map."""
         self._plate_s = self._grid.take(self._plate).reshape(-1, 3)
-        # The plate rounded to integers (the given plate is uint8; adaptation moves it by
-        # fractions): the dense pass's uint8 operations and gathers use it.
-        self._plate8 = cv2.convertScaleAbs(self._plate)
         if not gradient:
             pass
         elif self.config.edge_noise:
-            self._grad = plate_gradient(self._plate8)
+            self._grad = plate_gradient(self._plate)
         else:
             self._grad = np.zeros(self.shape, np.float32)
         self._grad_s = self._grid.take(self._grad).ravel()
@@ -193,7 +190,8 @@ class PlateModel(_Tracked):
             passes, background = (False, True), np.ones(len(img_s), bool)
         beta = self._beta
         for last in passes:
-            gain, sigma = estimate_gain_noise(img_s, plate_s, background, cfg)
+            # Every other sample: 2000 are plenty for medians (standard error ~3 % of sigma).
+            gain, sigma = estimate_gain_noise(img_s[::2], plate_s[::2], background[::2], cfg)
             if last and cfg.edge_noise and self._n_frames % 10 == 0:
                 # The codec's / optics' share changes slowly: refit it every 10 frames.
                 beta = self._beta = estimate_edge_noise(img_s, plate_s, self._grad_s, background, gain, sigma)
@@ -389,14 +387,14 @@ class PlateModel(_Tracked):
         cfg = self.config
         x0, y0, x1, y1 = roi
         img8 = np.ascontiguousarray(image[y0:y1, x0:x1])
-        plate8 = np.ascontiguousarray(self._plate8[y0:y1, x0:x1])
-        g3 = np.asarray(gain if cfg.gain_compensation else np.ones(3), np.float32)
-        fg, shadow = classify_region(img8, plate8, g3, sigma, cfg, plate_sigma=min(self._plate_sigma, sigma))
+        gains = (float(gain[0]), float(gain[1]), float(gain[2]), 0.0) if cfg.gain_compensation else (1.0, 1.0, 1.0, 0.0)
+        plate = cv2.multiply(self._plate[y0:y1, x0:x1], gains)
+        fg, shadow = classify_region(img8, plate, sigma, cfg, plate_sigma=min(self._plate_sigma, sigma))
         previous = self._prev_mask[y0:y1, x0:x1] if self._prev_area else None
         sub, n_comp, self._discarded_px = clean(fg, height, cfg, previous=previous, shadow=shadow)
         if n_comp > 1:
             sub, n_comp = self._drop_edge_noise(sub, n_comp, image, roi, gain, sigma, beta)
-        sub = refine_boundary(sub, img8, plate8, sigma, cfg, gain=g3)
+        sub = refine_boundary(sub, img8, plate, sigma, cfg)
         mask = np.zeros(self.shape, bool)
         mask[y0:y1, x0:x1] = sub
         shadow = shadow & ~sub

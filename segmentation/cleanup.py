@@ -162,7 +162,8 @@ def _tracked(contours: list, outer: np.ndarray, areas: np.ndarray, boxes: np.nda
 
 
 def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigma: float,
-                    config: SegmentationConfig, *, gain: np.ndarray | None = None) -> np.ndarray:
+                    config: SegmentationConfig, *, gain: np.ndarray | None = None,
+                    no_grow: np.ndarray | None = None) -> np.ndarray:
     """Decide the pixels near the boundary of ``mask`` by whether they are at least half person.
 
     The threshold test flags a pixel as soon as it differs from the plate by a few noise sigmas,
@@ -187,6 +188,10 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
     gain : (3,) float32, optional
         When given, ``plate`` is not gain-compensated yet: its pixels are multiplied by ``gain``
         (only the few that are needed).
+    no_grow : (h, w) bool or uint8, optional
+        Pixels the outer ring must not take (the bulk of the cast shadow: next to dark shoes or
+        trousers a shadow pixel is as much "towards the person's colour" as a mixed edge pixel,
+        but it lies in an extended region of shadow, which a mixed pixel does not).
 
     Returns
     -------
@@ -268,8 +273,37 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
         # Just outside: pixels that are more than half person (and differ from the plate) join.
         changed = np.einsum("ij,ij->i", d, d) > (config.noise_k * sigma) ** 2
         add = ~was & decisive & changed & (share >= config.boundary_share)
+        if no_grow is not None:
+            add &= np.take(np.asarray(no_grow).reshape(-1), (ys + by0) * no_grow.shape[1] + xs + bx0) == 0
         flat_out[full[add]] = True
     return out
+
+
+def drop_small_pieces(mask: np.ndarray, min_frac: float) -> tuple[np.ndarray, int]:
+    """``mask`` without the connected pieces (8-connected) smaller than ``min_frac`` of the largest.
+
+    The boundary pass (:func:`refine_boundary`) can split a pixel-thin bridge; what it splits
+    off that is smaller than any part :func:`clean` keeps is not a body part either.
+
+    Returns
+    -------
+    mask : (h, w) bool
+    n_pieces : int
+        Pieces left.
+    """
+    contours, _ = cv2.findContours(mask.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if len(contours) <= 1:
+        return mask, len(contours)
+    areas = np.array([cv2.contourArea(c) for c in contours])
+    # contourArea of a one-pixel-wide piece is ~0: count pixels of the few small ones instead.
+    small = np.flatnonzero(areas < min_frac * areas.max())
+    if small.size == 0:
+        return mask, len(contours)
+    out = mask.copy()
+    erase = np.zeros(mask.shape, np.uint8)
+    cv2.drawContours(erase, [contours[i] for i in small], -1, 1, thickness=cv2.FILLED)
+    out[erase > 0] = False
+    return out, len(contours) - int(small.size)
 
 
 def _box(mask: np.ndarray) -> tuple[int, int, int, int]:
@@ -306,4 +340,4 @@ def fill_holes(mask: np.ndarray, max_frac: float) -> np.ndarray:
     return mask | fill[labels[1:-1, 1:-1]]
 
 
-__all__ = ["clean", "refine_boundary", "fill_holes", "kernel_sizes"]
+__all__ = ["clean", "refine_boundary", "fill_holes", "kernel_sizes", "drop_small_pieces"]

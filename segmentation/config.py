@@ -72,7 +72,10 @@ class SegmentationConfig:
         kernel diameters, fractions of the person's height in pixels (bounding box of the
         first, coarse detection of the frame).
     component_min_frac : float
-        Besides the largest component, keep components of at least this fraction of its area ...
+        Besides the largest component, keep components of at least this fraction of its area
+        (round 4: 0.01, about half of a hand's area; round 1-3's 0.002 kept specks of ~50 px,
+        shadow and codec pieces, in 40 % of the rendered frames); pieces this small that the
+        boundary pass splits off are dropped too ...
     component_gap_frac : float
         ... whose bounding box lies within this fraction of the largest one's height from it
         (a hand or forearm separated from the body by a thin gap).
@@ -102,6 +105,11 @@ class SegmentationConfig:
         Share of person a boundary pixel needs to stay (or, with ``boundary_grow``, to join).
     boundary_grow : bool
         Also judge the ring just outside the boundary, adding its pixels that are mostly person.
+    boundary_grow_shadow : bool
+        ... including pixels in the bulk of a shadow region (round 1-3). Off (round 4): next to
+        dark shoes a cast shadow's pixels are "mostly person" by colour, and the ring added a
+        2-pixel band of shadow along the feet (two thirds of the false pixels there), closing
+        the gap between the feet.
     use_roi : bool
         Process only a region around the person (coarse grid detection, previous box), falling
         back to the full frame when the silhouette reaches the region's edge.
@@ -183,7 +191,7 @@ class SegmentationConfig:
     texture_window_frac: float = 0.015
     open_frac: float = 0.01
     close_frac: float = 0.01
-    component_min_frac: float = 0.002
+    component_min_frac: float = 0.01
     component_gap_frac: float = 0.25
     component_max_shadow_border: float = 0.5
     component_edge_noise: bool = True
@@ -194,6 +202,7 @@ class SegmentationConfig:
     boundary_window_px: int = 13
     boundary_share: float = 0.5
     boundary_grow: bool = True
+    boundary_grow_shadow: bool = False
     use_roi: bool = True
     coarse_to_fine: bool = False
     roi_margin_frac: float = 0.03

@@ -14,7 +14,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from .cleanup import clean, refine_boundary
+from .cleanup import clean, drop_small_pieces, refine_boundary
 from .config import SegmentationConfig
 from .difference import (Grid, classify, classify_region, estimate_edge_noise, estimate_gain_noise, image_noise,
                          plate_gradient)
@@ -394,7 +394,12 @@ class PlateModel(_Tracked):
         sub, n_comp, self._discarded_px = clean(fg, height, cfg, previous=previous, shadow=shadow)
         if n_comp > 1:
             sub, n_comp = self._drop_edge_noise(sub, n_comp, image, roi, gain, sigma, beta)
-        sub = refine_boundary(sub, img8, plate, sigma, cfg)
+        # The outer ring does not take the bulk of the cast shadow (3 x 3 opening: the thin strips
+        # of shadow-like mixed pixels along dark garments go, extended shadow stays).
+        no_grow = cv2.morphologyEx(shadow.view(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)) \
+            if cfg.boundary_grow_shadow is False else None
+        sub = refine_boundary(sub, img8, plate, sigma, cfg, no_grow=no_grow)
+        sub, n_comp = drop_small_pieces(sub, cfg.component_min_frac)
         mask = np.zeros(self.shape, bool)
         mask[y0:y1, x0:x1] = sub
         shadow = shadow & ~sub

@@ -20,6 +20,13 @@ class CenterlineConfig:
     hole_fraction : float
         Holes in the silhouette smaller than a square of this fraction of the shoulder width
         are filled (segmentation specks); larger ones (an arm touching the body) are kept.
+    bridge_gap_fraction : float
+        A piece of the silhouette cut off from the largest one by a gap of at most this fraction
+        of the shoulder width (a band the segmentation missed) is joined to it across the gap
+        (round 4; 0, the default: the largest piece only, as before).
+    bridge_min_area_fraction : float
+        Only pieces of at least a square of this fraction of the shoulder width are joined
+        (not specks).
     skeleton_max_px : int
         The skeleton is computed on the cropped mask downscaled so that its longer side is at
         most this many pixels (speed); lines are refined on the full-resolution mask.
@@ -112,10 +119,16 @@ class CenterlineConfig:
         Besides ``evidence_flip``, the labels flip when the recent anatomy votes' mean is this
         many standard errors against them (a sequential t test over the decayed votes, at least
         3 of them; 0 disables; round 4).
+    weak_bridge : int
+        A frame whose left / right is only weakly determined does not become the reference of
+        the next frame's continuity (tracks, image points, evidence stay the last decided
+        frame's), for at most this many frames in a row (0 disables; round 4).
     """
 
     subject_height_m: float | None = None
     hole_fraction: float = 0.1
+    bridge_gap_fraction: float = 0.0
+    bridge_min_area_fraction: float = 0.25
     skeleton_max_px: int = 220
     spur_fraction: float = 0.35
     torso_core: float = 0.55
@@ -148,6 +161,7 @@ class CenterlineConfig:
     foot_needs_shank: bool = True
     continuity_2d_weight: float = 3.0
     flip_t: float = 3.0
+    weak_bridge: int = 2
 
 
 __all__ = ["CenterlineConfig"]

@@ -119,10 +119,6 @@ class CenterlineConfig:
         Besides ``evidence_flip``, the labels flip when the recent anatomy votes' mean is this
         many standard errors against them (a sequential t test over the decayed votes, at least
         3 of them; 0 disables; round 4).
-    weak_bridge : int
-        A frame whose left / right is only weakly determined does not become the reference of
-        the next frame's continuity (tracks, image points, evidence stay the last decided
-        frame's), for at most this many frames in a row (0 disables; round 4).
     """
 
     subject_height_m: float | None = None
@@ -161,7 +157,6 @@ class CenterlineConfig:
     foot_needs_shank: bool = True
     continuity_2d_weight: float = 3.0
     flip_t: float = 3.0
-    weak_bridge: int = 2
 
 
 __all__ = ["CenterlineConfig"]

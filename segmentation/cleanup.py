@@ -246,6 +246,26 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
         counts = cv2.resize(inner_p, (ws, hs), interpolation=cv2.INTER_AREA)
     blocks_c = cv2.blur(blocks, (3, 3), borderType=cv2.BORDER_CONSTANT)
     blocks_n = cv2.blur(counts, (3, 3), borderType=cv2.BORDER_CONSTANT)
+    ratio_blocks = None
+    if config.boundary_local_background:
+        # The background just outside, as the frame shows it relative to the plate (per channel):
+        # ~1 on lit background, the shadow's darkening where the person's own shadow lies next to
+        # them. A boundary pixel is a mix of the person and *that* background (a shoe's edge
+        # over its shadow), so the person's share is measured against the plate scaled by it.
+        out8 = cv2.threshold(cv2.dilate(m8, _disk(2 * r + 3)), 0, 1, cv2.THRESH_BINARY_INV)[1]
+        pl_box = np.asarray(plate[by0:by1, bx0:bx1], np.float32)
+        if gain is not None:
+            pl_box = pl_box * np.asarray(gain, np.float32)
+        pads = (0, padded[0] - h, 0, padded[1] - w)
+        s_img = _block_sums(cv2.copyMakeBorder(cv2.bitwise_and(img_box, img_box, mask=out8), *pads,
+                                               cv2.BORDER_CONSTANT, value=0), q)
+        s_pl = _block_sums(cv2.copyMakeBorder(cv2.bitwise_and(pl_box, pl_box, mask=out8), *pads,
+                                              cv2.BORDER_CONSTANT, value=0), q)
+        n_out = _block_sums(cv2.copyMakeBorder(out8, *pads, cv2.BORDER_CONSTANT, value=0), q)
+        s_img, s_pl, n_out = (cv2.blur(x, (3, 3), borderType=cv2.BORDER_CONSTANT) for x in (s_img, s_pl, n_out))
+        # Enough background pixels (a quarter of a block's) for a ratio; else none (1).
+        ok_blk = (n_out >= 0.25 * q * q)[..., None] & (s_pl > 1.0)
+        ratio_blocks = np.where(ok_blk, np.clip(s_img / np.maximum(s_pl, 1.0), 0.2, 1.5), 1.0).astype(np.float32)
     # Flat indices and np.take: several times cheaper than 2-D fancy indexing.
     bflat = (ys // q) * ws + xs // q
     count = np.take(blocks_n.reshape(-1), bflat)
@@ -259,6 +279,8 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
     b = np.take(np.asarray(plate).reshape(-1, 3), (ys + by0) * plate.shape[1] + xs + bx0, axis=0).astype(np.float32)
     if gain is not None:
         b = b * np.asarray(gain, np.float32)
+    if ratio_blocks is not None:
+        b = b * np.take(ratio_blocks.reshape(-1, 3), bflat, axis=0)
     d = np.take(np.asarray(image).reshape(-1, 3), (ys + by0) * image.shape[1] + xs + bx0, axis=0).astype(np.float32) - b
     fb = local - b
     c2 = np.einsum("ij,ij->i", fb, fb)
@@ -277,6 +299,14 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
             add &= np.take(np.asarray(no_grow).reshape(-1), (ys + by0) * no_grow.shape[1] + xs + bx0) == 0
         flat_out[full[add]] = True
     return out
+
+
+def _block_sums(x: np.ndarray, q: int) -> np.ndarray:
+    """Sums over q x q blocks of an (h, w[, c]) array whose sides are multiples of q, float32
+    (h / q, w / q[, c]), from the integral image."""
+    integ = cv2.integral(x, sdepth=cv2.CV_32S if x.dtype == np.uint8 else cv2.CV_64F)
+    s = integ[q::q, q::q] - integ[:-q:q, q::q] - integ[q::q, :-q:q] + integ[:-q:q, :-q:q]
+    return s.astype(np.float32)
 
 
 def drop_small_pieces(mask: np.ndarray, min_frac: float) -> tuple[np.ndarray, int]:

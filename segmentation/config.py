@@ -50,6 +50,10 @@ class SegmentationConfig:
     shadow_chroma_tol : float
         Chromaticity change a shadow may have, relative to its brightness (coloured ambient
         light makes shadows slightly bluer), on top of the noise allowance.
+    shadow_chroma_local : bool
+        Also test the chromaticity on the local mean over the candidates of a 5 x 5 window
+        (round 4): a dark garment's colour change is within the per-pixel noise but the same on
+        every pixel, so it shows in the mean (see :func:`segmentation.difference._local_chroma`).
     shadow_texture_slope : float
         Through a shadow the plate's texture stays visible: over a window, the regression slope
         of the image on the plate must reach this fraction of the brightness ratio (see
@@ -105,6 +109,10 @@ class SegmentationConfig:
         Share of person a boundary pixel needs to stay (or, with ``boundary_grow``, to join).
     boundary_grow : bool
         Also judge the ring just outside the boundary, adding its pixels that are mostly person.
+    boundary_local_background : bool
+        Judge a boundary pixel against the plate scaled by how the frame shows the background
+        just outside (per channel, over the same window): a shoe's edge over its own shadow is a
+        mix of shoe and shadow, not of shoe and lit floor (round 4; off = round 1-3).
     boundary_grow_shadow : bool
         ... including pixels in the bulk of a shadow region (round 1-3). Off (round 4): next to
         dark shoes a cast shadow's pixels are "mostly person" by colour, and the ring added a
@@ -184,6 +192,7 @@ class SegmentationConfig:
     shadow: bool = True
     shadow_ratio: tuple[float, float] = (0.25, 0.95)
     shadow_chroma_tol: float = 0.05
+    shadow_chroma_local: bool = True
     shadow_texture_slope: float = 0.5
     shadow_texture_min_rho: float = 0.3
     shadow_texture_regions: bool = True
@@ -203,6 +212,7 @@ class SegmentationConfig:
     boundary_share: float = 0.5
     boundary_grow: bool = True
     boundary_grow_shadow: bool = False
+    boundary_local_background: bool = True
     use_roi: bool = True
     coarse_to_fine: bool = False
     roi_margin_frac: float = 0.03

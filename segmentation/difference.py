@@ -330,6 +330,8 @@ def classify_region(image: np.ndarray, plate: np.ndarray, sigma: float, config: 
     chroma_ok = cv2.bitwise_or(chroma_small,
                                cv2.compare(ii, cv2.multiply(p, 1.0 + config.shadow_chroma_tol ** 2), cv2.CMP_LE))
     cand = cv2.bitwise_and(cv2.bitwise_and(changed, chroma_ok), cv2.inRange(alpha, lo, hi))
+    if config.shadow_chroma_local and cv2.countNonZero(cand):
+        cand = _local_chroma(image, plate, alpha, p, cand, sigma, config)
     cand01 = cv2.threshold(cand, 0, 1, cv2.THRESH_BINARY)[1]
     changed01 = cv2.threshold(changed, 0, 1, cv2.THRESH_BINARY)[1]
     cand_m = cand01.view(bool)
@@ -341,6 +343,39 @@ def classify_region(image: np.ndarray, plate: np.ndarray, sigma: float, config: 
         shadow = cand_m & keeps
     foreground = changed01.view(bool) & ~shadow
     return foreground, shadow
+
+
+def _local_chroma(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, p: np.ndarray, cand: np.ndarray,
+                  sigma: float, config: SegmentationConfig) -> np.ndarray:
+    """Shadow candidates (uint8 0 / 255) whose chromaticity is unchanged in the local mean too.
+
+    Per pixel, a dark garment's colour change ``|I - alpha B|`` is only a few grey levels
+    (everything dark is close to everything dark), within the noise allowance; but it is the
+    same change on every pixel of the garment, while the noise is not. Averaged over the
+    candidate pixels of a small window (5 x 5 pixels, weighted by the candidates), the
+    chromatic residual ``I - alpha B`` of a shadow is within the averaged noise
+    (``noise_k sigma / sqrt(n)``) plus the shadow's own tint allowance (``shadow_chroma_tol``
+    of its brightness); a garment's is not.
+    """
+    bx, by, bw, bh = cv2.boundingRect(cand)
+    r = 2
+    h, w = cand.shape
+    x0, y0, x1, y1 = max(bx - r, 0), max(by - r, 0), min(bx + bw + r, w), min(by + bh + r, h)
+    sl = (slice(y0, y1), slice(x0, x1))
+    wgt = cv2.threshold(cand[sl], 0, 1.0, cv2.THRESH_BINARY)[1].astype(np.float32)
+    a3 = cv2.cvtColor(alpha[sl], cv2.COLOR_GRAY2BGR)
+    resid = cv2.subtract(image[sl].astype(np.float32), cv2.multiply(plate[sl], a3))
+    box = (2 * r + 1, 2 * r + 1)
+    n = cv2.blur(wgt, box, borderType=cv2.BORDER_CONSTANT)
+    mres = cv2.blur(cv2.multiply(resid, cv2.cvtColor(wgt, cv2.COLOR_GRAY2BGR)), box, borderType=cv2.BORDER_CONSTANT)
+    # Mean residual = mres / n; compare |mres|^2 with n^2 (allowance^2).
+    m2 = cv2.transform(cv2.multiply(mres, mres), _SUM3)
+    n_px = np.maximum(n * np.float32(box[0] * box[1]), np.float32(1.0))
+    allow2 = np.float32((config.noise_k * sigma) ** 2) / n_px + p[sl] * np.float32(config.shadow_chroma_tol ** 2)
+    ok = cv2.compare(m2, n * n * allow2, cv2.CMP_LE)
+    out = cand.copy()
+    out[sl] = cv2.bitwise_and(cand[sl], ok)
+    return out
 
 
 def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, candidates: np.ndarray,

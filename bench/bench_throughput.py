@@ -252,11 +252,11 @@ def main(argv: list[str]) -> None:
     vids = videos_of(args.session)
     cores = os.cpu_count() or 1
     load_start = os.getloadavg()[0]
-    n_dec, t_dec, c_dec = decode_alone(vids)
+    decodes = [decode_alone(vids)]
     variants: list[tuple[str, "Path | None"]] = [(f"baseline `{b}`", b.resolve()) for b in args.baseline]
     variants.append(("this tree", None))
     results: dict[str, dict] = {name: {"wall": [], "cpu": [], "wall1": [], "cpu1": [], "main": [], "workers": [],
-                                       "main1": [], "workers1": [], "n": 0,
+                                       "main1": [], "workers1": [], "n": 0, "ratio": [],
                                        "wall_st": {}, "cpu_st": {}, "line": ""} for name, _ in variants}
     t_bench = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
@@ -264,6 +264,11 @@ def main(argv: list[str]) -> None:
             for name, tree in variants:
                 res = results[name]
                 log = Path(tmp) / f"bench{r}.mcap"
+                # Decoding alone again before every run: CPU time per unit of work grows with the
+                # machine's load (shared caches and cores), so each run is also given relative to a
+                # decode measured next to it.
+                decodes.append(decode_alone(vids))
+                dec_ms_here = 1e3 * decodes[-1][2] / decodes[-1][0]
                 wall1, cpu1, stdout1 = run_pipeline(args.session, log, workers=args.workers, timeout_s=args.timeout, tree=tree,
                                                     extra=["--frames", "0:1"])
                 wall, cpu, stdout = run_pipeline(args.session, log, workers=args.workers, timeout_s=args.timeout, tree=tree)
@@ -274,6 +279,7 @@ def main(argv: list[str]) -> None:
                 res["wall1"].append(wall1)
                 res["cpu1"].append(cpu1)
                 res["n"] = n
+                res["ratio"].append(1e3 * cpu / n / dec_ms_here)
                 m, m1 = _CPU_LINE.search(stdout), _CPU_LINE.search(stdout1)
                 if m and m1:
                     res["main"].append(float(m.group(1)))
@@ -291,13 +297,16 @@ def main(argv: list[str]) -> None:
             prof = profile_run(args.session, Path(tmp), min(args.profile_frames, results["this tree"]["n"]), 18, args.timeout)
     wall_bench = time.perf_counter() - t_bench
 
+    n_dec = decodes[0][0]
+    t_dec = _median([d[1] for d in decodes])
+    c_dec = _median([d[2] for d in decodes])
     dec_fps = n_dec / t_dec
     dec_ms = 1e3 * c_dec / n_dec
     print(f"| what | frames | wall (s, median) | frames / s ({len(vids)} cameras, wall) | CPU s, whole run (all processes) | "
           f"CPU ms / frame | start-up CPU s (1-frame run) | steady CPU ms / frame | frames / s CPU-bound on {cores} free cores "
           "(whole run / steady) |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
-    print(f"| decode alone (cv2.VideoCapture read loop, cameras in turn) | {n_dec} | {t_dec:.1f} | {dec_fps:.0f} | {c_dec:.1f} | "
+    print(f"| decode alone (cv2.VideoCapture read loop, cameras in turn; {len(decodes)} runs) | {n_dec} | {t_dec:.1f} | {dec_fps:.0f} | {c_dec:.1f} | "
           f"{dec_ms:.1f} | | | {1e3 * cores / dec_ms:.0f} |")
     bounds = {}
     for name, _ in variants:
@@ -312,9 +321,10 @@ def main(argv: list[str]) -> None:
     mine = results["this tree"]
     fps = mine["n"] / _median(mine["wall"])
     print()
-    print(f"Ratio to decoding alone (this tree): wall {fps / dec_fps:.3f} ({dec_fps / fps:.0f}x slower); CPU per frame "
-          f"{1e3 * _median(mine['cpu']) / mine['n'] / dec_ms:.0f}x decoding's ({dec_ms:.1f} ms); CPU-bound whole run "
-          f"{bounds['this tree'][0] / (1e3 * cores / dec_ms):.3f} of decoding's CPU-bound rate.")
+    print(f"Ratio to decoding alone (this tree): wall frame rate {fps / dec_fps:.3f} of decoding's ({dec_fps / fps:.0f}x slower); "
+          f"CPU per frame {1e3 * _median(mine['cpu']) / mine['n'] / dec_ms:.0f}x decoding's ({dec_ms:.1f} ms, median of the decode runs). "
+          "CPU per frame of the whole run over that of the decode run just before it (the load's inflation of CPU "
+          "times mostly cancels): " + "; ".join(f"{name} {_median(results[name]['ratio']):.0f}x" for name, _ in variants) + ".")
     print()
     k = max(1, min(args.workers, len(vids)))
     print("| variant | start-up CPU s: main / workers (1-frame run) | steady CPU ms / frame: main process | "

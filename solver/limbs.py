@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._arrays import EYE3 as _EYE3
+from ._arrays import nan0 as _nan0
 from .body import Body
 from .camera import Rig, undistort_normalised
 from .names import JOINT_INDEX, JOINTS, LIMB_JOINTS, LIMBS, POINT_INDEX, POINTS, SEGMENTS
@@ -103,19 +105,11 @@ class LimbSolution:
 
 # -- geometry helpers (vectorised) -----------------------------------------------------------------
 
-_EYE3 = np.eye(3)
-_EYE3.setflags(write=False)
 _LIMB_PTS = [POINT_INDEX[LIMB_JOINTS[l][0]] for l in LIMBS]  # each limb's end point (wrist / ankle)
 _LO = [2 * k for k in range(len(LIMBS))]  # distal segment of each limb
 _UP = [2 * k + 1 for k in range(len(LIMBS))]  # proximal segment
 _SEG_ENDS = np.array([[JOINT_INDEX[a], JOINT_INDEX[b]] for a, b in
                       (LIMB_JOINTS[l][i:i + 2] for l in LIMBS for i in (0, 1))])  # (8, 2) joints of each segment
-_FMAX = float(np.finfo(float).max)
-
-
-def _nan0(a: np.ndarray) -> np.ndarray:
-    """``np.nan_to_num(a)`` for float arrays (NaN -> 0, +-inf -> +-max), in three ufunc calls."""
-    return np.clip(np.where(np.isnan(a), 0.0, a), -_FMAX, _FMAX)
 
 
 @dataclass(frozen=True, eq=False)

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._arrays import nan0 as _nan0
 from .body import Body
 from .camera import Rig
 from .errors import InputError
@@ -55,12 +56,6 @@ class SolverOptions:
 
 _LIMB_IDX_FLAT = _LIMB_JOINT_IDX.ravel()
 _END_PTS = [POINT_INDEX[LIMB_JOINTS[l][0]] for l in LIMBS]  # each limb's end point (wrist / ankle)
-
-
-def _nan0(a: np.ndarray) -> np.ndarray:
-    """``np.nan_to_num(a)`` of a float array (NaN -> 0, +-inf -> +-max)."""
-    big = np.finfo(float).max
-    return np.minimum(np.maximum(np.where(np.isnan(a), 0.0, a), -big), big)
 
 
 def _nanmedian_rows(values: np.ndarray) -> np.ndarray:

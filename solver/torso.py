@@ -22,6 +22,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._arrays import EYE3 as _EYE3
+from ._arrays import cross as _cross
+from ._arrays import nan0 as _nan0
+from ._arrays import nan_pinf0 as _nan_pinf0
+from ._arrays import nanto as _nanto
+from ._arrays import norm as _norm
 from .body import Body
 from .names import JOINT_INDEX
 
@@ -35,37 +41,6 @@ _LOWER = _LEFT_LEG + _RIGHT_LEG + [J["pelvis"]]
 _ROOTS = ("left_shoulder", "right_shoulder", "left_hip", "right_hip")
 _ROOT_IDX = [J[n] for n in _ROOTS]
 
-
-_FMAX = float(np.finfo(float).max)
-_EYE3 = np.eye(3)
-_EYE3.setflags(write=False)
-
-
-def _norm(v: np.ndarray, axis: int = -1, keepdims: bool = False) -> np.ndarray:
-    """``np.linalg.norm(v, axis=axis)`` (the same sum of squares), without its per-call overhead."""
-    return np.sqrt((v * v).sum(axis=axis, keepdims=keepdims))
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``np.cross`` of (..., 3) arrays (the same formula), without its per-call overhead."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
-
-
-def _nan0(a: np.ndarray) -> np.ndarray:
-    """``np.nan_to_num(a)`` of a float array: NaN -> 0, +-inf -> +-max."""
-    return np.clip(np.where(np.isnan(a), 0.0, a), -_FMAX, _FMAX)
-
-
-def _nanto(a: np.ndarray, nan: float) -> np.ndarray:
-    """``np.nan_to_num(a, nan=nan)`` of a float array."""
-    return np.clip(np.where(np.isnan(a), nan, a), -_FMAX, _FMAX)
-
-
-def _nan_pinf0(a: np.ndarray) -> np.ndarray:
-    """``np.nan_to_num(a, nan=0.0, posinf=0.0)`` of a float array."""
-    return np.maximum(np.where(np.isnan(a) | (a == np.inf), 0.0, a), -_FMAX)
 
 
 @dataclass(frozen=True)

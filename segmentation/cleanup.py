@@ -206,6 +206,11 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
     bx, by, bw, bh = cv2.boundingRect(mask.view(np.uint8))
     pad = half + r + 1
     bx0, by0, bx1, by1 = max(bx - pad, 0), max(by - pad, 0), min(bx + bw + pad, W), min(by + bh + pad, H)
+    # Sides in whole 4 x 4 blocks where the image allows (no padding copies below).
+    bx1 = min(bx0 + -(-(bx1 - bx0) // 4) * 4, W)
+    bx0 = max(bx1 - -(-(bx1 - bx0) // 4) * 4, 0)
+    by1 = min(by0 + -(-(by1 - by0) // 4) * 4, H)
+    by0 = max(by1 - -(-(by1 - by0) // 4) * 4, 0)
     m8 = np.ascontiguousarray(mask[by0:by1, bx0:bx1]).view(np.uint8)
     # uint8 OpenCV operations throughout: the box is large, the ring small.
     ring = cv2.subtract(m8, cv2.erode(m8, _disk(2 * r + 1)))
@@ -227,15 +232,12 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
     if img_box.dtype == np.uint8:
         # The interior's pixels (uint8, zeros elsewhere), padded to whole blocks; exact block sums
         # from the integral image (int32), as means per pixel like INTER_AREA's.
-        masked = cv2.copyMakeBorder(cv2.bitwise_and(img_box, img_box, mask=inner8), 0, padded[0] - h, 0,
-                                    padded[1] - w, cv2.BORDER_CONSTANT, value=0)
-        integ = cv2.integral(masked, sdepth=cv2.CV_32S)
-        sums = (integ[q::q, q::q] - integ[:-q:q, q::q] - integ[q::q, :-q:q] + integ[:-q:q, :-q:q])
-        blocks = sums.astype(np.float32) * np.float32(1.0 / (q * q))
-        n_integ = cv2.integral(cv2.copyMakeBorder(inner8, 0, padded[0] - h, 0, padded[1] - w, cv2.BORDER_CONSTANT,
-                                                  value=0), sdepth=cv2.CV_32S)
-        counts = (n_integ[q::q, q::q] - n_integ[:-q:q, q::q] - n_integ[q::q, :-q:q]
-                  + n_integ[:-q:q, :-q:q]).astype(np.float32) * np.float32(1.0 / (q * q))
+        masked = _pad(cv2.bitwise_and(img_box, img_box, mask=inner8), padded)
+        # uint16 x 16: the 4 x 4 block means OpenCV's area resize returns are then exact sums.
+        blocks = cv2.resize(cv2.multiply(masked, 16, dtype=cv2.CV_16U), (ws, hs),
+                            interpolation=cv2.INTER_AREA).astype(np.float32) * np.float32(1.0 / (q * q))
+        counts = cv2.resize(_pad(cv2.multiply(inner8, q * q), padded), (ws, hs),
+                            interpolation=cv2.INTER_AREA).astype(np.float32) * np.float32(1.0 / (q * q))
     else:
         wsum = np.zeros((padded[0], padded[1], 3), np.float32)
         inner_p = np.zeros(padded, np.float32)
@@ -253,15 +255,18 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
         # them. A boundary pixel is a mix of the person and *that* background (a shoe's edge
         # over its shadow), so the person's share is measured against the plate scaled by it.
         out8 = cv2.threshold(cv2.dilate(m8, _disk(2 * r + 3)), 0, 1, cv2.THRESH_BINARY_INV)[1]
-        pl_box = np.asarray(plate[by0:by1, bx0:bx1], np.float32)
+        pl_box = plate[by0:by1, bx0:bx1]
         if gain is not None:
-            pl_box = pl_box * np.asarray(gain, np.float32)
+            pl_box = cv2.multiply(np.asarray(pl_box, np.float32), tuple(float(g) for g in gain) + (0.0,))
+        # Rounded to uint8 (exact integer block sums; a ratio needs no more precision).
+        pl_box = cv2.convertScaleAbs(pl_box) if pl_box.dtype != np.uint8 else pl_box
+        img_box8 = img_box if img_box.dtype == np.uint8 else cv2.convertScaleAbs(np.asarray(img_box))
         pads = (0, padded[0] - h, 0, padded[1] - w)
-        s_img = _block_sums(cv2.copyMakeBorder(cv2.bitwise_and(img_box, img_box, mask=out8), *pads,
-                                               cv2.BORDER_CONSTANT, value=0), q)
-        s_pl = _block_sums(cv2.copyMakeBorder(cv2.bitwise_and(pl_box, pl_box, mask=out8), *pads,
-                                              cv2.BORDER_CONSTANT, value=0), q)
-        n_out = _block_sums(cv2.copyMakeBorder(out8, *pads, cv2.BORDER_CONSTANT, value=0), q)
+        # Block means by OpenCV's uint8 area resize (rounded: a ratio needs no more precision).
+        blk = lambda x: cv2.resize(_pad(x, padded), (ws, hs), interpolation=cv2.INTER_AREA).astype(np.float32)  # noqa: E731
+        s_img = blk(cv2.bitwise_and(img_box8, img_box8, mask=out8))
+        s_pl = blk(cv2.bitwise_and(pl_box, pl_box, mask=out8))
+        n_out = blk(cv2.multiply(out8, 255)) * np.float32(q * q / 255.0)
         s_img, s_pl, n_out = (cv2.blur(x, (3, 3), borderType=cv2.BORDER_CONSTANT) for x in (s_img, s_pl, n_out))
         # Enough background pixels (a quarter of a block's) for a ratio; else none (1).
         ok_blk = (n_out >= 0.25 * q * q)[..., None] & (s_pl > 1.0)
@@ -301,12 +306,10 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
     return out
 
 
-def _block_sums(x: np.ndarray, q: int) -> np.ndarray:
-    """Sums over q x q blocks of an (h, w[, c]) array whose sides are multiples of q, float32
-    (h / q, w / q[, c]), from the integral image."""
-    integ = cv2.integral(x, sdepth=cv2.CV_32S if x.dtype == np.uint8 else cv2.CV_64F)
-    s = integ[q::q, q::q] - integ[:-q:q, q::q] - integ[q::q, :-q:q] + integ[:-q:q, :-q:q]
-    return s.astype(np.float32)
+def _pad(x: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """``x`` padded with zeros at the bottom / right to ``shape`` (itself when it has it)."""
+    dy, dx = shape[0] - x.shape[0], shape[1] - x.shape[1]
+    return x if dy == 0 and dx == 0 else cv2.copyMakeBorder(x, 0, dy, 0, dx, cv2.BORDER_CONSTANT, value=0)
 
 
 def drop_small_pieces(mask: np.ndarray, min_frac: float) -> tuple[np.ndarray, int]:

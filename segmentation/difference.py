@@ -352,29 +352,44 @@ def _local_chroma(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, p: np
     Per pixel, a dark garment's colour change ``|I - alpha B|`` is only a few grey levels
     (everything dark is close to everything dark), within the noise allowance; but it is the
     same change on every pixel of the garment, while the noise is not. Averaged over the
-    candidate pixels of a small window (5 x 5 pixels, weighted by the candidates), the
-    chromatic residual ``I - alpha B`` of a shadow is within the averaged noise
-    (``noise_k sigma / sqrt(n)``) plus the shadow's own tint allowance (``shadow_chroma_tol``
-    of its brightness); a garment's is not.
+    candidate pixels of a small window (2 x 2 averages, 3 x 3 of them: 6 x 6 pixels, weighted by
+    the candidates), the chromatic residual ``I - alpha B`` of a shadow is within the averaged
+    noise (``noise_k sigma / sqrt(n)``) plus the shadow's own tint allowance
+    (``shadow_chroma_tol`` of its brightness); a garment's is not.
     """
     bx, by, bw, bh = cv2.boundingRect(cand)
-    r = 2
     h, w = cand.shape
-    x0, y0, x1, y1 = max(bx - r, 0), max(by - r, 0), min(bx + bw + r, w), min(by + bh + r, h)
+    x0, y0 = max(bx - 2, 0), max(by - 2, 0)
+    x1, y1 = min(bx + bw + 2, w), min(by + bh + 2, h)
+    # Even sides (OpenCV's exact 2 x 2 averaging path); a region of odd side keeps its last row /
+    # column as they were.
+    x1 -= (x1 - x0) & 1
+    y1 -= (y1 - y0) & 1
+    if x1 - x0 < 4 or y1 - y0 < 4:
+        return cand
     sl = (slice(y0, y1), slice(x0, x1))
-    wgt = cv2.threshold(cand[sl], 0, 1.0, cv2.THRESH_BINARY)[1].astype(np.float32)
-    a3 = cv2.cvtColor(alpha[sl], cv2.COLOR_GRAY2BGR)
-    resid = cv2.subtract(image[sl].astype(np.float32), cv2.multiply(plate[sl], a3))
-    box = (2 * r + 1, 2 * r + 1)
-    n = cv2.blur(wgt, box, borderType=cv2.BORDER_CONSTANT)
-    mres = cv2.blur(cv2.multiply(resid, cv2.cvtColor(wgt, cv2.COLOR_GRAY2BGR)), box, borderType=cv2.BORDER_CONSTANT)
-    # Mean residual = mres / n; compare |mres|^2 with n^2 (allowance^2).
+    half = ((x1 - x0) // 2, (y1 - y0) // 2)
+    area = cv2.INTER_AREA
+    wh = cv2.resize(cand[sl], half, interpolation=area).astype(np.float32) * np.float32(1.0 / 255.0)
+    ih = cv2.resize(image[sl], half, interpolation=area).astype(np.float32)
+    bh3 = cv2.resize(plate[sl], half, interpolation=area)
+    ah = cv2.resize(alpha[sl], half, interpolation=area)
+    # The residual of the candidates only: (I - alpha B) weighted by their share of the block.
+    resid = cv2.multiply(cv2.subtract(ih, cv2.multiply(bh3, cv2.cvtColor(ah, cv2.COLOR_GRAY2BGR))),
+                         cv2.cvtColor(wh, cv2.COLOR_GRAY2BGR))
+    box = (3, 3)
+    n = cv2.blur(wh, box, borderType=cv2.BORDER_CONSTANT)
+    mres = cv2.blur(resid, box, borderType=cv2.BORDER_CONSTANT)
+    # |mean residual|^2 = |mres|^2 / n^2 against the allowance: the noise of a mean over
+    # n_px = 36 n pixels, and the tint (tol^2 alpha^2 |B|^2 = tol^2 p).
     m2 = cv2.transform(cv2.multiply(mres, mres), _SUM3)
-    n_px = np.maximum(n * np.float32(box[0] * box[1]), np.float32(1.0))
-    allow2 = np.float32((config.noise_k * sigma) ** 2) / n_px + p[sl] * np.float32(config.shadow_chroma_tol ** 2)
-    ok = cv2.compare(m2, n * n * allow2, cv2.CMP_LE)
+    n_px = cv2.max(cv2.multiply(n, 36.0), 1.0)
+    ph = cv2.resize(p[sl], half, interpolation=area)
+    allow2 = cv2.add(cv2.divide(float((config.noise_k * sigma) ** 2), n_px),
+                     cv2.multiply(ph, float(config.shadow_chroma_tol ** 2)))
+    ok = cv2.compare(m2, cv2.multiply(cv2.multiply(n, n), allow2), cv2.CMP_LE)
     out = cand.copy()
-    out[sl] = cv2.bitwise_and(cand[sl], ok)
+    out[sl] = cv2.bitwise_and(cand[sl], cv2.resize(ok, (x1 - x0, y1 - y0), interpolation=cv2.INTER_NEAREST))
     return out
 
 

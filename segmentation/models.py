@@ -398,7 +398,8 @@ class PlateModel(_Tracked):
         # of shadow-like mixed pixels along dark garments go, extended shadow stays).
         no_grow = cv2.morphologyEx(shadow.view(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)) \
             if cfg.boundary_grow_shadow is False else None
-        sub = refine_boundary(sub, img8, plate, sigma, cfg, no_grow=no_grow)
+        # The boundary pass gathers few pixels but sums blocks of the silhouette's box: uint8.
+        sub = refine_boundary(sub, img8, cv2.convertScaleAbs(plate), sigma, cfg, no_grow=no_grow)
         sub, n_comp = drop_small_pieces(sub, cfg.component_min_frac)
         mask = np.zeros(self.shape, bool)
         mask[y0:y1, x0:x1] = sub

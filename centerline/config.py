@@ -42,6 +42,11 @@ class CenterlineConfig:
     straight_fraction : float
         A limb path whose largest deviation from its chord is below this fraction of the chord
         is straight: it is split by the body's length ratio instead of at its bend.
+    knee_reach_tolerance : float
+        A leg's knee is searched only where both leg segments can reach: the path from the tip
+        to the knee at least the tip-root distance minus the upper leg's length (body.toml,
+        at the image scale) times this tolerance, and likewise from the knee to the root with
+        the lower leg's (round 4; 0: anywhere in the path's middle 15-90 %, as before).
     straight_min_fraction : float
         A straight path counts as a whole straight limb only if its chord is at least this
         fraction of the limb's full length in the image; a shorter one shows the distal segment only.
@@ -130,6 +135,7 @@ class CenterlineConfig:
     torso_core: float = 0.55
     head_radius_fraction: float = 0.15
     straight_fraction: float = 0.035
+    knee_reach_tolerance: float = 1.15
     straight_min_fraction: float = 0.75
     trim_radii: float = 1.6
     width_tolerance: float = 0.35

@@ -603,7 +603,26 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
     else:
         lo = int(np.searchsorted(seg_len, 0.15 * seg_len[n_eff - 1]))
         hi = int(np.searchsorted(seg_len, 0.9 * seg_len[n_eff - 1]))
+        if kind == "leg" and config.knee_reach_tolerance > 0:
+            # The knee lies where both parts can reach: |tip - knee| >= |tip - root| - upper leg
+            # and |knee - root| >= |tip - root| - lower leg (image lengths at most the body's,
+            # times the scale, within the tolerance). A kink at the foot of a straight leg is
+            # otherwise the sharpest "bend" (the shank and thigh then fitted as one line).
+            tol = config.knee_reach_tolerance
+            lo = max(lo, int(np.searchsorted(seg_len, cl - tol * lengths[1] * scale)))
+            hi = min(hi, int(np.searchsorted(seg_len, total - (cl - tol * lengths[0] * scale))))
+            if hi - lo < 3:
+                lo = int(np.searchsorted(seg_len, 0.15 * seg_len[n_eff - 1]))
+                hi = int(np.searchsorted(seg_len, 0.9 * seg_len[n_eff - 1]))
         k, _ = _two_line_split(sub, lo, hi)
+        if kind == "leg" and config.knee_reach_tolerance > 0 and 2 <= k < n_eff - 2:
+            # Without the foot's kink the leg may be straight after all: the test on the
+            # chord's deviation in terms of the two parts' angle (a bend of angle t deviates
+            # from the chord by ~ t / 4 of it), then split by the length ratio.
+            t = float(np.arccos(np.clip(_direction(sub[: k + 1]) @ _direction(sub[k:]), -1.0, 1.0)))
+            if t < 4.0 * config.straight_fraction:
+                straight = True
+                k = int(np.searchsorted(seg_len, ratio * total))
     k = min(max(int(k), 1), N - 2)
     bend = path[k]
     r_bend = float(radii[k])
@@ -615,7 +634,12 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
     # The root end is not a joint (the path stops where it meets the torso or the other leg):
     # sections there that touch the torso fail the width test anyway, so trim little.
     root_trim = config.trim_radii * r_root
-    parts = [(0.0 + r_tip, seg_len[k] - trim_joint), (seg_len[k] + trim_joint, total - root_trim)]
+    s_tip = r_tip
+    if kind == "leg" and ankle is None and config.knee_reach_tolerance > 0:
+        # No foot cut off: the shank starts at the ankle, about a foot's height above the
+        # path's end (the ankle estimate below), not a radius: the foot is not the shank.
+        s_tip = max(r_tip, config.ankle_fraction * lengths[0] * scale)
+    parts = [(s_tip, seg_len[k] - trim_joint), (seg_len[k] + trim_joint, total - root_trim)]
     # A straight-looking limb is still fitted as two lines (split by the length ratio): a limb
     # bent slightly, or bent towards the camera, has its two segments in different planes.
     if hidden:

@@ -243,3 +243,24 @@ def test_holes_filled_from_contours_as_by_components():
         np.testing.assert_array_equal(_fill_small_holes_from(crop, holes, 12.0), want)
         n_filled += int(want.sum() - crop.sum())
     assert n_filled > 100
+
+
+def test_merged_legs_seen_from_the_side_give_no_wrong_line():
+    """Legs one behind the other (side view): a leg line is either right or not given. The knee
+    is searched only where both leg segments reach (``knee_reach_tolerance``): before, the
+    sharpest "bend" was the feet's, and the rest of the leg came out as an upper leg ~87 deg off."""
+    import dataclasses
+
+    cam = front_camera()
+    p = pose(legs=(5.0, 8.0, 0.0, 5.0), yaw_deg=90.0)
+    joints = forward(BODY, p)[0]
+    mask = render_mask(cam, joints, BODY, chest_rot=p.chest_rot[0], waist_rot=p.waist_rot[0])
+    truth = exact_observations(Rig((cam,)), joints[None]).segments_px[0, 0]
+
+    def worst(config):
+        vf = extract_view(mask, cam, BODY, config=config)
+        return max([min(angle_deg(c.segments_px[s], truth[4 + s + 2 * q]) for q in (0, 1))
+                    for c in vf.legs for s in (0, 1) if np.all(np.isfinite(c.segments_px[s]))], default=0.0)
+
+    assert worst(CenterlineConfig()) < 5.0
+    assert worst(dataclasses.replace(CenterlineConfig(), knee_reach_tolerance=0.0)) > 45.0  # what it fixes

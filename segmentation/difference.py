@@ -285,7 +285,8 @@ def classify(image: np.ndarray, plate: np.ndarray, sigma: float | np.ndarray, co
 
 
 def classify_region(image: np.ndarray, plate: np.ndarray, sigma: float, config: SegmentationConfig, *,
-                    texture: bool = True, plate_sigma: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+                    texture: bool = True, plate_sigma: float = 0.0, plate8: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`classify` of a dense region with one noise level, in few OpenCV passes.
 
     The same decisions as :func:`classify` (up to float rounding; the texture test from 2 x 2
@@ -303,6 +304,8 @@ def classify_region(image: np.ndarray, plate: np.ndarray, sigma: float, config: 
         Noise level, grey levels per channel.
     texture, plate_sigma
         As in :func:`classify`.
+    plate8 : (h, w, 3) uint8, optional
+        ``plate`` rounded (``cv2.convertScaleAbs``), if already made.
 
     Returns
     -------
@@ -339,7 +342,11 @@ def classify_region(image: np.ndarray, plate: np.ndarray, sigma: float, config: 
     if texture and cv2.countNonZero(cand01):
         not_cand = cv2.subtract(changed01, cand01).view(bool)
         var = np.float32(sigma * sigma)
-        keeps = _keeps_texture(image, plate, alpha, cand_m, not_cand, var, plate_sigma, config)
+        keeps = _keeps_texture_half(image, cv2.convertScaleAbs(plate) if plate8 is None else plate8, plate, alpha,
+                                    cand_m, not_cand, var,
+                                    plate_sigma, config)
+        if keeps is None:
+            keeps = _keeps_texture(image, plate, alpha, cand_m, not_cand, var, plate_sigma, config)
         shadow = cand_m & keeps
     foreground = changed01.view(bool) & ~shadow
     return foreground, shadow
@@ -485,6 +492,100 @@ def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, cand
         says = cv2.resize(says.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool)
     # Candidates outside the bulk are isolated noise: whatever they are called, they stay shadow.
     ok[y0:y1, x0:x1] = says | (bulk[y0:y1, x0:x1] == 0)
+    return ok
+
+
+def _keeps_texture_half(image: np.ndarray, plate8: np.ndarray, plate: np.ndarray, alpha: np.ndarray,
+                        candidates: np.ndarray, foreground: np.ndarray, var: float, plate_sigma: float,
+                        config: SegmentationConfig) -> np.ndarray | None:
+    """:func:`_keeps_texture` from 2 x 2 averages made in uint8 (OpenCV's fast path).
+
+    The test :func:`_keeps_texture` runs at half resolution; here the frame and the plate are
+    averaged as uint8 (the plate's rounding enters its noise variance: 1/12 per channel, twice)
+    and no full-resolution float copy is made. None when the candidates' box is too small for
+    a reduction (the caller runs :func:`_keeps_texture`).
+
+    Parameters
+    ----------
+    image, plate8 : (h, w, 3) uint8
+        Frame and gain-compensated plate (rounded) of the region.
+    plate : (h, w, 3) float32
+        The same plate unrounded (for the fallback).
+    alpha : (h, w) float32
+    candidates, foreground : (h, w) bool
+        Shadow candidates; changed pixels that are not candidates.
+    var : float
+        Noise variance per channel, grey levels^2.
+    """
+    h, w = candidates.shape
+    ok = np.ones((h, w), bool)
+    bulk = cv2.morphologyEx(candidates.view(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    bx, by, bw, bh = cv2.boundingRect(bulk)
+    if bw == 0:
+        return ok
+    win = max(5, int(round(config.texture_window_frac * np.hypot(h, w))) | 1)
+    r = win // 2
+    y0, y1 = max(by - r, 0), min(by + bh + r, h)
+    x0, x1 = max(bx - r, 0), min(bx + bw + r, w)
+    # Even sides where the region allows (OpenCV's exact 2 x 2 averaging).
+    if (y1 - y0) & 1:
+        y1, y0 = (y1 + 1, y0) if y1 < h else (y1, y0 - 1 if y0 > 0 else y0)
+    if (x1 - x0) & 1:
+        x1, x0 = (x1 + 1, x0) if x1 < w else (x1, x0 - 1 if x0 > 0 else x0)
+    if (y1 - y0) & 1 or (x1 - x0) & 1 or min(x1 - x0, y1 - y0) < 4 * 5:
+        return None
+    sl = (slice(y0, y1), slice(x0, x1))
+    half = ((x1 - x0) // 2, (y1 - y0) // 2)
+    area = cv2.INTER_AREA
+    gi = cv2.transform(cv2.resize(image[sl], half, interpolation=area).astype(np.float32), _SUM3 / 3.0)
+    gb = cv2.transform(cv2.resize(plate8[sl], half, interpolation=area).astype(np.float32), _SUM3 / 3.0)
+    a = cv2.resize(alpha[sl], half, interpolation=area)
+    to255 = lambda m: cv2.multiply(np.ascontiguousarray(m[sl]).view(np.uint8), 255)  # noqa: E731
+    wgt = cv2.resize(to255(candidates), half, interpolation=area).astype(np.float32) * np.float32(1.0 / 255.0)
+    # > 128 = more than half of the 2 x 2 block; thin foreground (an arm, a neck) must survive the
+    # reduction: > 51 = any quarter counts.
+    blk = cv2.threshold(cv2.resize(to255(bulk.view(bool)), half, interpolation=area), 128, 1, cv2.THRESH_BINARY)[1]
+    fgd = cv2.threshold(cv2.resize(to255(foreground), half, interpolation=area), 51, 1, cv2.THRESH_BINARY)[1]
+    # Noise variances after the 2 x 2 averaging (a quarter), the plate's including its two
+    # roundings to integers (1/12 each per channel, a third of that for the grey mean).
+    pv = np.float32(plate_sigma * plate_sigma / 3.0 / 4.0 + 2.0 / 12.0 / 3.0)
+    v = np.float32(max(var - plate_sigma * plate_sigma, var / 4.0) / 4.0)
+    return _texture_votes(gi, gb, a, wgt, blk, fgd, pv, v, max(5, (win // 2) | 1), config, ok, sl, bulk, reduced=True)
+
+
+def _texture_votes(gi: np.ndarray, gb: np.ndarray, a: np.ndarray, wgt: np.ndarray, blk: np.ndarray, fgd: np.ndarray,
+                   pv: np.float32, v: np.float32 | np.ndarray, win: int, config: SegmentationConfig, ok: np.ndarray,
+                   sl: tuple[slice, slice], bulk: np.ndarray, *, reduced: bool) -> np.ndarray:
+    """The texture statistics and decisions of :func:`_keeps_texture` on prepared (grey) arrays;
+    writes them into ``ok[sl]`` (resized back from half resolution when ``reduced``)."""
+    box = (win, win)
+    n = np.maximum(cv2.blur(wgt, box), 1e-3)
+    wi, wb = gi * wgt, gb * wgt
+    mi, mb = cv2.blur(wi, box) / n, cv2.blur(wb, box) / n
+    # The plate's texture: its local variance less its own noise, and less twice the standard
+    # error of that noise's variance over the window's (weighted) pixels: on a flat wall the
+    # local variance of a noisy plate scatters around its noise, and without the margin one
+    # window in six or seven passes for texture.
+    n_eff = n * np.float32(win * win)
+    pv_eff = pv * (np.float32(1.0) + np.float32(2.0 * np.sqrt(2.0)) / np.sqrt(np.maximum(n_eff, np.float32(1.0))))
+    vb = np.maximum(cv2.blur(wb * gb, box) / n - mb * mb - pv_eff, 0.0)
+    cov = cv2.blur(wi * gb, box) / n - mi * mb
+    # Grey = mean of 3 channels: its noise is sigma / sqrt(3) for independent channel noise.
+    rho = a * np.sqrt(vb) / np.sqrt(a * a * vb + v / np.float32(3.0))
+    # The regression slope of image on plate, not their correlation: a shadow's own edges add
+    # variance to the image that is uncorrelated with the plate; it lowers a correlation but
+    # leaves the slope unbiased.
+    slope = cov / np.maximum(vb, 1e-6)
+    pixel_says = (rho < config.shadow_texture_min_rho) | (slope >= config.shadow_texture_slope * a)
+    if config.shadow_texture_regions:
+        says = _region_decisions(pixel_says, rho, blk, fgd, config, open_foreground=not reduced)
+    else:
+        says = pixel_says
+    size = (sl[1].stop - sl[1].start, sl[0].stop - sl[0].start)
+    if reduced:
+        says = cv2.resize(says.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool)
+    # Candidates outside the bulk are isolated noise: whatever they are called, they stay shadow.
+    ok[sl] = says | (bulk[sl] == 0)
     return ok
 
 

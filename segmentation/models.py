@@ -389,7 +389,8 @@ class PlateModel(_Tracked):
         img8 = np.ascontiguousarray(image[y0:y1, x0:x1])
         gains = (float(gain[0]), float(gain[1]), float(gain[2]), 0.0) if cfg.gain_compensation else (1.0, 1.0, 1.0, 0.0)
         plate = cv2.multiply(self._plate[y0:y1, x0:x1], gains)
-        fg, shadow = classify_region(img8, plate, sigma, cfg, plate_sigma=min(self._plate_sigma, sigma))
+        plate8 = cv2.convertScaleAbs(plate)
+        fg, shadow = classify_region(img8, plate, sigma, cfg, plate_sigma=min(self._plate_sigma, sigma), plate8=plate8)
         previous = self._prev_mask[y0:y1, x0:x1] if self._prev_area else None
         sub, n_comp, self._discarded_px = clean(fg, height, cfg, previous=previous, shadow=shadow)
         if n_comp > 1:
@@ -399,7 +400,7 @@ class PlateModel(_Tracked):
         no_grow = cv2.morphologyEx(shadow.view(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8)) \
             if cfg.boundary_grow_shadow is False else None
         # The boundary pass gathers few pixels but sums blocks of the silhouette's box: uint8.
-        sub = refine_boundary(sub, img8, cv2.convertScaleAbs(plate), sigma, cfg, no_grow=no_grow)
+        sub = refine_boundary(sub, img8, plate8, sigma, cfg, no_grow=no_grow)
         sub, n_comp = drop_small_pieces(sub, cfg.component_min_frac)
         mask = np.zeros(self.shape, bool)
         mask[y0:y1, x0:x1] = sub

@@ -11,7 +11,9 @@
    exposure flicker, sensor noise, lens distortion, MPEG-4 video): mean IoU against
    ``truth/masks`` per model kind, read the way the pipeline reads a session (``cv2.VideoCapture``
    on ``videos/<camera>.mp4``, plates from ``background/<camera>.png``), and for the plate model
-   how the gaps between limbs survive (:func:`gap_scores`). Without ``--sessions`` two sets are
+   how the gaps between limbs survive (:func:`gap_scores`) and the share of frames whose silhouette
+   has another number of pieces or holes (of 20 px or more) than the truth (:func:`topology`: a
+   torso hole, a leg cut off, feet joined by their shadow, a speck). Without ``--sessions`` two sets are
    rendered once and cached under ``$TMPDIR/silmocap_bench_segmentation``: the development set
    (``RENDERED``, used to choose settings in round 2) and the held-out set (``HELD_OUT``).
 """
@@ -62,18 +64,37 @@ def gap_scores(pred: np.ndarray, truth: np.ndarray) -> tuple[float, int]:
     return g, pieces(pred) - pieces(truth)
 
 
+def topology(mask: np.ndarray, min_px: int = 20) -> tuple[int, int]:
+    """(connected pieces, holes) of a (H, W) bool mask, each of at least ``min_px`` pixels
+    (pieces 8-connected, holes 4-connected background not reaching the image border)."""
+    m8 = mask.astype(np.uint8)
+    _, _, st, _ = cv2.connectedComponentsWithStats(m8, connectivity=8)
+    pieces = int(np.sum(st[1:, cv2.CC_STAT_AREA] >= min_px))
+    inv = cv2.copyMakeBorder(1 - m8, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=1)
+    n, lab, st, _ = cv2.connectedComponentsWithStats(inv, connectivity=4)
+    outside = lab[0, 0]
+    holes = int(sum(1 for j in range(1, n) if j != outside and st[j, cv2.CC_STAT_AREA] >= min_px))
+    return pieces, holes
+
+
 # "plate_c2f": the plate model with the coarse-to-fine pass (half resolution, full resolution
 # only near the boundary), to compare with the default in one run.
 # "plate_r1" / "median_r1": the first round's method (every small hole filled, separate pieces
 # kept whatever surrounds them, the plain temporal median), to compare in one run.
 # "plate_r2": round 2's region of interest (grown by the grid's shadow candidates), round 3's speed-ups otherwise.
-BENCH_KINDS = ("plate", "plate_r1", "plate_r2", "plate_c2f", "median", "median_r1", "mog2", "knn")
+# "plate_r3": round 3's decisions (separate pieces from 0.2 %, the boundary ring growing into shadow, no local
+# chromaticity test, round 3's region margins and full-frame fallback) with round 4's faster code.
+BENCH_KINDS = ("plate", "plate_r3", "plate_r1", "plate_r2", "plate_c2f", "median", "median_r1", "mog2", "knn")
 ROUND1 = dict(component_max_shadow_border=1.0, component_edge_noise=False, hole_changed_share=0.0)
+ROUND3 = dict(component_min_frac=0.002, boundary_grow_shadow=True, shadow_chroma_local=False, roi_margin_frac=0.05,
+              roi_fallback_full=True)
 
 
 def _model(kind: str, plate: np.ndarray, frames: list[np.ndarray]):
     if kind == "plate_c2f":
         return make_background_model("plate", plate=plate, config=SegmentationConfig(coarse_to_fine=True))
+    if kind == "plate_r3":
+        return make_background_model("plate", plate=plate, config=SegmentationConfig(**ROUND3))
     if kind == "plate_r2":
         return make_background_model("plate", plate=plate, config=SegmentationConfig(roi_shadow=True))
     if kind == "plate_r1":
@@ -145,15 +166,17 @@ def _read_video(path: Path, limit: int) -> list[np.ndarray]:
 
 def _rendered(sessions: list[Path], kinds: list[str], limit: int, title: str = "") -> None:
     print(f"### Rendered sessions{title}: mean IoU against truth/masks\n")
-    gap_kinds = [k for k in kinds if k in ("plate", "plate_r1")]
+    gap_kinds = [k for k in kinds if k in ("plate", "plate_r1", "plate_r3")]
     cpu_kinds = [k for k in kinds if k.startswith("plate")]
     cols = ([f"{k} IoU" for k in kinds] + [f"{k} gap IoU" for k in gap_kinds] + [f"{k} gaps lost" for k in gap_kinds]
+            + [f"{k} topology differs" for k in gap_kinds]
             + [f"{k} ms / view (CPU)" for k in cpu_kinds] + ["median plate: px with support < 0.6"])
     print("| session | camera | frames | silhouette px | " + " | ".join(cols) + " |")
     print("| --- | --- | --- | --- | " + " | ".join("---" for _ in cols) + " |")
     per_kind: dict[str, list[float]] = {k: [] for k in kinds}
     gaps: dict[str, list[float]] = {k: [] for k in gap_kinds}
     lost: dict[str, list[float]] = {k: [] for k in gap_kinds}
+    topo: dict[str, list[float]] = {k: [] for k in gap_kinds}
     cpus: dict[str, list[float]] = {k: [] for k in cpu_kinds}
     for root in sessions:
         calib = tomllib.loads((root / "calibration.toml").read_text())
@@ -173,18 +196,21 @@ def _rendered(sessions: list[Path], kinds: list[str], limit: int, title: str = "
                     scores = [gap_scores(s.mask, t) for s, t in zip(sils, truth) if t.any()]
                     gaps[kind].append(float(np.nanmean([g for g, _ in scores])))
                     lost[kind].append(float(np.mean([-d for _, d in scores])))
+                    topo[kind].append(float(np.mean([topology(s.mask) != topology(t) for s, t in zip(sils, truth)])))
                 if kind == "median":
                     weak = float(np.mean(model.plate_support < 0.6))
                 v = float(np.nanmean([iou(s.mask, t, s.bbox, mask_bbox(t)) for s, t in zip(sils, truth)]))
                 per_kind[kind].append(v)
                 row.append(f"{v:.3f}")
             row += [f"{gaps[k][-1]:.3f}" for k in gap_kinds] + [f"{lost[k][-1]:+.2f}" for k in gap_kinds]
+            row += [f"{100 * topo[k][-1]:.0f} %" for k in gap_kinds]
             row += [f"{cpus[k][-1]:.2f}" for k in cpu_kinds]
             row.append(f"{100 * weak:.1f} %" if np.isfinite(weak) else "-")
             area = int(np.mean([t.sum() for t in truth]))
             print(f"| {root.name} | {cam} | {len(frames)} | {area} | " + " | ".join(row) + " |")
     cells = ([f"**{np.mean(per_kind[k]):.3f}**" for k in kinds] + [f"**{np.mean(gaps[k]):.3f}**" for k in gap_kinds]
-             + [f"**{np.mean(lost[k]):+.2f}**" for k in gap_kinds] + [f"**{np.median(cpus[k]):.2f}** (median)" for k in cpu_kinds]
+             + [f"**{np.mean(lost[k]):+.2f}**" for k in gap_kinds] + [f"**{100 * np.mean(topo[k]):.0f} %**" for k in gap_kinds]
+             + [f"**{np.median(cpus[k]):.2f}** (median)" for k in cpu_kinds]
              + [""])
     print("| **mean over views** | | | | " + " | ".join(cells) + " |")
     print()

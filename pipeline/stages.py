@@ -10,7 +10,7 @@ optional JPEG), so only small results cross process boundaries. :func:`iter_view
 frames strictly in order with a bounded number of blocks in flight: memory is constant in the
 video's length. The stateful cross-view labelling and the solver stay in the main process.
 
-Worker processes are forked (POSIX) from the main process once it has imported everything and
+Worker processes are forked (Linux) from the main process once it has imported everything and
 run the centre-line code once (:func:`warm_up`: any JIT compilation or lazy import happens there),
 so the workers inherit it all instead of paying it again (a spawned worker re-imports numpy /
 OpenCV / scikit-image / the project: ~0.5-1 s of CPU each, and ~3 s more while the centre lines
@@ -51,16 +51,20 @@ STALL_TIMEOUT_S = 120.0
 TEST_STALL_ENV = "SILMOCAP_TEST_WORKER_STALL_AT"
 """Test hook: a worker process sleeps (as if stuck) when asked for a block starting at or after this frame."""
 START_METHOD_ENV = "SILMOCAP_WORKER_START"
-"""How worker processes start: ``fork`` (default where the platform has it) or ``spawn``."""
+"""How worker processes start: ``fork`` (default on Linux) or ``spawn`` (default elsewhere)."""
 
 
 def start_method() -> str:
-    """The worker processes' start method: :data:`START_METHOD_ENV` if valid, else ``fork`` where available."""
+    """The worker processes' start method: :data:`START_METHOD_ENV` if valid, else ``fork`` on Linux.
+
+    Elsewhere ``spawn``: macOS has ``fork`` but its system libraries are not fork-safe once used
+    (Python itself defaults to ``spawn`` there), and Windows has no ``fork``.
+    """
     available = mp.get_all_start_methods()
     wanted = os.environ.get(START_METHOD_ENV, "").strip().lower()
     if wanted in ("fork", "spawn") and wanted in available:
         return wanted
-    return "fork" if "fork" in available else "spawn"
+    return "fork" if sys.platform.startswith("linux") and "fork" in available else "spawn"
 
 
 def stall_timeout_s() -> float:

@@ -814,7 +814,9 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
     radius = dt[ri, ci].astype(float)
     torso = int(np.argmax(radius))
     r_torso = float(radius[torso])
-    dist, pred = dijkstra(sk.graph, directed=False, indices=torso, return_predecessors=True)
+    # (The graph is symmetric: directed=True gives the undirected result, without scipy
+    # symmetrising it first: 30 us against 110 us.)
+    dist, pred = dijkstra(sk.graph, directed=True, indices=torso, return_predecessors=True)
     tips = np.nonzero((sk.degrees == 1) & np.isfinite(dist))[0]
     skeleton_px = tuple(uv[p] for p in sk.paths if len(p) > 1)
     reasons: list[str] = []

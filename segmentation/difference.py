@@ -285,8 +285,8 @@ def classify(image: np.ndarray, plate: np.ndarray, sigma: float | np.ndarray, co
 
 
 def classify_region(image: np.ndarray, plate: np.ndarray, sigma: float, config: SegmentationConfig, *,
-                    texture: bool = True, plate_sigma: float = 0.0, plate8: np.ndarray | None = None
-                    ) -> tuple[np.ndarray, np.ndarray]:
+                    texture: bool = True, plate_sigma: float = 0.0, plate8: np.ndarray | None = None,
+                    plate_sq: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """:func:`classify` of a dense region with one noise level, in few OpenCV passes.
 
     The same decisions as :func:`classify` (up to float rounding; the texture test from 2 x 2
@@ -306,6 +306,8 @@ def classify_region(image: np.ndarray, plate: np.ndarray, sigma: float, config: 
         As in :func:`classify`.
     plate8 : (h, w, 3) uint8, optional
         ``plate`` rounded (``cv2.convertScaleAbs``), if already made.
+    plate_sq : (h, w) float32, optional
+        ``|plate|^2``, if already known.
 
     Returns
     -------
@@ -316,7 +318,7 @@ def classify_region(image: np.ndarray, plate: np.ndarray, sigma: float, config: 
     f32 = cv2.CV_32F
     ib = cv2.transform(cv2.multiply(image, plate, dtype=f32), _SUM3)
     ii = cv2.transform(cv2.multiply(image, image, dtype=f32), _SUM3)
-    bb = cv2.transform(cv2.multiply(plate, plate), _SUM3)
+    bb = cv2.transform(cv2.multiply(plate, plate), _SUM3) if plate_sq is None else plate_sq
     alpha = cv2.divide(ib, cv2.max(bb, 1.0))
     p = cv2.multiply(alpha, ib)
     cd2 = cv2.subtract(ii, p)
@@ -333,8 +335,13 @@ def classify_region(image: np.ndarray, plate: np.ndarray, sigma: float, config: 
     chroma_ok = cv2.bitwise_or(chroma_small,
                                cv2.compare(ii, cv2.multiply(p, 1.0 + config.shadow_chroma_tol ** 2), cv2.CMP_LE))
     cand = cv2.bitwise_and(cv2.bitwise_and(changed, chroma_ok), cv2.inRange(alpha, lo, hi))
-    if config.shadow_chroma_local and cv2.countNonZero(cand):
-        cand = _local_chroma(image, plate, alpha, p, cand, sigma, config)
+    if config.shadow_chroma_local:
+        # Only candidates excused by the noise allowance alone (CD^2 > tol^2 p) can fail the
+        # local test; candidates within the tint allowance pixel by pixel stay.
+        excused = cv2.bitwise_and(cand, cv2.compare(ii, cv2.multiply(p, 1.0 + config.shadow_chroma_tol ** 2),
+                                                    cv2.CMP_GT))
+        if cv2.countNonZero(excused):
+            cand = _local_chroma(image, plate, alpha, p, cand, excused, sigma, config)
     cand01 = cv2.threshold(cand, 0, 1, cv2.THRESH_BINARY)[1]
     changed01 = cv2.threshold(changed, 0, 1, cv2.THRESH_BINARY)[1]
     cand_m = cand01.view(bool)
@@ -353,7 +360,7 @@ def classify_region(image: np.ndarray, plate: np.ndarray, sigma: float, config: 
 
 
 def _local_chroma(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, p: np.ndarray, cand: np.ndarray,
-                  sigma: float, config: SegmentationConfig) -> np.ndarray:
+                  excused: np.ndarray, sigma: float, config: SegmentationConfig) -> np.ndarray:
     """Shadow candidates (uint8 0 / 255) whose chromaticity is unchanged in the local mean too.
 
     Per pixel, a dark garment's colour change ``|I - alpha B|`` is only a few grey levels
@@ -362,9 +369,11 @@ def _local_chroma(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, p: np
     candidate pixels of a small window (2 x 2 averages, 3 x 3 of them: 6 x 6 pixels, weighted by
     the candidates), the chromatic residual ``I - alpha B`` of a shadow is within the averaged
     noise (``noise_k sigma / sqrt(n)``) plus the shadow's own tint allowance
-    (``shadow_chroma_tol`` of its brightness); a garment's is not.
+    (``shadow_chroma_tol`` of its brightness); a garment's is not. Only the ``excused``
+    candidates (uint8 0 / 255: within the per-pixel noise allowance, not within the tint's) are
+    judged; the mean is over all candidates.
     """
-    bx, by, bw, bh = cv2.boundingRect(cand)
+    bx, by, bw, bh = cv2.boundingRect(excused)
     h, w = cand.shape
     x0, y0 = max(bx - 2, 0), max(by - 2, 0)
     x1, y1 = min(bx + bw + 2, w), min(by + bh + 2, h)
@@ -396,7 +405,9 @@ def _local_chroma(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, p: np
                      cv2.multiply(ph, float(config.shadow_chroma_tol ** 2)))
     ok = cv2.compare(m2, cv2.multiply(cv2.multiply(n, n), allow2), cv2.CMP_LE)
     out = cand.copy()
-    out[sl] = cv2.bitwise_and(cand[sl], cv2.resize(ok, (x1 - x0, y1 - y0), interpolation=cv2.INTER_NEAREST))
+    fail = cv2.bitwise_and(excused[sl], cv2.bitwise_not(cv2.resize(ok, (x1 - x0, y1 - y0),
+                                                                    interpolation=cv2.INTER_NEAREST)))
+    out[sl] = cv2.subtract(cand[sl], fail)
     return out
 
 

@@ -390,7 +390,11 @@ class PlateModel(_Tracked):
         gains = (float(gain[0]), float(gain[1]), float(gain[2]), 0.0) if cfg.gain_compensation else (1.0, 1.0, 1.0, 0.0)
         plate = cv2.multiply(self._plate[y0:y1, x0:x1], gains)
         plate8 = cv2.convertScaleAbs(plate)
-        fg, shadow = classify_region(img8, plate, sigma, cfg, plate_sigma=min(self._plate_sigma, sigma), plate8=plate8)
+        # |gain * plate|^2 from the cached per-channel squares: one weighted channel sum.
+        g2 = np.square(np.asarray(gains[:3], np.float32)).reshape(1, 3)
+        plate_sq = cv2.transform(self._plate_sq3[y0:y1, x0:x1], g2)
+        fg, shadow = classify_region(img8, plate, sigma, cfg, plate_sigma=min(self._plate_sigma, sigma), plate8=plate8,
+                                     plate_sq=plate_sq)
         previous = self._prev_mask[y0:y1, x0:x1] if self._prev_area else None
         sub, n_comp, self._discarded_px = clean(fg, height, cfg, previous=previous, shadow=shadow)
         if n_comp > 1:

@@ -332,14 +332,13 @@ def classify_region(image: np.ndarray, plate: np.ndarray, sigma: float, config: 
     # Shadow candidate: changed, darker by a plausible ratio, chromaticity unchanged within the
     # noise (CD^2 <= t^2) or within tol of its brightness (CD^2 <= tol^2 p, i.e.
     # |I|^2 <= (1 + tol^2) p).
-    chroma_ok = cv2.bitwise_or(chroma_small,
-                               cv2.compare(ii, cv2.multiply(p, 1.0 + config.shadow_chroma_tol ** 2), cv2.CMP_LE))
+    tint_ok = cv2.compare(ii, cv2.multiply(p, 1.0 + config.shadow_chroma_tol ** 2), cv2.CMP_LE)
+    chroma_ok = cv2.bitwise_or(chroma_small, tint_ok)
     cand = cv2.bitwise_and(cv2.bitwise_and(changed, chroma_ok), cv2.inRange(alpha, lo, hi))
     if config.shadow_chroma_local:
         # Only candidates excused by the noise allowance alone (CD^2 > tol^2 p) can fail the
         # local test; candidates within the tint allowance pixel by pixel stay.
-        excused = cv2.bitwise_and(cand, cv2.compare(ii, cv2.multiply(p, 1.0 + config.shadow_chroma_tol ** 2),
-                                                    cv2.CMP_GT))
+        excused = cv2.subtract(cand, tint_ok)
         if cv2.countNonZero(excused):
             cand = _local_chroma(image, plate, alpha, p, cand, excused, sigma, config)
     cand01 = cv2.threshold(cand, 0, 1, cv2.THRESH_BINARY)[1]

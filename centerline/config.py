@@ -124,6 +124,12 @@ class CenterlineConfig:
         Besides ``evidence_flip``, the labels flip when the recent anatomy votes' mean is this
         many standard errors against them (a sequential t test over the decayed votes, at least
         3 of them; 0 disables; round 4).
+    weak_anatomy_weight : float or None
+        Where continuity is unclear (|vote| <= 0.2), left / right follows the sign of
+        ``continuity + weak_anatomy_weight * tanh(anatomy / 0.3)``: the anatomy vote overrides
+        a continuity vote weaker than this (in log-odds: a continuity vote of 0.2 ~ 95 % right,
+        a saturated anatomy vote ~ 75 %, as measured on the dev sessions; round 5). None:
+        round 4's rule (anatomy decides when its vote exceeds 0.3).
     """
 
     subject_height_m: float | None = None
@@ -163,6 +169,7 @@ class CenterlineConfig:
     foot_needs_shank: bool = True
     continuity_2d_weight: float = 3.0
     flip_t: float = 3.0
+    weak_anatomy_weight: float | None = 1.0 / 15.0
 
 
 __all__ = ["CenterlineConfig"]

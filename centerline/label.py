@@ -632,9 +632,18 @@ class Labeller:
                 return swapped, "left/right re-decided: anatomy contradicted continuity"
             self._store_evidence(kind, ev_own, ev_hips)
             return swapped, ""
-        # Continuity unclear: anatomy decides; when it is weak too, the weak continuity vote
-        # still beats the arbitrary order of the fits.
-        swapped = (anat + cont) < 0 if abs(anat) <= 0.3 else anat < 0
+        # Continuity unclear (|vote| <= 0.2). Measured on 12 dev sessions (frames the truth
+        # decides): a continuity vote of 0.1-0.2 keeps the right identities in 95 % of frames,
+        # one under 0.1 in 73-80 %; the anatomy vote is right in 74-96 % whatever its size
+        # (its sign matters more than its magnitude). So the two are added as log-odds: the
+        # continuity vote linear, the anatomy vote saturated, tanh(a / 0.3), scaled by
+        # ``weak_anatomy_weight``: anatomy overrides continuity weaker than that (round 5;
+        # None: round 4's rule, anatomy decides when |a| > 0.3).
+        w = self.config.weak_anatomy_weight
+        if w is None:
+            swapped = (anat + cont) < 0 if abs(anat) <= 0.3 else anat < 0
+        else:
+            swapped = cont + w * math.tanh(anat / 0.3) < 0
         sign = -1.0 if swapped else 1.0
         self._store_evidence(kind, sign * own, sign * hips)
         self._votes.pop(kind, None)

@@ -357,3 +357,29 @@ def test_many_small_contrary_votes_flip_the_labels():
     assert run(0.0) == [False] * 29
     flipped = run(3.0)
     assert flipped[-1] is True and len(flipped) <= 6
+
+
+def test_weak_continuity_outweighs_weak_anatomy_only_down_to_its_calibrated_size():
+    """Where continuity is unclear (|vote| <= 0.2), a vote of 0.12 (right in ~95 % of the dev
+    frames) keeps the labels against a contrary anatomy vote (right in ~75-95 %); a vote of 0.03
+    (hardly better than chance) does not. Round 4's rule let any anatomy vote over 0.3 decide."""
+    from centerline import CenterlineConfig
+    from centerline.label import _Limb3D
+
+    z, nan3 = np.zeros(3), np.full(3, np.nan)
+    fits = [_Limb3D(nan3, np.full((2, 3), np.nan), nan3, z, -1.0, z) for _ in range(2)]
+
+    def decide(weight, cont, anat):
+        lab = Labeller(random_rig(np.random.default_rng(8), 4), BODY,
+                       config=CenterlineConfig(weak_anatomy_weight=weight))
+        lab._continuity = lambda kind, fits: cont
+        lab._anatomy_parts = lambda kind, fits, cues: (anat, 0.0)
+        return lab._global_swap("leg", fits, {}, True)[0]
+
+    w = CenterlineConfig().weak_anatomy_weight
+    assert w is not None and 0.0 < w < 0.1
+    assert decide(w, 0.12, -0.5) is False          # continuity keeps the labels
+    assert decide(None, 0.12, -0.5) is True        # round 4: anatomy over 0.3 decided
+    assert decide(w, 0.03, -0.5) is True           # too weak a continuity vote: anatomy decides
+    assert decide(w, -0.12, 0.5) is True           # and the same with the order of the fits exchanged
+    assert decide(w, -0.03, 0.5) is False

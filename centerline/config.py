@@ -33,6 +33,12 @@ class CenterlineConfig:
     spur_fraction : float
         Skeleton branches ending in a tip and shorter than this fraction of the lower arm's image
         length are spurs and are pruned.
+    sliver_fraction : float
+        Parts of the silhouette no wider than about twice this fraction of the shoulder width (in
+        the image, at the subject's scale) are opened away before the skeleton (round 6): thin
+        streaks of a cast shadow or of segmentation noise along an edge, far thinner than any
+        limb (a wrist is ~ 0.12 shoulder widths across, a hand seen edge-on ~ 0.07), would otherwise become skeleton tips
+        (a second "leg" at the foot). 0: off, as before round 6.
     torso_core : float
         Skeleton pixels whose distance to the silhouette's edge exceeds this fraction of the
         largest one belong to the torso core (limbs are thinner).
@@ -170,6 +176,7 @@ class CenterlineConfig:
     continuity_2d_weight: float = 3.0
     flip_t: float = 3.0
     weak_anatomy_weight: float | None = 1.0 / 15.0
+    sliver_fraction: float = 0.03
 
 
 __all__ = ["CenterlineConfig"]

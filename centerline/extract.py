@@ -226,6 +226,26 @@ def _fill_small_holes_from(crop: np.ndarray, holes: list[np.ndarray], max_area_p
     return out
 
 
+def _open_slivers(crop: np.ndarray, radius_px: float) -> np.ndarray:
+    """The crop opened with a Euclidean disc of ``radius_px`` (< 1 px: unchanged).
+
+    Removes streaks whose half-width is at most ``radius_px`` (a cast shadow's edge or
+    segmentation noise along a limb) that would grow skeleton tips longer than a spur; limbs,
+    several times wider, keep their outline. The opening is exact for any radius (two distance
+    transforms; OpenCV's small elliptic kernels are coarse squares): the pixels deeper than the
+    radius, grown back by it. Pieces the opening cuts off the subject are left for the
+    skeleton's reachability from the torso to ignore.
+    """
+    if radius_px < 1.0:
+        return crop
+    u8 = crop.view(np.uint8)
+    deep = cv2.distanceTransform(u8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) > radius_px
+    if not deep.any():
+        return crop
+    grown = cv2.distanceTransform((~deep).view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) <= radius_px
+    return grown & crop
+
+
 def _bridged(labels: np.ndarray, stats: np.ndarray, k: int, camera: Camera, body: Body, config: CenterlineConfig,
              offset: np.ndarray) -> np.ndarray | None:
     """The subject's pieces when the segmentation cut it apart, joined; None if nothing to join.
@@ -795,6 +815,7 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
     max_hole = (config.hole_fraction * body.shoulder_width * scale) ** 2
     if holes:
         crop = _fill_small_holes_from(crop, holes, max_hole)
+    crop = _open_slivers(crop, config.sliver_fraction * body.shoulder_width * scale)
     fullmask = np.zeros_like(mask)
     fullmask[ya:ya + crop.shape[0], xa:xa + crop.shape[1]] = crop
     if max(w, h) < 20:

@@ -264,3 +264,38 @@ def test_merged_legs_seen_from_the_side_give_no_wrong_line():
 
     assert worst(CenterlineConfig()) < 5.0
     assert worst(dataclasses.replace(CenterlineConfig(), knee_reach_tolerance=0.0)) > 45.0  # what it fixes
+
+
+def test_thin_shadow_streak_at_a_shin_does_not_cut_the_leg():
+    """A streak 2 px wide and several spur lengths long, sticking out of a shin (the edge of a cast
+    shadow the segmentation kept: walk_4cam_40f_s2027, cam2, frame 0), grew a skeleton tip lower
+    than the other foot: the two "legs" were the foot and the streak, both too short. Opened
+    away (``sliver_fraction``), both legs are found whole again."""
+    import cv2
+
+    cam = front_camera()
+    p = pose()
+    joints = forward(BODY, p)[0]
+    mask = render_mask(cam, joints, BODY, chest_rot=p.chest_rot[0], waist_rot=p.waist_rot[0])
+    truth = exact_observations(Rig((cam,)), joints[None]).segments_px[0, 0]
+    clean = extract_view(mask, cam, BODY)
+    scale = clean.scale_px_per_m
+    # From 10 % up the left shin, outwards and slightly down to 2 cm below the feet (a tip lower
+    # than the other foot, as in that frame), 2 px wide (that one was 3-4 px at a 1.4 x larger scale).
+    shin = truth[4]
+    start = shin[0] + 0.1 * (shin[1] - shin[0])
+    out = np.sign(start[0] - clean.torso_px[0]) or 1.0
+    foot_v = float(np.max(np.nonzero(mask.any(1))[0]))
+    end = np.array([start[0] + out * 0.25 * scale, foot_v + 0.02 * scale])
+    streaked = mask.astype(np.uint8)
+    cv2.line(streaked, tuple(int(v) for v in np.rint(start)), tuple(int(v) for v in np.rint(end)), 1, thickness=2)
+    streaked = streaked.astype(bool)
+
+    def lower_legs(vf):
+        return sum(bool(np.all(np.isfinite(c.segments_px[0]))) and
+                   min(angle_deg(c.segments_px[0], truth[k]) for k in (4, 6)) < 3.0 for c in vf.legs)
+
+    assert lower_legs(clean) == 2
+    assert lower_legs(extract_view(streaked, cam, BODY, config=CenterlineConfig(sliver_fraction=0.0))) < 2
+    assert lower_legs(extract_view(streaked, cam, BODY)) == 2
+    assert lower_legs(extract_view(mask, cam, BODY, config=CenterlineConfig(sliver_fraction=0.0))) == 2

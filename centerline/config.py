@@ -39,6 +39,12 @@ class CenterlineConfig:
         streaks of a cast shadow or of segmentation noise along an edge, far thinner than any
         limb (a wrist is ~ 0.12 shoulder widths across, a hand seen edge-on ~ 0.07), would otherwise become skeleton tips
         (a second "leg" at the foot). 0: off, as before round 6.
+    sliver_min_length : float
+        Of the pieces that opening cuts off, only those at least this fraction of the spur
+        length (:attr:`spur_fraction`) long are removed; 0 (the default): every piece is. Tried
+        at 0.5 in round 6 (a clean outline is then left exactly as it was) and rejected: on the
+        segmented e2e sessions most of the gain comes from the short outline noise
+        (determined 84.4 % at 0 against 80.7 % at 0.5, 80.4 % without the opening).
     torso_core : float
         Skeleton pixels whose distance to the silhouette's edge exceeds this fraction of the
         largest one belong to the torso core (limbs are thinner).
@@ -177,6 +183,7 @@ class CenterlineConfig:
     flip_t: float = 3.0
     weak_anatomy_weight: float | None = 1.0 / 15.0
     sliver_fraction: float = 0.03
+    sliver_min_length: float = 0.0
 
 
 __all__ = ["CenterlineConfig"]

@@ -226,15 +226,16 @@ def _fill_small_holes_from(crop: np.ndarray, holes: list[np.ndarray], max_area_p
     return out
 
 
-def _open_slivers(crop: np.ndarray, radius_px: float) -> np.ndarray:
-    """The crop opened with a Euclidean disc of ``radius_px`` (< 1 px: unchanged).
+def _open_slivers(crop: np.ndarray, radius_px: float, min_length_px: float = 0.0) -> np.ndarray:
+    """The crop without the streaks a Euclidean opening of ``radius_px`` cuts off (< 1 px: unchanged).
 
     Removes streaks whose half-width is at most ``radius_px`` (a cast shadow's edge or
     segmentation noise along a limb) that would grow skeleton tips longer than a spur; limbs,
     several times wider, keep their outline. The opening is exact for any radius (two distance
     transforms; OpenCV's small elliptic kernels are coarse squares): the pixels deeper than the
     radius, grown back by it. Pieces the opening cuts off the subject are left for the
-    skeleton's reachability from the torso to ignore.
+    skeleton's reachability from the torso to ignore. With ``min_length_px`` > 0, only the cut
+    pieces at least that long (bounding box) are removed.
     """
     if radius_px < 1.0:
         return crop
@@ -243,7 +244,17 @@ def _open_slivers(crop: np.ndarray, radius_px: float) -> np.ndarray:
     if not deep.any():
         return crop
     grown = cv2.distanceTransform((~deep).view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) <= radius_px
-    return grown & crop
+    opened = grown & crop
+    if min_length_px <= 0.0:
+        return opened
+    # Only streaks long enough to grow a skeleton tip go: the opening's other cuts (corners
+    # rounded, pixel noise along the outline) are kept, so a clean outline is left as it is.
+    n, lab, stats, _ = cv2.connectedComponentsWithStats((crop & ~opened).view(np.uint8), connectivity=8)
+    long_ = np.maximum(stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT]) >= min_length_px
+    long_[0] = False
+    if not long_.any():
+        return crop
+    return crop & ~long_[lab]
 
 
 def _bridged(labels: np.ndarray, stats: np.ndarray, k: int, camera: Camera, body: Body, config: CenterlineConfig,
@@ -815,7 +826,8 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
     max_hole = (config.hole_fraction * body.shoulder_width * scale) ** 2
     if holes:
         crop = _fill_small_holes_from(crop, holes, max_hole)
-    crop = _open_slivers(crop, config.sliver_fraction * body.shoulder_width * scale)
+    crop = _open_slivers(crop, config.sliver_fraction * body.shoulder_width * scale,
+                         config.sliver_min_length * config.spur_fraction * float(body.lower_arm.mean()) * scale)
     fullmask = np.zeros_like(mask)
     fullmask[ya:ya + crop.shape[0], xa:xa + crop.shape[1]] = crop
     if max(w, h) < 20:

@@ -231,19 +231,19 @@ def _open_slivers(crop: np.ndarray, radius_px: float, min_length_px: float = 0.0
 
     Removes streaks whose half-width is at most ``radius_px`` (a cast shadow's edge or
     segmentation noise along a limb) that would grow skeleton tips longer than a spur; limbs,
-    several times wider, keep their outline. The opening is exact for any radius (two distance
-    transforms; OpenCV's small elliptic kernels are coarse squares): the pixels deeper than the
-    radius, grown back by it. Pieces the opening cuts off the subject are left for the
-    skeleton's reachability from the torso to ignore. With ``min_length_px`` > 0, only the cut
-    pieces at least that long (bounding box) are removed.
+    several times wider, keep their outline. The disc is Euclidean for any radius, to a tenth of a
+    pixel (two 5x5-mask distance transforms; OpenCV's small elliptic kernels are coarse squares):
+    the pixels deeper than the radius, grown back by it. Pieces the opening cuts off the subject
+    are left for the skeleton's reachability from the torso to ignore. With ``min_length_px`` > 0,
+    only the cut pieces at least that long (bounding box) are removed.
     """
     if radius_px < 1.0:
         return crop
     u8 = crop.view(np.uint8)
-    deep = cv2.distanceTransform(u8, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) > radius_px
+    deep = cv2.distanceTransform(u8, cv2.DIST_L2, 5) > radius_px
     if not deep.any():
         return crop
-    grown = cv2.distanceTransform((~deep).view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE) <= radius_px
+    grown = cv2.distanceTransform((~deep).view(np.uint8), cv2.DIST_L2, 5) <= radius_px
     opened = grown & crop
     if min_length_px <= 0.0:
         return opened

@@ -142,6 +142,14 @@ class CenterlineConfig:
         a continuity vote weaker than this (in log-odds: a continuity vote of 0.2 ~ 95 % right,
         a saturated anatomy vote ~ 75 %, as measured on the dev sessions; round 5). None:
         round 4's rule (anatomy decides when its vote exceeds 0.3).
+    provisional_clear : float or None
+        Labels at the start of a sequence (the first frame, or after continuity has nothing to
+        compare) are provisional: the anatomy votes of all frames since, each mapped through
+        the continuity links to the current labels, are summed (no decay), and whenever that
+        sum exceeds this bound the labels follow its sign; they are established (and only the
+        continuity / flip rules decide) once it reaches ``evidence_flip`` (round 7). The
+        default is the bound a single frame's vote needs to count as clear (0.3); None
+        disables (round 6's rule).
     """
 
     subject_height_m: float | None = None
@@ -184,6 +192,7 @@ class CenterlineConfig:
     weak_anatomy_weight: float | None = 1.0 / 15.0
     sliver_fraction: float = 0.03
     sliver_min_length: float = 0.0
+    provisional_clear: float | None = 0.3
 
 
 __all__ = ["CenterlineConfig"]

@@ -125,6 +125,9 @@ class Labeller:
         self._prev2d: dict[str, dict[int, list]] = {}
         self._votes: dict[str, tuple[float, float, float]] = {}
         self._cur_sides: dict[str, list[list[tuple[int, tuple[np.ndarray, np.ndarray]]]]] = {}
+        # Per kind while its labels are provisional (round 7): the summed anatomy votes (own,
+        # hips) since the chain's start, for the current labels; absent = decided.
+        self._provisional: dict[str, list[float]] = {}
 
     def reset(self) -> None:
         """Forget the previous frame (e.g. after a cut)."""
@@ -133,6 +136,7 @@ class Labeller:
         self._seen_frame.clear()
         self._prev2d.clear()
         self._votes.clear()
+        self._provisional.clear()
         self._prev_frame = None
 
     # -- geometry -----------------------------------------------------------------------------------
@@ -606,13 +610,59 @@ class Labeller:
                      continuous: bool) -> tuple[bool, str]:
         """Whether fits[1] (not fits[0]) is the left limb, and a note when the cues are weak.
 
+        :meth:`_swap_rule` decides; while the labels of this limb pair rest only on weak
+        evidence, they are provisional (round 7): the anatomy votes of all frames since the start
+        (the first frame, or a frame continuity could not link), each frame's carried to the
+        current labels through the continuity links, are summed without decay, and whenever
+        that sum is clear (``provisional_clear``) the labels follow its sign. They are
+        established once the sum reaches ``evidence_flip`` (the contrary evidence it takes to
+        overturn established labels); from then on only :meth:`_swap_rule` decides. Otherwise a weak, wrong first
+        decision is held by continuity until the decayed contrary evidence passes
+        ``evidence_flip`` (5-9 frames in the e2e bench), though the frames since had said so.
+        """
+        clear = self.config.provisional_clear
+        own, hips = self._anatomy_parts(kind, fits, body_cues)
+        cont = self._continuity(kind, fits) if continuous else 0.0
+        swapped, why = self._swap_rule(kind, own, hips, cont)
+        if clear is None:
+            return swapped, why
+        if cont == 0.0:
+            # No link to the previous labels (the start, or nothing to compare): a new chain.
+            self._provisional[kind] = [0.0, 0.0]
+        chain = self._provisional.get(kind)
+        if chain is None:
+            return swapped, why
+        # The chain's sum as a vote that fits[0] is the left limb: the previous labels carried
+        # by the continuity link (keep if cont >= 0), plus this frame's own vote.
+        link = -1.0 if cont < 0.0 else 1.0
+        s_own, s_hips = link * chain[0] + own, link * chain[1] + hips
+        total = s_own + s_hips
+        out = swapped, why
+        if abs(total) > clear and (total < 0.0) != swapped:
+            # The labels follow the summed evidence: the bookkeeping of the evidence and the
+            # vote statistics turns sign, as in the flip of :meth:`_swap_rule`.
+            self._store_evidence(kind, -self._evidence.get(kind, 0.0), -self._evidence.get(kind + "_hips", 0.0))
+            n, tot, sq = self._votes.get(kind, (0.0, 0.0, 0.0))
+            self._votes[kind] = (n, -tot, sq)
+            out = not swapped, "left/right re-decided: anatomy since the start contradicted the first labels"
+        if abs(total) >= self.config.evidence_flip:
+            # As much support as it takes to overturn established labels: established.
+            del self._provisional[kind]
+        else:
+            sign = -1.0 if out[0] else 1.0
+            self._provisional[kind] = [sign * s_own, sign * s_hips]
+        return out
+
+    def _swap_rule(self, kind: str, own: float, hips: float, cont: float) -> tuple[bool, str]:
+        """Whether fits[1] (not fits[0]) is the left limb, and a note when the cues are weak,
+        from this frame's anatomy votes (*own*, *hips*: :meth:`_anatomy_parts`) and continuity
+        vote *cont* (:meth:`_continuity`, 0 without a previous frame).
+
         Continuity with the previous frame decides when it is clear; anatomy votes are summed
         over frames (decaying) in the continuity-chosen labelling, and flip it when they
         contradict it persistently (so one early mistake does not last).
         """
-        own, hips = self._anatomy_parts(kind, fits, body_cues)
         anat = own + hips
-        cont = self._continuity(kind, fits) if continuous else 0.0
         # The evidence is kept in two parts: what rests on the legs' labels (the arms' "hips"
         # vote) and the rest, so that when the legs are re-decided the arms' votes that came
         # from the wrong hips turn sign with them (a leg mistake in the first frames otherwise
@@ -685,6 +735,8 @@ class Labeller:
         """The legs' labels flipped: the arms' evidence from the (old) hips' direction was wrong."""
         if "arm_hips" in self._evidence:
             self._evidence["arm_hips"] = -self._evidence["arm_hips"]
+        if "arm" in self._provisional:
+            self._provisional["arm"][1] = -self._provisional["arm"][1]
 
     def _inliers(self, cands: list[_Cand], fit: _Limb3D, lengths: np.ndarray,
                  data: CandidateArrays | None = None) -> list[tuple[bool, bool, bool]]:

@@ -383,3 +383,40 @@ def test_weak_continuity_outweighs_weak_anatomy_only_down_to_its_calibrated_size
     assert decide(w, 0.03, -0.5) is True           # too weak a continuity vote: anatomy decides
     assert decide(w, -0.12, 0.5) is True           # and the same with the order of the fits exchanged
     assert decide(w, -0.03, 0.5) is False
+
+
+def test_weak_first_labels_follow_the_anatomy_summed_since_the_start():
+    """Round 7: a weakly decided first frame (anatomy +0.2, no continuity yet) followed by frames
+    whose clear continuity keeps those labels while their anatomy says -0.15 each: the votes
+    summed since the start (+0.2 - 0.15 k) pass -0.3 at the fourth frame, and the labels flip
+    there; the decayed evidence and the t test alone hold them longer. Labels whose summed
+    support has reached ``evidence_flip`` (three frames of +0.8) are established: the same
+    contrary frames leave them to the old flip rules."""
+    from centerline import CenterlineConfig
+    from centerline.label import _Limb3D
+
+    z, nan3 = np.zeros(3), np.full(3, np.nan)
+    fits = [_Limb3D(nan3, np.full((2, 3), np.nan), nan3, z, -1.0, z) for _ in range(2)]
+
+    def first_flip(clear, firsts):
+        lab = Labeller(random_rig(np.random.default_rng(9), 4), BODY,
+                       config=CenterlineConfig(provisional_clear=clear))
+        lab._continuity = lambda kind, fits: 0.9      # used only when continuous
+        for k, a in enumerate(firsts):
+            lab._anatomy_parts = lambda kind, fits, cues, a=a: (a, 0.0)
+            swapped, why = lab._global_swap("arm", fits, {}, k > 0)
+            assert swapped is False
+        lab._anatomy_parts = lambda kind, fits, cues: (-0.15, 0.0)
+        for f in range(1, 30):
+            swapped, why = lab._global_swap("arm", fits, {}, True)
+            if swapped:
+                assert why.startswith("left/right re-decided")
+                return f
+        return None
+
+    assert first_flip(0.3, [0.2]) == 4
+    old = first_flip(None, [0.2])
+    assert old is None or old > 4
+    established = first_flip(0.3, [0.8, 0.8, 0.8])
+    assert established == first_flip(None, [0.8, 0.8, 0.8])
+    assert established is None or established > 4 + 2 * 0.8 / 0.15

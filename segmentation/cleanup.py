@@ -28,7 +28,8 @@ def clean(raw: np.ndarray, person_height_px: float, config: SegmentationConfig, 
           previous: np.ndarray | None = None, shadow: np.ndarray | None = None) -> tuple[np.ndarray, int, int]:
     """The person's silhouette from a raw foreground mask.
 
-    Opening removes noise specks, closing bridges cracks (both sized from the person's height);
+    Opening removes noise specks, closing (off by default: ``config.close_frac`` = 0) bridges
+    cracks (both sized from the person's height);
     then the person's component is kept (the one overlapping the ``previous`` silhouette most
     among the big ones, else the largest) with the big components near it (a hand or a forearm
     separated by a thin gap), and holes smaller than ``config.hole_max_frac`` of the

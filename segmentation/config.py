@@ -74,7 +74,12 @@ class SegmentationConfig:
     open_frac, close_frac : float
         Morphological opening (removes noise specks) and closing (bridges one-pixel cracks)
         kernel diameters, fractions of the person's height in pixels (bounding box of the
-        first, coarse detection of the frame).
+        first, coarse detection of the frame); a fraction of 0 closes nothing. Closing is off
+        by default (round 6; rounds 1-5: 0.01, 3-5 px on the renders): it also filled every
+        gap between body parts narrower than its kernel (the armpit of an arm hanging close to
+        the torso, the gap between the legs), so the arm merged with the torso and the legs
+        closed a loop in the skeleton. Cracks where the person matches the plate are left to
+        the hole rule (``hole_changed_share``) and the boundary pass.
     component_min_frac : float
         Besides the largest component, keep components of at least this fraction of its area
         (round 4: 0.01, about half of a hand's area; round 1-3's 0.002 kept specks of ~50 px,
@@ -201,7 +206,7 @@ class SegmentationConfig:
     shadow_max_enclosure: float = 0.5
     texture_window_frac: float = 0.015
     open_frac: float = 0.01
-    close_frac: float = 0.01
+    close_frac: float = 0.0
     component_min_frac: float = 0.01
     component_gap_frac: float = 0.25
     component_max_shadow_border: float = 0.5

@@ -20,10 +20,35 @@ def _body(h=240, w=200) -> np.ndarray:
 
 
 def test_kernels_are_odd_and_scale_with_the_person():
+    closing = SegmentationConfig(close_frac=0.01)
     for height in (40, 123, 300, 480):
-        ko, kc = kernel_sizes(height, CFG)
+        ko, kc = kernel_sizes(height, closing)
         assert ko % 2 == 1 and kc % 2 == 1
-    assert kernel_sizes(400, CFG)[1] > kernel_sizes(100, CFG)[1]
+    assert kernel_sizes(400, closing)[1] > kernel_sizes(100, closing)[1]
+    assert kernel_sizes(400, CFG)[0] > kernel_sizes(100, CFG)[0]
+    assert kernel_sizes(400, CFG)[1] == 1  # no closing by default (round 6)
+
+
+def test_a_narrow_gap_between_arm_and_torso_stays_open():
+    # A person 400 px tall: torso and an arm hanging 3 px from it, joined at the shoulder; the
+    # armpit is a 3 px wide, 80 px long gap open at the bottom.
+    m = np.zeros((440, 200), np.uint8)
+    m[20:60, 85:115] = 1                 # head
+    m[60:260, 70:130] = 1                # torso
+    m[60:75, 130:148] = 1                # shoulder
+    m[75:170, 133:148] = 1               # upper arm + forearm, 3 px from the torso
+    m[260:420, 72:96] = 1                # legs, 8 px apart
+    m[260:420, 104:128] = 1
+    gap = np.zeros_like(m, bool)
+    gap[90:160, 130:133] = True
+    shadow = np.zeros_like(gap)
+    mask, n, _ = clean(m.astype(bool), 400, CFG, shadow=shadow)
+    assert n == 1
+    assert not mask[gap].any()
+    assert np.count_nonzero(mask ^ m.astype(bool)) < 0.002 * m.sum()  # the opening rounds corners
+    # Round 1-5's closing (5 px kernel at this height) filled it: the arm merged with the torso.
+    closed, _, _ = clean(m.astype(bool), 400, SegmentationConfig(close_frac=0.01), shadow=shadow)
+    assert closed[gap].mean() > 0.9
 
 
 def test_clean_keeps_shape_without_shifting_it():

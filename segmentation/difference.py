@@ -472,37 +472,8 @@ def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, cand
                                        interpolation=cv2.INTER_AREA), 128, 1, cv2.THRESH_BINARY)[1]
         fgd = cv2.threshold(cv2.resize(cv2.threshold(fgd, 0, 255, cv2.THRESH_BINARY)[1], half,
                                        interpolation=cv2.INTER_AREA), 51, 1, cv2.THRESH_BINARY)[1]
-    # Statistics over the candidate pixels of each window only (weighted by the share of
-    # candidates): near a garment's edge the window must not borrow the texture of the
-    # unchanged background next to it.
-    box = (win, win)
-    n = np.maximum(cv2.blur(wgt, box), 1e-3)
-    wi, wb = gi * wgt, gb * wgt
-    mi, mb = cv2.blur(wi, box) / n, cv2.blur(wb, box) / n
-    # The plate's texture: its local variance less its own noise, and less twice the standard
-    # error of that noise's variance over the window's (weighted) pixels: on a flat wall the
-    # local variance of a noisy plate scatters around its noise, and without the margin one
-    # window in six or seven passes for texture.
-    n_eff = n * np.float32(win * win)
-    pv_eff = pv * (np.float32(1.0) + np.float32(2.0 * np.sqrt(2.0)) / np.sqrt(np.maximum(n_eff, np.float32(1.0))))
-    vb = np.maximum(cv2.blur(wb * gb, box) / n - mb * mb - pv_eff, 0.0)
-    cov = cv2.blur(wi * gb, box) / n - mi * mb
-    # Grey = mean of 3 channels: its noise is sigma / sqrt(3) for independent channel noise.
-    rho = a * np.sqrt(vb) / np.sqrt(a * a * vb + v / np.float32(3.0))
-    # The regression slope of image on plate, not their correlation: a shadow's own edges add
-    # variance to the image that is uncorrelated with the plate; it lowers a correlation but
-    # leaves the slope unbiased.
-    slope = cov / np.maximum(vb, 1e-6)
-    pixel_says = (rho < config.shadow_texture_min_rho) | (slope >= config.shadow_texture_slope * a)
-    if config.shadow_texture_regions:
-        says = _region_decisions(pixel_says, rho, blk, fgd, config, open_foreground=not reduced)
-    else:
-        says = pixel_says
-    if reduced:
-        says = cv2.resize(says.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool)
-    # Candidates outside the bulk are isolated noise: whatever they are called, they stay shadow.
-    ok[y0:y1, x0:x1] = says | (bulk[y0:y1, x0:x1] == 0)
-    return ok
+    return _texture_votes(gi, gb, a, wgt, blk, fgd, pv, v, win, config, ok, (slice(y0, y1), slice(x0, x1)), bulk,
+                          reduced=reduced)
 
 
 def _keeps_texture_half(image: np.ndarray, plate8: np.ndarray, plate: np.ndarray, alpha: np.ndarray,
@@ -568,6 +539,9 @@ def _texture_votes(gi: np.ndarray, gb: np.ndarray, a: np.ndarray, wgt: np.ndarra
                    sl: tuple[slice, slice], bulk: np.ndarray, *, reduced: bool) -> np.ndarray:
     """The texture statistics and decisions of :func:`_keeps_texture` on prepared (grey) arrays;
     writes them into ``ok[sl]`` (resized back from half resolution when ``reduced``)."""
+    # Statistics over the candidate pixels of each window only (weighted by the share of
+    # candidates): near a garment's edge the window must not borrow the texture of the
+    # unchanged background next to it.
     box = (win, win)
     n = np.maximum(cv2.blur(wgt, box), 1e-3)
     wi, wb = gi * wgt, gb * wgt

@@ -34,6 +34,7 @@ leaves the old output untouched and a stray ``.partial`` file.
 """
 from __future__ import annotations
 
+import contextlib
 import errno
 import functools
 import json
@@ -43,7 +44,7 @@ import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -289,6 +290,18 @@ def write_error(path: "str | os.PathLike[str]", exc: OSError, frames_kept: int =
     if frames_kept:
         fix += f"; {path} keeps the frames flushed before it filled (at most {frames_kept}; 'silmocap review' reads them)"
     return InputError(str(path), f"cannot be written: {exc.strerror or exc}", fix)
+
+
+@contextlib.contextmanager
+def write_errors(path: "str | os.PathLike[str]") -> Iterator[None]:
+    """Turn an OSError of a write to ``path`` (disk full mid-way, read-only, no permission: one of
+    :data:`WRITE_ERRNOS`) into :func:`write_error`'s one-line error; other errors pass unchanged."""
+    try:
+        yield
+    except OSError as exc:
+        if exc.errno in WRITE_ERRNOS:
+            raise write_error(path, exc) from None
+        raise
 
 
 def _temp_name(path: Path) -> Path:
@@ -875,7 +888,7 @@ def recover(src: "str | os.PathLike[str]", dst: "str | os.PathLike[str]") -> int
     return n
 
 
-__all__ = ["LogWriter", "Overlay", "POSE_SCHEMA", "POSE_LOG_SCHEMA", "infer_schema", "pose_message", "check_output", "probe_writable", "write_error", "WRITE_ERRNOS", "recover",
+__all__ = ["LogWriter", "Overlay", "POSE_SCHEMA", "POSE_LOG_SCHEMA", "infer_schema", "pose_message", "check_output", "probe_writable", "write_error", "write_errors", "WRITE_ERRNOS", "recover",
            "POSE_TOPIC", "METRICS_TOPIC", "SKELETON_TOPIC", "TF_TOPIC", "HULL_TOPIC", "HULL_SCORE_TOPIC",
            "calibration_topic", "mask_topic", "image_topic", "annotations_topic", "encode_mask", "encode_jpeg",
            "annotations_message", "annotations_bytes",

@@ -162,7 +162,7 @@ def main(args: argparse.Namespace) -> int:
 
     from solver.errors import InputError, SilmocapError
 
-    from ..log import WRITE_ERRNOS, LogWriter, check_output, write_error
+    from ..log import LogWriter, check_output, write_errors
     from ..process import progress, sigterm_as_interrupt, solver_api
     from ..stages import ViewSettings, iter_views
     from ..runner import FrameWriter
@@ -184,7 +184,7 @@ def main(args: argparse.Namespace) -> int:
     for i, w in enumerate(session.warnings):
         meta[f"warning_{i}"] = w
     t_start = time.perf_counter()
-    try:
+    with write_errors(out_path):  # the disk full mid-way: one line, not a traceback
         with sigterm_as_interrupt(), \
                 LogWriter(out_path, rig=session.rig, force=args.force, metadata=meta,
                           attachments={"calibration.toml": session.calibration_text, "body.toml": session.body_text}) as out, \
@@ -216,10 +216,6 @@ def main(args: argparse.Namespace) -> int:
                 if isinstance(exc, InputError):
                     raise InputError(exc.source, exc.problem, f"{exc.fix}; {kept}" if exc.fix else kept) from None
                 raise SilmocapError(f"{exc}; {kept}") from None
-    except OSError as exc:
-        if exc.errno in WRITE_ERRNOS:  # the disk full mid-way: one line, not a traceback
-            raise write_error(out_path, exc) from None
-        raise
     elapsed = time.perf_counter() - t_start
     if not args.quiet:
         import resource

@@ -52,7 +52,7 @@ def main(args: argparse.Namespace) -> int:
     from solver.errors import InputError
     from solver.observations import observations_from_json
 
-    from ..log import WRITE_ERRNOS, LogWriter, check_output, write_error
+    from ..log import LogWriter, check_output, write_errors
     from ..process import (Timer, frame_delay_hook, frame_diagnostics, progress, read_json, sigterm_as_interrupt,
                            solver_api)
     from ..session import DEFAULT_FPS, calibration_fps, frame_time_ns, load_body, load_rig
@@ -85,7 +85,7 @@ def main(args: argparse.Namespace) -> int:
             "frames": str(obs.n_frames)}
     timer = Timer()
     t_start = time.perf_counter()
-    try:
+    with write_errors(out_path):  # the disk full mid-way: one line, not a traceback
         with sigterm_as_interrupt(), LogWriter(out_path, rig=rig, force=args.force, metadata=meta,
                                                attachments={"calibration.toml": cal_text, "body.toml": body_text}) as out, \
                 progress(obs.n_frames, quiet=args.quiet, desc="solve") as bar:
@@ -115,10 +115,6 @@ def main(args: argparse.Namespace) -> int:
             except KeyboardInterrupt:
                 logger.warning("interrupted: %s holds the %d frames solved so far", out_path, out.frames_written)
                 raise
-    except OSError as exc:
-        if exc.errno in WRITE_ERRNOS:  # the disk full mid-way: one line, not a traceback
-            raise write_error(out_path, exc) from None
-        raise
     elapsed = time.perf_counter() - t_start
     if not args.quiet:
         print(f"silmocap solve: {out.frames_written} frames -> {out_path} "

@@ -410,6 +410,33 @@ def _local_chroma(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, p: np
     return out
 
 
+def _texture_box(candidates: np.ndarray, config: SegmentationConfig, *, even: bool
+                 ) -> tuple[np.ndarray, int, tuple[int, int, int, int]] | None:
+    """The box the texture test of :func:`_keeps_texture` works in: (bulk (h, w) uint8 0 / 1,
+    window px (odd), (y0, y1, x0, x1)); None when no candidate survives the opening.
+
+    Isolated candidates are noise, whatever they are called; only the bulk (an opened copy) is
+    tested, so the windows cover a small box (the bulk's, grown by half a window), not the whole
+    region. ``even``: sides made even where the region allows, for OpenCV's exact 2 x 2
+    averaging path (several times faster than its general area resampling).
+    """
+    h, w = candidates.shape
+    bulk = cv2.morphologyEx(candidates.view(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    bx, by, bw, bh = cv2.boundingRect(bulk)
+    if bw == 0:
+        return None
+    win = max(5, int(round(config.texture_window_frac * np.hypot(h, w))) | 1)
+    r = win // 2
+    y0, y1 = max(by - r, 0), min(by + bh + r, h)
+    x0, x1 = max(bx - r, 0), min(bx + bw + r, w)
+    if even:
+        if (y1 - y0) & 1:
+            y1, y0 = (y1 + 1, y0) if y1 < h else (y1, max(y0 - 1, 0))
+        if (x1 - x0) & 1:
+            x1, x0 = (x1 + 1, x0) if x1 < w else (x1, max(x0 - 1, 0))
+    return bulk, win, (y0, y1, x0, x1)
+
+
 def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, candidates: np.ndarray,
                    foreground: np.ndarray, var: np.ndarray, plate_sigma: float,
                    config: SegmentationConfig, *, reduce: bool = True, plate_gain: np.ndarray | None = None
@@ -427,23 +454,10 @@ def _keeps_texture(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, cand
     """
     h, w = candidates.shape
     ok = np.ones((h, w), bool)
-    # Isolated candidates are noise, whatever they are called; test only the bulk (an opened copy)
-    # so that the texture windows cover a small box, not the whole region.
-    bulk = cv2.morphologyEx(candidates.view(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
-    bx, by, bw, bh = cv2.boundingRect(bulk)
-    if bw == 0:
+    box = _texture_box(candidates, config, even=reduce)
+    if box is None:
         return ok
-    win = max(5, int(round(config.texture_window_frac * np.hypot(*image.shape[:2]))) | 1)
-    r = win // 2
-    y0, y1 = max(by - r, 0), min(by + bh + r, h)
-    x0, x1 = max(bx - r, 0), min(bx + bw + r, w)
-    if reduce:
-        # Even sizes where the region allows: OpenCV's exact 2 x 2 averaging path, several times
-        # faster than its general area resampling.
-        if (y1 - y0) & 1:
-            y1, y0 = (y1 + 1, y0) if y1 < h else (y1, max(y0 - 1, 0))
-        if (x1 - x0) & 1:
-            x1, x0 = (x1 + 1, x0) if x1 < w else (x1, max(x0 - 1, 0))
+    bulk, win, (y0, y1, x0, x1) = box
     gi = cv2.transform(np.asarray(image[y0:y1, x0:x1], np.float32), _SUM3 / 3.0)
     # (``plate_gain``: ``plate`` is not gain-compensated yet; its grey level is the weighted sum.)
     gw = _SUM3 / 3.0 if plate_gain is None else np.asarray(plate_gain, np.float32).reshape(1, 3) / 3.0
@@ -500,19 +514,10 @@ def _keeps_texture_half(image: np.ndarray, plate8: np.ndarray, plate: np.ndarray
     """
     h, w = candidates.shape
     ok = np.ones((h, w), bool)
-    bulk = cv2.morphologyEx(candidates.view(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
-    bx, by, bw, bh = cv2.boundingRect(bulk)
-    if bw == 0:
+    box = _texture_box(candidates, config, even=True)
+    if box is None:
         return ok
-    win = max(5, int(round(config.texture_window_frac * np.hypot(h, w))) | 1)
-    r = win // 2
-    y0, y1 = max(by - r, 0), min(by + bh + r, h)
-    x0, x1 = max(bx - r, 0), min(bx + bw + r, w)
-    # Even sides where the region allows (OpenCV's exact 2 x 2 averaging).
-    if (y1 - y0) & 1:
-        y1, y0 = (y1 + 1, y0) if y1 < h else (y1, y0 - 1 if y0 > 0 else y0)
-    if (x1 - x0) & 1:
-        x1, x0 = (x1 + 1, x0) if x1 < w else (x1, x0 - 1 if x0 > 0 else x0)
+    bulk, win, (y0, y1, x0, x1) = box
     if (y1 - y0) & 1 or (x1 - x0) & 1 or min(x1 - x0, y1 - y0) < 4 * 5:
         return None
     sl = (slice(y0, y1), slice(x0, x1))

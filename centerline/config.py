@@ -20,13 +20,6 @@ class CenterlineConfig:
     hole_fraction : float
         Holes in the silhouette smaller than a square of this fraction of the shoulder width
         are filled (segmentation specks); larger ones (an arm touching the body) are kept.
-    bridge_gap_fraction : float
-        A piece of the silhouette cut off from the largest one by a gap of at most this fraction
-        of the shoulder width (a band the segmentation missed) is joined to it across the gap
-        (round 4; 0, the default: the largest piece only, as before).
-    bridge_min_area_fraction : float
-        Only pieces of at least a square of this fraction of the shoulder width are joined
-        (not specks).
     skeleton_max_px : int
         The skeleton is computed on the cropped mask downscaled so that its longer side is at
         most this many pixels (speed); lines are refined on the full-resolution mask.
@@ -39,12 +32,6 @@ class CenterlineConfig:
         streaks of a cast shadow or of segmentation noise along an edge, far thinner than any
         limb (a wrist is ~ 0.12 shoulder widths across, a hand seen edge-on ~ 0.07), would otherwise become skeleton tips
         (a second "leg" at the foot). 0: off, as before round 6.
-    sliver_min_length : float
-        Of the pieces that opening cuts off, only those at least this fraction of the spur
-        length (:attr:`spur_fraction`) long are removed; 0 (the default): every piece is. Tried
-        at 0.5 in round 6 (a clean outline is then left exactly as it was) and rejected: on the
-        segmented e2e sessions most of the gain comes from the short outline noise
-        (determined 84.4 % at 0 against 80.7 % at 0.5, 80.4 % without the opening).
     torso_core : float
         Skeleton pixels whose distance to the silhouette's edge exceeds this fraction of the
         largest one belong to the torso core (limbs are thinner).
@@ -154,8 +141,6 @@ class CenterlineConfig:
 
     subject_height_m: float | None = None
     hole_fraction: float = 0.1
-    bridge_gap_fraction: float = 0.0
-    bridge_min_area_fraction: float = 0.25
     skeleton_max_px: int = 220
     spur_fraction: float = 0.35
     torso_core: float = 0.55
@@ -191,7 +176,6 @@ class CenterlineConfig:
     flip_t: float = 3.0
     weak_anatomy_weight: float | None = 1.0 / 15.0
     sliver_fraction: float = 0.03
-    sliver_min_length: float = 0.0
     provisional_clear: float | None = 0.3
 
 

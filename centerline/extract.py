@@ -226,7 +226,7 @@ def _fill_small_holes_from(crop: np.ndarray, holes: list[np.ndarray], max_area_p
     return out
 
 
-def _open_slivers(crop: np.ndarray, radius_px: float, min_length_px: float = 0.0) -> np.ndarray:
+def _open_slivers(crop: np.ndarray, radius_px: float) -> np.ndarray:
     """The crop without the streaks a Euclidean opening of ``radius_px`` cuts off (< 1 px: unchanged).
 
     Removes streaks whose half-width is at most ``radius_px`` (a cast shadow's edge or
@@ -234,8 +234,7 @@ def _open_slivers(crop: np.ndarray, radius_px: float, min_length_px: float = 0.0
     several times wider, keep their outline. The disc is Euclidean for any radius, to a tenth of a
     pixel (two 5x5-mask distance transforms; OpenCV's small elliptic kernels are coarse squares):
     the pixels deeper than the radius, grown back by it. Pieces the opening cuts off the subject
-    are left for the skeleton's reachability from the torso to ignore. With ``min_length_px`` > 0,
-    only the cut pieces at least that long (bounding box) are removed.
+    are left for the skeleton's reachability from the torso to ignore.
     """
     if radius_px < 1.0:
         return crop
@@ -244,71 +243,7 @@ def _open_slivers(crop: np.ndarray, radius_px: float, min_length_px: float = 0.0
     if not deep.any():
         return crop
     grown = cv2.distanceTransform((~deep).view(np.uint8), cv2.DIST_L2, 5) <= radius_px
-    opened = grown & crop
-    if min_length_px <= 0.0:
-        return opened
-    # Only streaks long enough to grow a skeleton tip go: the opening's other cuts (corners
-    # rounded, pixel noise along the outline) are kept, so a clean outline is left as it is.
-    n, lab, stats, _ = cv2.connectedComponentsWithStats((crop & ~opened).view(np.uint8), connectivity=8)
-    long_ = np.maximum(stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT]) >= min_length_px
-    long_[0] = False
-    if not long_.any():
-        return crop
-    return crop & ~long_[lab]
-
-
-def _bridged(labels: np.ndarray, stats: np.ndarray, k: int, camera: Camera, body: Body, config: CenterlineConfig,
-             offset: np.ndarray) -> np.ndarray | None:
-    """The subject's pieces when the segmentation cut it apart, joined; None if nothing to join.
-
-    ``labels`` / ``stats`` are the 8-connected components of the mask's box (``offset`` its
-    top-left pixel), ``k`` the largest. A segmentation that misses a band of the body (a torso
-    the colour of the background: the legs cut off at the waist, a forearm cut from the hand)
-    leaves the subject in pieces; the largest alone loses the others. A piece at least
-    ``(bridge_min_area_fraction x shoulder width)^2`` large and at most ``bridge_gap_fraction x
-    shoulder width`` from the largest is joined to it across the gap: the two pieces' morphological
-    closing (a disc just wider than the gap), kept only within the gap (pixels about as near to
-    both pieces as the gap is wide), so nothing else of the silhouette is closed. Sizes are in
-    body lengths at the image scale (from the large pieces together: the largest alone may lack
-    the feet that fix the scale).
-
-    Returns
-    -------
-    (H, W) bool or None
-        The largest piece with the joined ones and their bridges.
-    """
-    if config.bridge_gap_fraction <= 0:
-        return None
-    area = stats[:, cv2.CC_STAT_AREA]
-    big = [i for i in range(1, len(stats)) if i != k and area[i] >= 0.01 * area[k]]
-    if not big:
-        return None
-    sel = np.isin(labels, [k] + big)
-    rows, cols = np.nonzero(sel[::2, ::2])
-    pix = np.empty((len(rows), 2), order="F")
-    pix[:, 0] = cols * 2 + offset[0]
-    pix[:, 1] = rows * 2 + offset[1]
-    _, _, scale = subject_frame(pix, camera, body, config)
-    sw = float(body.shoulder_width) * scale
-    cand = [i for i in big if area[i] >= (config.bridge_min_area_fraction * sw) ** 2]
-    if not cand:
-        return None
-    main = labels == k
-    d_main = cv2.distanceTransform(np.ascontiguousarray(~main).view(np.uint8), cv2.DIST_L2, 3)
-    out = None
-    for i in cand:
-        comp = labels == i
-        gap = float(d_main[comp].min())
-        if gap > config.bridge_gap_fraction * sw:
-            continue
-        r = int(np.ceil(gap / 2.0)) + 1
-        union = (main | comp).view(np.uint8)
-        closed = cv2.morphologyEx(union, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
-        d_comp = cv2.distanceTransform(np.ascontiguousarray(~comp).view(np.uint8), cv2.DIST_L2, 3)
-        bridge = (closed != 0) & (d_main <= gap + 1.5) & (d_comp <= gap + 1.5)
-        out = (main.copy() if out is None else out)
-        out |= comp | bridge
-    return out
+    return grown & crop
 
 
 def _trace(pred: list[int], start: int, stop: int) -> np.ndarray:
@@ -804,14 +739,8 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
     else:
         n, labels, stats, _ = cv2.connectedComponentsWithStats(sub.view(np.uint8), connectivity=8)
         k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-        chosen = _bridged(labels, stats, k, camera, body, config, np.array([xa, ya], float))
-        if chosen is None:
-            x0, y0, w, h = (int(v) for v in stats[k, :4])
-            crop = labels[max(0, y0 - pad):y0 + h + pad, max(0, x0 - pad):x0 + w + pad] == k
-        else:
-            r_, c_ = np.nonzero(chosen.any(1))[0], np.nonzero(chosen.any(0))[0]
-            x0, y0, w, h = int(c_[0]), int(r_[0]), int(c_[-1] - c_[0]) + 1, int(r_[-1] - r_[0]) + 1
-            crop = chosen[max(0, y0 - pad):y0 + h + pad, max(0, x0 - pad):x0 + w + pad]
+        x0, y0, w, h = (int(v) for v in stats[k, :4])
+        crop = labels[max(0, y0 - pad):y0 + h + pad, max(0, x0 - pad):x0 + w + pad] == k
         xa, ya = xa + max(0, x0 - pad), ya + max(0, y0 - pad)
         crop = np.ascontiguousarray(crop)
         cs, hier = cv2.findContours(crop.view(np.uint8), cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
@@ -826,8 +755,7 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
     max_hole = (config.hole_fraction * body.shoulder_width * scale) ** 2
     if holes:
         crop = _fill_small_holes_from(crop, holes, max_hole)
-    crop = _open_slivers(crop, config.sliver_fraction * body.shoulder_width * scale,
-                         config.sliver_min_length * config.spur_fraction * float(body.lower_arm.mean()) * scale)
+    crop = _open_slivers(crop, config.sliver_fraction * body.shoulder_width * scale)
     fullmask = np.zeros_like(mask)
     fullmask[ya:ya + crop.shape[0], xa:xa + crop.shape[1]] = crop
     if max(w, h) < 20:

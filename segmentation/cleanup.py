@@ -249,29 +249,6 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
         counts = cv2.resize(inner_p, (ws, hs), interpolation=cv2.INTER_AREA)
     blocks_c = cv2.blur(blocks, (3, 3), borderType=cv2.BORDER_CONSTANT)
     blocks_n = cv2.blur(counts, (3, 3), borderType=cv2.BORDER_CONSTANT)
-    ratio_blocks = None
-    if config.boundary_local_background:
-        # The background just outside, as the frame shows it relative to the plate (per channel):
-        # ~1 on lit background, the shadow's darkening where the person's own shadow lies next to
-        # them. A boundary pixel is a mix of the person and *that* background (a shoe's edge
-        # over its shadow), so the person's share is measured against the plate scaled by it.
-        out8 = cv2.threshold(cv2.dilate(m8, _disk(2 * r + 3)), 0, 1, cv2.THRESH_BINARY_INV)[1]
-        pl_box = plate[by0:by1, bx0:bx1]
-        if gain is not None:
-            pl_box = cv2.multiply(np.asarray(pl_box, np.float32), tuple(float(g) for g in gain) + (0.0,))
-        # Rounded to uint8 (exact integer block sums; a ratio needs no more precision).
-        pl_box = cv2.convertScaleAbs(pl_box) if pl_box.dtype != np.uint8 else pl_box
-        img_box8 = img_box if img_box.dtype == np.uint8 else cv2.convertScaleAbs(np.asarray(img_box))
-        pads = (0, padded[0] - h, 0, padded[1] - w)
-        # Block means by OpenCV's uint8 area resize (rounded: a ratio needs no more precision).
-        blk = lambda x: cv2.resize(_pad(x, padded), (ws, hs), interpolation=cv2.INTER_AREA).astype(np.float32)  # noqa: E731
-        s_img = blk(cv2.bitwise_and(img_box8, img_box8, mask=out8))
-        s_pl = blk(cv2.bitwise_and(pl_box, pl_box, mask=out8))
-        n_out = blk(cv2.multiply(out8, 255)) * np.float32(q * q / 255.0)
-        s_img, s_pl, n_out = (cv2.blur(x, (3, 3), borderType=cv2.BORDER_CONSTANT) for x in (s_img, s_pl, n_out))
-        # Enough background pixels (a quarter of a block's) for a ratio; else none (1).
-        ok_blk = (n_out >= 0.25 * q * q)[..., None] & (s_pl > 1.0)
-        ratio_blocks = np.where(ok_blk, np.clip(s_img / np.maximum(s_pl, 1.0), 0.2, 1.5), 1.0).astype(np.float32)
     # Flat indices and np.take: several times cheaper than 2-D fancy indexing.
     bflat = (ys // q) * ws + xs // q
     count = np.take(blocks_n.reshape(-1), bflat)
@@ -285,8 +262,6 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
     b = np.take(np.asarray(plate).reshape(-1, 3), (ys + by0) * plate.shape[1] + xs + bx0, axis=0).astype(np.float32)
     if gain is not None:
         b = b * np.asarray(gain, np.float32)
-    if ratio_blocks is not None:
-        b = b * np.take(ratio_blocks.reshape(-1, 3), bflat, axis=0)
     d = np.take(np.asarray(image).reshape(-1, 3), (ys + by0) * image.shape[1] + xs + bx0, axis=0).astype(np.float32) - b
     fb = local - b
     c2 = np.einsum("ij,ij->i", fb, fb)

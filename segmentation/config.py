@@ -114,12 +114,6 @@ class SegmentationConfig:
         Share of person a boundary pixel needs to stay (or, with ``boundary_grow``, to join).
     boundary_grow : bool
         Also judge the ring just outside the boundary, adding its pixels that are mostly person.
-    boundary_local_background : bool
-        Judge a boundary pixel against the plate scaled by how the frame shows the background
-        just outside (per channel, over the same window): a shoe's edge over its own shadow is a
-        mix of shoe and shadow, not of shoe and lit floor. Off by default: on the rendered
-        sessions +0.0007 IoU for ~8 % more time (``boundary_grow_shadow=False`` already removes
-        most of that band).
     boundary_grow_shadow : bool
         ... including pixels in the bulk of a shadow region (round 1-3). Off (round 4): next to
         dark shoes a cast shadow's pixels are "mostly person" by colour, and the ring added a
@@ -219,7 +213,6 @@ class SegmentationConfig:
     boundary_share: float = 0.5
     boundary_grow: bool = True
     boundary_grow_shadow: bool = False
-    boundary_local_background: bool = False
     use_roi: bool = True
     coarse_to_fine: bool = False
     roi_margin_frac: float = 0.03

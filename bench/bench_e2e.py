@@ -1,6 +1,6 @@
 """End to end: ``silmocap run`` on rendered sessions of every scenario, scored against their truth.
 
-``python -m bench e2e [--frames=N] [--seed=S] [--sessions=DIR,DIR] [--scenarios=a,b]``
+``python -m bench e2e [--frames=N] [--seed=S] [--sessions=DIR,DIR] [--scenarios=a,b] [--run-args="--flag ..."]``
 
 This is the figure users see: videos (mp4, every render effect on: shadows, sensor noise, flicker,
 lens distortion, compression) -> segmentation -> centre lines -> labelling -> solver, exactly as
@@ -13,7 +13,9 @@ Per session it prints the issues' end-to-end figures (centre-line issue, "end to
 pipeline issue, "run meets the end-to-end bounds"): mean and 95th percentile joint error over the
 determined joints of all frames (mm), the share of frames x joints determined, and the share of frames
 with a limb pair's left/right swapped (arms or legs: :func:`pipeline.commands.review.compare_with_truth`),
-then the pooled row over all sessions and the targets.
+then the pooled row over all sessions and the targets. The mean is also split by joint group (arms:
+wrists, elbows, shoulders; legs: ankles, knees, hips; trunk: neck, pelvis, navel), which tells which
+stage to look at. ``--run-args`` passes options to ``silmocap run`` (e.g. to compare a switch's effect).
 """
 from __future__ import annotations
 
@@ -50,12 +52,15 @@ def _render(scenario: str, n_cameras: int, n_frames: int, seed: int, cache: Path
     return out
 
 
-def _run(session: Path, out: Path) -> tuple[float, float]:
+GROUPS = {"arms": slice(0, 6), "legs": slice(6, 12), "trunk": slice(12, 15)}  # solver.names.JOINTS order
+
+
+def _run(session: Path, out: Path, extra: list[str]) -> tuple[float, float]:
     """Run ``silmocap run`` as a user does; (wall s, CPU s of the run and its workers)."""
     before = os.times()
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "pipeline.cli", "-q", "run", str(session), "-o", str(out), "--force"],
-                   check=True, cwd=REPO, stdout=subprocess.DEVNULL)
+    subprocess.run([sys.executable, "-m", "pipeline.cli", "-q", "run", str(session), "-o", str(out), "--force",
+                    *extra], check=True, cwd=REPO, stdout=subprocess.DEVNULL)
     after = os.times()
     cpu = (after.children_user - before.children_user) + (after.children_system - before.children_system)
     return time.perf_counter() - t0, cpu
@@ -69,7 +74,9 @@ def evaluate(session: Path, log: Path) -> dict[str, object]:
     cmp = compare_with_truth(read_log(log).poses, *read_truth(session))
     err = cmp.error_m
     ok = np.isfinite(err)
+    groups = {g: err[:, sl][ok[:, sl]] * 1000.0 for g, sl in GROUPS.items()}
     return {"frames": int(cmp.frames.size), "errors_mm": err[ok] * 1000.0, "determined": float(ok.mean()),
+            "groups": groups,
             "swapped": cmp.swapped.any(axis=1), "arm_swaps": int(cmp.swaps[0]), "leg_swaps": int(cmp.swaps[2])}
 
 
@@ -85,28 +92,36 @@ def main(argv: list[str]) -> None:
         given = [_render(s, CAMERAS.get(s, 4), n_frames, seed, cache) for s in chosen]
     print(f"command: python -m bench e2e {' '.join(argv)}".rstrip())
     print("each session: `silmocap run SESSION` (default options), its log scored with `silmocap review --truth`'s rule\n")
-    print("| session | frames | joint mean (mm) | joint p95 (mm) | determined | swapped frames (arms / legs) | "
-          "run wall (s) | run CPU ms / frame |")
-    print("|---|---|---|---|---|---|---|---|")
-    pooled_err, pooled_det, pooled_swap = [], [], []
+    extra = _opt(argv, "run-args", "").split()
+    print("| session | frames | joint mean (mm) | arms / legs / trunk mean (mm) | joint p95 (mm) | determined | "
+          "swapped frames (arms / legs) | run wall (s) | run CPU ms / frame |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    pooled_err, pooled_det, pooled_swap, pooled_groups = [], [], [], {g: [] for g in GROUPS}
+
+    def by_group(groups: dict) -> str:
+        return " / ".join(f"{np.mean(v):.0f}" if len(v) else "-" for v in groups.values())
+
     with tempfile.TemporaryDirectory() as tmp:
         for session in given:
             log = Path(tmp) / f"{session.name}.mcap"
-            wall, cpu = _run(session, log)
+            wall, cpu = _run(session, log, extra)
             r = evaluate(session, log)
             e = r["errors_mm"]
+            for g, v in r["groups"].items():
+                pooled_groups[g].append(v)
             pooled_err.append(e)
             pooled_det.append((r["determined"], r["frames"]))
             pooled_swap.append(r["swapped"])
-            print(f"| {session.name} | {r['frames']} | {np.mean(e):.1f} | {np.percentile(e, 95):.1f} | "
+            print(f"| {session.name} | {r['frames']} | {np.mean(e):.1f} | {by_group(r['groups'])} | {np.percentile(e, 95):.1f} | "
                   f"{100 * r['determined']:.1f} % | {100 * r['swapped'].mean():.1f} % ({r['arm_swaps']} / {r['leg_swaps']}) | "
                   f"{wall:.1f} | {1000 * cpu / max(r['frames'], 1):.0f} |", flush=True)
     e = np.concatenate(pooled_err)
     det = sum(d * f for d, f in pooled_det) / sum(f for _, f in pooled_det)
     sw = np.concatenate(pooled_swap).mean()
-    print(f"| **all {len(given)} sessions** | {sum(f for _, f in pooled_det)} | {np.mean(e):.1f} | "
+    groups = {g: np.concatenate(v) for g, v in pooled_groups.items()}
+    print(f"| **all {len(given)} sessions** | {sum(f for _, f in pooled_det)} | {np.mean(e):.1f} | {by_group(groups)} | "
           f"{np.percentile(e, 95):.1f} | {100 * det:.1f} % | {100 * sw:.1f} % | | |")
-    print(f"| target | | <= {TARGETS['mean_mm']:.0f} | <= {TARGETS['p95_mm']:.0f} | >= {100 * TARGETS['determined']:.0f} % | "
+    print(f"| target | | <= {TARGETS['mean_mm']:.0f} | | <= {TARGETS['p95_mm']:.0f} | >= {100 * TARGETS['determined']:.0f} % | "
           f"<= {100 * TARGETS['swaps']:.0f} % | | |")
 
 

@@ -107,6 +107,9 @@ POSE_SCHEMA: dict[str, Any] = {
         "reasons": {"type": "object", "additionalProperties": False,
                     "properties": {j: {"type": "string", "minLength": 1} for j in JOINTS},
                     "description": "why each null joint is null"},
+        "filled": {"type": "array", "uniqueItems": True, "items": {"enum": list(JOINTS)},
+                   "description": ("optional: joints the temporal pass interpolated from the frames before "
+                                   "and after (solver.temporal); absent when none was")},
     },
 }
 
@@ -134,6 +137,9 @@ POSE_LOG_SCHEMA: dict[str, Any] = {
         "joints": {"type": "object", "properties": {j: _foxglove_point(f"{j}, metres; null when undetermined") for j in JOINTS}},
         "reasons": {"type": "object", "description": "why each null joint is null (only null joints appear)",
                     "properties": {j: {"type": "string"} for j in JOINTS}},
+        "filled": {"type": "array", "items": {"type": "string"},
+                   "description": ("optional: names of the joints the temporal pass interpolated from the frames "
+                                   "before and after (their coordinates are not the solver's own); absent when none was")},
     },
 }
 """The schema stored in the log for ``/pose``: the same message, in the subset of JSON Schema that
@@ -190,7 +196,8 @@ def timestamp(t_ns: int) -> dict[str, int]:
     return {"sec": int(t_ns // 1_000_000_000), "nsec": int(t_ns % 1_000_000_000)}
 
 
-def pose_message(frame: int, t_ns: int, joints_m: np.ndarray, reasons: Sequence[str], posture: "str | None") -> dict[str, Any]:
+def pose_message(frame: int, t_ns: int, joints_m: np.ndarray, reasons: Sequence[str], posture: "str | None",
+                 *, filled: Sequence[str] = ()) -> dict[str, Any]:
     """The contract's ``/pose`` message of one frame.
 
     Parameters
@@ -203,6 +210,9 @@ def pose_message(frame: int, t_ns: int, joints_m: np.ndarray, reasons: Sequence[
     reasons : (15,) str
         Why each undetermined joint is; a NaN joint with an empty reason gets a generic one.
     posture : str or None
+    filled : sequence of str
+        Joint names the temporal pass interpolated (``solver.temporal``); written as the optional
+        ``filled`` list when not empty.
     """
     joints: dict[str, Any] = {}
     why: dict[str, str] = {}
@@ -217,8 +227,12 @@ def pose_message(frame: int, t_ns: int, joints_m: np.ndarray, reasons: Sequence[
             why[name] = str(reasons[j]) or "not determined"
     status = "ok" if n_ok == len(JOINTS) else ("failed" if n_ok == 0 else "partial")
     posture = posture if posture in POSTURES else None
-    return {"frame": int(frame), "timestamp": timestamp(t_ns), "status": status, "posture": posture,
-            "joints": joints, "reasons": why}
+    doc = {"frame": int(frame), "timestamp": timestamp(t_ns), "status": status, "posture": posture,
+           "joints": joints, "reasons": why}
+    names = [n for n in JOINTS if n in set(filled) and joints[n] is not None]
+    if names:
+        doc["filled"] = names
+    return doc
 
 
 def _json_safe(value: Any) -> Any:
@@ -783,11 +797,14 @@ class LogWriter:
         self._last_static_ns = int(t_ns)
 
     def write_pose(self, frame: int, t_ns: int, joints_m: np.ndarray, reasons: Sequence[str], posture: "str | None",
-                   *, skeleton: bool = True) -> dict[str, Any]:
-        """``/pose`` (contract) and ``/skeleton`` of one frame; returns the ``/pose`` message."""
+                   *, skeleton: bool = True, filled: Sequence[str] = ()) -> dict[str, Any]:
+        """``/pose`` (contract) and ``/skeleton`` of one frame; returns the ``/pose`` message.
+
+        ``filled``: joint names the temporal pass interpolated (the message's optional ``filled``).
+        """
         if self._last_static_ns is None or t_ns - self._last_static_ns >= 1_000_000_000 or t_ns < self._last_static_ns:
             self.write_static(t_ns)
-        doc = pose_message(frame, t_ns, joints_m, reasons, posture)
+        doc = pose_message(frame, t_ns, joints_m, reasons, posture, filled=filled)
         self.write_json(POSE_TOPIC, POSE_LOG_SCHEMA, doc, t_ns)
         if skeleton:
             self.write_proto(SKELETON_TOPIC, skeleton_message(joints_m, t_ns), t_ns)

@@ -8,8 +8,9 @@ from typing import Any, Callable
 import numpy as np
 
 from solver import sequence_prior
-from solver.names import BONES, JOINT_INDEX, POINTS, SEGMENTS
+from solver.names import BONES, JOINT_INDEX, JOINTS, POINTS, SEGMENTS
 from solver.observations import Observations
+from solver.temporal import FILLED, REMOVED, REPLACED, TemporalOptions, temporal_pass
 
 from .log import REPROJECTION_RGBA, LogWriter, Overlay, side_color
 from .process import frame_delay_hook, frame_diagnostics
@@ -74,10 +75,15 @@ class FrameWriter:
     hull_check : bool
         Carve a visual hull (``pipeline.hull``) per frame and score the skeleton against it.
     progress : tqdm or None
+    temporal : TemporalOptions or None
+        The temporal pass (:mod:`solver.temporal`: outliers removed, short gaps filled), or None
+        for the solver's joints as they are. With it, a solved frame is held until
+        ``temporal.lag_frames(1 / fps)`` later frames are solved too (its look-ahead), and
+        :meth:`finish` writes the held frames with the windows that are left (one-sided at the end).
     """
 
     def __init__(self, out: LogWriter, session: Session, fps: float, *, solve: Callable, options: Any,
-                 hull_check: bool = False, progress: Any = None) -> None:
+                 hull_check: bool = False, progress: Any = None, temporal: "TemporalOptions | None" = None) -> None:
         self.out = out
         self.session = session
         self.fps = fps
@@ -96,6 +102,16 @@ class FrameWriter:
         # The robust torso picks the navel's mirror candidate over consecutive frames; this
         # carries the choice from one batch to the next (solver.sequence_prior).
         self.prior: Any = None
+        self.temporal = temporal
+        dt = 1.0 / fps if fps and fps > 0 else 1.0 / 30.0
+        self.lag = temporal.lag_frames(dt) if temporal is not None else 0
+        self._keep = temporal.history_frames(dt) if temporal is not None else 0
+        # Solved, not yet written: (frame, views, fo, poses, row in poses, timings, cpu) each.
+        self.held: list[tuple[int, list, Any, Any, int, dict, dict]] = []
+        # The solver's raw joints of the last frames (history + held), for the temporal windows.
+        self._raw_frames: list[int] = []
+        self._raw_joints: list[np.ndarray] = []
+        self.temporal_counts: dict[str, int] = {"filled": 0, "removed": 0}
 
     def mark(self) -> None:
         """Start counting the labelling's CPU from now (e.g. once the workers have started: the
@@ -120,9 +136,18 @@ class FrameWriter:
             self.flush()
 
     def flush(self) -> None:
-        """Solve the pending frames together and write them, in order."""
-        if not self.pending:
-            return
+        """Solve the pending frames together; write, in order, every solved frame past the temporal lag."""
+        if self.pending:
+            self._solve_pending()
+        self._write_held(final=False)
+
+    def finish(self) -> None:
+        """Solve the pending frames and write every frame still held (the end of the run, Ctrl-C, an error)."""
+        if self.pending:
+            self._solve_pending()
+        self._write_held(final=True)
+
+    def _solve_pending(self) -> None:
         batch, self.pending = self.pending, []
         obs = Observations.concatenate([fo.observations for _, _, fo, _, _ in batch])
         t0, c0 = time.perf_counter(), time.thread_time()
@@ -131,16 +156,56 @@ class FrameWriter:
         solve_s = (time.perf_counter() - t0) / len(batch)
         solve_cpu = (time.thread_time() - c0) / len(batch)
         for i, (frame, views, fo, label_s, label_cpu) in enumerate(batch):
-            self._write(i, frame, views, fo, poses, {"label": label_s, "solve": solve_s},
-                        {"label": label_cpu, "solve": solve_cpu})
+            self.held.append((frame, views, fo, poses, i, {"label": label_s, "solve": solve_s},
+                              {"label": label_cpu, "solve": solve_cpu}))
+            if self.temporal is not None:
+                self._raw_frames.append(frame)
+                self._raw_joints.append(np.asarray(poses.joints_m[i], float))
+
+    def _write_held(self, *, final: bool) -> None:
+        n = len(self.held) if final else len(self.held) - self.lag
+        if n <= 0:
+            return
+        ready, self.held = self.held[:n], self.held[n:]
+        joints = reasons = filled = None
+        temporal_ms = temporal_cpu = 0.0
+        if self.temporal is not None:
+            t0, c0 = time.perf_counter(), time.thread_time()
+            raw = np.stack(self._raw_joints)  # (B, 15, 3): history, the ready frames, the held ones
+            times = np.asarray(self._raw_frames, float) / self.fps
+            result = temporal_pass(raw, times, self.session.body, options=self.temporal)
+            first = len(self._raw_joints) - len(self.held) - n
+            joints = result.joints_m[first:first + n]
+            flags = result.flags[first:first + n]
+            reasons = [[result.reason(first + k, j) for j in range(len(JOINTS))] for k in range(n)]
+            filled = [[JOINTS[j] for j in np.flatnonzero(np.isin(flags[k], (FILLED, REPLACED)))] for k in range(n)]
+            self.temporal_counts["filled"] += int(np.isin(flags, (FILLED, REPLACED)).sum())
+            self.temporal_counts["removed"] += int(np.isin(flags, (REMOVED, REPLACED)).sum())
+            # Keep only what later windows read: the history and the frames still held.
+            drop = max(0, len(self._raw_joints) - len(self.held) - self._keep)
+            del self._raw_joints[:drop], self._raw_frames[:drop]
+            temporal_ms = (time.perf_counter() - t0) / n
+            temporal_cpu = (time.thread_time() - c0) / n
+        for k, (frame, views, fo, poses, i, timings, cpu) in enumerate(ready):
+            extra = None
+            if joints is not None:
+                timings = {**timings, "temporal": temporal_ms}
+                cpu = {**cpu, "temporal": temporal_cpu}
+                extra = (joints[k], reasons[k], filled[k], flags[k])
+            self._write(i, frame, views, fo, poses, timings, cpu, temporal=extra)
         self._cpu_mark = time.thread_time()
 
-    def _write(self, i: int, frame: int, views: list, fo: Any, poses: Any, timings: dict, cpu: dict) -> None:
+    def _write(self, i: int, frame: int, views: list, fo: Any, poses: Any, timings: dict, cpu: dict,
+               *, temporal: "tuple | None" = None) -> None:
         out, rig = self.out, self.session.rig
         t_ns = frame_time_ns(frame, self.fps)
         t0, c0 = time.perf_counter(), time.thread_time()
-        joints = poses.joints_m[i]
-        doc = out.write_pose(frame, t_ns, joints, poses.reasons[i], poses.posture[i])
+        joints, reasons, filled = poses.joints_m[i], list(poses.reasons[i]), ()
+        if temporal is not None:
+            # The temporal pass's joints; a removed joint's reason says so, a filled one is listed.
+            joints, why, filled, flags = temporal
+            reasons = [w or r for w, r in zip(why, reasons)]
+        doc = out.write_pose(frame, t_ns, joints, reasons, poses.posture[i], filled=filled)
         self.status[doc["status"]] += 1
         frame_obs = fo.observations
         reproj = rig.project(joints)  # (C, 15, 2)
@@ -164,6 +229,9 @@ class FrameWriter:
             "views": {v.camera: {"area_px": v.area_px, "quality": v.quality, "reason": v.reason} for v in views},
             "labelling": {"cost": float(getattr(fo, "cost", float("nan"))), "reasons": list(getattr(fo, "reasons", ()))},
         }
+        if temporal is not None:
+            figures["temporal"] = {"filled": int(np.isin(temporal[3], (FILLED, REPLACED)).sum()),
+                                   "removed": int(np.isin(temporal[3], (REMOVED, REPLACED)).sum())}
         if self.hull_check:
             from . import hull
 
@@ -195,5 +263,8 @@ class FrameWriter:
         parts = ", ".join(f"{k} {v}" for k, v in self.status.items())
         per = ", ".join(f"{k} {1000 * v / max(n, 1):.1f}" for k, v in self.totals.items())
         cpu = ", ".join(f"{k} {1000 * v / max(n, 1):.1f}" for k, v in self.cpu_totals.items())
+        if self.temporal is not None:
+            parts += (f"; temporal pass: {self.temporal_counts['filled']} joints filled, "
+                      f"{self.temporal_counts['removed']} removed as outliers")
         return (f"frames: {parts}; ms per frame (summed over cameras, across processes): {per}; "
                 f"CPU ms per frame: {cpu}")

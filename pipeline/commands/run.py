@@ -77,6 +77,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--fps", type=float, default=None, metavar="F",
                    help="frames per second for the log times (default: the videos' rate; image sequences: "
                         "calibration.toml [metadata] fps, else 30)")
+    g.add_argument("--no-temporal", action="store_true",
+                   help="log the solver's per-frame joints as they are: no temporal pass (default: gross "
+                        "outliers removed against the neighbouring frames and gaps of up to --max-gap filled, "
+                        "listed under 'filled' in /pose; each frame is written ~0.4 s of frames later)")
+    g.add_argument("--max-gap", type=float, default=None, metavar="SECONDS",
+                   help="longest run of undetermined frames the temporal pass fills by interpolation "
+                        "(default: 0.2; 0 = remove outliers only, fill nothing)")
     g.add_argument("--batch", type=int, default=16, metavar="N",
                    help="frames solved together by the vectorised solver, at most (default: 16; frames "
                         "waiting longer than 0.5 s are solved without waiting for a full batch; larger = "
@@ -118,6 +125,9 @@ def prepare(args: argparse.Namespace):
                          f"add background/{missing[0]}.png (the empty scene), or choose --background median")
     if args.workers < 1:
         raise InputError("--workers", f"{args.workers} workers", "give 1 or more")
+    max_gap = getattr(args, "max_gap", None)
+    if max_gap is not None and not (max_gap >= 0 and max_gap < 60):
+        raise InputError("--max-gap", f"{max_gap} seconds", "give the longest gap to fill in seconds, e.g. --max-gap 0.2 (0 = none)")
     if getattr(args, "fps", None) is not None and not args.fps > 0:
         raise InputError("--fps", f"{args.fps} is not a positive frame rate", "give frames per second, e.g. --fps 30")
     return session, frames, background
@@ -175,12 +185,18 @@ def main(args: argparse.Namespace) -> int:
     solve, SolverOptions = solver_api()
     CenterlineConfig, Labeller = centerline_api()
     fps = args.fps or session.fps
+    temporal = None
+    if not getattr(args, "no_temporal", False):
+        from solver.temporal import TemporalOptions
+
+        temporal = TemporalOptions() if args.max_gap is None else TemporalOptions(max_gap_s=args.max_gap)
     cl_config = CenterlineConfig()
     labeller = Labeller(session.rig, session.body, config=cl_config)
     settings = ViewSettings(background=background, images=args.images, masks=hull_check, centerline_config=cl_config)
     meta = {"command": "run", "session": str(Path(args.session).resolve()), "frames": f"{frames.start}:{frames.stop}",
             "cameras": ",".join(session.cameras), "background": background, "torso": args.torso, "fps": f"{fps:g}",
-            "images": str(bool(args.images)).lower(), "hull_check": str(hull_check).lower(), "workers": str(args.workers)}
+            "images": str(bool(args.images)).lower(), "hull_check": str(hull_check).lower(), "workers": str(args.workers),
+            "temporal": "off" if temporal is None else f"max_gap_s={temporal.max_gap_s:g}"}
     for i, w in enumerate(session.warnings):
         meta[f"warning_{i}"] = w
     t_start = time.perf_counter()
@@ -190,7 +206,7 @@ def main(args: argparse.Namespace) -> int:
                           attachments={"calibration.toml": session.calibration_text, "body.toml": session.body_text}) as out, \
                 progress(len(frames), quiet=args.quiet, desc="run (starting workers)") as bar:
             writer = FrameWriter(out, session, fps, solve=solve, options=SolverOptions(torso=args.torso),
-                                 hull_check=hull_check, progress=bar)
+                                 hull_check=hull_check, progress=bar, temporal=temporal)
             try:
                 # closing(): the worker processes stop as soon as the loop ends, also on an exception.
                 with contextlib.closing(iter_views(session, frames, settings, workers=args.workers, on_wait=writer.flush_stale)) as frames_views:
@@ -203,13 +219,13 @@ def main(args: argparse.Namespace) -> int:
                         writer.add(frame, views, fo, label_s=time.perf_counter() - t0)
                         if len(writer.pending) >= max(1, args.batch):
                             writer.flush()
-                writer.flush()
+                writer.finish()
             except KeyboardInterrupt:
-                writer.flush()  # the frames already labelled are solved and kept
+                writer.finish()  # the frames already labelled are solved and kept
                 logger.warning("interrupted: %s holds the %d frames done so far", out_path, out.frames_written)
                 raise
             except SilmocapError as exc:
-                writer.flush()
+                writer.finish()
                 if not out.frames_written:
                     raise
                 kept = f"{out_path} holds the {out.frames_written} frames done so far"

@@ -1,0 +1,419 @@
+"""A fixed-lag temporal pass over solved joints: gross outliers out, short gaps filled, each flagged.
+
+The paper's closed form (§2.2, §2.3) solves every frame on its own; it has no memory, so one bad
+centre line gives a joint far off in that frame alone, and a joint seen in fewer than two views is
+undetermined for a few frames. Motion-capture tools (Vicon, anipose, Pose2Sim) clean both with the
+neighbouring frames; this module does the same, and says per joint and frame what it did.
+
+The pass, per joint, on joints (F, 15, 3) metres with frame times (F,) seconds:
+
+1. **Outliers** (:func:`outlier_residuals`). For every frame, a robust local polynomial in time
+   (quadratic, tricube-weighted in time, Tukey-bisquare reweighted) is fitted to the joint's
+   *other* determined frames within ``window_s`` on either side (a window shifted inwards at the
+   ends of the sequence, never shrunk) and predicts the frame. The prediction error is compared
+   with a threshold taken from the data itself: ``k_scatter`` times the joint's robust scatter
+   (median of the same prediction errors over the last ``scatter_s`` seconds), and never below the
+   distance a joint moving at ``max_speed_m_s`` covers in the time to its nearest determined
+   neighbour, so a fast but smooth move is never removed. A joint above the threshold is set
+   undetermined.
+2. **Gaps** (:func:`fill_gaps`). A run of at most ``max_gap_s`` seconds of undetermined frames with a
+   determined frame on both sides is interpolated (cubic Hermite, end velocities from the
+   neighbouring frames; linear when a side has only one frame); never extrapolated past the last
+   determined frame.
+3. **Flags** ``(F, 15) int8``: :data:`ORIGINAL`, :data:`MISSING`, :data:`REMOVED`, :data:`FILLED`,
+   :data:`REPLACED` (removed, then filled).
+
+Every output frame depends only on the input frames within :meth:`TemporalOptions.lag_frames`
+after it (and a bounded stretch before it), so :mod:`pipeline.runner` runs the same function on a
+sliding buffer, holding that many frames before writing, and gets the offline result exactly.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from .body import Body
+
+logger = logging.getLogger(__name__)
+
+ORIGINAL = 0
+"""The solver's value, kept."""
+MISSING = 1
+"""Undetermined by the solver and left so (gap too long, or open on one side)."""
+REMOVED = 2
+"""Determined by the solver, removed as a temporal outlier, left undetermined."""
+FILLED = 3
+"""Undetermined by the solver, interpolated from its determined neighbours."""
+REPLACED = 4
+"""Removed as a temporal outlier, then interpolated from its determined neighbours."""
+FLAG_NAMES: tuple[str, ...] = ("original", "missing", "removed", "filled", "replaced")
+"""Name of each flag value, indexed by the value."""
+
+
+@dataclass(frozen=True)
+class TemporalOptions:
+    """Settings of :func:`temporal_pass` (seconds and metres, so they hold at any frame rate).
+
+    Attributes
+    ----------
+    window_s : float
+        Half-width of the outlier fit's window, seconds (0.1 s = 3 frames each side at 30 fps).
+    max_gap_s : float
+        Longest run of undetermined frames that is filled, seconds (0 = no filling).
+    k_scatter : float
+        Threshold in units of the joint's robust scatter (the median prediction error).
+    max_speed_m_s : float
+        A physically plausible joint speed, m/s: the threshold is never below this speed times
+        the time to the nearest determined neighbour (a fast smooth move stays).
+    scatter_s : float
+        How far back the robust scatter is taken, seconds.
+    min_support : int
+        Fewest determined neighbours in the window to judge a frame (fewer: kept as is).
+    remove_outliers : bool
+        Step 1 on / off.
+    interpolation : {"linear", "cubic"}
+        How gaps are filled: straight between the bracketing frames, or cubic Hermite.
+    """
+
+    window_s: float = 0.1
+    max_gap_s: float = 0.2
+    k_scatter: float = 5.0
+    max_speed_m_s: float = 2.0
+    scatter_s: float = 1.0
+    min_support: int = 4
+    remove_outliers: bool = True
+    interpolation: str = "linear"
+
+    def __post_init__(self) -> None:
+        for name in ("window_s", "max_gap_s", "k_scatter", "max_speed_m_s", "scatter_s"):
+            value = float(getattr(self, name))
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"TemporalOptions.{name} = {value}: give a finite value >= 0")
+
+    def frames(self, dt_s: float) -> tuple[int, int, int]:
+        """``(W, G, S)``: window half-width, longest filled gap, scatter span, in frames of ``dt_s`` seconds."""
+        dt = float(dt_s)
+        w = max(2, int(round(self.window_s / dt)))
+        g = max(0, int(math.floor(self.max_gap_s / dt + 1e-6)))
+        s = max(2 * w, int(round(self.scatter_s / dt)))
+        return w, g, s
+
+    def lag_frames(self, dt_s: float) -> int:
+        """Frames after a frame that its output depends on: hold this many before writing it.
+
+        The outlier test of frame u reads frames up to u + 2W (the shifted window and the scatter
+        of the frames up to u + W); the fill of frame t reads outlier results up to t + G + 1.
+        """
+        w, g, _ = self.frames(dt_s)
+        return (g + 1 if g > 0 else 0) + 2 * w
+
+    def history_frames(self, dt_s: float) -> int:
+        """Frames before a frame that its output depends on (what a sliding buffer keeps)."""
+        w, g, s = self.frames(dt_s)
+        return s + 2 * w + g + 1
+
+
+@dataclass(frozen=True, eq=False)
+class TemporalResult:
+    """What :func:`temporal_pass` returns.
+
+    Attributes
+    ----------
+    joints_m : (F, 15, 3) float64
+        The joints after the pass, metres; NaN = undetermined.
+    flags : (F, 15) int8
+        :data:`ORIGINAL`, :data:`MISSING`, :data:`REMOVED`, :data:`FILLED` or :data:`REPLACED`.
+    residual_m : (F, 15) float64
+        The solver's joint's distance from its neighbours' robust fit, metres; NaN where not judged.
+    threshold_m : (F, 15) float64
+        The outlier threshold it was compared with, metres; NaN where not judged.
+    """
+
+    joints_m: np.ndarray
+    flags: np.ndarray
+    residual_m: np.ndarray
+    threshold_m: np.ndarray
+
+    def reason(self, f: int, j: int) -> str:
+        """Why joint ``j`` of frame ``f`` was removed (``""`` if it was not)."""
+        if self.flags[f, j] != REMOVED:
+            return ""
+        return f"temporal outlier: {self.residual_m[f, j]:.2f} m from its neighbours' fit (threshold {self.threshold_m[f, j]:.2f} m)"
+
+
+def _nanmedian(a: np.ndarray, axis: int, keepdims: bool = False) -> np.ndarray:
+    """``np.nanmedian`` that gives NaN for an all-NaN slice without a warning."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.nanmedian(a, axis=axis, keepdims=keepdims)
+
+
+def _frame_step(times_s: np.ndarray) -> float:
+    d = np.diff(times_s)
+    d = d[np.isfinite(d) & (d > 0)]
+    return float(np.median(d)) if d.size else 1.0 / 30.0
+
+
+def _windows(n: int, w: int) -> np.ndarray:
+    """(F, 2w) indices of each frame's neighbours: ``t-w..t+w`` without ``t``, shifted inwards at the ends."""
+    k = 2 * w
+    if n <= k:  # a short sequence: every other frame (padded with the frame itself, masked later)
+        idx = np.array([[s for s in range(n) if s != t] + [t] * (k - n + 1) for t in range(n)], dtype=np.intp)
+        return idx.reshape(n, k)
+    start = np.clip(np.arange(n) - w, 0, n - 1 - k)
+    full = start[:, None] + np.arange(k + 1)[None, :]  # (F, 2w+1), contains t
+    t = np.arange(n)[:, None]
+    keep = full != t
+    return full[keep].reshape(n, k)
+
+
+def outlier_residuals(joints_m: np.ndarray, times_s: np.ndarray, *, window: int, min_support: int = 4,
+                      iterations: int = 3, robust_floor_m: float = 0.1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each joint's distance from a robust local fit of its neighbouring frames (leave one out).
+
+    Parameters
+    ----------
+    joints_m : (F, J, 3) float64
+        Metres; NaN = undetermined.
+    times_s : (F,) float64
+        Frame times, seconds, increasing.
+    window : int
+        Half-width of the window, frames (``2 * window`` neighbours; shifted inwards at the ends).
+    min_support : int
+        Fewest determined neighbours to fit; fewer gives NaN.
+    iterations : int
+        Bisquare reweighting rounds after the first weighted least-squares fit.
+    robust_floor_m : float
+        Smallest bisquare scale, metres (a neighbour this far from the fit gets weight 0).
+
+    Returns
+    -------
+    residual_m : (F, J) float64
+        ``|x_t - fit_t(t)|``, metres; NaN where the joint is undetermined or the fit lacks support.
+    nearest_s : (F, J) float64
+        Time from the frame to its nearest determined neighbour in the window, seconds (NaN: none).
+    spread : (F, J) float64
+        ``sqrt(1 + sum_k l_k^2)``, the residual's standard deviation in units of the joint's
+        noise, where ``l`` are the fit's weights on the neighbours (>= 1; NaN where not judged).
+    """
+    x = np.asarray(joints_m, dtype=float)
+    t = np.asarray(times_s, dtype=float)
+    F, J = x.shape[:2]
+    if F < 2:
+        return np.full((F, J), np.nan), np.full((F, J), np.nan), np.full((F, J), np.nan)
+    idx = _windows(F, window)  # (F, K)
+    K = idx.shape[1]
+    tau = t[idx] - t[:, None]  # (F, K) s
+    xn = x[idx]  # (F, K, J, 3)
+    valid = np.all(np.isfinite(xn), axis=-1) & (idx != np.arange(F)[:, None])[:, :, None]  # (F, K, J)
+    xn = np.where(valid[..., None], xn, 0.0)
+    # Time scaled by the window's reach: a well-conditioned quadratic in s = tau / reach.
+    # (1.5 x the farthest neighbour: the far neighbours keep weight, a fit is not three points.)
+    reach = np.max(np.abs(tau), axis=1, keepdims=True) * 1.5  # (F, 1)
+    s = tau / np.where(reach > 0, reach, 1.0)
+    tricube = (1.0 - np.clip(np.abs(s), 0.0, 1.0) ** 3) ** 3  # (F, K)
+    V = np.stack([np.ones_like(s), s, s * s], axis=-1)  # (F, K, 3)
+    n = np.sum(valid, axis=1)  # (F, J)
+    # Quadratic with 5 or more neighbours (also one-sided at the ends: a shifted window), else a line.
+    ridge = np.where(n >= 5, 1e-9, 1e6)  # (F, J)
+    # Robust start: bisquare weights from each neighbour's distance to a Theil-Sen line (median of
+    # the pairwise slopes, per coordinate), so that one gross neighbour (often the nearest, which
+    # the time weights favour) cannot pull the first fit and with it the frames beside it.
+    a, b = np.triu_indices(K, 1)
+    dtau = tau[:, b] - tau[:, a]  # (F, P)
+    pair = valid[:, a] & valid[:, b] & (np.abs(dtau) > 0)[:, :, None]  # (F, P, J)
+    xnan = np.where(valid[..., None], xn, np.nan)
+    with np.errstate(all="ignore"):
+        slopes = (xnan[:, b] - xnan[:, a]) / np.where(dtau != 0, dtau, 1.0)[:, :, None, None]
+        slopes = np.where(pair[..., None], slopes, np.nan)
+        slope = np.nan_to_num(_nanmedian(slopes, axis=1))  # (F, J, 3) m/s
+        icpt = np.nan_to_num(_nanmedian(xnan - slope[:, None] * tau[:, :, None, None], axis=1))
+        r0 = np.linalg.norm(xn - (icpt[:, None] + slope[:, None] * tau[:, :, None, None]), axis=-1)
+        med0 = _nanmedian(np.where(valid, r0, np.nan), axis=1)
+    c0 = np.maximum(6.0 * np.nan_to_num(med0), robust_floor_m)
+    robust = (1.0 - np.clip(r0 / c0[:, None, :], 0.0, 1.0) ** 2) ** 2
+    coef = np.zeros((F, J, 3, 3))
+    w = valid * tricube[:, :, None]
+    M = np.zeros((F, J, 3, 3))
+    for it in range(iterations + 1):
+        w = valid * tricube[:, :, None] * robust  # (F, K, J)
+        M = np.einsum("fkj,fka,fkb->fjab", w, V, V)
+        M[..., 0, 0] += 1e-12
+        M[..., 1, 1] += 1e-9
+        M[..., 2, 2] += ridge
+        rhs = np.einsum("fkj,fka,fkjc->fjac", w, V, xn)  # (F, J, 3 coef, 3 xyz)
+        coef = np.linalg.solve(M, rhs)
+        fit = np.einsum("fka,fjac->fkjc", V, coef)  # (F, K, J, 3)
+        r = np.linalg.norm(xn - fit, axis=-1)  # (F, K, J)
+        if it == iterations:
+            break
+        rv = np.where(valid, r, np.nan)
+        with np.errstate(all="ignore"):
+            med = _nanmedian(np.where(valid.any(axis=1, keepdims=True), rv, 0.0), axis=1)  # (F, J)
+        # Bisquare scale: 6 median residuals (Cleveland's), but never below robust_floor_m: with a
+        # handful of neighbours the median is the fit's own tiny misfit, and would zero honest ones.
+        c = np.maximum(6.0 * np.nan_to_num(med), robust_floor_m)
+        u = np.clip(r / c[:, None, :], 0.0, 1.0)
+        robust = (1.0 - u * u) ** 2
+    # The prediction is linear in the neighbours, pred = sum_k l_k x_k with l = w V M^-1 e0: a
+    # residual's spread is sigma * sqrt(1 + sum l_k^2) (larger when extrapolating at the ends).
+    m0 = np.linalg.solve(M, np.broadcast_to(np.array([1.0, 0.0, 0.0]), M.shape[:-1])[..., None])[..., 0]  # (F, J, 3)
+    lk = w * np.einsum("fka,fja->fkj", V, m0)
+    spread = np.sqrt(1.0 + np.sum(lk * lk, axis=1))  # (F, J)
+    pred = coef[..., 0, :]  # (F, J, 3): the fit at s = 0
+    res = np.linalg.norm(x - pred, axis=-1)
+    ok = np.all(np.isfinite(x), axis=-1) & (n >= min_support)
+    res = np.where(ok, res, np.nan)
+    near = np.where(valid, np.abs(tau)[:, :, None], np.inf).min(axis=1)
+    near = np.where(np.isfinite(near), near, np.nan)
+    return res, near, np.where(ok, spread, np.nan)
+
+
+def _trailing_median(values: np.ndarray, back: int, ahead: int) -> np.ndarray:
+    """(F, J) median of ``values`` over frames ``f-back .. f+ahead`` (NaN ignored; NaN if none)."""
+    F = values.shape[0]
+    if F == 0:
+        return values.copy()
+    offs = np.arange(-back, ahead + 1)
+    idx = np.arange(F)[:, None] + offs[None, :]
+    inside = (idx >= 0) & (idx < F)
+    v = values[np.clip(idx, 0, F - 1)]  # (F, L, J)
+    v = np.where(inside[:, :, None], v, np.nan)
+    out = np.full(values.shape, np.nan)
+    has = np.isfinite(v).any(axis=1)
+    if has.any():
+        with np.errstate(all="ignore"):
+            med = _nanmedian(np.where(has[:, None, :], v, 0.0), axis=1)
+        out = np.where(has, med, np.nan)
+    return out
+
+
+def _trailing_count(values: np.ndarray, back: int, ahead: int) -> np.ndarray:
+    """(F, J) number of finite ``values`` over frames ``f-back .. f+ahead``."""
+    c = np.concatenate([np.zeros((1,) + values.shape[1:]), np.cumsum(np.isfinite(values), axis=0)])
+    F = values.shape[0]
+    hi = np.minimum(np.arange(F) + ahead + 1, F)
+    lo = np.maximum(np.arange(F) - back, 0)
+    return c[hi] - c[lo]
+
+
+def fill_gaps(joints_m: np.ndarray, times_s: np.ndarray, *, max_gap: int,
+              cubic: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Interpolate runs of at most ``max_gap`` undetermined frames between determined frames.
+
+    Cubic Hermite between the gap's two bracketing frames, with end velocities from one more
+    determined frame on each side (the bracket's finite difference; a side without one takes the
+    chord's velocity, which makes that end linear). Never extrapolates: a run open at either end
+    of the sequence, or longer than ``max_gap``, stays NaN.
+
+    Parameters
+    ----------
+    joints_m : (F, J, 3) float64
+        Metres; NaN = undetermined.
+    times_s : (F,) float64
+        Seconds, increasing.
+    max_gap : int
+        Longest run filled, frames.
+
+    Returns
+    -------
+    filled_m : (F, J, 3) float64
+    was_filled : (F, J) bool
+    """
+    x = np.array(joints_m, dtype=float, copy=True)
+    t = np.asarray(times_s, dtype=float)
+    F, J = x.shape[:2]
+    det = np.all(np.isfinite(x), axis=-1)  # (F, J)
+    was = np.zeros((F, J), bool)
+    if F < 3 or max_gap < 1:
+        return x, was
+    ar = np.arange(F)[:, None]
+    # Previous / next determined frame of every frame (-1 / F where none).
+    prev = np.maximum.accumulate(np.where(det, ar, -1), axis=0)
+    nxt = np.minimum.accumulate(np.where(det, ar, F)[::-1], axis=0)[::-1]
+    gap = ~det & (prev >= 0) & (nxt < F) & (nxt - prev - 1 <= max_gap)
+    if not gap.any():
+        return x, was
+    f, j = np.nonzero(gap)
+    p, q = prev[f, j], nxt[f, j]
+    # The determined frame before p and after q (for the end velocities), if adjacent-ish.
+    pp = prev[np.maximum(p - 1, 0), j]
+    pp = np.where(p - 1 >= 0, pp, -1)
+    qq = nxt[np.minimum(q + 1, F - 1), j]
+    qq = np.where(q + 1 < F, qq, F)
+    tp, tq = t[p], t[q]
+    xp, xq = x[p, j], x[q, j]
+    h = tq - tp
+    chord = (xq - xp) / h[:, None]
+    ok_pp = (pp >= 0) & (p - pp <= 2) & cubic
+    ok_qq = (qq < F) & (qq - q <= 2) & cubic
+    vp = np.where(ok_pp[:, None], (xp - x[np.maximum(pp, 0), j]) / np.where(ok_pp, tp - t[np.maximum(pp, 0)], 1.0)[:, None], chord)
+    vq = np.where(ok_qq[:, None], (x[np.minimum(qq, F - 1), j] - xq) / np.where(ok_qq, t[np.minimum(qq, F - 1)] - tq, 1.0)[:, None], chord)
+    s = ((t[f] - tp) / h)[:, None]
+    h00 = 2 * s**3 - 3 * s**2 + 1
+    h10 = s**3 - 2 * s**2 + s
+    h01 = -2 * s**3 + 3 * s**2
+    h11 = s**3 - s**2
+    x[f, j] = h00 * xp + h10 * h[:, None] * vp + h01 * xq + h11 * h[:, None] * vq
+    was[f, j] = True
+    return x, was
+
+
+def temporal_pass(joints_m: np.ndarray, times_s: np.ndarray, body: "Body | None" = None, *,
+                  options: TemporalOptions = TemporalOptions()) -> TemporalResult:
+    """Remove gross temporal outliers, then fill short gaps; flag what was done (module docstring).
+
+    Parameters
+    ----------
+    joints_m : (F, 15, 3) float64
+        The solver's joints, metres, :data:`solver.names.JOINTS` order; NaN = undetermined.
+    times_s : (F,) float64
+        Frame times, seconds, strictly increasing (frames may be missing: the times say so).
+    body : Body or None
+        The subject (reserved for length checks; the thresholds are in metres and m/s).
+    options : TemporalOptions
+
+    Returns
+    -------
+    TemporalResult
+    """
+    x = np.asarray(joints_m, dtype=float)
+    t = np.asarray(times_s, dtype=float)
+    if x.ndim != 3 or x.shape[-1] != 3 or t.shape != (x.shape[0],):
+        raise ValueError(f"joints_m (F, J, 3) and times_s (F,) expected, got {x.shape} and {t.shape}")
+    F, J = x.shape[:2]
+    dt = _frame_step(t)
+    w, g, span = options.frames(dt)
+    det = np.all(np.isfinite(x), axis=-1)
+    res = np.full((F, J), np.nan)
+    thr = np.full((F, J), np.nan)
+    removed = np.zeros((F, J), bool)
+    if options.remove_outliers and F >= 3:
+        res, near, spread = outlier_residuals(x, t, window=w, min_support=options.min_support,
+                                              robust_floor_m=2.0 * options.max_speed_m_s * dt)
+        # The robust scatter of the standardised residuals (all joints pooled: a joint's own few
+        # frames at the start of a sequence may be mostly its outliers), back to metres per joint.
+        z = res / spread
+        pooled = _trailing_median(_nanmedian(np.where(np.isfinite(z), z, np.nan), axis=1, keepdims=True)
+                                  if np.isfinite(z).any() else z[:, :1], span, w)
+        own = _trailing_median(z, span, w)
+        count = _trailing_count(z, span, w)
+        scatter = np.where(count >= 2 * w + 1, own, pooled)
+        thr = np.maximum(options.k_scatter * scatter * spread, options.max_speed_m_s * near)
+        thr = np.where(np.isfinite(res), thr, np.nan)
+        with np.errstate(invalid="ignore"):
+            removed = np.isfinite(res) & np.isfinite(thr) & (res > thr)
+    cleaned = np.where(removed[..., None], np.nan, x)
+    out, was = fill_gaps(cleaned, t, max_gap=g, cubic=options.interpolation == "cubic")
+    flags = np.full((F, J), ORIGINAL, np.int8)
+    flags[~det] = MISSING
+    flags[removed] = REMOVED
+    flags[was & ~det] = FILLED
+    flags[was & removed] = REPLACED
+    for a in (out, flags, res, thr):
+        a.setflags(write=False)
+    return TemporalResult(out, flags, res, thr)

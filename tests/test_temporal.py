@@ -1,0 +1,216 @@
+"""The temporal pass (solver.temporal) on synthetic trajectories, and its fixed-lag use in the runner."""
+from __future__ import annotations
+
+import types
+
+import jsonschema
+import numpy as np
+import pytest
+
+from pipeline.log import POSE_SCHEMA, pose_message
+from solver.names import JOINTS
+from solver.temporal import (FILLED, MISSING, ORIGINAL, REMOVED, REPLACED, TemporalOptions, fill_gaps,
+                             temporal_pass)
+
+FPS = 30.0
+
+
+def _trajectory(n: int = 60, *, speed: float = 1.0, seed: int = 3, noise_m: float = 0.005) -> tuple[np.ndarray, np.ndarray]:
+    """(F, 15, 3) smooth joints (each on its own circle-plus-drift, ``speed`` m/s), a little noise; (F,) s."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / FPS
+    J = len(JOINTS)
+    radius = rng.uniform(0.2, 0.4, J)
+    omega = speed / radius  # rad/s: the joint moves at ``speed`` along its circle
+    phase = rng.uniform(0, 2 * np.pi, J)
+    centre = rng.uniform(-1, 1, (J, 3)) + [0, 0, 1]
+    ang = omega[None] * t[:, None] + phase[None]
+    x = centre[None] + np.stack([radius * np.cos(ang), radius * np.sin(ang), 0.1 * np.sin(2 * ang)], axis=-1)
+    return x + rng.normal(0, noise_m, x.shape), t
+
+
+def test_an_outlier_is_removed_and_a_gap_filled_with_the_right_flags():
+    x, t = _trajectory()
+    truth = x.copy()
+    raw = x.copy()
+    raw[20, 0] += (0.3, -0.2, 0.1)  # a gross single-frame failure, 0.37 m off
+    raw[40:44, 4] = np.nan  # 4 frames (0.13 s) undetermined
+    r = temporal_pass(raw, t)
+    assert r.flags[20, 0] == REPLACED  # removed, then the one-frame hole filled
+    assert np.linalg.norm(r.joints_m[20, 0] - truth[20, 0]) < 0.03
+    assert "temporal outlier" not in r.reason(20, 0)  # filled: no longer null, so no reason
+    assert np.all(r.flags[40:44, 4] == FILLED)
+    # Bound: the chord's sagitta over 5 frames at 1 m/s on a >= 0.2 m circle (<= 18 mm) plus the
+    # 5 mm noise of the two bracketing frames and of the truth itself (3 sigma: ~20 mm).
+    assert np.linalg.norm(r.joints_m[40:44, 4] - truth[40:44, 4], axis=-1).max() < 0.04
+    # Nothing else touched: every other joint and frame is the solver's own value.
+    other = np.ones(r.flags.shape, bool)
+    other[20, 0] = other[40:44, 4] = False
+    assert np.all(r.flags[other] == ORIGINAL)
+    assert np.array_equal(r.joints_m[other], raw[other])
+
+
+def test_without_filling_the_outlier_is_null_with_its_reason():
+    x, t = _trajectory()
+    raw = x.copy()
+    raw[20, 0] += (0.3, -0.2, 0.1)
+    r = temporal_pass(raw, t, options=TemporalOptions(max_gap_s=0.0))
+    assert r.flags[20, 0] == REMOVED and np.all(np.isnan(r.joints_m[20, 0]))
+    assert r.reason(20, 0).startswith("temporal outlier: 0.3") and "m from its neighbours' fit" in r.reason(20, 0)
+    assert np.sum(r.flags == REMOVED) == 1
+
+
+def test_consecutive_outliers_at_the_start_are_removed():
+    # Two first frames gross failures (the case of tpose_4cam_40f_s5151): judged with a window shifted inwards.
+    x, t = _trajectory()
+    raw = x.copy()
+    raw[0:2, 3] += (0.9, 0.5, -0.3)
+    r = temporal_pass(raw, t)
+    assert np.all(r.flags[0:2, 3] == REMOVED)  # not filled: nothing before them to interpolate from
+    assert np.all(np.isnan(r.joints_m[0:2, 3]))
+
+
+def test_never_extrapolates_and_long_gaps_stay_open():
+    x, t = _trajectory()
+    raw = x.copy()
+    raw[:3, 1] = np.nan  # open at the start
+    raw[-2:, 2] = np.nan  # open at the end
+    raw[10:20, 5] = np.nan  # 10 frames = 0.33 s > max_gap_s 0.2
+    r = temporal_pass(raw, t)
+    for sl, j in ((slice(0, 3), 1), (slice(-2, None), 2), (slice(10, 20), 5)):
+        assert np.all(r.flags[sl, j] == MISSING) and np.all(np.isnan(r.joints_m[sl, j]))
+    # The same gap is filled when allowed (0.4 s), and only between its two determined frames.
+    r = temporal_pass(raw, t, options=TemporalOptions(max_gap_s=0.4))
+    assert np.all(r.flags[10:20, 5] == FILLED) and np.all(r.flags[:3, 1] == MISSING)
+
+
+def test_fast_smooth_motion_is_not_an_outlier():
+    # 4 m/s on a 0.2-0.4 m circle (a swung arm): large accelerations, no gross failure.
+    x, t = _trajectory(speed=4.0, noise_m=0.01)
+    r = temporal_pass(x, t)
+    assert np.sum(r.flags == REMOVED) <= 1  # at most one false alarm in 900 joint-frames
+    assert np.all(np.isfinite(r.joints_m))
+
+
+def test_gap_fill_is_linear_between_the_bracketing_frames():
+    x = np.zeros((6, 1, 3))
+    x[:, 0, 0] = np.arange(6) * 0.1
+    x[2:4] = np.nan
+    out, was = fill_gaps(x, np.arange(6) / FPS, max_gap=2)
+    assert was[:, 0].tolist() == [False, False, True, True, False, False]
+    assert np.allclose(out[:, 0, 0], np.arange(6) * 0.1)
+    out, was = fill_gaps(x, np.arange(6) / FPS, max_gap=1)
+    assert not was.any() and np.isnan(out[2:4]).all()
+
+
+def _messy(n: int = 120, seed: int = 5) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    x, t = _trajectory(n, seed=seed, noise_m=0.01)
+    F, J = x.shape[:2]
+    x[rng.random((F, J)) < 0.04] += rng.normal(0, 0.4, 3)
+    holes = rng.random((F, J)) < 0.05
+    for f, j in zip(*np.nonzero(holes)):
+        x[f:f + rng.integers(1, 9), j] = np.nan
+    return x, t
+
+
+def test_a_sliding_buffer_with_the_lag_gives_the_offline_result():
+    x, t = _messy()
+    o = TemporalOptions()
+    lag, keep = o.lag_frames(1 / FPS), o.history_frames(1 / FPS)
+    full = temporal_pass(x, t, options=o)
+    F = len(t)
+    out = np.full_like(x, np.nan)
+    flags = np.full(x.shape[:2], -1)
+    written = start = 0
+    for end in [*range(7, F, 7), F]:
+        n = end - written if end == F else end - written - lag
+        if n <= 0:
+            continue
+        r = temporal_pass(x[start:end], t[start:end], options=o)
+        out[written:written + n] = r.joints_m[written - start:written - start + n]
+        flags[written:written + n] = r.flags[written - start:written - start + n]
+        written += n
+        start = max(start, written - keep)
+    assert written == F
+    assert np.array_equal(flags, full.flags)
+    assert np.allclose(out, full.joints_m, equal_nan=True, rtol=0, atol=1e-12)
+
+
+def test_frame_times_set_the_windows_not_the_frame_count():
+    # The same motion sampled at 60 fps: the same seconds, twice the frames.
+    o = TemporalOptions()
+    assert o.lag_frames(1 / 60) > o.lag_frames(1 / 30)
+    assert abs(o.lag_frames(1 / 60) / 60 - o.lag_frames(1 / 30) / 30) < 0.1
+
+
+def test_pose_message_lists_filled_joints_and_validates():
+    j = np.zeros((15, 3))
+    j[3] = np.nan
+    reasons = [""] * 15
+    reasons[3] = "temporal outlier: 0.41 m from its neighbours' fit (threshold 0.12 m)"
+    doc = pose_message(7, 233_333_333, j, reasons, "upright", filled=["left_elbow", "right_wrist"])
+    jsonschema.validate(doc, POSE_SCHEMA)
+    assert doc["filled"] == ["left_elbow"]  # a null joint is never listed as filled
+    assert doc["reasons"] == {"right_wrist": reasons[3]}
+    assert "filled" not in pose_message(7, 0, j, reasons, None)
+
+
+class _FakeOut:
+    def __init__(self) -> None:
+        self.poses: list[dict] = []
+        self.metrics: list[dict] = []
+
+    def write_pose(self, frame, t_ns, joints_m, reasons, posture, *, filled=()):
+        doc = pose_message(frame, t_ns, joints_m, reasons, posture, filled=filled)
+        self.poses.append(doc)
+        return doc
+
+    def write_metrics(self, frame, t_ns, figures):
+        self.metrics.append(dict(figures))
+
+    def end_frame(self) -> None:
+        pass
+
+
+@pytest.mark.parametrize("batch", [1, 5, 16])
+def test_the_runner_holds_the_lag_and_writes_the_offline_result(batch):
+    from data_tools.synthetic import DEFAULT_BODY, random_rig
+    from pipeline.runner import FrameWriter
+    from solver.observations import Observations
+    from solver.pose import Poses
+
+    x, t = _messy(70, seed=9)
+    rig = random_rig(np.random.default_rng(1), 3)
+    session = types.SimpleNamespace(rig=rig, body=DEFAULT_BODY)
+
+    def solve(obs, rig, body, *, options, prior):
+        f = np.asarray(obs.frames)
+        reasons = np.where(np.isnan(x[f]).any(-1), "seen in fewer than 2 views", "").astype(object)
+        return Poses(frames=f, joints_m=x[f], reasons=reasons, posture=np.full(f.size, "upright", object))
+
+    out = _FakeOut()
+    w = FrameWriter(out, session, FPS, solve=solve, options=None, temporal=TemporalOptions())
+    w.prior = None
+    import solver
+
+    solver_prior = solver.sequence_prior
+    for f in range(len(t)):
+        fo = types.SimpleNamespace(observations=Observations.empty(rig.names, np.array([f])))
+        w.add(f, [], fo, label_s=0.0)
+        if len(w.pending) >= batch:
+            w.flush()
+            # A frame is written only once the lag's frames after it are solved.
+            assert len(out.poses) == max(0, f + 1 - w.lag)
+    w.finish()
+    assert solver_prior is solver.sequence_prior
+    full = temporal_pass(x, t)
+    assert [d["frame"] for d in out.poses] == list(range(len(t)))
+    for f, d in enumerate(out.poses):
+        got = np.array([[np.nan] * 3 if v is None else [v["x"], v["y"], v["z"]] for v in d["joints"].values()])
+        assert np.allclose(got, full.joints_m[f], equal_nan=True, atol=1e-12)
+        assert set(d.get("filled", ())) == {JOINTS[j] for j in np.flatnonzero(np.isin(full.flags[f], (FILLED, REPLACED)))}
+        for j in np.flatnonzero(full.flags[f] == REMOVED):
+            assert d["reasons"][JOINTS[j]].startswith("temporal outlier")
+        assert out.metrics[f]["temporal"]["filled"] == len(d.get("filled", ()))
+    assert w.temporal_counts["filled"] == int(np.isin(full.flags, (FILLED, REPLACED)).sum())

@@ -69,6 +69,10 @@ class TemporalOptions:
     max_speed_m_s : float
         A physically plausible joint speed, m/s: the threshold is never below this speed times
         the time to the nearest determined neighbour (a fast smooth move stays).
+    max_accel_m_s2 : float
+        A physically plausible acceleration, m/s^2 (40 = 4 g): the threshold is never above
+        ``0.5 * max_accel_m_s2 * window_s**2`` (0.2 m by default), the deviation from a straight
+        line such an acceleration gives over the window (the speed floor still wins).
     scatter_s : float
         How far back the robust scatter is taken, seconds.
     min_support : int
@@ -83,13 +87,14 @@ class TemporalOptions:
     max_gap_s: float = 0.2
     k_scatter: float = 5.0
     max_speed_m_s: float = 2.0
+    max_accel_m_s2: float = 40.0
     scatter_s: float = 1.0
     min_support: int = 4
     remove_outliers: bool = True
     interpolation: str = "linear"
 
     def __post_init__(self) -> None:
-        for name in ("window_s", "max_gap_s", "k_scatter", "max_speed_m_s", "scatter_s"):
+        for name in ("window_s", "max_gap_s", "k_scatter", "max_speed_m_s", "max_accel_m_s2", "scatter_s"):
             value = float(getattr(self, name))
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"TemporalOptions.{name} = {value}: give a finite value >= 0")
@@ -109,12 +114,12 @@ class TemporalOptions:
         of the frames up to u + W); the fill of frame t reads outlier results up to t + G + 1.
         """
         w, g, _ = self.frames(dt_s)
-        return (g + 1 if g > 0 else 0) + 2 * w
+        return (g + 1 if g > 0 else 0) + 2 * w + (2 if self.interpolation == "cubic" else 0)
 
     def history_frames(self, dt_s: float) -> int:
         """Frames before a frame that its output depends on (what a sliding buffer keeps)."""
         w, g, s = self.frames(dt_s)
-        return s + 2 * w + g + 1
+        return s + 2 * w + g + 3
 
 
 @dataclass(frozen=True, eq=False)
@@ -172,7 +177,8 @@ def _windows(n: int, w: int) -> np.ndarray:
 
 
 def outlier_residuals(joints_m: np.ndarray, times_s: np.ndarray, *, window: int, min_support: int = 4,
-                      iterations: int = 3, robust_floor_m: float = 0.1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                      iterations: int = 3, robust_floor_m: float = 0.1,
+                      with_prediction: bool = False) -> tuple[np.ndarray, ...]:
     """Each joint's distance from a robust local fit of its neighbouring frames (leave one out).
 
     Parameters
@@ -199,12 +205,15 @@ def outlier_residuals(joints_m: np.ndarray, times_s: np.ndarray, *, window: int,
     spread : (F, J) float64
         ``sqrt(1 + sum_k l_k^2)``, the residual's standard deviation in units of the joint's
         noise, where ``l`` are the fit's weights on the neighbours (>= 1; NaN where not judged).
+    prediction_m : (F, J, 3) float64
+        Only with ``with_prediction``: the fit at each frame, metres (NaN where it lacks support).
     """
     x = np.asarray(joints_m, dtype=float)
     t = np.asarray(times_s, dtype=float)
     F, J = x.shape[:2]
     if F < 2:
-        return np.full((F, J), np.nan), np.full((F, J), np.nan), np.full((F, J), np.nan)
+        empty = np.full((F, J), np.nan)
+        return (empty, empty, empty, np.full((F, J, 3), np.nan)) if with_prediction else (empty, empty, empty)
     idx = _windows(F, window)  # (F, K)
     K = idx.shape[1]
     tau = t[idx] - t[:, None]  # (F, K) s
@@ -270,6 +279,8 @@ def outlier_residuals(joints_m: np.ndarray, times_s: np.ndarray, *, window: int,
     res = np.where(ok, res, np.nan)
     near = np.where(valid, np.abs(tau)[:, :, None], np.inf).min(axis=1)
     near = np.where(np.isfinite(near), near, np.nan)
+    if with_prediction:
+        return res, near, np.where(ok, spread, np.nan), np.where((n >= min_support)[..., None], pred, np.nan)
     return res, near, np.where(ok, spread, np.nan)
 
 
@@ -363,6 +374,26 @@ def fill_gaps(joints_m: np.ndarray, times_s: np.ndarray, *, max_gap: int,
     return x, was
 
 
+def _judge(x: np.ndarray, t: np.ndarray, options: "TemporalOptions", dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(residual_m (F, J), threshold_m (F, J), prediction_m (F, J, 3)) of :func:`temporal_pass`'s outlier test."""
+    w, _, span = options.frames(dt)
+    res, near, spread, pred = outlier_residuals(x, t, window=w, min_support=options.min_support,
+                                                robust_floor_m=2.0 * options.max_speed_m_s * dt, with_prediction=True)
+    # The robust scatter of the standardised residuals (all joints pooled while a joint has few
+    # frames of its own: at the start of a sequence they may be mostly its outliers), in metres.
+    z = res / spread
+    pooled = _trailing_median(_nanmedian(z, axis=1, keepdims=True), span, w)
+    own = _trailing_median(z, span, w)
+    scatter = np.where(_trailing_count(z, span, w) >= 2 * w + 1, own, pooled)
+    # Never above the deviation a joint accelerating at max_accel_m_s2 could have from a straight
+    # line over the window (the fit is a quadratic, so this is generous): a noisy session's wide
+    # scatter would otherwise let gross failures pass.
+    cap = 0.5 * options.max_accel_m_s2 * options.window_s ** 2
+    thr = np.minimum(options.k_scatter * scatter * spread, cap)
+    thr = np.maximum(thr, options.max_speed_m_s * near)
+    return res, np.where(np.isfinite(res), thr, np.nan), pred
+
+
 def temporal_pass(joints_m: np.ndarray, times_s: np.ndarray, body: "Body | None" = None, *,
                   options: TemporalOptions = TemporalOptions()) -> TemporalResult:
     """Remove gross temporal outliers, then fill short gaps; flag what was done (module docstring).
@@ -393,18 +424,7 @@ def temporal_pass(joints_m: np.ndarray, times_s: np.ndarray, body: "Body | None"
     thr = np.full((F, J), np.nan)
     removed = np.zeros((F, J), bool)
     if options.remove_outliers and F >= 3:
-        res, near, spread = outlier_residuals(x, t, window=w, min_support=options.min_support,
-                                              robust_floor_m=2.0 * options.max_speed_m_s * dt)
-        # The robust scatter of the standardised residuals (all joints pooled: a joint's own few
-        # frames at the start of a sequence may be mostly its outliers), back to metres per joint.
-        z = res / spread
-        pooled = _trailing_median(_nanmedian(np.where(np.isfinite(z), z, np.nan), axis=1, keepdims=True)
-                                  if np.isfinite(z).any() else z[:, :1], span, w)
-        own = _trailing_median(z, span, w)
-        count = _trailing_count(z, span, w)
-        scatter = np.where(count >= 2 * w + 1, own, pooled)
-        thr = np.maximum(options.k_scatter * scatter * spread, options.max_speed_m_s * near)
-        thr = np.where(np.isfinite(res), thr, np.nan)
+        res, thr, _ = _judge(x, t, options, dt)
         with np.errstate(invalid="ignore"):
             removed = np.isfinite(res) & np.isfinite(thr) & (res > thr)
     cleaned = np.where(removed[..., None], np.nan, x)

@@ -56,6 +56,42 @@ class LimbOptions:
         ``middle + len_up a_up``, each weighted by its first-order covariance estimated from the
         frame's own residuals. ``"paper"``: the paper's plane least squares with the straight-limb
         fallback, and ``root = middle + len_up a_up``.
+    tip_bias : str
+        How far the wrist / ankle's image points are trusted ALONG the distal axis (``"covariance"``
+        fusion only). A silhouette that lost the hand (blur, sleeve, skin on a similar floor) puts
+        the tip point a hand length up the forearm in every view that lost it: the rays still meet,
+        on the axis, so nothing but the bone length can tell. ``"proximal"`` (default): the end point
+        may be displaced by ``beta`` along the axis, towards the middle joint only (a lost hand never
+        lengthens the limb); ``beta`` is estimated jointly with the middle joint from the planes of
+        both segments and the length ``|end - middle| = len_lo`` (where the limb is bent the planes fix
+        the middle joint; where it is straight they do not, and nothing changes), its variance by the
+        positive-part estimate ``max(0, beta_hat^2 - tip_bias_k var(beta_hat))``, and the end point
+        and middle joint are moved by the shrunk ``beta``. ``"both"``: displacements either way.
+        ``"off"``: the tips are trusted as before (the value of earlier versions).
+    tip_bias_k : float
+        The ``k`` of that estimate: a displacement below ``sqrt(k)`` of its own std changes nothing
+        (4: about a 2-sigma test, graded, not a switch).
+    tip_bias_k_agree : float
+        The ``k`` where the views' tips agree along the axis within the lines' own noise (the
+        test of :func:`_tip_consensus` without ``tip_sigma``): no sign of a lost hand, so only a
+        4-sigma length discrepancy moves the tip (pixel noise alone: 2-sigma tests fired 3.7 % of
+        the time and cost accuracy).
+    tip_bias_min_bend : float
+        Radians: the length test needs the solved axes bent at least this much (below, the planes'
+        middle joint along the axis rests on a bend that line errors of a few pixels fake: 2-16
+        degrees were seen on straight arms from segmented masks).
+    tip_sigma : float
+        Per-view error of a tip point along its segment, as a fraction of the segment (an image
+        error of that fraction of the visible segment is that fraction of the 3D length in any
+        view). With ``tip_bias`` on, views whose tips disagree along the axis beyond it are tested
+        (see :func:`_tip_consensus`): this is what flags lost hands where the limb is straight.
+        0.1: the scale of a centre-line tip found from a rounded silhouette end (a limb's radius
+        is 0.2-0.3 of its length); a pixel of noise is far below it.
+    tip_consensus_p : float
+        False-alarm probability of that test per limb and frame.
+    tip_disagree_p : float
+        Level of the test "do the tips disagree beyond the lines' own noise" (no ``tip_sigma``)
+        that chooses between ``tip_bias_k`` and ``tip_bias_k_agree``.
     """
 
     min_plane_angle: float = float(np.deg2rad(1.0))
@@ -66,6 +102,13 @@ class LimbOptions:
     outlier_p: float = 1e-6
     outlier_rounds: int = 2
     outlier_max_axis_std: float = 0.1
+    tip_bias: str = "proximal"
+    tip_bias_k: float = 4.0
+    tip_bias_k_agree: float = 16.0
+    tip_bias_min_bend: float = float(np.deg2rad(5.0))
+    tip_sigma: float = 0.1
+    tip_consensus_p: float = 1e-3
+    tip_disagree_p: float = 0.01
 
 
 @dataclass(frozen=True, eq=False)
@@ -401,6 +444,172 @@ def _axis_cov(ax: dict, s: "int | list[int]", sm2: np.ndarray) -> np.ndarray:
                  + v2[..., :, None] * v2[..., None, :] / lam2[..., None, None])
 
 
+def _tip_consensus(end: np.ndarray, a: np.ndarray, rays: np.ndarray, centers: np.ndarray, w: np.ndarray,
+                   sd2: np.ndarray, length: np.ndarray, bound: np.ndarray, options: LimbOptions
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Do the views agree on the tip's position ALONG the distal axis? (``tip_bias``, any limb).
+
+    Per view ``c`` the point of the axis line ``end + t a`` nearest the tip's ray gives ``t_c``
+    (metres, + = proximal). Its variance is ``(tip_sigma len_lo)^2`` (a tip found a fraction of the
+    visible segment off moves ``t_c`` by that fraction of the 3D length, whatever the
+    foreshortening) plus the line noise ``sd2 / (w_c (1 - (a . r_c)^2))`` (``sd2 (F, 4)``: the
+    distal planes' distance variance at the end point; the tips' own ray residuals are inflated by
+    the very disagreement tested). While the views disagree
+    (``sum u_c (t_c - t_mean)^2`` beyond the chi-square quantile at ``tip_consensus_p``) and at
+    least 3 remain, the most proximal view is set aside when it lies proximal of the mean (a view
+    that lost the hand, never one that saw too far). The shift is the change of the weighted mean,
+    towards the distal end only, at most ``bound`` (4,). Consistent views (exact data, pixel noise
+    small against ``tip_sigma``) change nothing.
+
+    Arrays: ``end, a (F, 4, 3)``, ``rays (F, C, 4, 3)`` (NaN = not seen), ``centers (C, 3)``,
+    ``w (F, C, 4)`` depth weights, ``sd2 (F, 4)``, ``length, bound (4,)``. Returns the shift (F, 4)
+    (metres along ``a``, <= 0), the views set aside (F, C, 4) bool, and (F, 4) bool whether the
+    tips disagree beyond the lines' noise alone (chi-square at ``tip_disagree_p`` without
+    ``tip_sigma``: the sign of lost hands that sets the level of :func:`_tip_bias`'s test).
+    """
+    a0 = _nan0(a)[:, None]
+    r = _nan0(rays)
+    w0 = _nan0(end)[:, None] - centers[None, :, None]
+    bb = (a0 * r).sum(-1)
+    sin2 = 1.0 - bb * bb
+    seen = np.isfinite(rays).all(-1) & np.isfinite(end).all(-1)[:, None] & np.isfinite(a).all(-1)[:, None]
+    seen &= sin2 > 1e-9
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = (bb * (r * w0).sum(-1) - (a0 * w0).sum(-1)) / np.where(seen, sin2, 1.0)
+        var = (options.tip_sigma * length) ** 2 + sd2[:, None] / np.where(seen, np.maximum(w, 1e-12) * sin2, 1.0)
+    u = np.where(seen, 1.0 / var, 0.0)
+    t = np.where(seen, t, 0.0)
+
+    def mean(keep: np.ndarray) -> np.ndarray:
+        uk = np.where(keep, u, 0.0)
+        return (uk * t).sum(1) / np.maximum(uk.sum(1), 1e-300)
+
+    t_all = mean(seen)
+    # Do the tips disagree beyond the lines' own noise (no tip error allowed)? Then hands may be
+    # lost, and the length test of _tip_bias runs at its 2-sigma level; else only at 4 sigma.
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u_line = np.where(seen, 1.0 / (var - (options.tip_sigma * length) ** 2), 0.0)
+    t_line = (u_line * t).sum(1) / np.maximum(u_line.sum(1), 1e-300)
+    c2_line = (u_line * (t - t_line[:, None]) ** 2).sum(1)
+    keep = seen.copy()
+    n = keep.sum(1)
+    thr = {k: _chi2_quantile(options.tip_consensus_p, k) for k in range(1, rays.shape[1] + 1)}
+    q = np.array([thr.get(k, np.inf) for k in range(rays.shape[1] + 1)])
+    q_any = np.array([np.inf] + [_chi2_quantile(options.tip_disagree_p, k) for k in range(1, rays.shape[1])] + [np.inf])
+    q[:2] = np.inf
+    for _ in range(max(rays.shape[1] - 3, 0)):
+        tm = mean(keep)
+        c2 = (np.where(keep, u, 0.0) * (t - tm[:, None]) ** 2).sum(1)
+        n = keep.sum(1)
+        worst = np.argmax(np.where(keep, t, -np.inf), axis=1)  # (F, 4) most proximal view
+        tw = np.take_along_axis(t, worst[:, None], 1)[:, 0]
+        drop = (n >= 3) & (c2 > q[np.minimum(n - 1, len(q) - 1)]) & (tw > tm)
+        if not drop.any():
+            break
+        f_idx, k_idx = np.nonzero(drop)
+        keep[f_idx, worst[f_idx, k_idx], k_idx] = False
+    shift = np.clip(mean(keep) - t_all, -bound, 0.0)
+    shift = np.where(seen.sum(1) >= 3, shift, 0.0)
+    n_all = seen.sum(1)
+    disagree = (n_all >= 2) & (c2_line > q_any[np.minimum(np.maximum(n_all - 1, 0), len(q_any) - 1)])
+    return shift, seen & ~keep, disagree
+
+
+@functools.lru_cache(maxsize=64)
+def _chi2_quantile(p: float, k: int) -> float:
+    """x with P(chi2_k > x) = p (Wilson-Hilferty; within ~1 % of the exact quantile for p >= 1e-6)."""
+    from statistics import NormalDist
+    z = NormalDist().inv_cdf(1.0 - p)
+    return float(k * (1.0 - 2.0 / (9.0 * k) + z * np.sqrt(2.0 / (9.0 * k))) ** 3)
+
+
+def _tip_bound(body: Body) -> np.ndarray:
+    """(4,) metres: the largest tip displacement :func:`_tip_bias` accepts per limb: the hand for
+    an arm, the same fraction of the lower leg for a leg (a lost foot / ankle region)."""
+    hand = np.asarray(body.hand, float)
+    lengths = body.limb_lengths()[:, 0]
+    return np.array([hand[0], hand[1], hand[0] / lengths[0] * lengths[2], hand[1] / lengths[1] * lengths[3]])
+
+
+def _tip_bias(mid: np.ndarray, end: np.ndarray, a: np.ndarray, cov_end: np.ndarray, cov_prior: np.ndarray,
+              info_prior: np.ndarray, M: np.ndarray, b: np.ndarray, q: np.ndarray, n_planes: np.ndarray,
+              sd2: np.ndarray, prior: np.ndarray, ok: np.ndarray, bound: np.ndarray, k: np.ndarray,
+              options: LimbOptions) -> tuple[np.ndarray, ...]:
+    """The end point's displacement along its axis, estimated with the middle joint (``tip_bias``).
+
+    Model: the observed end point is ``end_true + beta a`` (``a`` the distal axis, distal ->
+    proximal, so ``beta > 0`` = the tip seen too far up the limb, a lost hand). Unknowns ``x``
+    (middle joint) and ``beta``: the planes of both segments (``M x = b``, ``q = sum w d^2``, with
+    ``n_planes`` planes) and the length prior ``x + beta a = prior`` (``prior = end + len_lo a``,
+    covariance ``cov_prior``, information ``info_prior``). Free, this is a 4 x 4 least squares whose ``beta_hat`` has variance
+    ``C_bb``; it is well determined only where the planes fix the middle joint along ``a`` (a bent
+    limb). ``beta`` is then given the prior ``N(0, s2)``, ``s2 = max(0, beta_hat^2 - k C_bb)``
+    (positive part of the moment estimate ``E beta_hat^2 = s2 + C_bb``; one-sided with
+    ``"proximal"``), i.e. the shrunk ``beta = beta_hat s2 / (s2 + C_bb)`` and the middle joint
+    regressed on it: the least squares of the planes and the prior whose covariance is widened by
+    ``s2 a a^T``. A ``beta_hat`` beyond ``bound (4,)`` (the hand) by more than the test's margin
+    rejects the model (no shift); the shift is clipped to the bound. Where ``s2 = 0`` (consistent tips, straight limbs, exact data) nothing changes.
+
+    The planes' distance variance is the limb's own: ``sum w (m^T x - d)^2 / (n - 3)`` at the free
+    solution (at least ``(0.1 mm)^2``; the frame's ``sd2`` with fewer than 5 planes). The frame's
+    ``sd2`` comes from the tips' triangulation, which is inflated by exactly the views that
+    disagree along the axis; the planes do not see that disagreement.
+
+    Arrays are ``(F, 4, ...)``; ``ok (F, 4)`` marks limbs with planes, prior and a solution.
+    Returns the middle joint, the end point, its covariance, the prior's information and the
+    shift ``beta`` (F, 4) applied (metres; 0 where none, NaN where the end point is unknown).
+    """
+    a0 = _nan0(a)
+    P = info_prior
+    good = ok & np.isfinite(P).all(axis=(-1, -2))
+    P = np.where(good[..., None, None], P, 0.0)
+    Pa = np.einsum("fkij,fkj->fki", P, a0)
+    Pp = np.einsum("fkij,fkj->fki", P, _nan0(prior))
+    M0, b0 = _nan0(M), _nan0(b)
+    N = np.zeros(mid.shape[:2] + (4, 4))
+    N[..., :3, 3] = Pa
+    N[..., 3, :3] = Pa
+    N[..., 3, 3] = (Pa * a0).sum(-1)
+    r = np.zeros(mid.shape[:2] + (4,))
+    r[..., 3] = (Pp * a0).sum(-1)
+    eye4 = np.eye(4)
+    sp2 = np.broadcast_to(sd2[:, None], mid.shape[:2])
+    for _ in range(2):  # the frame's sd2 first, then the limb's plane variance at that solution
+        N[..., :3, :3] = M0 / sp2[..., None, None] + P
+        r[..., :3] = b0 / sp2[..., None] + Pp
+        g = good & (np.abs(np.linalg.det(np.where(good[..., None, None], N, eye4))) > 0)
+        Cfull = np.linalg.inv(np.where(g[..., None, None], N, eye4))
+        z = np.einsum("fkij,fkj->fki", Cfull, np.where(g[..., None], r, 0.0))
+        x = z[..., :3]
+        res2 = np.einsum("fki,fkij,fkj->fk", x, M0, x) - 2.0 * (b0 * x).sum(-1) + _nan0(q)
+        dof = n_planes - 3
+        sp2 = np.where(dof >= 2, np.maximum(res2 / np.maximum(dof, 1), 1e-4**2), sd2[:, None])
+    good = g
+    beta_hat, c_bb = z[..., 3], Cfull[..., 3, 3]
+    good &= np.isfinite(beta_hat) & (c_bb > 0)
+    s2 = np.maximum(beta_hat * beta_hat - k * c_bb, 0.0)
+    if options.tip_bias == "proximal":
+        s2 = np.where(beta_hat > 0, s2, 0.0)
+    # The model is a lost hand: a shift beyond that bound by more than the test's margin is
+    # another failure (usually planes faking a bend of a straight limb), not this one.
+    s2 = np.where(np.abs(beta_hat) - bound <= np.sqrt(k * c_bb), s2, 0.0)
+    s2 = np.where(good, s2, 0.0)
+    move = s2 > 0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        beta = np.where(move, beta_hat * s2 / (s2 + c_bb), 0.0)
+        beta = np.clip(beta, -bound, bound)
+        x = z[..., :3] + Cfull[..., :3, 3] / np.where(move, c_bb, 1.0)[..., None] * (beta - beta_hat)[..., None]
+        var_b = np.where(move, s2 * c_bb / (s2 + c_bb), 0.0)
+    aa = a0[..., :, None] * a0[..., None, :]
+    mid = np.where(move[..., None], x, mid)
+    end_out = np.where(move[..., None], end - beta[..., None] * a0, end)
+    cov_end = np.where(move[..., None, None], cov_end + var_b[..., None, None] * aa, cov_end)
+    if move.any():
+        info_prior = np.where(move[..., None, None], _safe_inv(cov_prior + s2[..., None, None] * aa), info_prior)
+    beta = np.where(np.isfinite(end).all(-1), beta, np.nan)
+    return mid, end_out, cov_end, info_prior, beta
+
+
 # -- the limb stage -------------------------------------------------------------------------------
 
 def segment_axes(rig: Rig, xy: np.ndarray, normals: np.ndarray, options: LimbOptions,
@@ -727,10 +936,19 @@ def _solve_limbs_once(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, 
     (F, 4)`` (lambda_min/lambda_max of the middle joint's plane system); ``limb_joint_sigma_m (F, 4,
     3)`` (predicted std in the worst direction of end, middle, root joint per limb, metres, from the
     first-order covariances: a large value flags a joint the views hardly determine); ``limb_straight (F, 4)``
-    bool; ``limb_end_inferred (F, 4)`` bool (wrist / ankle from the middle joint).
+    bool; ``limb_end_inferred (F, 4)`` bool (wrist / ankle from the middle joint);
+    ``limb_tip_shift_m (F, 4)`` (metres the end point was moved along the distal axis by
+    ``tip_bias``, negative = distally, towards a lost hand; 0 = not moved, NaN = end unknown);
+    ``limb_tip_views_aside (F, 4)`` int (views whose tips :func:`_tip_consensus` set aside).
+
+    With ``tip_bias`` on (``"covariance"`` only), before the middle joint: :func:`_tip_consensus`
+    (views disagreeing along the axis, straight or bent); after it: :func:`_tip_bias` (the length
+    to a middle joint the planes fix, bent limbs only).
     """
     if options.fusion not in ("covariance", "paper"):
         raise ValueError(f"LimbOptions.fusion is {options.fusion!r}; choose 'covariance' or 'paper'")
+    if options.tip_bias not in ("proximal", "both", "off"):
+        raise ValueError(f"LimbOptions.tip_bias is {options.tip_bias!r}; choose 'proximal', 'both' or 'off'")
     if xy is None:
         xy = undistorted_all(rig, segments_px, points_px)
     xy_seg, xy_pts = xy
@@ -790,6 +1008,16 @@ def _solve_limbs_once(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, 
                               np.where(tri_ok[..., None], tri_rhs[:, limb_pts] + bs_lo, 0.0)[..., None])[..., 0]
         end = np.where(tri_ok[..., None], end, np.nan)
         end_info = np.where(tri_ok[..., None, None], fused_info, end_info)
+        if options.tip_bias != "off":
+            # Views that disagree along the axis: set the proximal ones aside (a lost hand).
+            # Line noise (m^2) of the distal segment at the end point: what its planes miss it by.
+            r_lo = np.einsum("fcki,fki->fck", m[:, :, lo], _nan0(end)) - dd[:, :, lo]
+            n_lo = ax["views"][:, lo]
+            s_line = np.where(seen[:, :, lo], wseg[:, :, lo] * r_lo * r_lo, 0.0).sum(1) / np.maximum(n_lo - 2, 1)
+            s_line = np.maximum(np.where(n_lo >= 3, s_line, sd2[:, None]), 1e-4**2)
+            tip_trim, tip_aside, tip_disagree = _tip_consensus(end, a_lo, rays_pts[:, :, limb_pts], centers, wpts[:, :, limb_pts],
+                                                 s_line, lengths[:, 0], _tip_bound(body), options)
+            end = end + tip_trim[..., None] * _nan0(a_lo)
     M = Ms_lo + Ms_up
     b = bs_lo + bs_up
     w = _sym_eigvals(M)
@@ -812,6 +1040,13 @@ def _solve_limbs_once(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, 
         mid = np.linalg.solve(np.where(solvable[..., None, None], info, eye),
                               np.where(solvable[..., None], rhs, 0.0)[..., None])[..., 0]
         mid = np.where(solvable[..., None], mid, np.nan)
+        if options.tip_bias != "off":
+            q = np.einsum("fcs,fcs->fs", np.where(seen, wseg, 0.0), dd * dd)
+            mid, end, cov_end, info_prior, tip_beta = _tip_bias(
+                mid, end, a_lo, cov_end, cov_prior, info_prior, M, b, q[:, lo] + q[:, up], n_planes, sd2, prior,
+                planes_ok & prior_ok & solvable & ((a_lo * a_up).sum(-1) < np.cos(options.tip_bias_min_bend)),
+                _tip_bound(body), np.where(tip_disagree, options.tip_bias_k, options.tip_bias_k_agree), options)
+            info = info_planes + info_prior
     else:
         # The paper: planes' least squares; the length fallback where they share one line.
         Msafe = np.where(planes_ok[..., None, None], M, eye)
@@ -847,6 +1082,10 @@ def _solve_limbs_once(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, 
     joints[:, _LIMB_JOINT_IDX[:, 1]] = mid
     joints[:, _LIMB_JOINT_IDX[:, 2]] = root
     cond_all, straight_all, inferred_all = cond, straight & mid_ok, infer
+    if options.fusion != "covariance" or options.tip_bias == "off":
+        tip_beta = np.where(np.isfinite(end).all(-1), 0.0, np.nan)
+        tip_trim = np.zeros(tip_beta.shape)
+        tip_aside = np.zeros((F, C, len(LIMBS)), bool)
 
     reasons = np.full((F, len(JOINTS)), "", dtype=object)
     end_now = np.isfinite(end).all(axis=-1)
@@ -884,6 +1123,7 @@ def _solve_limbs_once(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, 
         "segment_plane_ratio": ax["plane_ratio"], "segment_plane_rms_m": plane_rms,
         "point_views": pviews, "point_rms_m": prms,
         "limb_joint_condition": cond_all,
+        "limb_tip_shift_m": tip_trim - tip_beta, "limb_tip_views_aside": tip_aside.sum(axis=1),
         "limb_joint_sigma_m": np.where(np.isfinite(joints[:, _LIMB_JOINT_IDX]).all(-1), sig_all, np.nan), "limb_straight": straight_all, "limb_end_inferred": inferred_all,
     }
     navel = POINT_INDEX["navel"]

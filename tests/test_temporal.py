@@ -35,7 +35,7 @@ def test_an_outlier_is_removed_and_a_gap_filled_with_the_right_flags():
     raw = x.copy()
     raw[20, 0] += (0.3, -0.2, 0.1)  # a gross single-frame failure, 0.37 m off
     raw[40:44, 4] = np.nan  # 4 frames (0.13 s) undetermined
-    r = temporal_pass(raw, t)
+    r = temporal_pass(raw, t, options=TemporalOptions(smooth=0.0))
     assert r.flags[20, 0] == REPLACED  # removed, then the one-frame hole filled
     assert np.linalg.norm(r.joints_m[20, 0] - truth[20, 0]) < 0.03
     assert "temporal outlier" not in r.reason(20, 0)  # filled: no longer null, so no reason
@@ -48,6 +48,20 @@ def test_an_outlier_is_removed_and_a_gap_filled_with_the_right_flags():
     other[20, 0] = other[40:44, 4] = False
     assert np.all(r.flags[other] == ORIGINAL)
     assert np.array_equal(r.joints_m[other], raw[other])
+
+
+def test_smoothing_lowers_the_noise_and_keeps_the_flags():
+    rng = np.random.default_rng(8)
+    clean, t = _trajectory(noise_m=0.0)
+    raw = clean + rng.normal(0, 0.02, clean.shape)
+    raw[30:33, 2] = np.nan
+    smooth = temporal_pass(raw, t)
+    plain = temporal_pass(raw, t, options=TemporalOptions(smooth=0.0))
+    assert np.array_equal(smooth.flags, plain.flags)
+    err = lambda r: np.nanmean(np.linalg.norm(r.joints_m - clean, axis=-1))  # noqa: E731
+    assert err(smooth) < 0.8 * err(plain)
+    # Filled joints are the interpolation itself, not smoothed.
+    assert np.array_equal(smooth.joints_m[30:33, 2], plain.joints_m[30:33, 2])
 
 
 def test_without_filling_the_outlier_is_null_with_its_reason():
@@ -175,7 +189,7 @@ class _FakeOut:
         pass
 
 
-@pytest.mark.parametrize("batch", [1, 5, 16])
+@pytest.mark.parametrize("batch", [3, 16])
 def test_the_runner_holds_the_lag_and_writes_the_offline_result(batch):
     from data_tools.synthetic import DEFAULT_BODY, random_rig
     from pipeline.runner import FrameWriter

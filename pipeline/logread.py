@@ -77,6 +77,10 @@ class PoseTrack:
         ``twisted``, ``lateral``, ``upright`` or None.
     reasons : (F, 15) object (str)
         Reason of each null joint; ``""`` where the joint has coordinates.
+    filled : (F, 15) bool
+        The joint's coordinates were interpolated by the temporal pass (the message's optional
+        ``filled`` list, :mod:`solver.temporal`), not solved in that frame; all False in logs
+        without it.
     """
 
     frames: np.ndarray
@@ -86,6 +90,13 @@ class PoseTrack:
     status: np.ndarray
     posture: np.ndarray
     reasons: np.ndarray
+    filled: np.ndarray = None  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        if self.filled is None:
+            filled = np.zeros(self.joints_m.shape[:2], bool)
+            filled.setflags(write=False)
+            object.__setattr__(self, "filled", filled)
 
     @property
     def n_frames(self) -> int:
@@ -372,6 +383,7 @@ def _pose_arrays(rows: list[tuple[int, dict[str, Any]]], source: str) -> PoseTra
     status = np.empty(F, object)
     posture = np.empty(F, object)
     reasons = np.full((F, len(JOINTS)), "", dtype=object)
+    filled = np.zeros((F, len(JOINTS)), bool)
     for i, (t_ns, doc) in enumerate(rows):
         if not isinstance(doc, dict) or "frame" not in doc or "joints" not in doc:
             raise InputError(source, f"/pose message {i} lacks 'frame' or 'joints'",
@@ -398,12 +410,18 @@ def _pose_arrays(rows: list[tuple[int, dict[str, Any]]], source: str) -> PoseTra
                 reasons[i, j] = str(why)
         seen = np.all(np.isfinite(joints[i]), axis=-1)
         reasons[i, ~seen & (reasons[i] == "")] = "null in the log, no reason given"
+        names = doc.get("filled")
+        if isinstance(names, list):
+            for name in names:
+                j = JOINT_INDEX.get(name) if isinstance(name, str) else None
+                if j is not None and seen[j]:
+                    filled[i, j] = True
         st = doc.get("status")
         status[i] = st if st in ("ok", "partial", "failed") else (
             "ok" if seen.all() else ("failed" if not seen.any() else "partial"))
-    for a in (frames, times, log_ns, joints, status, posture, reasons):
+    for a in (frames, times, log_ns, joints, status, posture, reasons, filled):
         a.setflags(write=False)
-    return PoseTrack(frames, times, log_ns, joints, status, posture, reasons)
+    return PoseTrack(frames, times, log_ns, joints, status, posture, reasons, filled)
 
 
 # -- /metrics ---------------------------------------------------------------------------------------

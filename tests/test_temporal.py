@@ -230,3 +230,21 @@ def test_the_runner_holds_the_lag_and_writes_the_offline_result(batch):
             assert d["reasons"][JOINTS[j]].startswith("temporal outlier")
         assert out.metrics[f]["temporal"]["filled"] == len(d.get("filled", ()))
     assert w.temporal_counts["filled"] == int(np.isin(full.flags, (FILLED, REPLACED)).sum())
+
+
+def test_filled_joints_read_back_from_a_log(tmp_path):
+    from data_tools.synthetic import random_rig
+    from pipeline.log import LogWriter
+    from pipeline.logread import read_log
+
+    rig = random_rig(np.random.default_rng(2), 2)
+    j = np.zeros((15, 3))
+    with LogWriter(tmp_path / "f.mcap", rig=rig) as out:
+        out.write_pose(0, 0, j, [""] * 15, "upright", filled=["left_elbow", "navel"])
+        out.end_frame()
+        out.write_pose(1, 33_333_333, j, [""] * 15, "upright")
+        out.end_frame()
+    poses = read_log(tmp_path / "f.mcap").poses
+    assert poses.filled.shape == (2, 15)
+    assert [JOINTS[k] for k in np.flatnonzero(poses.filled[0])] == ["left_elbow", "navel"]
+    assert not poses.filled[1].any()

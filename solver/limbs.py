@@ -76,6 +76,10 @@ class LimbOptions:
         test of :func:`_tip_consensus` without ``tip_sigma``): no sign of a lost hand, so only a
         4-sigma length discrepancy moves the tip (pixel noise alone: 2-sigma tests fired 3.7 % of
         the time and cost accuracy).
+    tip_bias_plane_ratio : float
+        The length test skips a limb whose planes fit it (rms distance at the free solution) worse
+        than this times the median of the frame's limbs: a wrong plane among them makes a wrong
+        middle joint, which is no evidence against the tips (seen: 80 mm shifts of correct wrists).
     tip_bias_min_bend : float
         Radians: the length test needs the solved axes bent at least this much (below, the planes'
         middle joint along the axis rests on a bend that line errors of a few pixels fake: 2-16
@@ -105,6 +109,7 @@ class LimbOptions:
     tip_bias: str = "proximal"
     tip_bias_k: float = 4.0
     tip_bias_k_agree: float = 16.0
+    tip_bias_plane_ratio: float = 2.0
     tip_bias_min_bend: float = float(np.deg2rad(5.0))
     tip_sigma: float = 0.1
     tip_consensus_p: float = 1e-3
@@ -523,6 +528,17 @@ def _chi2_quantile(p: float, k: int) -> float:
     return float(k * (1.0 - 2.0 / (9.0 * k) + z * np.sqrt(2.0 / (9.0 * k))) ** 3)
 
 
+def _row_median(v: np.ndarray) -> np.ndarray:
+    """Median of each row's finite values (F, K) -> (F,); NaN for a row without any (no warning)."""
+    ok = np.isfinite(v)
+    n = ok.sum(axis=1)
+    srt = np.sort(np.where(ok, v, np.inf), axis=1)
+    rows = np.arange(len(v))
+    lo, hi = np.maximum((n - 1) // 2, 0), np.maximum(n // 2, 0)
+    med = 0.5 * (srt[rows, lo] + srt[rows, np.minimum(hi, v.shape[1] - 1)])
+    return np.where(n > 0, med, np.nan)
+
+
 def _tip_bound(body: Body) -> np.ndarray:
     """(4,) metres: the largest tip displacement :func:`_tip_bias` accepts per limb: the hand for
     an arm, the same fraction of the lower leg for a leg (a lost foot / ankle region)."""
@@ -533,8 +549,8 @@ def _tip_bound(body: Body) -> np.ndarray:
 
 def _tip_bias(mid: np.ndarray, end: np.ndarray, a: np.ndarray, cov_end: np.ndarray, cov_prior: np.ndarray,
               info_prior: np.ndarray, M: np.ndarray, b: np.ndarray, q: np.ndarray, n_planes: np.ndarray,
-              sd2: np.ndarray, prior: np.ndarray, ok: np.ndarray, bound: np.ndarray, k: np.ndarray,
-              options: LimbOptions) -> tuple[np.ndarray, ...]:
+              sd2: np.ndarray, prior: np.ndarray, ok: np.ndarray, planes_ok: np.ndarray, bound: np.ndarray,
+              k: np.ndarray, options: LimbOptions) -> tuple[np.ndarray, ...]:
     """The end point's displacement along its axis, estimated with the middle joint (``tip_bias``).
 
     Model: the observed end point is ``end_true + beta a`` (``a`` the distal axis, distal ->
@@ -550,12 +566,14 @@ def _tip_bias(mid: np.ndarray, end: np.ndarray, a: np.ndarray, cov_end: np.ndarr
     ``s2 a a^T``. A ``beta_hat`` beyond ``bound (4,)`` (the hand) by more than the test's margin
     rejects the model (no shift); the shift is clipped to the bound. Where ``s2 = 0`` (consistent tips, straight limbs, exact data) nothing changes.
 
-    The planes' distance variance is the limb's own: ``sum w (m^T x - d)^2 / (n - 3)`` at the free
-    solution (at least ``(0.1 mm)^2``; the frame's ``sd2`` with fewer than 5 planes). The frame's
+    The planes' distance variance is the limb's own: ``sum w (m^T x - d)^2 / (n - 3)`` at their
+    least squares point (at least ``(0.1 mm)^2``; the frame's ``sd2`` with fewer than 5 planes); a limb whose
+    variance exceeds ``tip_bias_plane_ratio^2`` times the median of the frame's limbs is skipped. The frame's
     ``sd2`` comes from the tips' triangulation, which is inflated by exactly the views that
     disagree along the axis; the planes do not see that disagreement.
 
-    Arrays are ``(F, 4, ...)``; ``ok (F, 4)`` marks limbs with planes, prior and a solution.
+    Arrays are ``(F, 4, ...)``; ``ok (F, 4)`` marks limbs to test (planes, prior, a solution, bent),
+    ``planes_ok (F, 4)`` limbs whose planes fix a point (the reference of the plane-variance check).
     Returns the middle joint, the end point, its covariance, the prior's information and the
     shift ``beta`` (F, 4) applied (metres; 0 where none, NaN where the end point is unknown).
     """
@@ -573,18 +591,22 @@ def _tip_bias(mid: np.ndarray, end: np.ndarray, a: np.ndarray, cov_end: np.ndarr
     r = np.zeros(mid.shape[:2] + (4,))
     r[..., 3] = (Pp * a0).sum(-1)
     eye4 = np.eye(4)
-    sp2 = np.broadcast_to(sd2[:, None], mid.shape[:2])
-    for _ in range(2):  # the frame's sd2 first, then the limb's plane variance at that solution
-        N[..., :3, :3] = M0 / sp2[..., None, None] + P
-        r[..., :3] = b0 / sp2[..., None] + Pp
-        g = good & (np.abs(np.linalg.det(np.where(good[..., None, None], N, eye4))) > 0)
-        Cfull = np.linalg.inv(np.where(g[..., None, None], N, eye4))
-        z = np.einsum("fkij,fkj->fki", Cfull, np.where(g[..., None], r, 0.0))
-        x = z[..., :3]
-        res2 = np.einsum("fki,fkij,fkj->fk", x, M0, x) - 2.0 * (b0 * x).sum(-1) + _nan0(q)
-        dof = n_planes - 3
-        sp2 = np.where(dof >= 2, np.maximum(res2 / np.maximum(dof, 1), 1e-4**2), sd2[:, None])
-    good = g
+    # The limb's own plane variance, from the planes alone (their least squares, 3 unknowns).
+    pl = planes_ok & np.isfinite(M).all(axis=(-1, -2)) & np.isfinite(b).all(-1)
+    xp = np.linalg.solve(np.where(pl[..., None, None], M0, _EYE3), np.where(pl[..., None], b0, 0.0)[..., None])[..., 0]
+    res2 = np.einsum("fki,fkij,fkj->fk", xp, M0, xp) - 2.0 * (b0 * xp).sum(-1) + _nan0(q)
+    dof = n_planes - 3
+    pl &= dof >= 2
+    sp2 = np.where(pl, np.maximum(res2 / np.maximum(dof, 1), 1e-4**2), sd2[:, None])
+    N[..., :3, :3] = M0 / sp2[..., None, None] + P
+    r[..., :3] = b0 / sp2[..., None] + Pp
+    good &= np.abs(np.linalg.det(np.where(good[..., None, None], N, eye4))) > 0
+    Cfull = np.linalg.inv(np.where(good[..., None, None], N, eye4))
+    z = np.einsum("fkij,fkj->fki", Cfull, np.where(good[..., None], r, 0.0))
+    # Planes that fit this limb much worse than the frame's other limbs hold a wrong plane: their
+    # middle joint is no evidence against the tips.
+    sp_ref = _row_median(np.where(pl, sp2, np.nan))
+    good &= ~(sp2 > options.tip_bias_plane_ratio**2 * sp_ref[:, None])
     beta_hat, c_bb = z[..., 3], Cfull[..., 3, 3]
     good &= np.isfinite(beta_hat) & (c_bb > 0)
     s2 = np.maximum(beta_hat * beta_hat - k * c_bb, 0.0)
@@ -1045,7 +1067,7 @@ def _solve_limbs_once(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, 
             mid, end, cov_end, info_prior, tip_beta = _tip_bias(
                 mid, end, a_lo, cov_end, cov_prior, info_prior, M, b, q[:, lo] + q[:, up], n_planes, sd2, prior,
                 planes_ok & prior_ok & solvable & ((a_lo * a_up).sum(-1) < np.cos(options.tip_bias_min_bend)),
-                _tip_bound(body), np.where(tip_disagree, options.tip_bias_k, options.tip_bias_k_agree), options)
+                planes_ok, _tip_bound(body), np.where(tip_disagree, options.tip_bias_k, options.tip_bias_k_agree), options)
             info = info_planes + info_prior
     else:
         # The paper: planes' least squares; the length fallback where they share one line.

@@ -78,10 +78,20 @@ class CenterlineConfig:
         is the ankle (the foot at a right angle to the shank), if sharper than ``foot_bend_deg``.
     foot_bend_deg : float
     foot_widening : float
-        Without a foot bend, the ankle is where the silhouette becomes this much wider than the
-        shank (the foot seen end-on).
+        Without a foot bend, and without ``ankle_from_sole``, the ankle is where the silhouette
+        becomes this much wider than the shank (the foot seen end-on).
     ankle_fraction : float
-        Without a visible foot bend, the ankle lies this fraction of the lower leg in from the tip.
+        The ankle joint lies this fraction of the lower leg above the sole (with
+        ``ankle_from_sole``; before round 8 only without a visible foot bend, in from the tip).
+        Anthropometry (Drillis & Contini 1966, Winter 2009): ankle height 0.039 H over a lower
+        leg of 0.246 H, i.e. 0.16 barefoot; a shoe's sole (1-3 cm) adds 0.03-0.08. 0.18 (the
+        value since round 1, not changed in round 8) lies between barefoot and a thin sole.
+    ankle_from_sole : bool
+        The ankle point of every leg is ``ankle_fraction`` of the lower leg above the sole, the
+        point where the shank's axis, continued distally, leaves the silhouette (round 8). With
+        a foot seen bent at the ankle, that is the heel's underside below the bend. False (off):
+        round 7's rule, the ankle at the bend of the foot's and shank's skeleton (the foot's
+        mid-height, below the joint), else at ``foot_widening``, else as above.
     leg_merge_fraction : float
         The two legs' paths meeting within this fraction of the upper leg's length below the
         torso core means the legs are apart up to the hips (a straight leg is then whole, not
@@ -161,6 +171,7 @@ class CenterlineConfig:
     foot_bend_deg: float = 40.0
     foot_widening: float = 1.3
     ankle_fraction: float = 0.18
+    ankle_from_sole: bool = True
     leg_merge_fraction: float = 0.35
     leg_drop_fraction: float = 0.4
     tip_tolerance: float = 0.25

@@ -647,13 +647,17 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
         elbow = _at(path, seg_len, min(total, (lengths[0] + extra) * scale))
     if kind == "arm":
         tip = tip_edge + (elbow - tip_edge) * (extra / (extra + lengths[0]))
-    elif ankle is not None:
+    elif ankle is not None and not config.ankle_from_sole:
         tip = ankle
     else:
-        # Foot seen end-on (or no foot): the ankle is about a foot's height in from the end, or
-        # where the silhouette widens from the shank into the foot, if it does.
+        # The ankle joint lies a fixed share of the lower leg above the sole (anthropometry:
+        # config.ankle_fraction), and the sole is where the shank's axis, continued down, leaves
+        # the silhouette (tip_edge). With a foot seen bent at the ankle this is the heel's
+        # underside below the bend: the bend itself is the corner of the foot's and shank's
+        # medial axes, about a foot half-thickness above the sole, i.e. below the joint (round 8).
         tip = tip_edge - d_out * max(r_tip, config.ankle_fraction * lengths[0] * scale)
-        if np.all(np.isfinite(segs[0])):
+        if not config.ankle_from_sole and np.all(np.isfinite(segs[0])):
+            # (Round 7: the foot seen end-on: where the silhouette widens from the shank into the foot.)
             a0, a1 = segs[0, 1], tip_edge
             L = float(np.linalg.norm(a1 - a0))
             if L > 6.0:

@@ -271,6 +271,28 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
     out = np.ascontiguousarray(mask).copy()
     flat_out = out.reshape(-1)
     drop = was & decisive & (share < config.boundary_share)
+    if config.boundary_opposite_share > 0:
+        # Round 7: only a mix of the local person colour F and the plate B can be "less than half
+        # person", and a mix lies between them (share >= 0 up to the noise and the codec's
+        # ringing, a few per cent of the edge's contrast). A pixel that moved away from F, by
+        # more than ``boundary_opposite_share`` of the contrast and by more than the noise
+        # threshold, is no such mix: another part of the person than the window's mean sees (a
+        # dark hand's rim or dark hair next to a white sleeve or a face), and it stays.
+        opposite = (share < -config.boundary_opposite_share) & (share * np.sqrt(c2) < -config.noise_k * sigma)
+        drop &= ~opposite
+    if config.boundary_near_block and drop.any():
+        # The person's colour from the ring pixel's own 4 x 4 block too (where it holds interior
+        # pixels): next to a small part (a hand at a white sleeve's end) the 12-pixel window's
+        # mean is mostly another part's colour; a pixel at least half person by either stays.
+        di = np.flatnonzero(drop)
+        own_n = np.take(counts.reshape(-1), bflat[di])
+        ok_n = own_n >= 2.0 / (q * q)
+        di = di[ok_n]
+        near = np.take(blocks.reshape(-1, 3), bflat[di], axis=0) / own_n[ok_n, None]
+        fbn = near - b[di]
+        c2n = np.einsum("ij,ij->i", fbn, fbn)
+        share_n = np.einsum("ij,ij->i", d[di], fbn) / np.maximum(c2n, 1e-6)
+        drop[di[(c2n > (config.boundary_contrast_k * sigma) ** 2) & (share_n >= config.boundary_share)]] = False
     flat_out[full[drop]] = False
     if config.boundary_grow:
         # Just outside: pixels that are more than half person (and differ from the plate) join.

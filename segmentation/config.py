@@ -69,6 +69,19 @@ class SegmentationConfig:
         A region of shadow candidates on untextured background (where the texture test cannot
         tell) whose border is foreground for at least this share is part of the object, not a
         shadow (a cast shadow lies on the background); 1 disables.
+    shadow_isolated_windows : float
+        Round 7: a region of shadow candidates smaller than ``shadow_anchor_windows`` and
+        farther than this many texture windows from every larger one (and from the largest) is
+        not shadow, whatever its texture (a hand or a face of the floor's colour, darker than
+        it: see :func:`segmentation.difference._isolated_regions`); 0 disables.
+    shadow_anchor_windows : float
+        Area, in texture windows (window side squared), from which a region of shadow
+        candidates is an extended cast shadow that its nearby pieces belong to.
+    shadow_seam_share : float
+        Round 7: a shadow candidate outside the candidates' bulk (a line one or two pixels
+        wide) with more than this share of foreground in its 5 x 5 window is not shadow: the
+        mixed pixels where a white sleeve meets a dark hand look like a shadow on the floor,
+        and the opening would widen that crack until the hand comes off. 1 disables.
     texture_window_frac : float
         Side of the texture window, fraction of the image diagonal (odd, at least 5 pixels).
     open_frac, close_frac : float
@@ -112,6 +125,16 @@ class SegmentationConfig:
         Window (pixels) over which the person's local colour is averaged for that test.
     boundary_share : float
         Share of person a boundary pixel needs to stay (or, with ``boundary_grow``, to join).
+    boundary_opposite_share : float
+        Round 7: a ring pixel is dropped only if it is a mix of the local person colour ``F``
+        and the plate ``B``, which lies between them; a pixel whose difference from the plate
+        points away from ``F``, by more than this share of ``|F - B|`` (beyond a codec's ringing)
+        and by more than ``noise_k`` sigma, stays (a dark hand's rim next to a white sleeve,
+        whose colour the window's mean mostly sees). 0 disables (rounds 1-6).
+    boundary_near_block : bool
+        Round 7: a ring pixel also stays if it is at least half person by the mean of the
+        interior pixels of its own 4 x 4 block (the window's mean next to a small part, a hand
+        at a white sleeve's end, is mostly the other part's colour).
     boundary_grow : bool
         Also judge the ring just outside the boundary, adding its pixels that are mostly person.
     boundary_grow_shadow : bool
@@ -198,6 +221,9 @@ class SegmentationConfig:
     shadow_texture_min_rho: float = 0.3
     shadow_texture_regions: bool = True
     shadow_max_enclosure: float = 0.5
+    shadow_isolated_windows: float = 5.0
+    shadow_anchor_windows: float = 8.0
+    shadow_seam_share: float = 0.5
     texture_window_frac: float = 0.015
     open_frac: float = 0.01
     close_frac: float = 0.0
@@ -211,6 +237,8 @@ class SegmentationConfig:
     boundary_contrast_k: float = 4.0
     boundary_window_px: int = 13
     boundary_share: float = 0.5
+    boundary_opposite_share: float = 0.25
+    boundary_near_block: bool = True
     boundary_grow: bool = True
     boundary_grow_shadow: bool = False
     use_roi: bool = True

@@ -271,6 +271,8 @@ def classify(image: np.ndarray, plate: np.ndarray, sigma: float | np.ndarray, co
         if texture and not flat and shadow.any():
             shadow = candidates & _keeps_texture(image, plate, alpha, candidates, changed & ~candidates, var,
                                                  plate_sigma, config, reduce=texture_reduce)
+            if config.shadow_seam_share < 1.0:
+                shadow = _drop_seams(shadow, candidates, changed, config)
         foreground = changed & ~shadow
         rejected = candidates & ~shadow
     else:
@@ -354,8 +356,59 @@ def classify_region(image: np.ndarray, plate: np.ndarray, sigma: float, config: 
         if keeps is None:
             keeps = _keeps_texture(image, plate, alpha, cand_m, not_cand, var, plate_sigma, config)
         shadow = cand_m & keeps
+        if config.shadow_seam_share < 1.0:
+            shadow = _drop_seams(shadow, cand_m, changed01.view(bool), config)
     foreground = changed01.view(bool) & ~shadow
     return foreground, shadow
+
+
+def _drop_seams(shadow: np.ndarray, candidates: np.ndarray, changed: np.ndarray, config: SegmentationConfig
+                ) -> np.ndarray:
+    """``shadow`` without the thin lines of candidates inside the foreground (round 7).
+
+    Where a white sleeve meets a dark hand, the pixels that mix the two are as dark as a shadow
+    on the floor and of its chromaticity; they form a line one or two pixels wide, too thin
+    for the texture test (which only judges the candidates' bulk, an opened copy, and calls the
+    rest shadow), and the opening of the clean-up then widens that crack until the hand comes
+    off the arm. A candidate outside the bulk where more than ``config.shadow_seam_share`` of
+    the 5 x 5 window is solid foreground (opened by 3 x 3) lies inside the object, not on the
+    background: it is not shadow. (Noise specks on the background have no foreground around them; the mixed pixels
+    along an edge of the silhouette have foreground on one side only, at most about half.)
+
+    Parameters
+    ----------
+    shadow, candidates, changed : (h, w) bool
+    """
+    cand8 = np.ascontiguousarray(candidates).view(np.uint8)
+    bulk = cv2.morphologyEx(cand8, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    thin = cv2.subtract(np.ascontiguousarray(shadow).view(np.uint8), bulk)
+    if not cv2.countNonZero(thin):
+        return shadow
+    # The solid foreground only (opened): a cast shadow's penumbra leaves a line of changed
+    # pixels too light for a shadow candidate along its outline, which is no object.
+    fg = cv2.morphologyEx(cv2.subtract(np.ascontiguousarray(changed).view(np.uint8),
+                                       np.ascontiguousarray(shadow).view(np.uint8)), cv2.MORPH_OPEN,
+                          np.ones((3, 3), np.uint8))
+    share = cv2.blur(cv2.multiply(fg, 255), (5, 5), borderType=cv2.BORDER_CONSTANT)
+    seam = cv2.bitwise_and(thin, cv2.compare(share, 255.0 * config.shadow_seam_share, cv2.CMP_GT))
+    if not cv2.countNonZero(seam):
+        return shadow
+    # A line that runs into the bulk of the candidates is an arm of the cast shadow (the narrow
+    # gap between two legs opens into the shadow at their feet); a seam ends in the object.
+    # Connectivity is looked at around the seams only (their box grown by two windows of the
+    # share test): cheap, and a line that reaches the bulk farther away than that is rare.
+    h, w = candidates.shape
+    x, y, bw, bh = cv2.boundingRect(seam)
+    x0, y0, x1, y1 = max(x - 10, 0), max(y - 10, 0), min(x + bw + 10, w), min(y + bh + 10, h)
+    sub = (slice(y0, y1), slice(x0, x1))
+    n, labels = cv2.connectedComponents(cand8[sub], connectivity=8)
+    joined = np.zeros(n, bool)
+    joined[labels[bulk[sub] > 0]] = True
+    pts = cv2.findNonZero(seam[sub]).reshape(-1, 2)
+    keep = joined[labels[pts[:, 1], pts[:, 0]]]
+    out = np.ascontiguousarray(shadow).copy()
+    out[pts[~keep, 1] + y0, pts[~keep, 0] + x0] = False
+    return out
 
 
 def _local_chroma(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, p: np.ndarray, cand: np.ndarray,
@@ -567,7 +620,11 @@ def _texture_votes(gi: np.ndarray, gb: np.ndarray, a: np.ndarray, wgt: np.ndarra
     slope = cov / np.maximum(vb, 1e-6)
     pixel_says = (rho < config.shadow_texture_min_rho) | (slope >= config.shadow_texture_slope * a)
     if config.shadow_texture_regions:
-        says = _region_decisions(pixel_says, rho, blk, fgd, config, open_foreground=not reduced)
+        # Within a factor 1 / shadow_texture_slope of alpha either way (round 7: a shadow's
+        # slope is alpha; a hand's shading along a plank's edge can give any slope).
+        within = pixel_says & (slope * np.float32(config.shadow_texture_slope) <= a)
+        says = _region_decisions(pixel_says, rho, blk, fgd, config, open_foreground=not reduced, window=win,
+                                 within=within)
     else:
         says = pixel_says
     size = (sl[1].stop - sl[1].start, sl[0].stop - sl[0].start)
@@ -579,14 +636,19 @@ def _texture_votes(gi: np.ndarray, gb: np.ndarray, a: np.ndarray, wgt: np.ndarra
 
 
 def _region_decisions(pixel_says: np.ndarray, rho: np.ndarray, bulk: np.ndarray, foreground: np.ndarray,
-                      config: SegmentationConfig, *, open_foreground: bool = True) -> np.ndarray:
+                      config: SegmentationConfig, *, open_foreground: bool = True, window: int = 0,
+                      within: np.ndarray | None = None) -> np.ndarray:
     """Shadow (True) or not, per pixel, decided once per connected region of candidates.
 
     Pooling the evidence of a region's pixels where the texture is informative: single windows
     fail at a shadow's own edges and on thin shadows. A region whose pixels disagree (a shadow
-    touching a garment of a shadow's colour) keeps the per-pixel decisions.
+    touching a garment of a shadow's colour) keeps the per-pixel decisions. ``window``: the
+    texture window's side (pixels of these arrays), the unit of :func:`_isolated_regions`;
+    ``within``: the pixels whose slope is also at most ``alpha / shadow_texture_slope``: an
+    isolated region (:func:`_isolated_regions`) that the texture could judge stays shadow only
+    if at least 70 % of its informative pixels are ``within``.
     """
-    n_lab, labels = cv2.connectedComponents(bulk, connectivity=8)
+    n_lab, labels, stats, _ = cv2.connectedComponentsWithStats(bulk, connectivity=8)
     informative = (rho >= config.shadow_texture_min_rho) & (labels > 0)
     lab = labels[informative]
     count = np.bincount(lab, minlength=n_lab).astype(np.float64)
@@ -614,9 +676,71 @@ def _region_decisions(pixel_says: np.ndarray, rho: np.ndarray, bulk: np.ndarray,
         # Only where the texture could not tell: a textured shadow between the legs is enclosed
         # too, and the texture test has already seen it is a shadow.
         region[enclosed & ~judged & (region > 0)] = 0
+    if config.shadow_isolated_windows > 0 and window > 0 and n_lab > 2:
+        # Only regions the texture could judge and that fail the two-sided slope test are
+        # suspects (cheap); the distances are computed only when there is one.
+        suspect = judged & (region != 0)
+        if within is not None:
+            strict = np.bincount(lab, weights=within[informative].astype(np.float64), minlength=n_lab)
+            suspect &= strict < 0.7 * np.maximum(count, 1.0)
+        suspect[0] = False
+        if suspect.any():
+            region[_isolated_regions(labels, stats, window, config, suspect)] = 0
     region[0] = 1
     decision = region[labels]
     return np.where(decision < 0, pixel_says, decision > 0)
+
+
+def _isolated_regions(labels: np.ndarray, stats: np.ndarray, window: int, config: SegmentationConfig,
+                      suspects: np.ndarray) -> np.ndarray:
+    """(n_labels,) bool: which ``suspects`` are small regions of shadow candidates far from every large one (round 7).
+
+    A cast shadow is one extended region on the background, attached to the person where they
+    touch the surface; the silhouette cuts it into pieces, but every piece lies next to the
+    rest. A small region of candidates far from the extended ones is something else: a hand or
+    a face of the floor's chromaticity, darker than it, whose shading happens to follow an edge
+    of the plate (a plank's edge across a hand); on a few dozen pixels the texture statistics
+    cannot tell such shading from the plate's texture. Anchors are the regions of at least
+    ``config.shadow_anchor_windows`` texture windows of area, and always the largest region
+    (when the shadow is all small, under an overhead lamp, its biggest piece holds the rest);
+    a region that is not an anchor and is not linked to one by a chain of regions with gaps
+    below ``config.shadow_isolated_windows`` windows is isolated. Label 0 (no region) never is.
+
+    Parameters
+    ----------
+    labels : (h, w) int32
+        Connected regions of candidates (0 = none).
+    stats : (n_labels, 5) int32
+        Their boxes and areas (``cv2.connectedComponentsWithStats``), pixels.
+    window : int
+        Texture window side, pixels of ``labels``.
+    suspects : (n_labels,) bool
+        The regions to judge (the others are returned False).
+    """
+    win2 = float(window * window)
+    area = stats[:, cv2.CC_STAT_AREA].astype(np.float64)
+    anchor = area >= config.shadow_anchor_windows * win2
+    anchor[0] = False
+    anchor[1 + int(np.argmax(area[1:]))] = True
+    todo = np.flatnonzero(suspects & ~anchor)
+    isolated = np.zeros(len(area), bool)
+    if todo.size == 0:
+        return isolated
+    # Regions closer than the reach to each other form one cluster (a chain of pieces along a
+    # foot is one shadow): the candidates grown by half the reach (distance transform of the
+    # rest), then connected.
+    reach = float(config.shadow_isolated_windows * window)
+    grown = cv2.compare(cv2.distanceTransform(cv2.compare(labels, 0, cv2.CMP_EQ), cv2.DIST_L2, 3), 0.5 * reach,
+                        cv2.CMP_LE)
+    _, clusters = cv2.connectedComponents(grown, connectivity=8)
+    held = np.zeros(int(clusters.max()) + 1, bool)
+    held[clusters[anchor[labels]]] = True
+    for j in todo:
+        # One pixel of the region: its first one in the top row of its box.
+        x, y, w = int(stats[j, cv2.CC_STAT_LEFT]), int(stats[j, cv2.CC_STAT_TOP]), int(stats[j, cv2.CC_STAT_WIDTH])
+        x += int(np.argmax(labels[y, x:x + w] == j))
+        isolated[j] = not held[clusters[y, x]]
+    return isolated
 
 
 __all__ = ["Grid", "estimate_gain_noise", "estimate_edge_noise", "plate_gradient", "distortions", "classify",

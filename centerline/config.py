@@ -147,6 +147,24 @@ class CenterlineConfig:
         continuity / flip rules decide) once it reaches ``evidence_flip`` (round 7). The
         default is the bound a single frame's vote needs to count as clear (0.3); None
         disables (round 6's rule).
+    withhold_weak_start : bool
+        Round 8: where a limb pair's left / right rests on nothing (a chain's start, see
+        ``provisional_clear``, with an anatomy vote no larger than that bound) the frame's
+        observations of that pair are withheld (NaN + reason) instead of a coin's toss; the
+        tracks go on. False: round 7 (labelled anyway).
+    arm_reach_margin : float or None
+        Round 8: a triangulated wrist farther from the navel guess than hypot(h1, shoulder half)
+        + the arm's length + this many chest heights is out of reach (its points dropped).
+        None: the looser bound of rounds 1-7 (1.25 (h1 + shoulder half + arm + hand) + 0.1 m).
+    tip_consensus : bool
+        Round 8 (arms): with three or more tip rays on a side, the tip is triangulated from the
+        largest set of rays that meet in one point (hypotheses from pairs of confident tips; at
+        least three rays and most of the side's tip confidence), and a candidate whose ray
+        misses it by more than the whole arm's length is dropped entirely (another body part).
+    head_like_arms : bool
+        Round 8: arm candidates of two views whose tips meet in a head-like fit (tip above the
+        shoulders on the trunk's axis, its "shoulder" hanging down to the navel:
+        ``Labeller._head_like``) are the head: left out before the arms are assigned.
     """
 
     subject_height_m: float | None = None
@@ -188,6 +206,10 @@ class CenterlineConfig:
     weak_anatomy_weight: float | None = 1.0 / 15.0
     sliver_fraction: float = 0.03
     provisional_clear: float | None = 0.3
+    withhold_weak_start: bool = True
+    arm_reach_margin: float | None = 1.0
+    tip_consensus: bool = True
+    head_like_arms: bool = True
 
 
 __all__ = ["CenterlineConfig"]

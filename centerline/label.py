@@ -12,6 +12,11 @@ That fixes the labels up to one global swap, which anatomy and continuity decide
   bend forwards, and the previous frame's wrists.
 Finally a view's segment whose plane misses the 3D axis fitted to the other views, or a tip whose
 ray misses the triangulated point, is dropped (an occluded or mis-detected part).
+Round 8 guards against the gross mistakes that passed those checks: arm candidates that are the
+head (:meth:`Labeller._head_candidates`) are left out before the assignment; an arm's tip comes from
+the largest agreeing set of its rays (:meth:`Labeller._tip_consensus`); a wrist out of the arm's
+reach from the navel is dropped; and a limb pair whose left / right rests on nothing at a chain's
+start is withheld for that frame rather than labelled by a coin's toss.
 """
 from __future__ import annotations
 
@@ -29,7 +34,7 @@ from solver.names import POINTS, SEGMENTS
 from solver.observations import Observations
 
 from .config import CenterlineConfig
-from .fit3d import CandidateArrays, fit_subsets, leave_one_out_planes
+from .fit3d import RAY_CONDITION, CandidateArrays, fit_subsets, leave_one_out_planes
 from .features import FrameObservation, LimbCandidate, ViewFeatures, ViewLabels
 
 log = logging.getLogger(__name__)
@@ -128,6 +133,9 @@ class Labeller:
         # Per kind while its labels are provisional (round 7): the summed anatomy votes (own,
         # hips) since the chain's start, for the current labels; absent = decided.
         self._provisional: dict[str, list[float]] = {}
+        # Per kind: this frame's left / right rests on nothing (a chain's start without a clear
+        # anatomy vote; round 8): its observations are withheld.
+        self._weak_start: dict[str, bool] = {}
 
     def reset(self) -> None:
         """Forget the previous frame (e.g. after a cut)."""
@@ -137,6 +145,7 @@ class Labeller:
         self._prev2d.clear()
         self._votes.clear()
         self._provisional.clear()
+        self._weak_start.clear()
         self._prev_frame = None
 
     # -- geometry -----------------------------------------------------------------------------------
@@ -366,6 +375,20 @@ class Labeller:
             if not per_view:
                 frame_reasons.append(f"{kind}s: no candidates in any view")
                 continue
+            if kind == "arm" and self.config.head_like_arms:
+                # Round 8: candidates whose tips meet another view's in a head-like fit (see
+                # :meth:`_head_like`) are the head, not an arm: left out before the assignment
+                # (with them, a view's real arm is pushed into the wrong side or a mixed one).
+                # Their labels stay "dropped".
+                heads = self._head_candidates(per_view, lengths, navel_m)
+                if heads:
+                    per_view = [[cd for cd in cs if id(cd) not in heads] for cs in per_view]
+                    per_view = [cs for cs in per_view if cs]
+                    frame_reasons.append(f"arms: {len(heads)} candidate(s) were the head (tip above the shoulders on "
+                                         "the trunk's axis, hanging down to the navel), left out")
+                    if not per_view:
+                        frame_reasons.append("arms: no candidates besides the head")
+                        continue
             bits, cost, fits, data = self._assign(per_view, lengths, self._prev.get(kind) if continuous else None)
             total_cost += cost
             sides: list[list[_Cand]] = [[], []]
@@ -385,9 +408,16 @@ class Labeller:
                 for cd in side:
                     store.setdefault(cd.view, [None, None])[side_i] = (frame, _key_points(views[cd.view], kind, cd.index))
             # sides[0] is now the left limb.
+            # Round 8: left / right resting on nothing (a chain's start without a clear anatomy
+            # vote) is a coin's toss; a wrong one puts both limbs a body width off. Such a frame's
+            # observations of this limb pair are withheld (the tracks still go on, so continuity
+            # and the provisional sum carry the next frames), and the legs give the arms no left.
+            withhold = self.config.withhold_weak_start and self._weak_start.get(kind, False)
+            if withhold:
+                frame_reasons.append(f"{kind}s: left/right undetermined at the start of a sequence: withheld")
             if kind == "leg":
                 body_cues["forward"] = self._forward(kind, fits, weighted=self.config.forward_by_consistency)
-                if all(_ok(f.root) for f in fits):
+                if all(_ok(f.root) for f in fits) and not withhold:
                     ld = fits[0].root - fits[1].root
                     ld = ld - (ld @ _Z) * _Z
                     # Only hips about a hip width apart are a trustworthy left direction.
@@ -396,11 +426,34 @@ class Labeller:
             b = self.body
             reach = (b.h1 + b.shoulder_half + float(lengths.sum()) + float(b.hand.max())) if kind == "arm" \
                 else (b.h2 + b.hip_half + float(lengths.sum()))
+            margin = self.config.arm_reach_margin
+            if kind == "arm" and margin is not None:
+                # Round 8: a wrist lies at most the arm's length from its shoulder, and the
+                # shoulder hypot(h1, shoulder half) from the navel; the margin (in chest heights)
+                # covers the navel guess's own error (its 95th percentile ~0.2 m on the dev sessions).
+                bound = math.hypot(b.h1, b.shoulder_half) + float(lengths.sum()) + margin * b.h1
+            else:
+                bound = 1.25 * reach + 0.1
             for side in range(2):
+                far = None
+                if self.config.tip_consensus and kind == "arm":
+                    # Round 8: the tip from the largest set of agreeing rays (one other part's ray
+                    # in a group of three otherwise pulls the point off and survives the check).
+                    tip_c, far = self._tip_consensus(sides[side], lengths)
+                    if _ok(tip_c):
+                        f0 = fits[side]
+                        root = np.full(3, np.nan)
+                        ax = np.where(np.isfinite(f0.axes), f0.axes, f0.axes[::-1])
+                        if _ok(ax):
+                            root = tip_c + lengths[0] * ax[0] + lengths[1] * ax[1]
+                        fits[side] = _Limb3D(tip_c, f0.axes, root, f0.bend, f0.cost, f0.foot)
                 keep = self._inliers(sides[side], fits[side], lengths, data)
+                if far is not None:
+                    # A ray missing the agreed tip by more than the whole limb's length is not
+                    # this limb at all: none of that candidate's pieces are kept.
+                    keep = [(a and not x, p and not x, t and not x) for (a, p, t), x in zip(keep, far)]
                 tip = fits[side].tip
-                if _ok(tip) and _ok(navel_m) and \
-                        _norm(tip - navel_m) > 1.25 * reach + 0.1:
+                if _ok(tip) and _ok(navel_m) and _norm(tip - navel_m) > bound:
                     # A tip out of the body's reach: a wrong correspondence or an ill-conditioned
                     # triangulation; its views' points are dropped.
                     keep = [(a, p, False) for a, p, _ in keep]
@@ -418,6 +471,11 @@ class Labeller:
                     vf = views[cd.view]
                     assert vf is not None
                     cand = (vf.arms if kind == "arm" else vf.legs)[cd.index]
+                    if withhold:
+                        for s in range(2):
+                            if _ok(cand.segments_px[s]):
+                                seg_reason[cd.view][2 * (limb0 + side) + s] = "left/right undetermined (sequence start)"
+                        continue
                     labels_out[kind][cd.view][cd.index] = ("left", "right")[side]
                     for s, ok in ((0, ks0), (1, ks1)):
                         si = 2 * limb + s
@@ -431,7 +489,8 @@ class Labeller:
                     if _ok(cand.tip_px) and kt:
                         pts[0, cd.view, pi] = cand.tip_px
                         pconf[0, cd.view, pi] = cand.tip_confidence
-                points_m[POINTS.index(("left_" if side == 0 else "right_") + ("wrist" if kind == "arm" else "ankle"))] = fits[side].tip
+                if not withhold:
+                    points_m[POINTS.index(("left_" if side == 0 else "right_") + ("wrist" if kind == "arm" else "ankle"))] = fits[side].tip
             seen = np.array([bool(_ok(f.tip)) for f in fits])
             last = self._seen_frame.get(kind, np.full(2, frame))
             self._seen_frame[kind] = np.where(seen, frame, last)
@@ -624,6 +683,7 @@ class Labeller:
         own, hips = self._anatomy_parts(kind, fits, body_cues)
         cont = self._continuity(kind, fits) if continuous else 0.0
         swapped, why = self._swap_rule(kind, own, hips, cont)
+        self._weak_start[kind] = clear is not None and cont == 0.0 and abs(own + hips) <= clear
         if clear is None:
             return swapped, why
         if cont == 0.0:
@@ -737,6 +797,115 @@ class Labeller:
             self._evidence["arm_hips"] = -self._evidence["arm_hips"]
         if "arm" in self._provisional:
             self._provisional["arm"][1] = -self._provisional["arm"][1]
+
+    def _head_like(self, fit: _Limb3D, navel_m: np.ndarray) -> bool:
+        """Whether an arm side's 3D fit is the head (round 8).
+
+        A head whose hair the segmentation lost is thin in the image and passes as an arm tip in
+        several views, consistently (it is one 3D point). In 3D it differs from any arm: its tip
+        lies above the shoulders (more than the chest height ``h1`` above the navel guess) within
+        a shoulder width of the trunk's vertical, and the limb fitted to it hangs from there down
+        the trunk: its root (tip + the arm's lengths along the axes, the shoulder for a real arm)
+        lies less than half a chest height above the navel, where a real arm's shoulder is about
+        ``h1`` above it whatever the arm does (a hand on the head or raised above it included).
+        """
+        if not (_ok(fit.tip) and _ok(fit.root) and _ok(navel_m)):
+            return False
+        b = self.body
+        t, r = fit.tip - navel_m, fit.root - navel_m
+        return bool(t[2] > b.h1 and math.hypot(t[0], t[1]) < b.shoulder_width and r[2] < 0.5 * b.h1)
+
+    def _head_candidates(self, per_view: list[list[_Cand]], lengths: np.ndarray, navel_m: np.ndarray) -> set[int]:
+        """``id`` of the arm candidates that are the head (round 8): every pair of candidates of
+        two views whose joint fit is consistent (cost < 0: rays and planes agree) and head-like
+        (:meth:`_head_like`) marks both. One batched fit of all pairs."""
+        flat = [c for cs in per_view for c in cs]
+        if len(per_view) < 2 or not _ok(navel_m):
+            return set()
+        pairs = [(i, j) for i in range(len(flat)) for j in range(i + 1, len(flat))
+                 if flat[i].view != flat[j].view and _ok(flat[i].ray) and _ok(flat[j].ray)]
+        if not pairs:
+            return set()
+        S = np.zeros((len(pairs), len(flat)), bool)
+        for k, (i, j) in enumerate(pairs):
+            S[k, i] = S[k, j] = True
+        cost, tip, axes = fit_subsets(S, _arrays(flat), lengths, self.config.tip_tolerance)
+        out: set[int] = set()
+        z = np.zeros(3)
+        for k, (i, j) in enumerate(pairs):
+            if not (cost[k] < 0.0 and _ok(tip[k])):
+                continue
+            ax = np.where(np.isfinite(axes[k]), axes[k], axes[k][::-1])
+            if not _ok(ax):
+                continue
+            root = tip[k] + lengths[0] * ax[0] + lengths[1] * ax[1]
+            if self._head_like(_Limb3D(tip[k], axes[k], root, z, float(cost[k]), z), navel_m):
+                out.update((id(flat[i]), id(flat[j])))
+        return out
+
+    def _tip_consensus(self, cands: list[_Cand], lengths: np.ndarray) -> tuple[np.ndarray, list[bool] | None]:
+        """The tip from the largest set of this side's rays that meet in one point (round 8).
+
+        With three or more rays, every pair of confident tips (>= 0.5) gives a hypothesis, its
+        least-squares point; its support is the summed confidence of the rays passing within
+        ``point_outlier_fraction`` of the lower segment's length (ties: the smaller squared
+        misses); the best must count three rays at least and hold most of the side's
+        confidence; the tip is re-triangulated from it. Returns
+        the tip (NaN: fewer than 3 rays or no two that meet) and, per candidate, whether its ray
+        misses that tip by more than the whole limb's length (another body part), or None.
+        """
+        rays = [c.ray for c in cands]
+        idx = [i for i, r in enumerate(rays) if _ok(r)]
+        nan = np.full(3, np.nan)
+        if len(idx) < 3:
+            return nan, None
+        R = np.array([rays[i] for i in idx])
+        c, d = R[:, :3], R[:, 3:]
+        P = np.eye(3)[None] - d[:, :, None] * d[:, None, :]
+        Pc = np.einsum("nij,nj->ni", P, c)
+        tol = self.config.point_outlier_fraction * float(lengths[0])
+
+        def miss(x: np.ndarray) -> np.ndarray:
+            diff = x[None] - c
+            perp = diff - (diff * d).sum(1, keepdims=True) * d
+            return np.sqrt((perp ** 2).sum(1))
+
+        def solve(sel: np.ndarray) -> np.ndarray:
+            A = P[sel].sum(0)
+            if np.linalg.eigvalsh(A)[0] <= RAY_CONDITION:
+                return nan
+            return np.linalg.solve(A, Pc[sel].sum(0))
+
+        # A tip without a clean segment (confidence ~0.3: a foreshortened part, often another
+        # part's end) neither makes a hypothesis nor outvotes clear tips: the support is weighed
+        # by the tips' confidences and must be the majority of the side's.
+        w = np.array([cands[i].weight[2] for i in idx], float)
+        best, best_key = None, None
+        for i, j in itertools.combinations(range(len(idx)), 2):
+            if min(w[i], w[j]) < 0.5:
+                continue
+            x = solve(np.array([i, j]))
+            if not _ok(x):
+                continue
+            m = miss(x)
+            sup = m <= tol
+            if not (sup[i] and sup[j]):
+                continue
+            key = (float(w[sup].sum()), -float((np.minimum(m, tol) ** 2).sum()))
+            if best_key is None or key > best_key:
+                best, best_key = sup, key
+        # Two rays nearly always meet somewhere (a point from opposite cameras slides along the
+        # line of sight): only a third ray through the same point confirms it.
+        if best is None or best.sum() < 3 or best_key[0] <= 0.5 * float(w.sum()):
+            return nan, None
+        x = solve(np.flatnonzero(best))
+        if not _ok(x):
+            return nan, None
+        far = [False] * len(cands)
+        limb = float(lengths.sum())
+        for k, m in zip(idx, miss(x)):
+            far[k] = bool(m > limb)
+        return x, far
 
     def _inliers(self, cands: list[_Cand], fit: _Limb3D, lengths: np.ndarray,
                  data: CandidateArrays | None = None) -> list[tuple[bool, bool, bool]]:

@@ -74,8 +74,10 @@ class LimbOptions:
     tip_bias_k_agree : float
         The ``k`` where the views' tips agree along the axis within the lines' own noise (the
         test of :func:`_tip_consensus` without ``tip_sigma``): no sign of a lost hand, so only a
-        4-sigma length discrepancy moves the tip (pixel noise alone: 2-sigma tests fired 3.7 % of
-        the time and cost accuracy).
+        6-sigma length discrepancy moves the tip. Under pixel noise alone the planes' middle joint
+        along the axis has heavier tails than its first-order variance says (measured: std 1.2,
+        0.4-0.6 % beyond 4 sigma instead of 0.006 %), so 2- and 4-sigma levels there moved
+        correct wrists by up to a hand.
     tip_bias_plane_ratio : float
         The length test skips a limb whose planes fit it (rms distance at the free solution) worse
         than this times the median of the frame's limbs: a wrong plane among them makes a wrong
@@ -108,7 +110,7 @@ class LimbOptions:
     outlier_max_axis_std: float = 0.1
     tip_bias: str = "proximal"
     tip_bias_k: float = 4.0
-    tip_bias_k_agree: float = 16.0
+    tip_bias_k_agree: float = 36.0
     tip_bias_plane_ratio: float = 2.0
     tip_bias_min_bend: float = float(np.deg2rad(5.0))
     tip_sigma: float = 0.1
@@ -598,6 +600,7 @@ def _tip_bias(mid: np.ndarray, end: np.ndarray, a: np.ndarray, cov_end: np.ndarr
     dof = n_planes - 3
     pl &= dof >= 2
     sp2 = np.where(pl, np.maximum(res2 / np.maximum(dof, 1), 1e-4**2), sd2[:, None])
+    sp_ref = _row_median(np.where(pl, sp2, np.nan))
     N[..., :3, :3] = M0 / sp2[..., None, None] + P
     r[..., :3] = b0 / sp2[..., None] + Pp
     good &= np.abs(np.linalg.det(np.where(good[..., None, None], N, eye4))) > 0
@@ -605,7 +608,6 @@ def _tip_bias(mid: np.ndarray, end: np.ndarray, a: np.ndarray, cov_end: np.ndarr
     z = np.einsum("fkij,fkj->fki", Cfull, np.where(good[..., None], r, 0.0))
     # Planes that fit this limb much worse than the frame's other limbs hold a wrong plane: their
     # middle joint is no evidence against the tips.
-    sp_ref = _row_median(np.where(pl, sp2, np.nan))
     good &= ~(sp2 > options.tip_bias_plane_ratio**2 * sp_ref[:, None])
     beta_hat, c_bb = z[..., 3], Cfull[..., 3, 3]
     good &= np.isfinite(beta_hat) & (c_bb > 0)

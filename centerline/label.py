@@ -811,9 +811,14 @@ class Labeller:
         """
         if not (_ok(fit.tip) and _ok(fit.root) and _ok(navel_m)):
             return False
+        return bool(self._head_like_rows(fit.tip[None], fit.root[None], navel_m)[0])
+
+    def _head_like_rows(self, tip: np.ndarray, root: np.ndarray, navel_m: np.ndarray) -> np.ndarray:
+        """:meth:`_head_like` of Q fits' tips and roots (Q, 3) (NaN rows: False): (Q,) bool."""
         b = self.body
-        t, r = fit.tip - navel_m, fit.root - navel_m
-        return bool(t[2] > b.h1 and math.hypot(t[0], t[1]) < b.shoulder_width and r[2] < 0.5 * b.h1)
+        t, r = tip - navel_m, root - navel_m
+        with np.errstate(invalid="ignore"):
+            return (t[:, 2] > b.h1) & (np.hypot(t[:, 0], t[:, 1]) < b.shoulder_width) & (r[:, 2] < 0.5 * b.h1)
 
     def _head_candidates(self, per_view: list[list[_Cand]], lengths: np.ndarray, navel_m: np.ndarray) -> set[int]:
         """``id`` of the arm candidates that are the head (round 8): every pair of candidates of
@@ -830,17 +835,14 @@ class Labeller:
         for k, (i, j) in enumerate(pairs):
             S[k, i] = S[k, j] = True
         cost, tip, axes = fit_subsets(S, _arrays(flat), lengths, self.config.tip_tolerance)
+        ax = np.where(np.isfinite(axes), axes, axes[:, ::-1])       # a missing axis: straight limb
+        root = tip + lengths[0] * ax[:, 0] + lengths[1] * ax[:, 1]
+        with np.errstate(invalid="ignore"):
+            head = (cost < 0.0) & self._head_like_rows(tip, root, navel_m)
         out: set[int] = set()
-        z = np.zeros(3)
-        for k, (i, j) in enumerate(pairs):
-            if not (cost[k] < 0.0 and _ok(tip[k])):
-                continue
-            ax = np.where(np.isfinite(axes[k]), axes[k], axes[k][::-1])
-            if not _ok(ax):
-                continue
-            root = tip[k] + lengths[0] * ax[0] + lengths[1] * ax[1]
-            if self._head_like(_Limb3D(tip[k], axes[k], root, z, float(cost[k]), z), navel_m):
-                out.update((id(flat[i]), id(flat[j])))
+        for k in np.flatnonzero(head):
+            i, j = pairs[k]
+            out.update((id(flat[i]), id(flat[j])))
         return out
 
     def _tip_consensus(self, cands: list[_Cand], lengths: np.ndarray) -> tuple[np.ndarray, list[bool] | None]:
@@ -880,23 +882,30 @@ class Labeller:
         # part's end) neither makes a hypothesis nor outvotes clear tips: the support is weighed
         # by the tips' confidences and must be the majority of the side's.
         w = np.array([cands[i].weight[2] for i in idx], float)
-        best, best_key = None, None
-        for i, j in itertools.combinations(range(len(idx)), 2):
-            if min(w[i], w[j]) < 0.5:
-                continue
-            x = solve(np.array([i, j]))
-            if not _ok(x):
-                continue
-            m = miss(x)
-            sup = m <= tol
-            if not (sup[i] and sup[j]):
-                continue
-            key = (float(w[sup].sum()), -float((np.minimum(m, tol) ** 2).sum()))
-            if best_key is None or key > best_key:
-                best, best_key = sup, key
+        ij = np.array([(i, j) for i, j in itertools.combinations(range(len(idx)), 2) if min(w[i], w[j]) >= 0.5], int)
+        if ij.size == 0:
+            return nan, None
+        A = P[ij[:, 0]] + P[ij[:, 1]]                               # (Q, 3, 3) each pair's normal equations
+        good = np.linalg.eigvalsh(A)[:, 0] > RAY_CONDITION
+        if not np.any(good):
+            return nan, None
+        ij, A = ij[good], A[good]
+        X = np.linalg.solve(A, (Pc[ij[:, 0]] + Pc[ij[:, 1]])[..., None])[..., 0]   # (Q, 3)
+        diff = X[:, None, :] - c[None]
+        perp = diff - (diff * d[None]).sum(-1, keepdims=True) * d[None]
+        m = np.sqrt((perp ** 2).sum(-1))                            # (Q, n) each ray's miss
+        sup = m <= tol
+        q = np.arange(len(ij))
+        ok = sup[q, ij[:, 0]] & sup[q, ij[:, 1]]
+        if not np.any(ok):
+            return nan, None
+        weight = np.where(ok, (sup * w[None]).sum(1), -np.inf)
+        spread = (np.minimum(m, tol) ** 2).sum(1)
+        k = int(np.lexsort((spread, -weight))[0])                    # most support, then least spread
+        best, best_w = sup[k], float(weight[k])
         # Two rays nearly always meet somewhere (a point from opposite cameras slides along the
         # line of sight): only a third ray through the same point confirms it.
-        if best is None or best.sum() < 3 or best_key[0] <= 0.5 * float(w.sum()):
+        if best.sum() < 3 or best_w <= 0.5 * float(w.sum()):
             return nan, None
         x = solve(np.flatnonzero(best))
         if not _ok(x):

@@ -77,11 +77,6 @@ class SegmentationConfig:
     shadow_anchor_windows : float
         Area, in texture windows (window side squared), from which a region of shadow
         candidates is an extended cast shadow that its nearby pieces belong to.
-    shadow_seam_share : float
-        Round 7: a shadow candidate outside the candidates' bulk (a line one or two pixels
-        wide) with more than this share of foreground in its 5 x 5 window is not shadow: the
-        mixed pixels where a white sleeve meets a dark hand look like a shadow on the floor,
-        and the opening would widen that crack until the hand comes off. 1 disables.
     texture_window_frac : float
         Side of the texture window, fraction of the image diagonal (odd, at least 5 pixels).
     open_frac, close_frac : float
@@ -223,7 +218,6 @@ class SegmentationConfig:
     shadow_max_enclosure: float = 0.5
     shadow_isolated_windows: float = 5.0
     shadow_anchor_windows: float = 8.0
-    shadow_seam_share: float = 0.5
     texture_window_frac: float = 0.015
     open_frac: float = 0.01
     close_frac: float = 0.0

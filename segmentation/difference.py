@@ -271,8 +271,6 @@ def classify(image: np.ndarray, plate: np.ndarray, sigma: float | np.ndarray, co
         if texture and not flat and shadow.any():
             shadow = candidates & _keeps_texture(image, plate, alpha, candidates, changed & ~candidates, var,
                                                  plate_sigma, config, reduce=texture_reduce)
-            if config.shadow_seam_share < 1.0:
-                shadow = _drop_seams(shadow, candidates, changed, config)
         foreground = changed & ~shadow
         rejected = candidates & ~shadow
     else:
@@ -356,59 +354,8 @@ def classify_region(image: np.ndarray, plate: np.ndarray, sigma: float, config: 
         if keeps is None:
             keeps = _keeps_texture(image, plate, alpha, cand_m, not_cand, var, plate_sigma, config)
         shadow = cand_m & keeps
-        if config.shadow_seam_share < 1.0:
-            shadow = _drop_seams(shadow, cand_m, changed01.view(bool), config)
     foreground = changed01.view(bool) & ~shadow
     return foreground, shadow
-
-
-def _drop_seams(shadow: np.ndarray, candidates: np.ndarray, changed: np.ndarray, config: SegmentationConfig
-                ) -> np.ndarray:
-    """``shadow`` without the thin lines of candidates inside the foreground (round 7).
-
-    Where a white sleeve meets a dark hand, the pixels that mix the two are as dark as a shadow
-    on the floor and of its chromaticity; they form a line one or two pixels wide, too thin
-    for the texture test (which only judges the candidates' bulk, an opened copy, and calls the
-    rest shadow), and the opening of the clean-up then widens that crack until the hand comes
-    off the arm. A candidate outside the bulk where more than ``config.shadow_seam_share`` of
-    the 5 x 5 window is solid foreground (opened by 3 x 3) lies inside the object, not on the
-    background: it is not shadow. (Noise specks on the background have no foreground around them; the mixed pixels
-    along an edge of the silhouette have foreground on one side only, at most about half.)
-
-    Parameters
-    ----------
-    shadow, candidates, changed : (h, w) bool
-    """
-    cand8 = np.ascontiguousarray(candidates).view(np.uint8)
-    bulk = cv2.morphologyEx(cand8, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
-    thin = cv2.subtract(np.ascontiguousarray(shadow).view(np.uint8), bulk)
-    if not cv2.countNonZero(thin):
-        return shadow
-    # The solid foreground only (opened): a cast shadow's penumbra leaves a line of changed
-    # pixels too light for a shadow candidate along its outline, which is no object.
-    fg = cv2.morphologyEx(cv2.subtract(np.ascontiguousarray(changed).view(np.uint8),
-                                       np.ascontiguousarray(shadow).view(np.uint8)), cv2.MORPH_OPEN,
-                          np.ones((3, 3), np.uint8))
-    share = cv2.blur(cv2.multiply(fg, 255), (5, 5), borderType=cv2.BORDER_CONSTANT)
-    seam = cv2.bitwise_and(thin, cv2.compare(share, 255.0 * config.shadow_seam_share, cv2.CMP_GT))
-    if not cv2.countNonZero(seam):
-        return shadow
-    # A line that runs into the bulk of the candidates is an arm of the cast shadow (the narrow
-    # gap between two legs opens into the shadow at their feet); a seam ends in the object.
-    # Connectivity is looked at around the seams only (their box grown by two windows of the
-    # share test): cheap, and a line that reaches the bulk farther away than that is rare.
-    h, w = candidates.shape
-    x, y, bw, bh = cv2.boundingRect(seam)
-    x0, y0, x1, y1 = max(x - 10, 0), max(y - 10, 0), min(x + bw + 10, w), min(y + bh + 10, h)
-    sub = (slice(y0, y1), slice(x0, x1))
-    n, labels = cv2.connectedComponents(cand8[sub], connectivity=8)
-    joined = np.zeros(n, bool)
-    joined[labels[bulk[sub] > 0]] = True
-    pts = cv2.findNonZero(seam[sub]).reshape(-1, 2)
-    keep = joined[labels[pts[:, 1], pts[:, 0]]]
-    out = np.ascontiguousarray(shadow).copy()
-    out[pts[~keep, 1] + y0, pts[~keep, 0] + x0] = False
-    return out
 
 
 def _local_chroma(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, p: np.ndarray, cand: np.ndarray,

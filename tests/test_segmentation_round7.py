@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 
 from segmentation import SegmentationConfig, make_background_model
-from segmentation.difference import _drop_seams
 
 
 def _scene(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -70,22 +69,3 @@ def test_isolated_rule_is_what_keeps_the_hand() -> None:
     sil = make_background_model("plate", plate=plate, config=off).segment(frame)
     assert sil.mask[hand].mean() <= 0.2
     assert sil.mask[shadow].mean() <= 0.02
-
-
-def test_seam_inside_object_is_not_shadow_but_a_gap_into_the_shadow_is() -> None:
-    h, w = 40, 60
-    changed = np.zeros((h, w), bool)
-    cand = np.zeros((h, w), bool)
-    # A sleeve (cols 5-24) and a hand (cols 26-34) with a 1-pixel seam of candidates between.
-    changed[10:20, 5:35] = True
-    cand[10:20, 25] = True
-    # Two legs with a 1-pixel gap of candidates that runs down into a big shadow (rows 30-39).
-    changed[22:30, 40:46] = True
-    changed[22:30, 47:53] = True
-    cand[22:30, 46] = True
-    cand[30:40, 38:58] = True
-    changed |= cand
-    out = _drop_seams(cand.copy(), cand, changed, SegmentationConfig())
-    assert not out[11:19, 25].any()           # the seam is foreground now (but its two end pixels)
-    assert out[22:30, 46].all()                # the gap between the legs stays shadow
-    assert out[30:40, 38:58].all()             # and so does the shadow itself

@@ -604,12 +604,16 @@ def _tip_bias(mid: np.ndarray, end: np.ndarray, a: np.ndarray, cov_end: np.ndarr
     N[..., :3, :3] = M0 / sp2[..., None, None] + P
     r[..., :3] = b0 / sp2[..., None] + Pp
     good &= np.abs(np.linalg.det(np.where(good[..., None, None], N, eye4))) > 0
-    Cfull = np.linalg.inv(np.where(good[..., None, None], N, eye4))
-    z = np.einsum("fkij,fkj->fki", Cfull, np.where(good[..., None], r, 0.0))
+    # One solve for the solution and the last column of N^-1 (all of the inverse that is needed).
+    rhs2 = np.zeros(mid.shape[:2] + (4, 2))
+    rhs2[..., 0] = np.where(good[..., None], r, 0.0)
+    rhs2[..., 3, 1] = 1.0
+    sol2 = np.linalg.solve(np.where(good[..., None, None], N, eye4), rhs2)
+    z, c_col = sol2[..., 0], sol2[..., 1]  # c_col = N^-1 e_4: (C_xb, C_bb)
     # Planes that fit this limb much worse than the frame's other limbs hold a wrong plane: their
     # middle joint is no evidence against the tips.
     good &= ~(sp2 > options.tip_bias_plane_ratio**2 * sp_ref[:, None])
-    beta_hat, c_bb = z[..., 3], Cfull[..., 3, 3]
+    beta_hat, c_bb = z[..., 3], c_col[..., 3]
     good &= np.isfinite(beta_hat) & (c_bb > 0)
     s2 = np.maximum(beta_hat * beta_hat - k * c_bb, 0.0)
     if options.tip_bias == "proximal":
@@ -622,7 +626,7 @@ def _tip_bias(mid: np.ndarray, end: np.ndarray, a: np.ndarray, cov_end: np.ndarr
     with np.errstate(invalid="ignore", divide="ignore"):
         beta = np.where(move, beta_hat * s2 / (s2 + c_bb), 0.0)
         beta = np.clip(beta, -bound, bound)
-        x = z[..., :3] + Cfull[..., :3, 3] / np.where(move, c_bb, 1.0)[..., None] * (beta - beta_hat)[..., None]
+        x = z[..., :3] + c_col[..., :3] / np.where(move, c_bb, 1.0)[..., None] * (beta - beta_hat)[..., None]
         var_b = np.where(move, s2 * c_bb / (s2 + c_bb), 0.0)
     aa = a0[..., :, None] * a0[..., None, :]
     mid = np.where(move[..., None], x, mid)

@@ -95,8 +95,15 @@ def clean(raw: np.ndarray, person_height_px: float, config: SegmentationConfig, 
         # A separate piece whose surroundings are mostly shadow is a piece of that shadow the
         # colour / texture tests got wrong (wood grain, a penumbra), not a hand: a hand separated
         # by a thin gap is surrounded by background and by the rest of the person.
+        ring_shadow = shadow
+        if config.component_shadow_bulk and np.count_nonzero(keep) > 1:
+            # Round 7: the shadow's bulk only (opened by 3 x 3): the mixed pixels along the edges of
+            # a bare leg or arm of the floor's colour are lines of "shadow" one or two pixels wide
+            # all around it, and the piece of leg below the shorts went as a piece of shadow.
+            sh8 = shadow.view(np.uint8) if shadow.dtype == bool else (np.asarray(shadow) != 0).view(np.uint8)
+            ring_shadow = cv2.morphologyEx(np.ascontiguousarray(sh8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
         for j in np.flatnonzero(keep):
-            if j != main and _shadow_border(contours[outer[j]], boxes[j], shadow) >= config.component_max_shadow_border:
+            if j != main and _shadow_border(contours[outer[j]], boxes[j], ring_shadow) >= config.component_max_shadow_border:
                 keep[j] = False
     discarded = int(areas[big & ~keep].sum())
     kept = [contours[i] for i in outer[keep]]

@@ -99,6 +99,10 @@ class SegmentationConfig:
     component_max_shadow_border : float
         ... unless this share (or more) of the ring around it is shadow: then it is a piece of
         the shadow that the colour and texture tests got wrong; 1 disables.
+    component_shadow_bulk : bool
+        Round 7: that ring share counts the bulk of the shadow only (opened by 3 x 3), not the
+        lines of mixed pixels, one or two pixels wide, that the shadow test finds along the
+        edges of a bare leg or arm of the floor's colour.
     component_edge_noise : bool
         ... nor if the edge-noise model (``edge_noise``) explains most of its pixels (a codec's
         smear at a bookshelf's edges).
@@ -224,6 +228,7 @@ class SegmentationConfig:
     component_min_frac: float = 0.01
     component_gap_frac: float = 0.25
     component_max_shadow_border: float = 0.5
+    component_shadow_bulk: bool = True
     component_edge_noise: bool = True
     hole_max_frac: float = 0.03
     hole_changed_share: float = 0.5

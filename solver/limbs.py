@@ -69,8 +69,10 @@ class LimbOptions:
         and middle joint are moved by the shrunk ``beta``. ``"both"``: displacements either way.
         ``"off"``: the tips are trusted as before (the value of earlier versions).
     tip_bias_k : float
-        The ``k`` of that estimate: a displacement below ``sqrt(k)`` of its own std changes nothing
-        (4: about a 2-sigma test, graded, not a switch).
+        The ``k`` of that estimate where the tips disagree along the axis (a sign of lost hands): a
+        displacement below ``sqrt(k)`` of its own std changes nothing (6.25: a 2.5-sigma test,
+        graded, not a switch; 4 gained 1 mm more on the lateral session with lost hands and lost
+        0.4-0.5 mm on two sessions with intact hands, seed 5151).
     tip_bias_k_agree : float
         The ``k`` where the views' tips agree along the axis within the lines' own noise (the
         test of :func:`_tip_consensus` without ``tip_sigma``): no sign of a lost hand, so only a
@@ -109,7 +111,7 @@ class LimbOptions:
     outlier_rounds: int = 2
     outlier_max_axis_std: float = 0.1
     tip_bias: str = "proximal"
-    tip_bias_k: float = 4.0
+    tip_bias_k: float = 6.25
     tip_bias_k_agree: float = 36.0
     tip_bias_plane_ratio: float = 2.0
     tip_bias_min_bend: float = float(np.deg2rad(5.0))

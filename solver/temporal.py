@@ -17,7 +17,7 @@ The pass, per joint, on joints (F, 15, 3) metres with frame times (F,) seconds:
    neighbour, so a fast but smooth move is never removed. A joint above the threshold is set
    undetermined.
 2. **Gaps** (:func:`fill_gaps`). A run of at most ``max_gap_s`` seconds of undetermined frames with a
-   determined frame on both sides is interpolated (cubic Hermite, end velocities from the
+   determined frame on both sides, no farther apart than ``max_speed_m_s`` allows, is interpolated (cubic Hermite, end velocities from the
    neighbouring frames; linear when a side has only one frame); never extrapolated past the last
    determined frame.
 3. **Smoothing** (``smooth``, on by default): every kept joint becomes the average of itself and
@@ -70,7 +70,9 @@ class TemporalOptions:
         Threshold in units of the joint's robust scatter (the median prediction error).
     max_speed_m_s : float
         A physically plausible joint speed, m/s: the threshold is never below this speed times
-        the time to the nearest determined neighbour (a fast smooth move stays).
+        the time to the nearest determined neighbour (a fast smooth move stays); and a gap is
+        filled only if its two ends are within this speed times the gap's time of each other
+        (farther apart, one end is wrong: interpolating would spread its error over the gap).
     max_accel_m_s2 : float
         A physically plausible acceleration, m/s^2 (40 = 4 g): the threshold is never above
         ``0.5 * max_accel_m_s2 * window_s**2`` (0.2 m by default), the deviation from a straight
@@ -320,7 +322,7 @@ def _trailing_count(values: np.ndarray, back: int, ahead: int) -> np.ndarray:
 
 
 def fill_gaps(joints_m: np.ndarray, times_s: np.ndarray, *, max_gap: int,
-              cubic: bool = False) -> tuple[np.ndarray, np.ndarray]:
+              cubic: bool = False, max_speed_m_s: float = float("inf")) -> tuple[np.ndarray, np.ndarray]:
     """Interpolate runs of at most ``max_gap`` undetermined frames between determined frames.
 
     Cubic Hermite between the gap's two bracketing frames, with end velocities from one more
@@ -336,6 +338,10 @@ def fill_gaps(joints_m: np.ndarray, times_s: np.ndarray, *, max_gap: int,
         Seconds, increasing.
     max_gap : int
         Longest run filled, frames.
+    cubic : bool
+        Cubic Hermite instead of linear interpolation.
+    max_speed_m_s : float
+        A gap whose two ends are farther apart than this speed times their time apart stays open.
 
     Returns
     -------
@@ -356,6 +362,16 @@ def fill_gaps(joints_m: np.ndarray, times_s: np.ndarray, *, max_gap: int,
     gap = ~det & (prev >= 0) & (nxt < F) & (nxt - prev - 1 <= max_gap)
     if not gap.any():
         return x, was
+    if math.isfinite(max_speed_m_s):
+        # Ends farther apart than a plausible move over the gap: one of them is wrong, so
+        # interpolating between them would only spread the error over the gap.
+        pc, qc = np.clip(prev, 0, F - 1), np.clip(nxt, 0, F - 1)
+        jj = np.arange(J)[None, :]
+        with np.errstate(invalid="ignore"):
+            chord = np.linalg.norm(x[qc, jj] - x[pc, jj], axis=-1)
+            gap &= chord <= max_speed_m_s * (t[qc] - t[pc])
+        if not gap.any():
+            return x, was
     f, j = np.nonzero(gap)
     p, q = prev[f, j], nxt[f, j]
     # The determined frame before p and after q (for the end velocities), if adjacent-ish.
@@ -435,7 +451,8 @@ def temporal_pass(joints_m: np.ndarray, times_s: np.ndarray, body: "Body | None"
         with np.errstate(invalid="ignore"):
             removed = np.isfinite(res) & np.isfinite(thr) & (res > thr)
     cleaned = np.where(removed[..., None], np.nan, x)
-    out, was = fill_gaps(cleaned, t, max_gap=g, cubic=options.interpolation == "cubic")
+    out, was = fill_gaps(cleaned, t, max_gap=g, cubic=options.interpolation == "cubic",
+                         max_speed_m_s=options.max_speed_m_s)
     if options.smooth > 0 and F >= 3:
         # Light smoothing of the kept joints: the average (weight ``smooth``) of the joint and its
         # neighbours' robust fit, the neighbours being the cleaned ones (no outlier, no fill).

@@ -117,6 +117,9 @@ def test_gap_fill_is_linear_between_the_bracketing_frames():
     assert np.allclose(out[:, 0, 0], np.arange(6) * 0.1)
     out, was = fill_gaps(x, np.arange(6) / FPS, max_gap=1)
     assert not was.any() and np.isnan(out[2:4]).all()
+    # Ends 0.3 m apart over 0.1 s (3 m/s): filled at a plausible 4 m/s, left open at 2 m/s.
+    assert fill_gaps(x, np.arange(6) / FPS, max_gap=2, max_speed_m_s=4.0)[1].sum() == 2
+    assert not fill_gaps(x, np.arange(6) / FPS, max_gap=2, max_speed_m_s=2.0)[1].any()
 
 
 def _messy(n: int = 120, seed: int = 5) -> tuple[np.ndarray, np.ndarray]:

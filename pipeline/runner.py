@@ -1,6 +1,7 @@
 """The per-frame part of 'silmocap run' (main process): batch solving and everything a frame logs."""
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import asdict, is_dataclass
 from typing import Any, Callable
@@ -15,6 +16,8 @@ from solver.temporal import FILLED, REMOVED, REPLACED, TemporalOptions, temporal
 from .log import REPROJECTION_RGBA, LogWriter, Overlay, side_color
 from .process import frame_delay_hook, frame_diagnostics
 from .session import Session, frame_time_ns
+
+logger = logging.getLogger(__name__)
 
 _SKELETON_RGBA = (0.7, 0.7, 0.7, 0.8)
 _BONE_INDEX = np.array([(JOINT_INDEX[a], JOINT_INDEX[b]) for a, b in BONES])
@@ -173,14 +176,21 @@ class FrameWriter:
             t0, c0 = time.perf_counter(), time.thread_time()
             raw = np.stack(self._raw_joints)  # (B, 15, 3): history, the ready frames, the held ones
             times = np.asarray(self._raw_frames, float) / self.fps
-            result = temporal_pass(raw, times, self.session.body, options=self.temporal)
             first = len(self._raw_joints) - len(self.held) - n
-            joints = result.joints_m[first:first + n]
-            flags = result.flags[first:first + n]
-            reasons = [[result.reason(first + k, j) for j in range(len(JOINTS))] for k in range(n)]
-            filled = [[JOINTS[j] for j in np.flatnonzero(np.isin(flags[k], (FILLED, REPLACED)))] for k in range(n)]
-            self.temporal_counts["filled"] += int(np.isin(flags, (FILLED, REPLACED)).sum())
-            self.temporal_counts["removed"] += int(np.isin(flags, (REMOVED, REPLACED)).sum())
+            try:
+                result = temporal_pass(raw, times, self.session.body, options=self.temporal)
+            except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
+                # One odd buffer must not stop a long run: its frames keep the solver's joints.
+                logger.warning("frames %d-%d: temporal pass failed (%s: %s); the solver's joints are logged",
+                               ready[0][0], ready[-1][0], type(exc).__name__, exc)
+                result = None
+            if result is not None:
+                joints = result.joints_m[first:first + n]
+                flags = result.flags[first:first + n]
+                reasons = [[result.reason(first + k, j) for j in range(len(JOINTS))] for k in range(n)]
+                filled = [[JOINTS[j] for j in np.flatnonzero(np.isin(flags[k], (FILLED, REPLACED)))] for k in range(n)]
+                self.temporal_counts["filled"] += int(np.isin(flags, (FILLED, REPLACED)).sum())
+                self.temporal_counts["removed"] += int(np.isin(flags, (REMOVED, REPLACED)).sum())
             # Keep only what later windows read: the history and the frames still held.
             drop = max(0, len(self._raw_joints) - len(self.held) - self._keep)
             del self._raw_joints[:drop], self._raw_frames[:drop]

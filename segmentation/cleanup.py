@@ -103,7 +103,8 @@ def clean(raw: np.ndarray, person_height_px: float, config: SegmentationConfig, 
             sh8 = shadow.view(np.uint8) if shadow.dtype == bool else (np.asarray(shadow) != 0).view(np.uint8)
             ring_shadow = cv2.morphologyEx(np.ascontiguousarray(sh8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
         for j in np.flatnonzero(keep):
-            if j != main and _shadow_border(contours[outer[j]], boxes[j], ring_shadow) >= config.component_max_shadow_border:
+            if j != main and \
+                    _shadow_border(contours[outer[j]], boxes[j], ring_shadow) >= config.component_max_shadow_border:
                 keep[j] = False
     discarded = int(areas[big & ~keep].sum())
     kept = [contours[i] for i in outer[keep]]

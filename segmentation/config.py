@@ -70,13 +70,16 @@ class SegmentationConfig:
         tell) whose border is foreground for at least this share is part of the object, not a
         shadow (a cast shadow lies on the background); 1 disables.
     shadow_isolated_windows : float
-        Round 7: a region of shadow candidates smaller than ``shadow_anchor_windows`` and
-        farther than this many texture windows from every larger one (and from the largest) is
-        not shadow, whatever its texture (a hand or a face of the floor's colour, darker than
-        it: see :func:`segmentation.difference._isolated_regions`); 0 disables.
+        Round 7: a region of shadow candidates that the texture test could judge but whose
+        slope is within a factor ``1 / shadow_texture_slope`` of alpha on less than 70 % of its
+        informative pixels, that is not an anchor (``shadow_anchor_windows``) and is not linked
+        to one by a chain of regions with gaps below this many texture windows, is not shadow
+        (a hand or a face of the floor's colour, darker than it, whose shading follows a plank's
+        edge: see :func:`segmentation.difference._isolated_regions`); 0 disables.
     shadow_anchor_windows : float
         Area, in texture windows (window side squared), from which a region of shadow
-        candidates is an extended cast shadow that its nearby pieces belong to.
+        candidates is an extended cast shadow that its nearby pieces belong to (the largest
+        region always is one).
     texture_window_frac : float
         Side of the texture window, fraction of the image diagonal (odd, at least 5 pixels).
     open_frac, close_frac : float

@@ -640,7 +640,9 @@ def _region_decisions(pixel_says: np.ndarray, rho: np.ndarray, bulk: np.ndarray,
 
 def _isolated_regions(labels: np.ndarray, stats: np.ndarray, window: int, config: SegmentationConfig,
                       suspects: np.ndarray) -> np.ndarray:
-    """(n_labels,) bool: which ``suspects`` are small regions of shadow candidates far from every large one (round 7).
+    """(n_labels,) bool: the ``suspects`` that are small regions of candidates far from every large one.
+
+    Round 7.
 
     A cast shadow is one extended region on the background, attached to the person where they
     touch the surface; the silhouette cuts it into pieces, but every piece lies next to the

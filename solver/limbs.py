@@ -68,6 +68,10 @@ class LimbOptions:
         positive-part estimate ``max(0, beta_hat^2 - tip_bias_k var(beta_hat))``, and the end point
         and middle joint are moved by the shrunk ``beta``. ``"both"``: displacements either way.
         ``"off"``: the tips are trusted as before (the value of earlier versions).
+    tip_bias_limbs : tuple of str
+        The limbs (:data:`solver.names.LIMBS`) ``tip_bias`` applies to. Default the arms: the
+        model is a lost hand (the bound is the body's hand length). With the legs too (the bound
+        scaled to the lower leg) seed 5151 gained 0.2 mm pooled and seed 2027 lost 0.2 mm.
     tip_bias_k : float
         The ``k`` of that estimate where the tips disagree along the axis (a sign of lost hands): a
         displacement below ``sqrt(k)`` of its own std changes nothing (6.25: a 2.5-sigma test,
@@ -88,6 +92,15 @@ class LimbOptions:
         Radians: the length test needs the solved axes bent at least this much (below, the planes'
         middle joint along the axis rests on a bend that line errors of a few pixels fake: 2-16
         degrees were seen on straight arms from segmented masks).
+    tip_consensus : bool
+        Also set aside, per limb, the views whose tips lie proximal of the others' along the axis
+        beyond ``tip_sigma`` (:func:`_tip_consensus`, the one test that also works on straight
+        limbs). Default off: on segmented renders the tips' own scatter (about 0.075 of the
+        segment per view, measured on truth masks) is a third of a lost hand's shift, so it rarely
+        fires where hands are lost and sometimes where they are not (seed 2027: +0.1-0.2 mm
+        pooled, 40 mm on single wrists; seed 5151: no gain). At ``tip_sigma`` 0.1 a hand lost in
+        2 of 6 views is a 3-4 sigma disagreement and is not flagged; with 0.03 (clean tips),
+        exact straight arms with 3 of 8 views lost go from 22 to 7 mm mean.
     tip_sigma : float
         Per-view error of a tip point along its segment, as a fraction of the segment (an image
         error of that fraction of the visible segment is that fraction of the 3D length in any
@@ -111,10 +124,12 @@ class LimbOptions:
     outlier_rounds: int = 2
     outlier_max_axis_std: float = 0.1
     tip_bias: str = "proximal"
+    tip_bias_limbs: tuple = ("left_arm", "right_arm")
     tip_bias_k: float = 6.25
     tip_bias_k_agree: float = 36.0
     tip_bias_plane_ratio: float = 2.0
     tip_bias_min_bend: float = float(np.deg2rad(5.0))
+    tip_consensus: bool = False
     tip_sigma: float = 0.1
     tip_consensus_p: float = 1e-3
     tip_disagree_p: float = 0.01
@@ -972,8 +987,9 @@ def _solve_limbs_once(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, 
     ``limb_tip_views_aside (F, 4)`` int (views whose tips :func:`_tip_consensus` set aside).
 
     With ``tip_bias`` on (``"covariance"`` only), before the middle joint: :func:`_tip_consensus`
-    (views disagreeing along the axis, straight or bent); after it: :func:`_tip_bias` (the length
-    to a middle joint the planes fix, bent limbs only).
+    (do the views disagree along the axis; with ``tip_consensus`` the proximal ones are set
+    aside); after it: :func:`_tip_bias` (the length to a middle joint the planes fix, bent limbs
+    only).
     """
     if options.fusion not in ("covariance", "paper"):
         raise ValueError(f"LimbOptions.fusion is {options.fusion!r}; choose 'covariance' or 'paper'")
@@ -1045,9 +1061,15 @@ def _solve_limbs_once(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, 
             n_lo = ax["views"][:, lo]
             s_line = np.where(seen[:, :, lo], wseg[:, :, lo] * r_lo * r_lo, 0.0).sum(1) / np.maximum(n_lo - 2, 1)
             s_line = np.maximum(np.where(n_lo >= 3, s_line, sd2[:, None]), 1e-4**2)
+            tip_limbs = np.array([n in options.tip_bias_limbs for n in LIMBS])
+            tip_bound = np.where(tip_limbs, _tip_bound(body), 0.0)
             tip_trim, tip_aside, tip_disagree = _tip_consensus(end, a_lo, rays_pts[:, :, limb_pts], centers, wpts[:, :, limb_pts],
-                                                 s_line, lengths[:, 0], _tip_bound(body), options)
-            end = end + tip_trim[..., None] * _nan0(a_lo)
+                                                 s_line, lengths[:, 0], tip_bound, options)
+            tip_aside &= tip_limbs
+            if options.tip_consensus:
+                end = end + tip_trim[..., None] * _nan0(a_lo)
+            else:
+                tip_trim, tip_aside = np.zeros_like(tip_trim), np.zeros_like(tip_aside)
     M = Ms_lo + Ms_up
     b = bs_lo + bs_up
     w = _sym_eigvals(M)
@@ -1074,8 +1096,8 @@ def _solve_limbs_once(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, 
             q = np.einsum("fcs,fcs->fs", np.where(seen, wseg, 0.0), dd * dd)
             mid, end, cov_end, info_prior, tip_beta = _tip_bias(
                 mid, end, a_lo, cov_end, cov_prior, info_prior, M, b, q[:, lo] + q[:, up], n_planes, sd2, prior,
-                planes_ok & prior_ok & solvable & ((a_lo * a_up).sum(-1) < np.cos(options.tip_bias_min_bend)),
-                planes_ok, _tip_bound(body), np.where(tip_disagree, options.tip_bias_k, options.tip_bias_k_agree), options)
+                planes_ok & prior_ok & solvable & ((a_lo * a_up).sum(-1) < np.cos(options.tip_bias_min_bend)) & tip_limbs,
+                planes_ok, tip_bound, np.where(tip_disagree, options.tip_bias_k, options.tip_bias_k_agree), options)
             info = info_planes + info_prior
     else:
         # The paper: planes' least squares; the length fallback where they share one line.

@@ -103,6 +103,18 @@ def test_pixel_noise_costs_nothing():
     assert np.isfinite(on).mean() >= np.isfinite(off).mean() - 0.002
 
 
+def test_straight_arms_need_the_consensus_option():
+    """Straight arms: the planes do not fix the elbow, so only the views' consensus along the axis can
+    tell; off by default (tips on segmented masks scatter too much for it), on it halves the error."""
+    rig, obs, truth = _lost_hands(4, 8, 3, straight=1.0)
+    off, _ = _arm_errors(rig, obs, truth, OFF)
+    default, _ = _arm_errors(rig, obs, truth)
+    cons, _ = _arm_errors(rig, obs, truth, SolverOptions(limbs=LimbOptions(tip_consensus=True, tip_sigma=0.03)))
+    assert np.nanmean(default) == pytest.approx(np.nanmean(off), rel=1e-6)
+    assert np.nanmean(cons) < 0.5 * np.nanmean(off)
+    assert np.nanmax(cons) < 0.03 < np.nanmax(off)
+
+
 def test_bad_option_is_refused():
     rig, obs, _ = _lost_hands(0, 4, 0, n=2)
     with pytest.raises(ValueError, match="tip_bias"):

@@ -165,6 +165,15 @@ class CenterlineConfig:
         Round 8: arm candidates of two views whose tips meet in a head-like fit (tip above the
         shoulders on the trunk's axis, its "shoulder" hanging down to the navel:
         ``Labeller._head_like``) are the head: left out before the arms are assigned.
+    shoulder_root_fraction : float
+        Round 8 (upper arms): a straight arm path shorter than ``straight_min_fraction`` of the
+        arm is still the whole arm (split by the length ratio, both segments fitted) when it
+        enters the torso where a shoulder is: within this fraction of the upper arm's image
+        length of the neck's height and of half the shoulder width beside it. Otherwise its upper
+        arm is taken as hidden. 0: off (always hidden, as in round 7).
+    short_straight_confidence : float
+        Round 8: the confidence of such an upper arm's segment is its line fit's times this (the
+        line is the whole arm's, the elbow a length-ratio guess). 1: off (the fit's confidence).
     """
 
     subject_height_m: float | None = None
@@ -210,6 +219,8 @@ class CenterlineConfig:
     arm_reach_margin: float | None = 1.0
     tip_consensus: bool = True
     head_like_arms: bool = True
+    shoulder_root_fraction: float = 0.5
+    short_straight_confidence: float = 0.6
 
 
 __all__ = ["CenterlineConfig"]

@@ -512,11 +512,15 @@ def _outer_upper_arm(cand: LimbCandidate, contour: np.ndarray, cc: np.ndarray, a
 
 
 def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body: Body, scale: float,
-          config: CenterlineConfig, *, reaches_root: bool = False, on_loop: np.ndarray | None = None) -> LimbCandidate:
+          config: CenterlineConfig, *, reaches_root: bool = False, on_loop: np.ndarray | None = None,
+          root_at_shoulder: bool = False) -> LimbCandidate:
     """A limb candidate from its skeleton path (N, 2) tip -> root and the local radii (N,) px.
 
     ``on_loop`` (N,) bool marks path pixels on a skeleton cycle: a segment running along one is
-    ambiguous (the path may have gone round the wrong way) and is dropped.
+    ambiguous (the path may have gone round the wrong way) and is dropped. ``root_at_shoulder``
+    (arms, round 8): the path enters the torso where the shoulder is (:func:`_root_at_shoulder`),
+    so a straight path shorter than ``straight_min_fraction`` of the arm is the whole arm
+    foreshortened, not a forearm whose upper arm is hidden.
     """
     if on_loop is None:
         on_loop = np.zeros(len(path), bool)
@@ -563,6 +567,13 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
     # A straight path shorter than the whole limb is a limb whose proximal part is hidden (crosses
     # the torso, overlaps the other leg): only its distal segment is known.
     hidden = straight and cl < config.straight_min_fraction * full and not reaches_root
+    whole_short = hidden and root_at_shoulder
+    if whole_short:
+        # Round 8: the straight path runs into the torso at the shoulder, so the proximal part of
+        # the line is the upper arm (the arm straight, or its elbow bent along the line of sight);
+        # split by the length ratio like a long straight limb. The 2D line is the whole arm's, the
+        # split point a guess: lower confidence for the upper segment below.
+        hidden = False
     ratio = (lengths[0] + extra) / (lengths[0] + lengths[1] + extra)
     if straight:
         k = int(np.searchsorted(seg_len, ratio * total))
@@ -629,6 +640,26 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
             continue
         segs[j] = [start, end]
         conf[j] = c
+    if whole_short:
+        conf[1] *= config.short_straight_confidence
+    if whole_short and not np.all(np.isfinite(segs[1])):
+        # The upper part too short for its own (trimmed) fit: one line through the whole straight
+        # arm, cut where the length ratio puts the elbow (both segments' planes are the line's).
+        a, b = _at(path, seg_len, r_tip), _at(path, seg_len, total - root_trim)
+        r = float(_median(radii))
+        start, end, c, _, why = fit_segment_line(mask, a, b, r, config) if on_loop.mean() <= config.loop_fraction \
+            else (NAN2, NAN2, 0.0, 0, "on a loop of the silhouette (touches another part)")
+        L = float(np.linalg.norm(end - start)) if not why else 0.0
+        d = (end - start) / max(L, 1e-9)
+        t = float(np.clip((path[k] - start) @ d, 0.0, L)) if not why else 0.0
+        if not why and L - t >= 3.0 and t >= 3.0:
+            reasons = [w for w in reasons if not w.startswith(f"upper {kind}")]
+            segs[1] = [start + t * d, end]
+            conf[1] = c * config.short_straight_confidence
+            if not np.all(np.isfinite(segs[0])):
+                reasons = [w for w in reasons if not w.startswith(f"lower {kind}")]
+                segs[0] = [start, start + t * d]
+                conf[0] = c
     # The tip: march from the skeleton's end outwards along the distal line to the silhouette's edge.
     if np.all(np.isfinite(segs[0])):
         d_out = segs[0, 0] - segs[0, 1]
@@ -676,8 +707,33 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
         d = d / np.linalg.norm(d)
         tip = segs[0, 0] + ((tip - segs[0, 0]) @ d) * d
     tip_conf = float(min(1.0, conf[0] + 0.3)) if np.all(np.isfinite(segs[0])) else 0.3
+    if whole_short:
+        reasons.append(f"upper {kind}: short straight path, whole (it enters the torso at the shoulder)")
     return LimbCandidate(kind, segs, conf, tip, tip_conf, elbow, path[-1], bool(straight and not hidden), path,
                          tuple(reasons), toe)
+
+
+def _root_at_shoulder(root: np.ndarray, neck: np.ndarray, axis: np.ndarray, body: Body, scale: float,
+                      config: CenterlineConfig) -> bool:
+    """Whether an arm's skeleton path enters the torso (at ``root`` (2,) px) where a shoulder is.
+
+    The shoulders lie about the neck's height, half the shoulder width to either side of it
+    (``neck`` (2,) px, the narrowest section of the head's skeleton path; ``axis`` (2,) the
+    torso's image axis, pointing up). A straight path entering the torso lower down (a hanging
+    forearm's elbow, a forearm in front of the trunk) or higher up (raised arms' elbows beside
+    the head) is not the whole arm. The tolerance is ``config.shoulder_root_fraction`` of the
+    upper arm's image length, below, above and beyond the shoulder half width (the path enters
+    the torso core inside the shoulder; the neck's narrowest point lies above the shoulder line).
+    Without a neck: False (the upper arm stays hidden).
+    """
+    f = config.shoulder_root_fraction
+    if f <= 0 or not (np.all(np.isfinite(root)) and np.all(np.isfinite(neck))):
+        return False
+    tol = f * float(body.upper_arm.mean()) * scale
+    d = root - neck
+    along = float(d @ axis)
+    across = abs(float(d @ np.array([-axis[1], axis[0]])))
+    return -tol <= along <= tol and across <= 0.5 * float(body.shoulder_width) * scale + tol
 
 
 def _direction(pts: np.ndarray) -> np.ndarray:
@@ -863,6 +919,16 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
         reasons.append("legs: one leg tip only (legs merged or one behind the other)")
     else:
         reasons.append("legs: no leg tips found")
+    # The shoulders' height: the neck's narrowest section, the least radius on the head's path
+    # (tip -> torso centre) before the path widens into the trunk (radius beyond 1.2 times the
+    # head's at the tip; the torso core may take in the head).
+    shoulder_ref = NAN2
+    if head is not None:
+        p = paths[head]
+        rp = radius[p]
+        wide = np.flatnonzero(rp > 1.2 * float(rp[:3].max()))
+        j = int(wide[0]) if wide.size else max(1, len(p) // 2)
+        shoulder_ref = uv[p[int(np.argmin(rp[: max(j, 1)]))]]
     arm_tips = sorted(rest, key=lambda t: -len(branch(t)))
     arm_len = float(body.upper_arm.mean() + body.lower_arm.mean())
     arms: list[LimbCandidate] = []
@@ -876,7 +942,9 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
         if len(arms) == 2:
             reasons.append("arms: more than two arm-like branches; kept the two longest")
             break
-        arms.append(_limb("arm", fullmask, seg, radius[p], body, scale, config, on_loop=sk.on_loop[p]))
+        at_sh = _root_at_shoulder(seg[-1], shoulder_ref, axis, body, scale, config)
+        arms.append(_limb("arm", fullmask, seg, radius[p], body, scale, config, on_loop=sk.on_loop[p],
+                          root_at_shoulder=at_sh))
         arm_paths.append(p)
     if arms and config.upper_arm_from_edge:
         contour = outer_contour[:, 0, :].astype(float) + offset

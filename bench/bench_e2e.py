@@ -11,7 +11,8 @@ renders (once, cached under ``$TMPDIR/silmocap_bench_e2e``) every scenario of
 
 Per session it prints the issues' end-to-end figures (centre-line issue, "end to end with the solver";
 pipeline issue, "run meets the end-to-end bounds"): mean and 95th percentile joint error over the
-determined joints of all frames (mm), the share of frames x joints determined, and the share of frames
+determined joints of all frames (mm), the share of frames x joints determined (in brackets: the part of
+it the temporal pass filled by interpolation, :mod:`solver.temporal`), and the share of frames
 with a limb pair's left/right swapped (arms or legs: :func:`pipeline.commands.review.compare_with_truth`),
 then the pooled row over all sessions and the targets. The mean is also split by joint group (arms:
 wrists, elbows, shoulders; legs: ankles, knees, hips; trunk: neck, pelvis, navel), which tells which
@@ -76,6 +77,7 @@ def evaluate(session: Path, log: Path) -> dict[str, object]:
     ok = np.isfinite(err)
     groups = {g: err[:, sl][ok[:, sl]] * 1000.0 for g, sl in GROUPS.items()}
     return {"frames": int(cmp.frames.size), "errors_mm": err[ok] * 1000.0, "determined": float(ok.mean()),
+            "filled": float((ok & cmp.filled).mean()),
             "groups": groups,
             "swapped": cmp.swapped.any(axis=1), "arm_swaps": int(cmp.swaps[0]), "leg_swaps": int(cmp.swaps[2])}
 
@@ -93,10 +95,10 @@ def main(argv: list[str]) -> None:
     print(f"command: python -m bench e2e {' '.join(argv)}".rstrip())
     print("each session: `silmocap run SESSION` (default options), its log scored with `silmocap review --truth`'s rule\n")
     extra = _opt(argv, "run-args", "").split()
-    print("| session | frames | joint mean (mm) | arms / legs / trunk mean (mm) | joint p95 (mm) | determined | "
+    print("| session | frames | joint mean (mm) | arms / legs / trunk mean (mm) | joint p95 (mm) | determined (filled) | "
           "swapped frames (arms / legs) | run wall (s) | run CPU ms / frame |")
     print("|---|---|---|---|---|---|---|---|---|")
-    pooled_err, pooled_det, pooled_swap, pooled_groups = [], [], [], {g: [] for g in GROUPS}
+    pooled_err, pooled_det, pooled_swap, pooled_fill, pooled_groups = [], [], [], [], {g: [] for g in GROUPS}
 
     def by_group(groups: dict) -> str:
         return " / ".join(f"{np.mean(v):.0f}" if len(v) else "-" for v in groups.values())
@@ -111,16 +113,18 @@ def main(argv: list[str]) -> None:
                 pooled_groups[g].append(v)
             pooled_err.append(e)
             pooled_det.append((r["determined"], r["frames"]))
+            pooled_fill.append(r["filled"] * r["frames"])
             pooled_swap.append(r["swapped"])
             print(f"| {session.name} | {r['frames']} | {np.mean(e):.1f} | {by_group(r['groups'])} | {np.percentile(e, 95):.1f} | "
-                  f"{100 * r['determined']:.1f} % | {100 * r['swapped'].mean():.1f} % ({r['arm_swaps']} / {r['leg_swaps']}) | "
+                  f"{100 * r['determined']:.1f} % ({100 * r['filled']:.1f} %) | {100 * r['swapped'].mean():.1f} % ({r['arm_swaps']} / {r['leg_swaps']}) | "
                   f"{wall:.1f} | {1000 * cpu / max(r['frames'], 1):.0f} |", flush=True)
     e = np.concatenate(pooled_err)
     det = sum(d * f for d, f in pooled_det) / sum(f for _, f in pooled_det)
     sw = np.concatenate(pooled_swap).mean()
     groups = {g: np.concatenate(v) for g, v in pooled_groups.items()}
     print(f"| **all {len(given)} sessions** | {sum(f for _, f in pooled_det)} | {np.mean(e):.1f} | {by_group(groups)} | "
-          f"{np.percentile(e, 95):.1f} | {100 * det:.1f} % | {100 * sw:.1f} % | | |")
+          f"{np.percentile(e, 95):.1f} | {100 * det:.1f} % ({100 * sum(pooled_fill) / sum(f for _, f in pooled_det):.1f} %) | "
+          f"{100 * sw:.1f} % | | |")
     print(f"| target | | <= {TARGETS['mean_mm']:.0f} | | <= {TARGETS['p95_mm']:.0f} | >= {100 * TARGETS['determined']:.0f} % | "
           f"<= {100 * TARGETS['swaps']:.0f} % | | |")
 

@@ -79,7 +79,7 @@ def test_summary_has_the_counts(known, capsys):
     assert "ok 10 (83.3%)" in out and "partial 1 (8.3%)" in out and "failed 1 (8.3%)" in out
     assert "none 2" in out
     # left_elbow is null in 2 of 12 frames, the others in 1.
-    assert re.search(r"left_elbow\s+83\.3%\s+2\s+seen in fewer than 2 views \(2\)", out)
+    assert re.search(r"left_elbow\s+83\.3%\s+2\s+0\s+seen in fewer than 2 views \(2\)", out)
     assert re.search(r"right_wrist\s+91\.7%\s+1", out)
     # residual median of 0.001..0.012 = 0.0065; centerline timing median 20 + 5.5 ms.
     assert re.search(r"residuals\.torso_eig\s+0\.0065", out)
@@ -190,6 +190,23 @@ def test_truth_swaps_counted_with_a_joint_missing():
     cmp = compare_with_truth(poses, np.arange(5), truth, np.array([None] * 5, object))
     assert cmp.swapped[:, 0].tolist() == [False, False, True, False, False]
     assert not cmp.swapped[:, 1].any() and cmp.swaps.tolist() == [1, 1, 0, 0]
+
+
+def test_truth_reports_filled_joints_on_their_own(tmp_path):
+    from types import SimpleNamespace
+
+    from pipeline.commands.review import compare_with_truth, truth_text
+
+    truth = np.zeros((4, len(JOINTS), 3))
+    est = truth.copy()
+    filled = np.zeros((4, len(JOINTS)), bool)
+    est[1, 0] = [0.03, 0.0, 0.04]  # a filled joint 50 mm off; every solved joint exact
+    filled[1, 0] = filled[2, 3] = True
+    poses = SimpleNamespace(frames=np.arange(4), joints_m=est, posture=np.array([None] * 4, object), filled=filled)
+    cmp = compare_with_truth(poses, np.arange(4), truth, np.array([None] * 4, object))
+    assert cmp.filled.sum() == 2
+    out = truth_text(cmp, tmp_path)
+    assert "filled by the temporal pass: 2 joints (3.3% of frames x joints), their error mean 25.0 mm" in out
 
 
 @pytest.mark.parametrize("case", ["missing", "not_mcap", "no_pose", "bad_frame", "overlay_no_o"])

@@ -135,10 +135,10 @@ def summary_text(contents) -> str:
     for j, name in enumerate(JOINTS):
         why = Counter(r for r in p.reasons[:, j] if r)
         top = why.most_common(1)[0] if why else None
-        rows.append([name, f"{100.0 * det[:, j].mean():.1f}%", int((~det[:, j]).sum()),
+        rows.append([name, f"{100.0 * det[:, j].mean():.1f}%", int((~det[:, j]).sum()), int(p.filled[:, j].sum()),
                      "" if top is None else f"{_clip(top[0])} ({top[1]})"])
-    lines.append("per joint:")
-    lines.append(table(["joint", "coverage", "null", "most common reason"], rows))
+    lines.append("per joint (filled = interpolated by the temporal pass, not solved in that frame):")
+    lines.append(table(["joint", "coverage", "null", "filled", "most common reason"], rows))
     m = contents.metrics
     if m.values:
         timing = {k: v for k, v in m.values.items() if _is_timing(k)}
@@ -362,6 +362,9 @@ class TruthComparison:
         Per frame, the arms (column 0) and the legs (column 1) swapped by that rule.
     posture_agree : float
         Share of frames whose posture matches the truth's (NaN when the truth has none).
+    filled : (F, 15) bool
+        Joints the temporal pass interpolated (:attr:`pipeline.logread.PoseTrack.filled`): they count
+        as determined, and their errors are also reported on their own.
     """
 
     frames: np.ndarray
@@ -370,6 +373,7 @@ class TruthComparison:
     swaps: np.ndarray
     posture_agree: float
     swapped: np.ndarray
+    filled: np.ndarray
 
 
 def truth_path(session: Path) -> Path:
@@ -440,7 +444,9 @@ def compare_with_truth(poses, t_frames: np.ndarray, t_joints: np.ndarray, t_post
     tp = t_posture[ti]
     has = np.array([x is not None for x in tp], bool)
     agree = float(np.mean(poses.posture[li][has] == tp[has])) if has.any() else math.nan
-    return TruthComparison(common, err, cov, swaps, agree, swapped)
+    filled = getattr(poses, "filled", None)  # a track without the temporal pass's flags: nothing filled
+    filled = np.zeros(err.shape, bool) if filled is None else np.asarray(filled, bool)[li]
+    return TruthComparison(common, err, cov, swaps, agree, swapped, filled)
 
 
 def truth_text(cmp: TruthComparison, session: Path) -> str:
@@ -462,6 +468,10 @@ def truth_text(cmp: TruthComparison, session: Path) -> str:
                      _f(float(np.percentile(allv, 95)), ".1f"), _f(float(allv.max()), ".1f"),
                      f"{100 * np.isfinite(cmp.error_m).mean():.1f}%"])
     lines.append(table(["joint", "mean mm", "median mm", "p95 mm", "max mm", "coverage"], rows))
+    fe = cmp.error_m[cmp.filled & np.isfinite(cmp.error_m)] * 1000.0
+    if fe.size:
+        lines.append(f"filled by the temporal pass: {fe.size} joints ({100 * fe.size / cmp.error_m.size:.1f}% of "
+                     f"frames x joints), their error mean {fe.mean():.1f} mm, p95 {np.percentile(fe, 95):.1f} mm")
     lines.append("left/right swaps (frames): " + ", ".join(
         f"{LIMBS[k].split('_')[1]}s {int(cmp.swaps[k])}" for k in range(0, len(LIMBS), 2)))
     if math.isfinite(cmp.posture_agree):

@@ -171,6 +171,10 @@ class CenterlineConfig:
         enters the torso where a shoulder is: within this fraction of the upper arm's image
         length of the neck's height and of half the shoulder width beside it. Otherwise its upper
         arm is taken as hidden. 0: off (always hidden, as in round 7).
+    short_straight_one_line : bool
+        Round 8: where such an upper arm's part of the path is too short for its own (trimmed)
+        line fit, one line through the whole straight path is cut at the length-ratio split
+        (False: the upper arm is then dropped as too foreshortened).
     short_straight_confidence : float
         Round 8: the confidence of such an upper arm's segment is its line fit's times this (the
         line is the whole arm's, the elbow a length-ratio guess). 1: off (the fit's confidence).
@@ -221,6 +225,7 @@ class CenterlineConfig:
     head_like_arms: bool = True
     shoulder_root_fraction: float = 0.5
     short_straight_confidence: float = 0.6
+    short_straight_one_line: bool = True
 
 
 __all__ = ["CenterlineConfig"]

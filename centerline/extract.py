@@ -640,9 +640,10 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
             continue
         segs[j] = [start, end]
         conf[j] = c
+    one_line = False
     if whole_short:
         conf[1] *= config.short_straight_confidence
-    if whole_short and not np.all(np.isfinite(segs[1])):
+    if whole_short and config.short_straight_one_line and not np.all(np.isfinite(segs[1])):
         # The upper part too short for its own (trimmed) fit: one line through the whole straight
         # arm, cut where the length ratio puts the elbow (both segments' planes are the line's).
         a, b = _at(path, seg_len, r_tip), _at(path, seg_len, total - root_trim)
@@ -654,6 +655,7 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
         t = float(np.clip((path[k] - start) @ d, 0.0, L)) if not why else 0.0
         if not why and L - t >= 3.0 and t >= 3.0:
             reasons = [w for w in reasons if not w.startswith(f"upper {kind}")]
+            one_line = True
             segs[1] = [start + t * d, end]
             conf[1] = c * config.short_straight_confidence
             if not np.all(np.isfinite(segs[0])):
@@ -708,7 +710,8 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
         tip = segs[0, 0] + ((tip - segs[0, 0]) @ d) * d
     tip_conf = float(min(1.0, conf[0] + 0.3)) if np.all(np.isfinite(segs[0])) else 0.3
     if whole_short:
-        reasons.append(f"upper {kind}: short straight path, whole (it enters the torso at the shoulder)")
+        reasons.append(f"upper {kind}: short straight path, whole (it enters the torso at the shoulder)"
+                       + ("; one line with the lower segment" if one_line else ""))
     return LimbCandidate(kind, segs, conf, tip, tip_conf, elbow, path[-1], bool(straight and not hidden), path,
                          tuple(reasons), toe)
 

@@ -510,16 +510,20 @@ def _tip_consensus(end: np.ndarray, a: np.ndarray, rays: np.ndarray, centers: np
 
     t_all = mean(seen)
     # Do the tips disagree beyond the lines' own noise (no tip error allowed)? Then hands may be
-    # lost, and the length test of _tip_bias runs at its 2-sigma level; else only at 4 sigma.
+    # lost, and the length test of _tip_bias runs at tip_bias_k (2.5 sigma); else at tip_bias_k_agree (6 sigma).
     with np.errstate(invalid="ignore", divide="ignore"):
         u_line = np.where(seen, 1.0 / (var - (options.tip_sigma * length) ** 2), 0.0)
     t_line = (u_line * t).sum(1) / np.maximum(u_line.sum(1), 1e-300)
     c2_line = (u_line * (t - t_line[:, None]) ** 2).sum(1)
+    n_all = seen.sum(1)
+    q_any = np.array([np.inf] + [_chi2_quantile(options.tip_disagree_p, k) for k in range(1, rays.shape[1])] + [np.inf])
+    disagree = (n_all >= 2) & (c2_line > q_any[np.minimum(np.maximum(n_all - 1, 0), len(q_any) - 1)])
+    if not options.tip_consensus:
+        return np.zeros(t_all.shape), np.zeros(seen.shape, bool), disagree
     keep = seen.copy()
     n = keep.sum(1)
     thr = {k: _chi2_quantile(options.tip_consensus_p, k) for k in range(1, rays.shape[1] + 1)}
     q = np.array([thr.get(k, np.inf) for k in range(rays.shape[1] + 1)])
-    q_any = np.array([np.inf] + [_chi2_quantile(options.tip_disagree_p, k) for k in range(1, rays.shape[1])] + [np.inf])
     q[:2] = np.inf
     for _ in range(max(rays.shape[1] - 3, 0)):
         tm = mean(keep)
@@ -533,9 +537,7 @@ def _tip_consensus(end: np.ndarray, a: np.ndarray, rays: np.ndarray, centers: np
         f_idx, k_idx = np.nonzero(drop)
         keep[f_idx, worst[f_idx, k_idx], k_idx] = False
     shift = np.clip(mean(keep) - t_all, -bound, 0.0)
-    shift = np.where(seen.sum(1) >= 3, shift, 0.0)
-    n_all = seen.sum(1)
-    disagree = (n_all >= 2) & (c2_line > q_any[np.minimum(np.maximum(n_all - 1, 0), len(q_any) - 1)])
+    shift = np.where(n_all >= 3, shift, 0.0)
     return shift, seen & ~keep, disagree
 
 
@@ -1066,10 +1068,7 @@ def _solve_limbs_once(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, 
             tip_trim, tip_aside, tip_disagree = _tip_consensus(end, a_lo, rays_pts[:, :, limb_pts], centers, wpts[:, :, limb_pts],
                                                  s_line, lengths[:, 0], tip_bound, options)
             tip_aside &= tip_limbs
-            if options.tip_consensus:
-                end = end + tip_trim[..., None] * _nan0(a_lo)
-            else:
-                tip_trim, tip_aside = np.zeros_like(tip_trim), np.zeros_like(tip_aside)
+            end = end + tip_trim[..., None] * _nan0(a_lo)  # zero without tip_consensus
     M = Ms_lo + Ms_up
     b = bs_lo + bs_up
     w = _sym_eigvals(M)

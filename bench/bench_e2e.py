@@ -29,17 +29,13 @@ from pathlib import Path
 
 import numpy as np
 
+from bench import option
+
 REPO = Path(__file__).resolve().parents[1]
 CAMERAS = {"twisted": 4, "lateral": 6, "upright": 8, "tpose": 4, "arms_raised": 6, "straight_arms": 8,
            "walk": 4, "mixed": 6}
 TARGETS = {"mean_mm": 25.0, "p95_mm": 60.0, "determined": 0.90, "swaps": 0.01}
 
-
-def _opt(argv: list[str], name: str, default: str) -> str:
-    for a in argv:
-        if a.startswith(f"--{name}="):
-            return a.split("=", 1)[1]
-    return default
 
 
 def _render(scenario: str, n_cameras: int, n_frames: int, seed: int, cache: Path) -> Path:
@@ -83,18 +79,18 @@ def evaluate(session: Path, log: Path) -> dict[str, object]:
 
 
 def main(argv: list[str]) -> None:
-    n_frames = int(_opt(argv, "frames", "40"))
-    seed = int(_opt(argv, "seed", "2027"))
-    given = [Path(p) for p in _opt(argv, "sessions", "").split(",") if p]
+    n_frames = int(option(argv, "frames", "40"))
+    seed = int(option(argv, "seed", "2027"))
+    given = [Path(p) for p in option(argv, "sessions", "").split(",") if p]
     if not given:
         from data_tools.scenarios import SCENARIOS
 
-        chosen = [s for s in _opt(argv, "scenarios", ",".join(SCENARIOS)).split(",") if s]
+        chosen = [s for s in option(argv, "scenarios", ",".join(SCENARIOS)).split(",") if s]
         cache = Path(os.environ.get("TMPDIR", tempfile.gettempdir())) / "silmocap_bench_e2e"
         given = [_render(s, CAMERAS.get(s, 4), n_frames, seed, cache) for s in chosen]
     print(f"command: python -m bench e2e {' '.join(argv)}".rstrip())
     print("each session: `silmocap run SESSION` (default options), its log scored with `silmocap review --truth`'s rule\n")
-    extra = _opt(argv, "run-args", "").split()
+    extra = option(argv, "run-args", "").split()
     print("| session | frames | joint mean (mm) | arms / legs / trunk mean (mm) | joint p95 (mm) | determined (filled) | "
           "swapped frames (arms / legs) | run wall (s) | run CPU ms / frame |")
     print("|---|---|---|---|---|---|---|---|---|")

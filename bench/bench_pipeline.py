@@ -14,14 +14,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from bench import option
+
 REPO = Path(__file__).resolve().parents[1]
 
-
-def _opt(argv: list[str], name: str, default: str) -> str:
-    for a in argv:
-        if a.startswith(f"--{name}="):
-            return a.split("=", 1)[1]
-    return default
 
 
 def _timed(cmd: list[str]) -> float:
@@ -39,11 +35,11 @@ def main(argv: list[str]) -> None:
     from pipeline.session import load_session
     from solver.observations import observations_to_json
 
-    repeat = int(_opt(argv, "repeat", "1"))
+    repeat = int(option(argv, "repeat", "1"))
     default = REPO / "data" / "sample"
     if not (default / "calibration.toml").is_file():
         default = Path("/work/renders/mixed4")
-    session = Path(_opt(argv, "session", str(default)))
+    session = Path(option(argv, "session", str(default)))
     py = sys.executable
     rows = []
     with tempfile.TemporaryDirectory() as tmp:

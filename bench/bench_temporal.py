@@ -24,14 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
+from bench import option
+
 REPO = Path(__file__).resolve().parents[1]
 
-
-def _opt(argv: list[str], name: str, default: str) -> str:
-    for a in argv:
-        if a.startswith(f"--{name}="):
-            return a.split("=", 1)[1]
-    return default
 
 
 def _sliding_cpu_ms(joints: np.ndarray, times: np.ndarray, options, batch: int = 16) -> float:
@@ -59,10 +55,10 @@ def main(argv: list[str]) -> None:
     from pipeline.logread import read_log
     from solver.temporal import FILLED, REMOVED, REPLACED, TemporalOptions, temporal_pass
 
-    seed = int(_opt(argv, "seed", "2027"))
-    gap = _opt(argv, "max-gap", "")
+    seed = int(option(argv, "seed", "2027"))
+    gap = option(argv, "max-gap", "")
     options = TemporalOptions() if not gap else TemporalOptions(max_gap_s=float(gap))
-    given = [Path(p) for p in _opt(argv, "sessions", "").split(",") if p]
+    given = [Path(p) for p in option(argv, "sessions", "").split(",") if p]
     if not given:
         from data_tools.scenarios import SCENARIOS
 

@@ -85,3 +85,28 @@ def foxglove_schema_problems(schema: dict, path: str = "") -> list[str]:
         else:
             problems.append(f"{where}: unsupported type {t!r}")
     return problems
+
+
+def wait_for_frame(proc, n: int) -> int:
+    """Read a ``SILMOCAP_TEST_FRAME_DELAY_S`` process's stderr until it wrote frame ``n``; the last frame seen."""
+    last = -1
+    for line in proc.stderr:
+        if line.startswith("wrote frame "):
+            last = int(line.split()[-1])
+            if last >= n:
+                break
+    return last
+
+
+def signal_and_drain(proc, sig: int, last: int) -> int:
+    """Send ``sig``, read the rest of stderr, reap the process; the last frame it reported written."""
+    try:
+        proc.send_signal(sig)
+        rest = proc.stderr.read()
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stderr.close()
+    return max([last, *(int(x.split()[-1]) for x in rest.splitlines() if x.startswith("wrote frame "))])

@@ -8,19 +8,10 @@ from pathlib import Path
 import pytest
 
 from pipeline.logread import read_log
+from pipeline_helpers import signal_and_drain, wait_for_frame
 from pipeline_session import make_session
 
 REPO = str(Path(__file__).resolve().parents[1])
-
-
-def _wait_for_frame(proc, n):
-    last = -1
-    for line in proc.stderr:
-        if line.startswith("wrote frame "):
-            last = int(line.split()[-1])
-            if last >= n:
-                break
-    return last
 
 
 @pytest.mark.parametrize("temporal", [True, False])
@@ -33,17 +24,7 @@ def test_a_killed_run_keeps_all_but_about_the_last_second(tmp_path, temporal):
         cmd.append("--no-temporal")
     env = dict(os.environ, PYTHONPATH=REPO, SILMOCAP_TEST_FRAME_DELAY_S=str(delay))
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env)
-    try:
-        last = _wait_for_frame(proc, 70)
-        proc.send_signal(signal.SIGKILL)
-        rest = proc.stderr.read()
-        proc.wait(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        proc.stderr.close()
-    last = max([last, *(int(x.split()[-1]) for x in rest.splitlines() if x.startswith("wrote frame "))])
+    last = signal_and_drain(proc, signal.SIGKILL, wait_for_frame(proc, 70))
     assert last >= 70, "the run ended before it could be killed mid-way"
     contents = read_log(out)
     frames = contents.poses.frames.tolist()

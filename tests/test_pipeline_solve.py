@@ -5,7 +5,7 @@ import pytest
 
 from pipeline.cli import main
 from pipeline.log import POSE_SCHEMA
-from pipeline_helpers import read_messages, solve_inputs, write_toml
+from pipeline_helpers import read_messages, signal_and_drain, solve_inputs, wait_for_frame, write_toml
 from solver.names import JOINTS
 
 try:  # the agreed export of task "solver" (solver/solve.py)
@@ -134,16 +134,6 @@ def _start_solve(tmp_path, delay_s):
     return subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env)
 
 
-def _wait_for_frame(proc, n):
-    last = -1
-    for line in proc.stderr:
-        if line.startswith("wrote frame "):
-            last = int(line.split()[-1])
-            if last >= n:
-                break
-    return last
-
-
 @needs_solver
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGKILL"])
 def test_a_signalled_solve_keeps_its_frames(tmp_path, sig):
@@ -155,18 +145,7 @@ def test_a_signalled_solve_keeps_its_frames(tmp_path, sig):
     solve_inputs(tmp_path, 400, n_cameras=3)
     delay = 0.01
     proc = _start_solve(tmp_path, delay)
-    try:
-        last = _wait_for_frame(proc, 250 if sig == "SIGKILL" else 40)
-        proc.send_signal(getattr(signal, sig))
-        rest = proc.stderr.read()
-        proc.wait(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        proc.stderr.close()
-    done = [int(line.split()[-1]) for line in rest.splitlines() if line.startswith("wrote frame ")]
-    last = max([last, *done])
+    last = signal_and_drain(proc, getattr(signal, sig), wait_for_frame(proc, 250 if sig == "SIGKILL" else 40))
     contents = read_log(tmp_path / "out.mcap")
     frames = contents.poses.frames.tolist()
     assert frames == list(range(len(frames)))

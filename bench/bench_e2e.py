@@ -1,13 +1,15 @@
 """End to end: ``silmocap run`` on rendered sessions of every scenario, scored against their truth.
 
-``python -m bench e2e [--frames=N] [--seed=S] [--sessions=DIR,DIR] [--scenarios=a,b] [--run-args="--flag ..."]``
+``python -m bench e2e [--frames=N] [--seed=S[,S...]] [--sessions=DIR,DIR] [--scenarios=a,b] [--run-args="--flag ..."]``
 
 This is the figure users see: videos (mp4, every render effect on: shadows, sensor noise, flicker,
 lens distortion, compression) -> segmentation -> centre lines -> labelling -> solver, exactly as
 ``silmocap run SESSION`` runs it with its defaults, in a fresh process. Without ``--sessions`` it
 renders (once, cached under ``$TMPDIR/silmocap_bench_e2e``) every scenario of
 :data:`data_tools.scenarios.SCENARIOS` with 4, 6 or 8 cameras at 640x480, from a seed
-(default 2027) that no other benchmark or test uses, so no stage was developed on these frames.
+(default 2027) that no other benchmark or test uses; ``--seed=4040,6161`` renders and pools several.
+Which seeds were used to develop against and which were held out is recorded with the figures
+(README, docs): a seed looked at while changing a stage stops being a held-out check.
 
 Per session it prints the issues' end-to-end figures (centre-line issue, "end to end with the solver";
 pipeline issue, "run meets the end-to-end bounds"): mean and 95th percentile joint error over the
@@ -80,14 +82,14 @@ def evaluate(session: Path, log: Path) -> dict[str, object]:
 
 def main(argv: list[str]) -> None:
     n_frames = int(option(argv, "frames", "40"))
-    seed = int(option(argv, "seed", "2027"))
+    seeds = [int(x) for x in option(argv, "seed", "2027").split(",") if x]  # several: all pooled in one row
     given = [Path(p) for p in option(argv, "sessions", "").split(",") if p]
     if not given:
         from data_tools.scenarios import SCENARIOS
 
         chosen = [s for s in option(argv, "scenarios", ",".join(SCENARIOS)).split(",") if s]
         cache = Path(os.environ.get("TMPDIR", tempfile.gettempdir())) / "silmocap_bench_e2e"
-        given = [_render(s, CAMERAS.get(s, 4), n_frames, seed, cache) for s in chosen]
+        given = [_render(s, CAMERAS.get(s, 4), n_frames, seed, cache) for seed in seeds for s in chosen]
     print(f"command: python -m bench e2e {' '.join(argv)}".rstrip())
     print("each session: `silmocap run SESSION` (default options), its log scored with `silmocap review --truth`'s rule\n")
     extra = option(argv, "run-args", "").split()

@@ -178,7 +178,8 @@ class FrameWriter:
             times = np.asarray(self._raw_frames, float) / self.fps
             first = len(self._raw_joints) - len(self.held) - n
             try:
-                result = temporal_pass(raw, times, self.session.body, options=self.temporal)
+                result = temporal_pass(raw, times, self.session.body, options=self.temporal,
+                                       smooth_frames=(first, first + n))
             except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
                 # One odd buffer must not stop a long run: its frames keep the solver's joints.
                 logger.warning("frames %d-%d: temporal pass failed (%s: %s); the solver's joints are logged",

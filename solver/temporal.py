@@ -418,7 +418,8 @@ def _judge(x: np.ndarray, t: np.ndarray, options: "TemporalOptions", dt: float) 
 
 
 def temporal_pass(joints_m: np.ndarray, times_s: np.ndarray, body: "Body | None" = None, *,
-                  options: TemporalOptions = TemporalOptions()) -> TemporalResult:
+                  options: TemporalOptions = TemporalOptions(),
+                  smooth_frames: "tuple[int, int] | None" = None) -> TemporalResult:
     """Remove gross temporal outliers, then fill short gaps; flag what was done (module docstring).
 
     Parameters
@@ -430,6 +431,11 @@ def temporal_pass(joints_m: np.ndarray, times_s: np.ndarray, body: "Body | None"
     body : Body or None
         The subject (reserved for length checks; the thresholds are in metres and m/s).
     options : TemporalOptions
+    smooth_frames : (int, int) or None
+        Frames ``[a, b)`` whose output is wanted (a sliding buffer writes only those): the smoothing
+        fit is then computed on those frames and ``W`` on either side only, which gives them exactly
+        the whole buffer's values (each fit reads its own window alone), and the other frames'
+        joints are left unsmoothed. None: every frame.
 
     Returns
     -------
@@ -456,8 +462,21 @@ def temporal_pass(joints_m: np.ndarray, times_s: np.ndarray, body: "Body | None"
     if options.smooth > 0 and F >= 3:
         # Light smoothing of the kept joints: the average (weight ``smooth``) of the joint and its
         # neighbours' robust fit, the neighbours being the cleaned ones (no outlier, no fill).
-        _, _, _, fit = outlier_residuals(cleaned, t, window=w, min_support=options.min_support,
-                                         robust_floor_m=2.0 * options.max_speed_m_s * dt, with_prediction=True)
+        lo, hi = 0, F
+        if smooth_frames is not None:
+            # A frame's fit reads the 2W neighbours of its (end-shifted) window only, so W frames of
+            # context on either side give the same windows as the whole buffer (while the slice
+            # keeps more than 2W frames; else the short-sequence windows would differ).
+            a, b = smooth_frames
+            lo, hi = max(0, int(a) - w), min(F, int(b) + w)
+            if hi - lo <= 2 * w:
+                lo, hi = 0, F
+        fit = np.full_like(x, np.nan)
+        _, _, _, fit[lo:hi] = outlier_residuals(cleaned[lo:hi], t[lo:hi], window=w, min_support=options.min_support,
+                                                robust_floor_m=2.0 * options.max_speed_m_s * dt, with_prediction=True)
+        if smooth_frames is not None:
+            fit[:max(lo, int(smooth_frames[0]))] = np.nan  # the context frames: not wanted, not smoothed
+            fit[min(hi, int(smooth_frames[1])):] = np.nan
         keep = det & ~removed & np.all(np.isfinite(fit), axis=-1)
         out = np.where(keep[..., None], (out + options.smooth * fit) / (1.0 + options.smooth), out)
     flags = np.full((F, J), ORIGINAL, np.int8)

@@ -133,7 +133,9 @@ def _messy(n: int = 120, seed: int = 5) -> tuple[np.ndarray, np.ndarray]:
     return x, t
 
 
-def test_a_sliding_buffer_with_the_lag_gives_the_offline_result():
+@pytest.mark.parametrize("cut", [False, True])
+def test_a_sliding_buffer_with_the_lag_gives_the_offline_result(cut):
+    # cut: the runner's way, smoothing only the frames it writes (with W frames of context).
     x, t = _messy()
     o = TemporalOptions()
     lag, keep = o.lag_frames(1 / FPS), o.history_frames(1 / FPS)
@@ -146,7 +148,8 @@ def test_a_sliding_buffer_with_the_lag_gives_the_offline_result():
         n = end - written if end == F else end - written - lag
         if n <= 0:
             continue
-        r = temporal_pass(x[start:end], t[start:end], options=o)
+        a = written - start
+        r = temporal_pass(x[start:end], t[start:end], options=o, smooth_frames=(a, a + n) if cut else None)
         out[written:written + n] = r.joints_m[written - start:written - start + n]
         flags[written:written + n] = r.flags[written - start:written - start + n]
         written += n

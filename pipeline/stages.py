@@ -556,20 +556,31 @@ def stop_pools(pools: Sequence[ProcessPoolExecutor], *, grace_s: float = 5.0) ->
     killed past it (its state is of no further use: the run is over); the manager thread then
     sees the worker gone and ends.
     """
-    procs = []
+    # CPython's attributes (3.8-3.13). shutdown(wait=False) sets both to None, so keep the objects:
+    # the manager thread keeps adding to the same dict if it starts a process after this point.
+    tables = [getattr(p, "_processes", None) or {} for p in pools]
+    threads = [getattr(p, "_executor_manager_thread", None) for p in pools]
     for p in pools:
-        procs.extend(list(getattr(p, "_processes", {}).values()))  # CPython's attribute (3.8-3.13)
         p.shutdown(wait=False, cancel_futures=True)
     deadline = time.monotonic() + grace_s
-    for proc in procs:
-        proc.join(timeout=max(0.0, deadline - time.monotonic()))
-    for proc in procs:
-        if proc.is_alive():
-            log.debug("worker process %s stopped", proc.pid)
-            proc.kill()
-            proc.join(timeout=5.0)
-    for p in pools:
-        thread = getattr(p, "_executor_manager_thread", None)
+
+    def reap(procs: list) -> None:
+        for proc in procs:
+            proc.join(timeout=max(0.0, deadline - time.monotonic()))
+        for proc in procs:
+            if proc.is_alive():
+                log.debug("worker process %s stopped", proc.pid)
+                proc.kill()
+                proc.join(timeout=5.0)
+
+    done: set[int] = set()
+    for _ in range(3):  # a process started while the first ones were stopped is stopped in the next round
+        procs = [proc for table in tables for proc in list(table.values()) if id(proc) not in done]
+        if not procs:
+            break
+        reap(procs)
+        done.update(id(proc) for proc in procs)
+    for thread in threads:
         if thread is not None:
             thread.join(timeout=5.0)
 

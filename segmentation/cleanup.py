@@ -170,6 +170,19 @@ def _tracked(contours: list, outer: np.ndarray, areas: np.ndarray, boxes: np.nda
     return best
 
 
+def _person_share(d: np.ndarray, plate: np.ndarray, person: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """How far each pixel went from the plate towards a person colour: (share (N,), contrast^2 (N,)).
+
+    ``d = I - B`` (N, 3) and the plate ``B`` and person colour ``F`` (N, 3): ``share`` is the
+    projection of ``d`` on ``F - B`` in units of it (0 = plate, 1 = the person colour; a mix of
+    the two lies between), ``contrast^2 = |F - B|^2`` (grey levels^2: the share means something
+    only where it stands out of the noise).
+    """
+    fb = person - plate
+    c2 = np.einsum("ij,ij->i", fb, fb)
+    return np.einsum("ij,ij->i", d, fb) / np.maximum(c2, 1e-6), c2
+
+
 def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigma: float,
                     config: SegmentationConfig, *, gain: np.ndarray | None = None,
                     no_grow: np.ndarray | None = None) -> np.ndarray:
@@ -271,9 +284,7 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
     if gain is not None:
         b = b * np.asarray(gain, np.float32)
     d = np.take(np.asarray(image).reshape(-1, 3), (ys + by0) * image.shape[1] + xs + bx0, axis=0).astype(np.float32) - b
-    fb = local - b
-    c2 = np.einsum("ij,ij->i", fb, fb)
-    share = np.einsum("ij,ij->i", d, fb) / np.maximum(c2, 1e-6)
+    share, c2 = _person_share(d, b, local)
     decisive = c2 > (config.boundary_contrast_k * sigma) ** 2
     was = np.take(m8.reshape(-1), flat) > 0
     out = np.ascontiguousarray(mask).copy()
@@ -297,9 +308,7 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
         ok_n = own_n >= 2.0 / (q * q)
         di = di[ok_n]
         near = np.take(blocks.reshape(-1, 3), bflat[di], axis=0) / own_n[ok_n, None]
-        fbn = near - b[di]
-        c2n = np.einsum("ij,ij->i", fbn, fbn)
-        share_n = np.einsum("ij,ij->i", d[di], fbn) / np.maximum(c2n, 1e-6)
+        share_n, c2n = _person_share(d[di], b[di], near)
         drop[di[(c2n > (config.boundary_contrast_k * sigma) ** 2) & (share_n >= config.boundary_share)]] = False
     flat_out[full[drop]] = False
     if config.boundary_grow:

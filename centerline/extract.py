@@ -193,26 +193,12 @@ def _loop_pixels(paths: list[np.ndarray], n: int) -> np.ndarray:
     return out
 
 
-def _fill_small_holes(crop: np.ndarray, max_area_px: float) -> np.ndarray:
-    """The crop with holes (background enclosed by the silhouette) smaller than ``max_area_px``
-    filled: segmentation specks would otherwise close loops in the skeleton."""
-    inv = np.ascontiguousarray(~crop).view(np.uint8)
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(inv, connectivity=4)
-    if n <= 2:
-        return crop
-    H, W = crop.shape
-    x, y, w, h, area = stats[:, 0], stats[:, 1], stats[:, 2], stats[:, 3], stats[:, 4]
-    inner = (x > 0) & (y > 0) & (x + w < W) & (y + h < H) & (area < max_area_px)
-    inner[0] = False
-    if not inner.any():
-        return crop
-    return crop | inner[lab]
-
-
 def _fill_small_holes_from(crop: np.ndarray, holes: list[np.ndarray], max_area_px: float) -> np.ndarray:
-    """:func:`_fill_small_holes` from the holes' contours (``cv2.findContours``' inner contours
-    of ``crop``): each hole's pixels are the background pixels inside its contour (exactly the
-    4-connected background component it bounds), counted in its bounding box only."""
+    """The crop with holes (background enclosed by the silhouette) smaller than ``max_area_px``
+    filled: segmentation specks would otherwise close loops in the skeleton. From the holes'
+    contours (``cv2.findContours``' inner contours of ``crop``): each hole's pixels are the
+    background pixels inside its contour (exactly the 4-connected background component it
+    bounds), counted in its bounding box only."""
     out = crop
     for c in holes:
         x, y, w, h = cv2.boundingRect(c)

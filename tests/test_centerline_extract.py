@@ -223,11 +223,27 @@ def test_pixel_graph_and_branches_equal_skans():
     assert pruned > 5  # the masks do have junction clusters, where the spanning tree matters
 
 
+def _fill_small_holes_by_components(crop: np.ndarray, max_area_px: float) -> np.ndarray:
+    """The reference: background components (4-connected) not touching the border and smaller
+    than ``max_area_px``, filled (what extraction did before it worked from the contours)."""
+    import cv2
+
+    inv = np.ascontiguousarray(~crop).view(np.uint8)
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(inv, connectivity=4)
+    if n <= 2:
+        return crop
+    H, W = crop.shape
+    x, y, w, h, area = stats[:, 0], stats[:, 1], stats[:, 2], stats[:, 3], stats[:, 4]
+    inner = (x > 0) & (y > 0) & (x + w < W) & (y + h < H) & (area < max_area_px)
+    inner[0] = False
+    return crop | inner[lab] if inner.any() else crop
+
+
 def test_holes_filled_from_contours_as_by_components():
     """Small holes filled from the contours (cheap) exactly as from 4-connected background components."""
     import cv2
 
-    from centerline.extract import _fill_small_holes, _fill_small_holes_from
+    from centerline.extract import _fill_small_holes_from
 
     rng = np.random.default_rng(3)
     n_filled = 0
@@ -239,7 +255,7 @@ def test_holes_filled_from_contours_as_by_components():
         crop = np.ascontiguousarray(crop)
         cs, hier = cv2.findContours(crop.view(np.uint8), cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
         holes = [c for c, h in zip(cs, hier[0]) if h[3] >= 0]
-        want = _fill_small_holes(crop, 12.0)
+        want = _fill_small_holes_by_components(crop, 12.0)
         np.testing.assert_array_equal(_fill_small_holes_from(crop, holes, 12.0), want)
         n_filled += int(want.sum() - crop.sum())
     assert n_filled > 100

@@ -40,4 +40,19 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
+def nanmedian_rows(values: np.ndarray) -> np.ndarray:
+    """``np.nanmedian(values, axis=1)`` of (F, K) (NaN for all-NaN rows), without its masked-array
+    overhead: sorted with NaN last, the middle finite entry (mean of the two middle ones)."""
+    F = values.shape[0]
+    if F == 0:
+        return np.zeros(0)
+    srt = np.sort(values, axis=1)  # NaN sort last
+    n = np.isfinite(values).sum(axis=1)
+    rows = np.arange(F)
+    lo = np.maximum((n - 1) // 2, 0)
+    hi = np.maximum(n // 2, 0)
+    med = (srt[rows, lo] + srt[rows, hi]) / 2.0
+    return np.where(n > 0, med, np.nan)
+
+
 __all__: list[str] = []  # private to the solver package

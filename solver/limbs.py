@@ -16,6 +16,7 @@ import numpy as np
 
 from ._arrays import EYE3 as _EYE3
 from ._arrays import nan0 as _nan0
+from ._arrays import nanmedian_rows
 from .body import Body
 from .camera import Rig, undistort_normalised
 from .names import JOINT_INDEX, JOINTS, LIMB_JOINTS, LIMBS, POINT_INDEX, POINTS, SEGMENTS
@@ -549,17 +550,6 @@ def _chi2_quantile(p: float, k: int) -> float:
     return float(k * (1.0 - 2.0 / (9.0 * k) + z * np.sqrt(2.0 / (9.0 * k))) ** 3)
 
 
-def _row_median(v: np.ndarray) -> np.ndarray:
-    """Median of each row's finite values (F, K) -> (F,); NaN for a row without any (no warning)."""
-    ok = np.isfinite(v)
-    n = ok.sum(axis=1)
-    srt = np.sort(np.where(ok, v, np.inf), axis=1)
-    rows = np.arange(len(v))
-    lo, hi = np.maximum((n - 1) // 2, 0), np.maximum(n // 2, 0)
-    med = 0.5 * (srt[rows, lo] + srt[rows, np.minimum(hi, v.shape[1] - 1)])
-    return np.where(n > 0, med, np.nan)
-
-
 def _tip_bound(body: Body) -> np.ndarray:
     """(4,) metres: the largest tip displacement :func:`_tip_bias` accepts per limb: the hand for
     an arm, the same fraction of the lower leg for a leg (a lost foot / ankle region)."""
@@ -619,7 +609,7 @@ def _tip_bias(mid: np.ndarray, end: np.ndarray, a: np.ndarray, cov_end: np.ndarr
     dof = n_planes - 3
     pl &= dof >= 2
     sp2 = np.where(pl, np.maximum(res2 / np.maximum(dof, 1), 1e-4**2), sd2[:, None])
-    sp_ref = _row_median(np.where(pl, sp2, np.nan))
+    sp_ref = nanmedian_rows(np.where(pl, sp2, np.nan))
     N[..., :3, :3] = M0 / sp2[..., None, None] + P
     r[..., :3] = b0 / sp2[..., None] + Pp
     good &= np.abs(np.linalg.det(np.where(good[..., None, None], N, eye4))) > 0

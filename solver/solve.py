@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._arrays import nan0 as _nan0
+from ._arrays import nanmedian_rows
 from .body import Body
 from .camera import Rig
 from .errors import InputError
@@ -56,21 +57,6 @@ class SolverOptions:
 
 _LIMB_IDX_FLAT = _LIMB_JOINT_IDX.ravel()
 _END_PTS = [POINT_INDEX[LIMB_JOINTS[l][0]] for l in LIMBS]  # each limb's end point (wrist / ankle)
-
-
-def _nanmedian_rows(values: np.ndarray) -> np.ndarray:
-    """``np.nanmedian(values, axis=1)`` of (F, K) (NaN for all-NaN rows), without its masked-array
-    overhead: sorted with NaN last, the middle finite entry (mean of the two middle ones)."""
-    F = values.shape[0]
-    if F == 0:
-        return np.zeros(0)
-    srt = np.sort(values, axis=1)  # NaN sort last
-    n = np.isfinite(values).sum(axis=1)
-    rows = np.arange(F)
-    lo = np.maximum((n - 1) // 2, 0)
-    hi = np.maximum(n // 2, 0)
-    med = (srt[rows, lo] + srt[rows, hi]) / 2.0
-    return np.where(n > 0, med, np.nan)
 
 
 def _finite_rms(values: np.ndarray) -> np.ndarray:
@@ -148,7 +134,7 @@ def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = S
     limb_joints, limb_reasons, root_cov = limbs.joints_m, limbs.reasons, limbs.root_cov_m2
     # Predicted std per joint: the limb stage's worst-direction std, at least the frame's noise. The
     # frame's noise here is the median over segments (one wrong segment inflates the rms by itself).
-    robust_sigma = _nanmedian_rows(limbs.diagnostics["segment_plane_rms_m"])
+    robust_sigma = nanmedian_rows(limbs.diagnostics["segment_plane_rms_m"])
     robust_sigma0 = np.where(np.isnan(robust_sigma), 0.0, robust_sigma)
     joint_sig = np.repeat(robust_sigma0[:, None], len(JOINTS), axis=1)
     lsig = limbs.diagnostics["limb_joint_sigma_m"]

@@ -186,7 +186,8 @@ def test_truth_swaps_counted_with_a_joint_missing():
     est[2, L], est[2, R] = est[2, R].copy(), est[2, L].copy()      # arms swapped ...
     est[2, JOINTS.index("left_elbow")] = np.nan                      # ... with one elbow undetermined
     est[3, L + R] = np.nan                                           # no arm at all: not a swap
-    poses = SimpleNamespace(frames=np.arange(5), joints_m=est, posture=np.array([None] * 5, object))
+    poses = SimpleNamespace(frames=np.arange(5), joints_m=est, posture=np.array([None] * 5, object),
+                            filled=np.zeros(est.shape[:2], bool))
     cmp = compare_with_truth(poses, np.arange(5), truth, np.array([None] * 5, object))
     assert cmp.swapped[:, 0].tolist() == [False, False, True, False, False]
     assert not cmp.swapped[:, 1].any() and cmp.swaps.tolist() == [1, 1, 0, 0]

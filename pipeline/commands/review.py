@@ -444,9 +444,7 @@ def compare_with_truth(poses, t_frames: np.ndarray, t_joints: np.ndarray, t_post
     tp = t_posture[ti]
     has = np.array([x is not None for x in tp], bool)
     agree = float(np.mean(poses.posture[li][has] == tp[has])) if has.any() else math.nan
-    filled = getattr(poses, "filled", None)  # a track without the temporal pass's flags: nothing filled
-    filled = np.zeros(err.shape, bool) if filled is None else np.asarray(filled, bool)[li]
-    return TruthComparison(common, err, cov, swaps, agree, swapped, filled)
+    return TruthComparison(common, err, cov, swaps, agree, swapped, np.asarray(poses.filled, bool)[li])
 
 
 def truth_text(cmp: TruthComparison, session: Path) -> str:

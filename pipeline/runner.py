@@ -190,8 +190,6 @@ class FrameWriter:
                 flags = result.flags[first:first + n]
                 reasons = [[result.reason(first + k, j) for j in range(len(JOINTS))] for k in range(n)]
                 filled = [[JOINTS[j] for j in np.flatnonzero(np.isin(flags[k], (FILLED, REPLACED)))] for k in range(n)]
-                self.temporal_counts["filled"] += int(np.isin(flags, (FILLED, REPLACED)).sum())
-                self.temporal_counts["removed"] += int(np.isin(flags, (REMOVED, REPLACED)).sum())
             # Keep only what later windows read: the history and the frames still held.
             drop = max(0, len(self._raw_joints) - len(self.held) - self._keep)
             del self._raw_joints[:drop], self._raw_frames[:drop]
@@ -243,6 +241,8 @@ class FrameWriter:
         if temporal is not None:
             figures["temporal"] = {"filled": int(np.isin(temporal[3], (FILLED, REPLACED)).sum()),
                                    "removed": int(np.isin(temporal[3], (REMOVED, REPLACED)).sum())}
+            for key, n_joints in figures["temporal"].items():
+                self.temporal_counts[key] += n_joints
         if self.hull_check:
             from . import hull
 

@@ -1,6 +1,6 @@
 """End to end: ``silmocap run`` on rendered sessions of every scenario, scored against their truth.
 
-``python -m bench e2e [--frames=N] [--seed=S[,S...]] [--sessions=DIR,DIR] [--scenarios=a,b] [--run-args="--flag ..."]``
+``python -m bench e2e [--frames=N] [--seed=S[,S...]] [--sessions=DIR,DIR] [--scenarios=a,b] [--run-args="--flag ..."] [--keep=DIR]``
 
 This is the figure users see: videos (mp4, every render effect on: shadows, sensor noise, flicker,
 lens distortion, compression) -> segmentation -> centre lines -> labelling -> solver, exactly as
@@ -101,9 +101,12 @@ def main(argv: list[str]) -> None:
     def by_group(groups: dict) -> str:
         return " / ".join(f"{np.mean(v):.0f}" if len(v) else "-" for v in groups.values())
 
+    keep = option(argv, "keep", "")  # a folder to keep the runs' logs in (for `silmocap review`), else a temporary one
+    if keep:
+        Path(keep).mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
         for session in given:
-            log = Path(tmp) / f"{session.name}.mcap"
+            log = Path(keep or tmp) / f"{session.name}.mcap"
             wall, cpu = _run(session, log, extra)
             r = evaluate(session, log)
             e = r["errors_mm"]

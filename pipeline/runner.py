@@ -83,10 +83,16 @@ class FrameWriter:
         for the solver's joints as they are. With it, a solved frame is held until
         ``temporal.lag_frames(1 / fps)`` later frames are solved too (its look-ahead), and
         :meth:`finish` writes the held frames with the windows that are left (one-sided at the end).
+    silhouette : SilhouetteOptions or None
+        The silhouette check and repair of solved limbs (:func:`solver.silhouette.check_and_repair`,
+        from each view's :attr:`pipeline.stages.ViewResult.outside` map) after each batch's solve,
+        before the temporal pass; None = the solver's joints as they are. Its per-frame counts go to
+        ``/metrics`` under ``"silhouette"``.
     """
 
     def __init__(self, out: LogWriter, session: Session, fps: float, *, solve: Callable, options: Any,
-                 hull_check: bool = False, progress: Any = None, temporal: "TemporalOptions | None" = None) -> None:
+                 hull_check: bool = False, progress: Any = None, temporal: "TemporalOptions | None" = None,
+                 silhouette: Any = None) -> None:
         self.out = out
         self.session = session
         self.fps = fps
@@ -115,6 +121,9 @@ class FrameWriter:
         self._raw_frames: list[int] = []
         self._raw_joints: list[np.ndarray] = []
         self.temporal_counts: dict[str, int] = {"filled": 0, "removed": 0}
+        self.silhouette = silhouette
+        self.silhouette_counts: dict[str, int] = {}
+        self._frame_silhouette: dict[int, dict[str, int]] = {}  # held frames' counts, for /metrics
 
     def mark(self) -> None:
         """Start counting the labelling's CPU from now (e.g. once the workers have started: the
@@ -154,13 +163,39 @@ class FrameWriter:
         batch, self.pending = self.pending, []
         obs = Observations.concatenate([fo.observations for _, _, fo, _, _ in batch])
         t0, c0 = time.perf_counter(), time.thread_time()
-        poses = self.solve(obs, self.session.rig, self.session.body, options=self.options, prior=self.prior)
-        self.prior = sequence_prior(poses, self.prior)
+        prior = self.prior
+        poses = self.solve(obs, self.session.rig, self.session.body, options=self.options, prior=prior)
         solve_s = (time.perf_counter() - t0) / len(batch)
         solve_cpu = (time.thread_time() - c0) / len(batch)
+        timings, cpu = {"label": 0.0, "solve": solve_s}, {"label": 0.0, "solve": solve_cpu}
+        counts: list[dict | None] = [None] * len(batch)
+        if self.silhouette is not None:
+            from solver.silhouette import check_and_repair
+
+            t1, c1 = time.perf_counter(), time.thread_time()
+            rig, body = self.session.rig, self.session.body
+            maps = []
+            for _, views, _, _, _ in batch:
+                by_camera = {v.camera: getattr(v, "outside", None) for v in views}
+                maps.append([by_camera.get(c) for c in obs.cameras])
+
+            def solve_fn(o: Observations, independent: bool = False) -> Any:
+                return self.solve(o, rig, body, options=self.options, prior=None if independent else prior)
+
+            result = check_and_repair(obs, poses, rig, maps, solve_fn=solve_fn, options=self.silhouette)
+            poses = result.poses
+            counts = [result.frame_counts(i) for i in range(len(batch))]
+            for c_ in counts:
+                for key, n_ in c_.items():
+                    self.silhouette_counts[key] = self.silhouette_counts.get(key, 0) + n_
+            timings["silhouette"] = (time.perf_counter() - t1) / len(batch)
+            cpu["silhouette"] = (time.thread_time() - c1) / len(batch)
+        self.prior = sequence_prior(poses, prior)
         for i, (frame, views, fo, label_s, label_cpu) in enumerate(batch):
-            self.held.append((frame, views, fo, poses, i, {"label": label_s, "solve": solve_s},
-                              {"label": label_cpu, "solve": solve_cpu}))
+            self.held.append((frame, views, fo, poses, i, {**timings, "label": label_s},
+                              {**cpu, "label": label_cpu}))
+            if counts[i] is not None:
+                self._frame_silhouette[frame] = counts[i]
             if self.temporal is not None:
                 self._raw_frames.append(frame)
                 self._raw_joints.append(np.asarray(poses.joints_m[i], float))
@@ -216,6 +251,7 @@ class FrameWriter:
             reasons = [w or r for w, r in zip(why, reasons)]
         doc = out.write_pose(frame, t_ns, joints, reasons, poses.posture[i], filled=filled)
         self.status[doc["status"]] += 1
+        sil_counts = self._frame_silhouette.pop(frame, None)
         frame_obs = fo.observations
         reproj = rig.project(joints)  # (C, 15, 2)
         for c, v in enumerate(views):
@@ -238,6 +274,8 @@ class FrameWriter:
             "views": {v.camera: {"area_px": v.area_px, "quality": v.quality, "reason": v.reason} for v in views},
             "labelling": {"cost": float(getattr(fo, "cost", float("nan"))), "reasons": list(getattr(fo, "reasons", ()))},
         }
+        if sil_counts is not None:
+            figures["silhouette"] = sil_counts
         if temporal is not None:
             figures["temporal"] = {"filled": int(np.isin(temporal[3], (FILLED, REPLACED)).sum()),
                                    "removed": int(np.isin(temporal[3], (REMOVED, REPLACED)).sum())}
@@ -274,6 +312,12 @@ class FrameWriter:
         parts = ", ".join(f"{k} {v}" for k, v in self.status.items())
         per = ", ".join(f"{k} {1000 * v / max(n, 1):.1f}" for k, v in self.totals.items())
         cpu = ", ".join(f"{k} {1000 * v / max(n, 1):.1f}" for k, v in self.cpu_totals.items())
+        if self.silhouette is not None:
+            sc = self.silhouette_counts
+            parts += (f"; silhouette check: {sc.get('checked', 0)} limbs checked, "
+                      f"{sc.get('repaired_tip', 0) + sc.get('repaired_swap', 0) + sc.get('repaired_drop', 0)} repaired "
+                      f"(tip {sc.get('repaired_tip', 0)}, swap {sc.get('repaired_swap', 0)}, drop {sc.get('repaired_drop', 0)}), "
+                      f"{sc.get('nulled', 0)} nulled")
         if self.temporal is not None:
             parts += (f"; temporal pass: {self.temporal_counts['filled']} joints filled, "
                       f"{self.temporal_counts['removed']} removed as outliers")

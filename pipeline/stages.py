@@ -91,6 +91,9 @@ class ViewSettings:
     extract : bool
         Run the centre-line extraction (False: segmentation only).
     segmentation_config, centerline_config : frozen configs or None (the defaults)
+    outside_block : int
+        Block size (pixels) of the outside-distance map each view returns (:func:`outside_map`);
+        0 = no map.
     """
 
     background: str
@@ -99,6 +102,46 @@ class ViewSettings:
     extract: bool = True
     segmentation_config: Any = None
     centerline_config: Any = None
+    outside_block: int = 0
+
+
+def outside_map(mask: np.ndarray, block: int) -> "Any | None":
+    """The silhouette's coarse outside-distance map (:class:`solver.silhouette.OutsideMap`).
+
+    The mask is max-pooled over ``block`` x ``block`` pixels (a block is silhouette if any pixel
+    is), then OpenCV's Euclidean distance transform of the complement, in full-resolution
+    pixels (x ``block``), rounded down and saturated to uint8. About 0.5 ms for 640x480 at block 2,
+    0.2 ms at block 4 (one core).
+
+    Parameters
+    ----------
+    mask : (H, W) bool
+    block : int
+        Pooling factor, >= 1.
+
+    Returns
+    -------
+    OutsideMap or None
+        None for an empty mask (no evidence).
+    """
+    import cv2
+
+    from solver.silhouette import OutsideMap
+
+    if not mask.any():
+        return None
+    H, W = mask.shape
+    h, w = -(-H // block), -(-W // block)
+    if h * block != H or w * block != W:
+        padded = np.zeros((h * block, w * block), bool)
+        padded[:H, :W] = mask
+        mask = padded
+    # A box average of 0 / 255 is > 0 wherever the block holds any silhouette pixel (255 / block^2
+    # >= 1 for blocks up to 15): a max-pool at OpenCV's speed.
+    pooled = cv2.resize(mask.view(np.uint8) * np.uint8(255), (w, h), interpolation=cv2.INTER_AREA) > 0
+    # 5x5 mask: within ~2 % of the exact Euclidean distance, at 3/4 of DIST_MASK_PRECISE's time.
+    d = cv2.distanceTransform((~pooled).view(np.uint8), cv2.DIST_L2, 5)
+    return OutsideMap(np.minimum(d * block, 255.0).astype(np.uint8), int(block))
 
 
 @dataclass(frozen=True, eq=False)
@@ -127,6 +170,10 @@ class ViewResult:
         ``segmentation``, ``centerline``, ``encode``: CPU seconds of the worker's thread
         (``time.thread_time``; OpenCV runs one thread per worker, in that thread). On shared
         cores the wall times include waiting for a core; these do not.
+    outside : solver.silhouette.OutsideMap or None
+        The silhouette's coarse outside-distance map (:func:`outside_map`, for the solver's
+        silhouette check); None when the silhouette is empty or the map was not asked for
+        (:attr:`ViewSettings.outside_block` 0). Made in the ``encode`` step.
     """
 
     camera: str
@@ -139,6 +186,7 @@ class ViewResult:
     jpeg: "bytes | None"
     timings_s: dict
     cpu_s: dict = field(default_factory=dict)
+    outside: Any = None
 
     def mask(self, width: int) -> np.ndarray:
         """The mask (H, W) bool from :attr:`mask_bits`."""
@@ -272,10 +320,11 @@ class ViewWorker:
         png = encode_mask(sil.mask)
         bits = np.packbits(sil.mask, axis=1) if self.settings.masks else None
         jpeg = encode_jpeg(image) if self.settings.images else None
+        outside = outside_map(sil.mask, self.settings.outside_block) if self.settings.outside_block > 0 and not sil.empty else None
         t3, c3 = time.perf_counter(), time.thread_time()
         return ViewResult(camera, features, int(sil.area_px), float(sil.quality), reason, png, bits, jpeg,
                           {"decode": decode_s, "segmentation": t1 - t0, "centerline": t2 - t1, "encode": t3 - t2},
-                          {"segmentation": c1 - c0, "centerline": c2 - c1, "encode": c3 - c2})
+                          {"segmentation": c1 - c0, "centerline": c2 - c1, "encode": c3 - c2}, outside)
 
 
 # -- process workers ----------------------------------------------------------------------------------

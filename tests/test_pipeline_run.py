@@ -62,11 +62,21 @@ def test_run_writes_every_topic(session, tmp_path):
     assert {"segmentation", "centerline", "encode", "label", "solve", "log"} <= set(metrics["cpu_s"])
     assert all(v >= 0 for v in metrics["cpu_s"].values()) and metrics["cpu_s"]["segmentation"] > 0
     assert set(metrics["views"]) == set(cams)
+    # The silhouette check (on by default) logs its per-frame counts and its CPU.
+    assert "silhouette" in metrics["cpu_s"]
+    counts = [m["silhouette"] for _, m in msgs["/metrics"]]
+    assert all(set(c) == {"checked", "repaired_tip", "repaired_swap", "repaired_drop", "nulled"} for c in counts)
+    assert sum(c["checked"] for c in counts) > 0
+    assert contents_meta_check(out)
     for topic in ("/pose", "/metrics"):
         assert foxglove_schema_problems(json.loads(schemas[topic].data)) == [], topic
     contents = read_log(out)
     assert contents.metadata["silmocap"]["background"] == "plate"
     assert "calibration.toml" in contents.attachments
+
+
+def contents_meta_check(out) -> bool:
+    return read_log(out).metadata["silmocap"]["silhouette_check"] == "repair"
 
 
 @needs_labeller

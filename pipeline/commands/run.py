@@ -84,6 +84,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--max-gap", type=float, default=None, metavar="SECONDS",
                    help="longest run of undetermined frames the temporal pass fills by interpolation "
                         "(default: 0.2; 0 = remove outliers only, fill nothing)")
+    g.add_argument("--no-silhouette-check", action="store_true",
+                   help="log the solver's limbs without checking them against the silhouettes (default: a "
+                        "limb whose axis projects outside some view's silhouette is re-solved without that "
+                        "view's suspect observation, or logged as null with the reason; docs/silhouette.md)")
+    g.add_argument("--no-silhouette-repair", action="store_true",
+                   help="with the silhouette check: null the limbs that fail it without trying to repair them")
     g.add_argument("--batch", type=int, default=16, metavar="N",
                    help="frames solved together by the vectorised solver, at most (default: 16; frames "
                         "waiting longer than 0.5 s are solved without waiting for a full batch; larger = "
@@ -148,6 +154,20 @@ def centerline_api():
     return CenterlineConfig, Labeller
 
 
+SILHOUETTE_BLOCK = 2
+"""Pixels per block side of the views' outside-distance maps (:func:`pipeline.stages.outside_map`):
+~0.5 ms per 640x480 view in the workers; the check's tolerance grows by ``block * sqrt(2)`` px."""
+
+
+def silhouette_options(args: argparse.Namespace):
+    """The silhouette check's options of 'run' (None = off)."""
+    if getattr(args, "no_silhouette_check", False):
+        return None
+    from solver.silhouette import SilhouetteOptions
+
+    return SilhouetteOptions(variants=()) if getattr(args, "no_silhouette_repair", False) else SilhouetteOptions()
+
+
 def label_frame(labeller, session, frame: int, views, logger):
     """The labeller's FrameObservation of one frame; a labeller failure drops the frame's views (with a warning)."""
     try:
@@ -190,13 +210,16 @@ def main(args: argparse.Namespace) -> int:
         from solver.temporal import TemporalOptions
 
         temporal = TemporalOptions() if args.max_gap is None else TemporalOptions(max_gap_s=args.max_gap)
+    silhouette = silhouette_options(args)
     cl_config = CenterlineConfig()
     labeller = Labeller(session.rig, session.body, config=cl_config)
-    settings = ViewSettings(background=background, images=args.images, masks=hull_check, centerline_config=cl_config)
+    settings = ViewSettings(background=background, images=args.images, masks=hull_check, centerline_config=cl_config,
+                            outside_block=SILHOUETTE_BLOCK if silhouette is not None else 0)
     meta = {"command": "run", "session": str(Path(args.session).resolve()), "frames": f"{frames.start}:{frames.stop}",
             "cameras": ",".join(session.cameras), "background": background, "torso": args.torso, "fps": f"{fps:g}",
             "images": str(bool(args.images)).lower(), "hull_check": str(hull_check).lower(), "workers": str(args.workers),
-            "temporal": "off" if temporal is None else f"max_gap_s={temporal.max_gap_s:g}"}
+            "temporal": "off" if temporal is None else f"max_gap_s={temporal.max_gap_s:g}",
+            "silhouette_check": "off" if silhouette is None else ("check" if not silhouette.variants else "repair")}
     for i, w in enumerate(session.warnings):
         meta[f"warning_{i}"] = w
     t_start = time.perf_counter()
@@ -206,7 +229,7 @@ def main(args: argparse.Namespace) -> int:
                           attachments={"calibration.toml": session.calibration_text, "body.toml": session.body_text}) as out, \
                 progress(len(frames), quiet=args.quiet, desc="run (starting workers)") as bar:
             writer = FrameWriter(out, session, fps, solve=solve, options=SolverOptions(torso=args.torso),
-                                 hull_check=hull_check, progress=bar, temporal=temporal)
+                                 hull_check=hull_check, progress=bar, temporal=temporal, silhouette=silhouette)
             try:
                 # closing(): the worker processes stop as soon as the loop ends, also on an exception.
                 with contextlib.closing(iter_views(session, frames, settings, workers=args.workers, on_wait=writer.flush_stale)) as frames_views:

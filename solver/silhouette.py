@@ -1,0 +1,411 @@
+"""Silhouette consistency of solved limbs, and their repair from the same evidence.
+
+The physical fact used: the silhouette of a view is the image of the whole body, so the true axis
+of every limb (the line wrist -> elbow -> shoulder, ankle -> knee -> hip) projects *inside* every
+camera's silhouette, occluded or not (an occluded limb is still inside the union of the parts in
+front of it). A solved limb whose sampled axis projects outside some view's silhouette by more than
+the silhouette's own uncertainty is therefore wrong, and that view is evidence against it even
+where its centre line was mislabelled or missed.
+
+:func:`limb_outside_px` measures, per limb and view, how far (pixels) the solved axis leaves the
+silhouette. :func:`check_and_repair` re-solves the limbs that fail with one view's observations of
+the limb changed (kinds :data:`VARIANTS`: the tip point dropped, the left / right labels of the pair
+swapped, the limb's observations dropped), keeps a change only if the limb then passes, and nulls
+(NaN with a reason) the joints of limbs that still fail. The closed form (:func:`solver.solve`) is a
+black box here; the variants of all failing frames are solved in one vectorised call.
+
+numpy only; the maps are made from the masks in ``pipeline/`` (max-pool + a distance transform).
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .camera import Rig
+from .names import JOINT_INDEX, JOINTS, LIMB_JOINTS, LIMBS, POINT_INDEX
+from .observations import Observations
+from .pose import Poses
+
+log = logging.getLogger(__name__)
+
+VARIANTS: tuple[str, ...] = ("tip", "swap", "drop")
+"""Repair kinds, in order of preference on ties (least data changed first):
+``tip`` = the limb's end point (wrist / ankle) dropped in one view (a lost hand or foot: the tip,
+not the line, is often wrong); ``swap`` = the left / right labels of the limb's pair (arms or legs)
+exchanged in one view (the labeller's most common error); ``drop`` = the limb's two segments and
+end point dropped in one view."""
+
+NULL_MODES: tuple[str, ...] = ("limb", "beyond")
+
+_LIMB_J = np.array([[JOINT_INDEX[n] for n in LIMB_JOINTS[l]] for l in LIMBS])  # (4, 3) end, middle, root
+_END_POINT = np.array([POINT_INDEX[LIMB_JOINTS[l][0]] for l in LIMBS])  # (4,)
+_PARTNER = np.array([1, 0, 3, 2])  # the other limb of the pair
+
+
+@dataclass(frozen=True, eq=False)
+class OutsideMap:
+    """One view's coarse "outside distance" map of its silhouette.
+
+    Made from a mask (H, W) by max-pooling over ``block`` x ``block`` pixels (a block counts as
+    silhouette if any of its pixels is: conservative) and a Euclidean distance transform of the
+    complement, scaled to full-resolution pixels (``pipeline.stages.outside_map``).
+
+    Attributes
+    ----------
+    distance_px : (ceil(H / block), ceil(W / block)) uint8
+        Per block: the distance, in full-resolution pixels, from the block's centre to the centre
+        of the nearest block holding silhouette; 0 in such blocks; saturated at 255, rounded down.
+    block : int
+        The pooling factor (pixels per block side).
+    """
+
+    distance_px: np.ndarray
+    block: int
+
+    def __post_init__(self) -> None:
+        if self.block < 1:
+            raise ValueError(f"block is {self.block}, expected >= 1")
+        if np.ndim(self.distance_px) != 2:
+            raise ValueError(f"distance_px has shape {np.shape(self.distance_px)}, expected (h, w)")
+
+    def lookup(self, uv_px: np.ndarray) -> np.ndarray:
+        """Outside distance (...) float64 at raw pixels ``uv_px`` (..., 2); NaN off the image or non-finite."""
+        uv = np.asarray(uv_px, float)
+        h, w = self.distance_px.shape
+        with np.errstate(invalid="ignore"):
+            # Pixel centres are at integer coordinates: pixel (u, v) covers [u - 0.5, u + 0.5).
+            bu = np.floor((uv[..., 0] + 0.5) / self.block)
+            bv = np.floor((uv[..., 1] + 0.5) / self.block)
+            ok = (bu >= 0) & (bu < w) & (bv >= 0) & (bv < h)
+        iu = np.where(ok, bu, 0).astype(np.intp)
+        iv = np.where(ok, bv, 0).astype(np.intp)
+        return np.where(ok, self.distance_px[iv, iu].astype(float), np.nan)
+
+
+@dataclass(frozen=True)
+class SilhouetteOptions:
+    """Options of :func:`check_and_repair`.
+
+    Attributes
+    ----------
+    boundary_px : float
+        How far (raw pixels) a true body point may fall outside the segmented silhouette: the
+        segmentation's boundary error (about 0.5 px on average, docs/segmentation.md) plus half its
+        clean-up opening (at least 3 px wide: a limb thinner than that can vanish from the mask,
+        leaving its axis up to ~1.5 px outside). 2 px.
+    samples : tuple of float
+        Positions along each segment (0 = distal joint, 1 = proximal joint) whose projections are
+        checked.
+    variants : tuple of str
+        Repair kinds tried, a subset of :data:`VARIANTS` (empty: check and null only).
+    null : str
+        What to remove of a limb that still fails: ``"limb"`` its three joints, ``"beyond"`` only
+        the joints distal to the first failing sample counted from the root (a wrong wrist alone
+        leaves elbow and shoulder).
+    """
+
+    boundary_px: float = 2.0
+    samples: tuple[float, ...] = (0.0, 0.25, 0.5, 0.75, 1.0)
+    variants: tuple[str, ...] = VARIANTS
+    null: str = "limb"
+
+    def __post_init__(self) -> None:
+        bad = [v for v in self.variants if v not in VARIANTS]
+        if bad:
+            raise ValueError(f"unknown repair variant {bad[0]!r}; choose from {', '.join(VARIANTS)}")
+        if self.null not in NULL_MODES:
+            raise ValueError(f"SilhouetteOptions.null is {self.null!r}; choose one of {', '.join(NULL_MODES)}")
+
+    def tolerance_px(self, block: int) -> float:
+        """The outside distance (raw pixels) above which a sampled axis point is inconsistent.
+
+        ``boundary_px + block * sqrt(2)``: a point ``d`` pixels outside the true silhouette reads
+        at most ``d + block * sqrt(2)`` on the pooled map (the point and the nearest silhouette pixel
+        are each up to half a block diagonal from their blocks' centres), and a point inside reads 0.
+        So a true axis point (``d <= boundary_px``) never exceeds it, on any rig, lens or body; the
+        check's reach in metres scales with each camera's distance and focal length by itself.
+        """
+        return float(self.boundary_px + block * np.sqrt(2.0))
+
+
+@dataclass(frozen=True, eq=False)
+class SilhouetteResult:
+    """What :func:`check_and_repair` returns.
+
+    Attributes
+    ----------
+    poses : Poses
+        The repaired poses: joints of limbs that still fail are NaN with a reason such as
+        ``"left_arm projects 23 px outside cam3's silhouette"``.
+    observations : Observations
+        The observations the repaired poses were solved from (the accepted changes applied).
+    outside_px : (F, 4) float64
+        Each limb's worst outside distance over its samples and views after the repair (NaN: no
+        evidence or undetermined), raw pixels.
+    checked, repaired_tip, repaired_swap, repaired_drop, nulled : (F,) int64
+        Per frame: limbs checked (determined and seen by at least one map), limbs repaired by each
+        variant kind, limbs nulled.
+    """
+
+    poses: Poses
+    observations: Observations
+    outside_px: np.ndarray
+    checked: np.ndarray
+    repaired_tip: np.ndarray
+    repaired_swap: np.ndarray
+    repaired_drop: np.ndarray
+    nulled: np.ndarray
+
+    def frame_counts(self, i: int) -> dict[str, int]:
+        """The counts of row ``i`` as a flat dict (for a frame's ``/metrics``)."""
+        return {"checked": int(self.checked[i]), "repaired_tip": int(self.repaired_tip[i]),
+                "repaired_swap": int(self.repaired_swap[i]), "repaired_drop": int(self.repaired_drop[i]),
+                "nulled": int(self.nulled[i])}
+
+
+def _sample_points(joints_m: np.ndarray, samples: Sequence[float]) -> np.ndarray:
+    """(F, 4, 2, T, 3): per limb, per segment (0 = lower, 1 = upper), points along its axis."""
+    t = np.asarray(samples, float)[:, None]
+    J = joints_m[:, _LIMB_J]  # (F, 4, 3, 3): end, middle, root
+    lower = J[:, :, 0, None] + t * (J[:, :, 1, None] - J[:, :, 0, None])  # (F, 4, T, 3)
+    upper = J[:, :, 1, None] + t * (J[:, :, 2, None] - J[:, :, 1, None])
+    return np.stack([lower, upper], axis=2)
+
+
+def _outside(points_m: np.ndarray, rig: Rig, maps: Sequence[Sequence["OutsideMap | None"]]) -> np.ndarray:
+    """Outside distance (F, C, ...) of world points (F, ...) in every view; NaN = no evidence."""
+    F, C = points_m.shape[0], len(rig.cameras)
+    out = np.full((F, C) + points_m.shape[1:-1], np.nan)
+    for c, cam in enumerate(rig.cameras):
+        rows = [f for f in range(F) if maps[f][c] is not None]
+        if not rows:
+            continue
+        uv = cam.project(points_m[rows])  # NaN for points behind the camera / undetermined
+        for k, f in enumerate(rows):
+            out[f, c] = maps[f][c].lookup(uv[k])  # type: ignore[union-attr]
+    return out
+
+
+def limb_outside_px(joints_m: np.ndarray, rig: Rig, maps: Sequence[Sequence["OutsideMap | None"]], *,
+                    samples: Sequence[float] = SilhouetteOptions.samples) -> np.ndarray:
+    """Worst outside distance per limb and view of solved joints.
+
+    Parameters
+    ----------
+    joints_m : (F, 15, 3) float64
+        Solved joints, metres (NaN = undetermined).
+    rig : Rig
+        The cameras of ``maps``' second axis, in order.
+    maps : sequence (F) of sequences (C) of OutsideMap or None
+        Per frame and camera the silhouette's map; None = no silhouette (no evidence).
+    samples : sequence of float
+        Positions along each segment that are checked.
+
+    Returns
+    -------
+    (F, 4, C) float64
+        Per limb (:data:`solver.names.LIMBS`) and view the largest outside distance (raw pixels)
+        of its sampled axis points; NaN where no sampled point has evidence (limb undetermined,
+        all points off the image or behind the camera, or no map). A segment whose ends are
+        undetermined is skipped; off-image points are no evidence.
+    """
+    d = _outside(_sample_points(np.asarray(joints_m, float), samples), rig, maps)  # (F, C, 4, 2, T)
+    with np.errstate(invalid="ignore"):
+        worst = np.fmax.reduce(d.reshape(d.shape[:3] + (-1,)), axis=-1)  # (F, C, 4)
+    return np.moveaxis(worst, 1, 2)
+
+
+def _chain_outside(joints_m: np.ndarray, rig: Rig, maps, samples) -> np.ndarray:
+    """(F, 4, P) worst over views of the limb's samples ordered root -> tip (P = 2 T)."""
+    d = _outside(_sample_points(joints_m, samples), rig, maps)  # (F, C, 4, 2, T): lower end->middle, upper middle->root
+    with np.errstate(invalid="ignore"):
+        w = np.fmax.reduce(d, axis=1)  # (F, 4, 2, T)
+    return np.concatenate([w[:, :, 1, ::-1], w[:, :, 0, ::-1]], axis=-1)  # root ... middle, middle ... end
+
+
+def _worst(d: np.ndarray) -> np.ndarray:
+    with np.errstate(invalid="ignore"):
+        return np.fmax.reduce(d, axis=-1)
+
+
+def _change(obs: Observations, kind: str, cam: int, limbs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Segments and points of ``obs`` (F frames) with ``kind`` applied in view ``cam`` to the limbs
+    flagged in ``limbs (F, 4)`` (swap: to the pairs holding a flagged limb)."""
+    seg, pts = obs.segments_px.copy(), obs.points_px.copy()
+    for k in range(4):
+        rows = np.flatnonzero(limbs[:, k])
+        if rows.size == 0:
+            continue
+        if kind == "tip":
+            pts[rows, cam, _END_POINT[k]] = np.nan
+        elif kind == "drop":
+            seg[rows, cam, 2 * k:2 * k + 2] = np.nan
+            pts[rows, cam, _END_POINT[k]] = np.nan
+    if kind == "swap":
+        for a in (0, 2):
+            b = a + 1
+            rows = np.flatnonzero(limbs[:, a] | limbs[:, b])
+            if rows.size == 0:
+                continue
+            sa, sb = slice(2 * a, 2 * a + 2), slice(2 * b, 2 * b + 2)
+            seg[rows, cam, sa], seg[rows, cam, sb] = obs.segments_px[rows, cam, sb], obs.segments_px[rows, cam, sa]
+            pa, pb = _END_POINT[a], _END_POINT[b]
+            pts[rows, cam, pa], pts[rows, cam, pb] = obs.points_px[rows, cam, pb], obs.points_px[rows, cam, pa]
+    return seg, pts
+
+
+def _with_arrays(obs: Observations, seg: np.ndarray, pts: np.ndarray, frames: "np.ndarray | None" = None) -> Observations:
+    return Observations(obs.cameras, obs.frames if frames is None else frames, seg, pts)
+
+
+def check_and_repair(obs: Observations, poses: Poses, rig: Rig, maps: Sequence[Sequence["OutsideMap | None"]], *,
+                     solve_fn: Callable[..., Poses], options: SilhouetteOptions = SilhouetteOptions()) -> SilhouetteResult:
+    """Check every solved limb against the silhouettes; repair or null the ones that leave them.
+
+    Parameters
+    ----------
+    obs : Observations
+        ``F`` frames, cameras in ``rig``'s order restricted to ``obs.cameras``.
+    poses : Poses
+        ``solve_fn(obs)``: the poses to check.
+    rig : Rig
+        Calibration; ``rig.subset(obs.cameras)`` is used.
+    maps : sequence (F) of sequences (C) of OutsideMap or None
+        The silhouettes' maps per frame and view of ``obs`` (None: no evidence).
+    solve_fn : callable
+        ``solve_fn(observations, independent=bool) -> Poses``: the solver with the caller's rig,
+        body and options. ``independent=True`` for the repair variants (frames unrelated to each
+        other: no sequence prior); the final re-solve of the changed batch gets ``False``.
+    options : SilhouetteOptions
+
+    Returns
+    -------
+    SilhouetteResult
+
+    Notes
+    -----
+    A limb fails if any sampled axis point projects more than ``options.tolerance_px(block)``
+    outside some view's silhouette. For the frames with a failing limb, each variant kind and
+    view is one changed copy of the frame (the change applied to all its failing limbs at once:
+    the limb stage solves limbs independently given the observations), all solved in one call.
+    Per failing limb the passing variant with the smallest outside distance is kept (a swap only
+    if both limbs of the pair pass with it); the frame is then solved again with the kept changes
+    (the torso follows the repaired roots), re-checked, and the joints of limbs that still fail are
+    NaN with a reason. The torso's joints are left as solved.
+    """
+    sub = rig.subset(obs.cameras)
+    F = obs.n_frames
+    if len(maps) != F or any(len(m) != len(sub.cameras) for m in maps):
+        raise ValueError("maps must hold one entry per frame and camera of the observations")
+    blocks = {m.block for row in maps for m in row if m is not None}
+    tau = max((options.tolerance_px(b) for b in blocks), default=np.inf)
+    zeros = np.zeros(F, np.int64)
+    chain0 = _chain_outside(poses.joints_m, sub, maps, options.samples)  # (F, 4, P)
+    score0 = _worst(chain0)
+    checked = np.isfinite(score0).sum(axis=1).astype(np.int64)
+    with np.errstate(invalid="ignore"):
+        fail0 = score0 > tau
+    counts = {k: zeros.copy() for k in VARIANTS}
+    if not fail0.any():
+        return SilhouetteResult(poses, obs, score0, checked, counts["tip"], counts["swap"], counts["drop"], zeros.copy())
+
+    rows = np.flatnonzero(fail0.any(axis=1))
+    sub_obs = obs.select_frames(rows)
+    fl = fail0[rows]  # (R, 4)
+    R, C = rows.size, len(sub.cameras)
+    kinds = [(kind, c) for kind in options.variants for c in range(C)]
+    seg_new, pts_new = obs.segments_px.copy(), obs.points_px.copy()
+    chosen_kind = np.full((F, 4), "", dtype=object)
+    if kinds:
+        segs, ptss = zip(*(_change(sub_obs, kind, c, fl) for kind, c in kinds))
+        V = len(kinds)
+        # Frame numbers far apart: the variants are unrelated frames for the solver.
+        var_obs = Observations(obs.cameras, np.arange(V * R, dtype=np.int64) * 1_000_000,
+                               np.concatenate(segs), np.concatenate(ptss))
+        var_maps = [maps[r] for _ in range(V) for r in rows]
+        var_poses = solve_fn(var_obs, independent=True)
+        vs = _worst(_chain_outside(var_poses.joints_m, sub, var_maps, options.samples)).reshape(V, R, 4)
+        with np.errstate(invalid="ignore"):
+            passes = np.isfinite(vs) & (vs <= tau)
+        best = np.full((R, 4), np.inf)
+        pick = np.full((R, 4), -1)
+        for v, (kind, c) in enumerate(kinds):
+            if kind == "swap":
+                ok = passes[v] & (passes[v][:, _PARTNER] | ~np.isfinite(vs[v][:, _PARTNER])) & fl
+            else:
+                ok = passes[v] & fl
+            better = ok & (vs[v] < best - 1e-9)
+            best = np.where(better, vs[v], best)
+            pick = np.where(better, v, pick)
+        # A pair in which one limb picked a swap takes the swap for both (it passes for both).
+        is_swap = np.array([kind == "swap" for kind, _ in kinds] + [False])  # index -1 -> False
+        for a in (0, 2):
+            b = a + 1
+            sa, sb = is_swap[pick[:, a]], is_swap[pick[:, b]]
+            pick[:, b] = np.where(sa, pick[:, a], pick[:, b])
+            pick[:, a] = np.where(sb & ~sa, pick[:, b], pick[:, a])
+        for r, f in enumerate(rows):
+            for v in np.unique(pick[r][pick[r] >= 0]):
+                kind, c = kinds[v]
+                which = (pick[r] == v)[None]
+                cur = _with_arrays(obs, seg_new[f:f + 1], pts_new[f:f + 1], obs.frames[f:f + 1])
+                s1, p1 = _change(cur, kind, c, which)
+                seg_new[f], pts_new[f] = s1[0], p1[0]
+                chosen_kind[f, which[0]] = kind
+    changed = chosen_kind != ""
+    if changed.any():
+        new_obs = Observations(obs.cameras, obs.frames, seg_new, pts_new,
+                               np.where(np.isfinite(seg_new).all(axis=(-1, -2)), obs.segment_confidence, 0.0),
+                               np.where(np.isfinite(pts_new).all(axis=-1), obs.point_confidence, 0.0))
+        new_poses = solve_fn(new_obs, independent=False)
+        # Only the frames that changed take the new solution (the others are the same input).
+        keep = changed.any(axis=1)
+        joints = np.where(keep[:, None, None], new_poses.joints_m, poses.joints_m)
+        reasons = np.where(keep[:, None], new_poses.reasons, poses.reasons).astype(object)
+        posture = np.where(keep, new_poses.posture, poses.posture).astype(object)
+        diags = {k: np.where(keep.reshape((-1,) + (1,) * (np.ndim(v) - 1)), new_poses.diagnostics[k], v)
+                 for k, v in poses.diagnostics.items() if k in new_poses.diagnostics
+                 and np.shape(new_poses.diagnostics[k]) == np.shape(v)}
+        poses = Poses(poses.frames, joints, reasons, posture, diags)
+        obs = new_obs
+        chain1 = chain0.copy()
+        chain1[keep] = _chain_outside(poses.joints_m[keep], sub, [maps[f] for f in np.flatnonzero(keep)], options.samples)
+    else:
+        chain1 = chain0
+    score1 = _worst(chain1)
+    with np.errstate(invalid="ignore"):
+        fail1 = score1 > tau
+    for k in VARIANTS:
+        counts[k] = ((chosen_kind == k) & fail0 & ~fail1).sum(axis=1).astype(np.int64)
+    nulled = fail1.sum(axis=1).astype(np.int64)
+    if fail1.any():
+        joints, reasons = poses.joints_m.copy(), poses.reasons.copy()
+        # The view that saw it worst, for the reason string.
+        per_view = limb_outside_px(joints, sub, maps, samples=options.samples)
+        for f, k in zip(*np.nonzero(fail1)):
+            c = int(np.nanargmax(per_view[f, k])) if np.isfinite(per_view[f, k]).any() else 0
+            why = f"{LIMBS[k]} projects {score1[f, k]:.0f} px outside {sub.cameras[c].name}'s silhouette"
+            if options.null == "beyond":
+                # chain: root samples first; the first failing sample and everything distal to it.
+                P = chain1.shape[-1]
+                with np.errstate(invalid="ignore"):
+                    first = int(np.argmax(chain1[f, k] > tau))
+                T = P // 2
+                # Root sample fails -> whole limb; upper segment -> middle + end; lower -> end only.
+                idx = _LIMB_J[k] if first == 0 else (_LIMB_J[k, :2] if first < T else _LIMB_J[k, :1])
+            else:
+                idx = _LIMB_J[k]
+            for j in idx:
+                if np.all(np.isfinite(joints[f, j])):
+                    joints[f, j] = np.nan
+                    reasons[f, j] = why
+        poses = Poses(poses.frames, joints, reasons, poses.posture, dict(poses.diagnostics))
+        log.debug("silhouette check: %d limbs nulled in %d frames", int(nulled.sum()), int((nulled > 0).sum()))
+    return SilhouetteResult(poses, obs, score1, checked, counts["tip"], counts["swap"], counts["drop"], nulled)
+
+
+__all__ = ["OutsideMap", "SilhouetteOptions", "SilhouetteResult", "VARIANTS", "NULL_MODES",
+           "limb_outside_px", "check_and_repair"]

@@ -43,6 +43,15 @@ NULL_MODES: tuple[str, ...] = ("limb", "beyond")
 _LIMB_J = np.array([[JOINT_INDEX[n] for n in LIMB_JOINTS[l]] for l in LIMBS])  # (4, 3) end, middle, root
 _END_POINT = np.array([POINT_INDEX[LIMB_JOINTS[l][0]] for l in LIMBS])  # (4,)
 _PARTNER = np.array([1, 0, 3, 2])  # the other limb of the pair
+# The torso's two checked joints and the lines through them: neck <- both shoulder lines and the
+# spine's upper half, pelvis <- both hip lines and the spine's lower half (pairs of joints).
+TORSO_CHECKED: tuple[str, ...] = ("neck", "pelvis")
+_TORSO_LINES = np.array([
+    [[JOINT_INDEX["left_shoulder"], JOINT_INDEX["neck"]], [JOINT_INDEX["right_shoulder"], JOINT_INDEX["neck"]],
+     [JOINT_INDEX["navel"], JOINT_INDEX["neck"]]],
+    [[JOINT_INDEX["left_hip"], JOINT_INDEX["pelvis"]], [JOINT_INDEX["right_hip"], JOINT_INDEX["pelvis"]],
+     [JOINT_INDEX["navel"], JOINT_INDEX["pelvis"]]],
+])  # (2, 3, 2)
 
 
 @dataclass(frozen=True, eq=False)
@@ -100,17 +109,27 @@ class SilhouetteOptions:
         Positions along each segment (0 = distal joint, 1 = proximal joint) whose projections are
         checked.
     variants : tuple of str
-        Repair kinds tried, a subset of :data:`VARIANTS` (empty: check and null only).
+        Repair kinds tried, a subset of :data:`VARIANTS` (empty: check and null only). Default
+        ``("tip", "drop")``: ``"swap"`` is left out because the silhouette cannot tell left from
+        right (both legs of a stride, both arms at the sides lie inside it either way), so a
+        swapped variant passes as easily as the right one; measured on five development sessions
+        the limbs it changed got worse (docs/silhouette.md).
     null : str
         What to remove of a limb that still fails: ``"limb"`` its three joints, ``"beyond"`` only
         the joints distal to the first failing sample counted from the root (a wrong wrist alone
         leaves elbow and shoulder).
+    check_torso : bool
+        Also check the neck (its lines to both shoulders and the upper half of the spine, neck ->
+        navel) and the pelvis (to both hips, lower half of the spine) of the solved frame; one that
+        fails is NaN with a reason (the torso is solved from the limbs' roots: a wrong shoulder
+        carries the neck along even where the arm itself is removed).
     """
 
     boundary_px: float = 2.0
     samples: tuple[float, ...] = (0.0, 0.25, 0.5, 0.75, 1.0)
-    variants: tuple[str, ...] = VARIANTS
+    variants: tuple[str, ...] = ("tip", "drop")
     null: str = "limb"
+    check_torso: bool = True
 
     def __post_init__(self) -> None:
         bad = [v for v in self.variants if v not in VARIANTS]
@@ -148,6 +167,8 @@ class SilhouetteResult:
     checked, repaired_tip, repaired_swap, repaired_drop, nulled : (F,) int64
         Per frame: limbs checked (determined and seen by at least one map), limbs repaired by each
         variant kind, limbs nulled.
+    torso_nulled : (F,) int64
+        Per frame: torso joints (:data:`TORSO_CHECKED`) nulled by the torso check.
     """
 
     poses: Poses
@@ -158,12 +179,14 @@ class SilhouetteResult:
     repaired_swap: np.ndarray
     repaired_drop: np.ndarray
     nulled: np.ndarray
+    torso_nulled: "np.ndarray | None" = None
 
     def frame_counts(self, i: int) -> dict[str, int]:
         """The counts of row ``i`` as a flat dict (for a frame's ``/metrics``)."""
         return {"checked": int(self.checked[i]), "repaired_tip": int(self.repaired_tip[i]),
                 "repaired_swap": int(self.repaired_swap[i]), "repaired_drop": int(self.repaired_drop[i]),
-                "nulled": int(self.nulled[i])}
+                "nulled": int(self.nulled[i]),
+                "torso_nulled": 0 if self.torso_nulled is None else int(self.torso_nulled[i])}
 
 
 def _sample_points(joints_m: np.ndarray, samples: Sequence[float]) -> np.ndarray:
@@ -224,6 +247,19 @@ def _chain_outside(joints_m: np.ndarray, rig: Rig, maps, samples) -> np.ndarray:
     with np.errstate(invalid="ignore"):
         w = np.fmax.reduce(d, axis=1)  # (F, 4, 2, T)
     return np.concatenate([w[:, :, 1, ::-1], w[:, :, 0, ::-1]], axis=-1)  # root ... middle, middle ... end
+
+
+def _torso_outside(joints_m: np.ndarray, rig: Rig, maps, samples) -> tuple[np.ndarray, np.ndarray]:
+    """(F, 2) worst outside distance of the neck's and pelvis' lines, and (F, 2) the worst view's index."""
+    t = np.asarray(samples, float)[:, None]
+    a, b = joints_m[:, _TORSO_LINES[..., 0]], joints_m[:, _TORSO_LINES[..., 1]]  # (F, 2, 3, 3)
+    pts = a[..., None, :] + t * (b[..., None, :] - a[..., None, :])  # (F, 2, 3, T, 3)
+    d = _outside(pts.reshape(pts.shape[0], 2, -1, 3), rig, maps)  # (F, C, 2, 3T)
+    with np.errstate(invalid="ignore"):
+        per_view = np.fmax.reduce(d, axis=-1)  # (F, C, 2)
+        worst = np.fmax.reduce(per_view, axis=1)
+    view = np.argmax(np.nan_to_num(per_view, nan=-1.0), axis=1)
+    return worst, view
 
 
 def _worst(d: np.ndarray) -> np.ndarray:
@@ -309,8 +345,9 @@ def check_and_repair(obs: Observations, poses: Poses, rig: Rig, maps: Sequence[S
     with np.errstate(invalid="ignore"):
         fail0 = score0 > tau
     counts = {k: zeros.copy() for k in VARIANTS}
-    if not fail0.any():
-        return SilhouetteResult(poses, obs, score0, checked, counts["tip"], counts["swap"], counts["drop"], zeros.copy())
+    if not fail0.any() and not options.check_torso:
+        return SilhouetteResult(poses, obs, score0, checked, counts["tip"], counts["swap"], counts["drop"], zeros.copy(),
+                                zeros.copy())
 
     rows = np.flatnonzero(fail0.any(axis=1))
     sub_obs = obs.select_frames(rows)
@@ -319,7 +356,7 @@ def check_and_repair(obs: Observations, poses: Poses, rig: Rig, maps: Sequence[S
     kinds = [(kind, c) for kind in options.variants for c in range(C)]
     seg_new, pts_new = obs.segments_px.copy(), obs.points_px.copy()
     chosen_kind = np.full((F, 4), "", dtype=object)
-    if kinds:
+    if kinds and R > 0:
         segs, ptss = zip(*(_change(sub_obs, kind, c, fl) for kind, c in kinds))
         V = len(kinds)
         # Frame numbers far apart: the variants are unrelated frames for the solver.
@@ -330,11 +367,15 @@ def check_and_repair(obs: Observations, poses: Poses, rig: Rig, maps: Sequence[S
         vs = _worst(_chain_outside(var_poses.joints_m, sub, var_maps, options.samples)).reshape(V, R, 4)
         with np.errstate(invalid="ignore"):
             passes = np.isfinite(vs) & (vs <= tau)
+        s0 = score0[rows]
         best = np.full((R, 4), np.inf)
         pick = np.full((R, 4), -1)
         for v, (kind, c) in enumerate(kinds):
             if kind == "swap":
-                ok = passes[v] & (passes[v][:, _PARTNER] | ~np.isfinite(vs[v][:, _PARTNER])) & fl
+                # The partner must pass too (or have had no evidence before either): a swap must
+                # not trade one limb for the other.
+                partner_ok = passes[v][:, _PARTNER] | (~np.isfinite(vs[v][:, _PARTNER]) & ~np.isfinite(s0[:, _PARTNER]))
+                ok = passes[v] & partner_ok & fl
             else:
                 ok = passes[v] & fl
             better = ok & (vs[v] < best - 1e-9)
@@ -378,10 +419,15 @@ def check_and_repair(obs: Observations, poses: Poses, rig: Rig, maps: Sequence[S
     score1 = _worst(chain1)
     with np.errstate(invalid="ignore"):
         fail1 = score1 > tau
+    torso_fail = np.zeros((F, 2), bool)
+    if options.check_torso:
+        torso_score, torso_view = _torso_outside(poses.joints_m, sub, maps, options.samples)
+        with np.errstate(invalid="ignore"):
+            torso_fail = torso_score > tau
     for k in VARIANTS:
         counts[k] = ((chosen_kind == k) & fail0 & ~fail1).sum(axis=1).astype(np.int64)
     nulled = fail1.sum(axis=1).astype(np.int64)
-    if fail1.any():
+    if fail1.any() or torso_fail.any():
         joints, reasons = poses.joints_m.copy(), poses.reasons.copy()
         # The view that saw it worst, for the reason string.
         per_view = limb_outside_px(joints, sub, maps, samples=options.samples)
@@ -402,9 +448,16 @@ def check_and_repair(obs: Observations, poses: Poses, rig: Rig, maps: Sequence[S
                 if np.all(np.isfinite(joints[f, j])):
                     joints[f, j] = np.nan
                     reasons[f, j] = why
+        for f, i in zip(*np.nonzero(torso_fail)):
+            j = JOINT_INDEX[TORSO_CHECKED[i]]
+            if np.all(np.isfinite(joints[f, j])):
+                joints[f, j] = np.nan
+                reasons[f, j] = (f"{TORSO_CHECKED[i]}'s lines project {torso_score[f, i]:.0f} px outside "
+                                 f"{sub.cameras[int(torso_view[f, i])].name}'s silhouette")
         poses = Poses(poses.frames, joints, reasons, poses.posture, dict(poses.diagnostics))
         log.debug("silhouette check: %d limbs nulled in %d frames", int(nulled.sum()), int((nulled > 0).sum()))
-    return SilhouetteResult(poses, obs, score1, checked, counts["tip"], counts["swap"], counts["drop"], nulled)
+    return SilhouetteResult(poses, obs, score1, checked, counts["tip"], counts["swap"], counts["drop"], nulled,
+                            torso_fail.sum(axis=1).astype(np.int64))
 
 
 __all__ = ["OutsideMap", "SilhouetteOptions", "SilhouetteResult", "VARIANTS", "NULL_MODES",

@@ -1,0 +1,222 @@
+"""Silhouette consistency check and repair of solved limbs (solver/silhouette.py), on exact synthetic data.
+
+Masks are drawn as thick projected capsules of the true bones (cv2.line) and a filled torso, so the
+true axis lies inside every view's silhouette by construction.
+"""
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from data_tools.kinematics import forward, sample_poses
+from data_tools.synthetic import DEFAULT_BODY, exact_observations, random_rig
+from pipeline.stages import outside_map
+from solver import GatingOptions, LimbOptions, Observations, SolverOptions, solve
+from solver.names import BONES, JOINT_INDEX, LIMB_JOINTS, LIMBS, POINT_INDEX, SEGMENT_INDEX
+from solver.silhouette import OutsideMap, SilhouetteOptions, check_and_repair, limb_outside_px
+
+J = JOINT_INDEX
+BLOCK = 2
+RADIUS_M = 0.045  # limb radius drawn into the masks
+
+
+def _masks(rig, truth):
+    """(F, C) masks (H, W) bool of the true body: capsules along the bones and the torso polygon."""
+    out = []
+    for X in truth:
+        row = []
+        for cam in rig.cameras:
+            W, H = cam.size
+            m = np.zeros((H, W), np.uint8)
+            uv = cam.project(X)
+            depth = cam.world_to_camera(X)[:, 2]
+            for a, b in BONES:
+                r = cam.matrix[0, 0] * RADIUS_M / max(min(depth[J[a]], depth[J[b]]), 0.1)
+                p, q = uv[J[a]], uv[J[b]]
+                if np.all(np.isfinite(p)) and np.all(np.isfinite(q)):
+                    cv2.line(m, tuple(np.round(p).astype(int)), tuple(np.round(q).astype(int)), 1, max(2, int(2 * r)))
+            torso = uv[[J["left_shoulder"], J["right_shoulder"], J["right_hip"], J["left_hip"]]]
+            if np.all(np.isfinite(torso)):
+                cv2.fillConvexPoly(m, np.round(torso).astype(np.int32), 1)
+            row.append(m.astype(bool))
+        out.append(row)
+    return out
+
+
+def _maps(masks):
+    return [[outside_map(m, BLOCK) for m in row] for row in masks]
+
+
+def _setup(seed=3, n=6, cams=4, posture="mixed"):
+    rng = np.random.default_rng(seed)
+    rig = random_rig(rng, cams)
+    params, _ = sample_poses(DEFAULT_BODY, n, rng, posture)
+    truth = forward(DEFAULT_BODY, params)
+    return rig, truth, exact_observations(rig, truth), _maps(_masks(rig, truth))
+
+
+# The solver without its own outlier tests (leave-one-view-out, residual and reach gates), which on
+# exact data catch a single wrong view by themselves: here the silhouette check has the work to do.
+NAIVE = SolverOptions(limbs=LimbOptions(reject_outliers=False), gating=GatingOptions(enabled=False))
+
+
+def _solve_fn(rig, options=SolverOptions()):
+    def fn(o, independent=False):
+        return solve(o, rig, DEFAULT_BODY, options=options)
+    return fn
+
+
+def _err(poses, truth):
+    return np.linalg.norm(poses.joints_m - truth, axis=-1)
+
+
+def test_outside_map_is_conservative_and_off_image_is_no_evidence():
+    rng = np.random.default_rng(0)
+    mask = np.zeros((97, 131), bool)
+    for _ in range(5):
+        cv2.circle(mask.view(np.uint8), (int(rng.integers(0, 131)), int(rng.integers(0, 97))), int(rng.integers(2, 12)), 1, -1)
+    exact = cv2.distanceTransform((~mask).view(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    for block in (1, 2, 4):
+        om = outside_map(mask, block)
+        v, u = np.mgrid[0:97, 0:131]
+        got = om.lookup(np.stack([u, v], -1).astype(float))
+        assert np.all(got[mask] == 0)  # inside the silhouette reads 0
+        # Within the quantisation bound either way (+1 for the rounding down and the 5x5 mask).
+        assert np.all(got <= exact + block * np.sqrt(2) + 1e-6)
+        assert np.all(exact <= got + block * np.sqrt(2) + 1 + 0.03 * exact)
+    om = outside_map(mask, 2)
+    assert np.isnan(om.lookup(np.array([[-3.0, 5.0], [5.0, 200.0], [np.nan, 1.0]]))).all()
+    assert outside_map(np.zeros((10, 10), bool), 2) is None
+    with pytest.raises(ValueError):
+        OutsideMap(np.zeros((3, 3), np.uint8), 0)
+
+
+def test_clean_frames_pass_unchanged():
+    rig, truth, obs, maps = _setup()
+    poses = solve(obs, rig, DEFAULT_BODY)
+    out = limb_outside_px(poses.joints_m, rig, maps)
+    assert out.shape == (6, 4, 4)
+    assert np.nanmax(out) <= SilhouetteOptions().tolerance_px(BLOCK)
+    res = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig))
+    assert np.array_equal(res.poses.joints_m, poses.joints_m, equal_nan=True)
+    assert res.nulled.sum() == 0 and res.torso_nulled.sum() == 0
+    assert res.repaired_tip.sum() == res.repaired_drop.sum() == res.repaired_swap.sum() == 0
+    assert res.checked.sum() == np.isfinite(poses.joints_m[:, [J[LIMB_JOINTS[l][0]] for l in LIMBS], 0]).sum() > 0
+    assert res.frame_counts(0)["checked"] == res.checked[0]
+
+
+def test_no_map_is_no_evidence():
+    rig, truth, obs, maps = _setup(n=2)
+    poses = solve(obs, rig, DEFAULT_BODY)
+    none = [[None] * 4 for _ in range(2)]
+    assert np.isnan(limb_outside_px(poses.joints_m, rig, none)).all()
+    res = check_and_repair(obs, poses, rig, none, solve_fn=_solve_fn(rig))
+    assert res.checked.sum() == 0 and res.nulled.sum() == 0
+
+
+def _wrong_forearm(obs, cam, limb="left_arm", seed=1):
+    """A copy of obs whose lower segment and tip of ``limb`` in view ``cam`` lie elsewhere in the image."""
+    seg, pts = obs.segments_px.copy(), obs.points_px.copy()
+    s = SEGMENT_INDEX[limb.replace("arm", "lower_arm").replace("leg", "lower_leg")]
+    p = POINT_INDEX[LIMB_JOINTS[limb][0]]
+    elbow = seg[:, cam, s, 1].copy()
+    # The wrong line: from the true elbow, 80 px off perpendicular to the true forearm.
+    d = seg[:, cam, s, 0] - elbow
+    n = np.stack([-d[:, 1], d[:, 0]], -1) / np.linalg.norm(d, axis=-1, keepdims=True)
+    seg[:, cam, s, 0] = elbow + 0.3 * d + 80.0 * n
+    pts[:, cam, p] = seg[:, cam, s, 0]
+    return Observations(obs.cameras, obs.frames, seg, pts)
+
+
+@pytest.mark.parametrize("seed,posture,cam", [(7, "twisted", 0), (11, "lateral", 2), (3, "upright", 1)])
+def test_a_wrong_forearm_is_repaired_or_nulled_never_worse(seed, posture, cam):
+    rig, truth, obs, maps = _setup(seed=seed, n=8, posture=posture)
+    fn = _solve_fn(rig, NAIVE)
+    bad = _wrong_forearm(obs, cam)
+    before = fn(bad)
+    res = check_and_repair(bad, before, rig, maps, solve_fn=fn)
+    arm = [J[n] for n in LIMB_JOINTS["left_arm"]]
+    e0, e1 = _err(before, truth)[:, arm].max(-1), _err(res.poses, truth)[:, arm].max(-1)
+    tau = SilhouetteOptions().tolerance_px(BLOCK)
+    failed = np.fmax.reduce(limb_outside_px(before.joints_m, rig, maps)[:, 0], axis=-1) > tau
+    assert failed.sum() >= 3  # the wrong line moved the solved arm out of some silhouette
+    # Where the arm is left it is no worse than before (a little slack for the re-solved frame);
+    # frames that passed are untouched.
+    kept = np.isfinite(e1)
+    assert np.all(e1[kept] <= e0[kept] + 0.005)
+    assert np.array_equal(res.poses.joints_m[~failed], before.joints_m[~failed], equal_nan=True)
+    # Every failing frame is repaired (and then consistent with all silhouettes) or nulled with a reason.
+    assert np.all((res.repaired_tip + res.repaired_drop + res.nulled)[failed] >= 1)
+    out1 = np.fmax.reduce(limb_outside_px(res.poses.joints_m, rig, maps)[:, 0], axis=-1)
+    assert not np.any(out1 > tau)
+    for f in np.flatnonzero(failed & ~kept):
+        for j in arm:
+            assert "left_arm projects" in res.poses.reasons[f, j] and "silhouette" in res.poses.reasons[f, j]
+    # On the failing frames the arm's worst joint error at least halves (NaN counts as removed).
+    assert np.nanmean(np.where(kept, e1, 0.0)[failed]) < 0.5 * np.mean(e0[failed])
+    # Repairs show in the returned observations: the changed view lost the wrong tip or line.
+    f = int(np.flatnonzero(res.repaired_tip + res.repaired_drop)[0])
+    assert np.isnan(res.observations.points_px[f, cam, POINT_INDEX["left_wrist"]]).all()
+
+
+def test_a_swapped_pair_in_one_view_is_repaired_or_nulled():
+    rig, truth, obs, maps = _setup(seed=11, n=8, posture="lateral")
+    fn = _solve_fn(rig, NAIVE)
+    seg, pts = obs.segments_px.copy(), obs.points_px.copy()
+    c = 1
+    for a, b in (("left_lower_arm", "right_lower_arm"), ("left_upper_arm", "right_upper_arm")):
+        seg[:, c, SEGMENT_INDEX[a]], seg[:, c, SEGMENT_INDEX[b]] = obs.segments_px[:, c, SEGMENT_INDEX[b]], obs.segments_px[:, c, SEGMENT_INDEX[a]]
+    pts[:, c, POINT_INDEX["left_wrist"]], pts[:, c, POINT_INDEX["right_wrist"]] = obs.points_px[:, c, POINT_INDEX["right_wrist"]], obs.points_px[:, c, POINT_INDEX["left_wrist"]]
+    bad = Observations(obs.cameras, obs.frames, seg, pts)
+    before = fn(bad)
+    opts = SilhouetteOptions(variants=("tip", "swap", "drop"))
+    res = check_and_repair(bad, before, rig, maps, solve_fn=fn, options=opts)
+    arms = [J[n] for limb in ("left_arm", "right_arm") for n in LIMB_JOINTS[limb]]
+    e0, e1 = _err(before, truth)[:, arms], _err(res.poses, truth)[:, arms]
+    tau = opts.tolerance_px(BLOCK)
+    out0 = limb_outside_px(before.joints_m, rig, maps)[:, :2]
+    failed = np.fmax.reduce(out0.reshape(len(truth), -1), axis=-1) > tau
+    assert failed.sum() >= 3
+    # After: every arm joint left is consistent with all silhouettes, and none got worse.
+    out1 = limb_outside_px(res.poses.joints_m, rig, maps)[:, :2]
+    assert not np.any(out1 > tau)
+    kept = np.isfinite(e1)
+    assert np.all(e1[kept] <= e0[kept] + 0.005)
+    assert res.repaired_swap.sum() >= 1
+    # Where the swap was taken back, both arms are the truth again.
+    sw = res.repaired_swap > 0
+    assert np.fmax.reduce(e1[sw], axis=None) < 1e-6
+    assert np.all((res.repaired_swap + res.repaired_drop + res.repaired_tip + res.nulled)[failed] >= 1)
+    nan = ~np.isfinite(res.poses.joints_m[..., 0])
+    assert all(r for r in res.poses.reasons[nan])
+
+
+def test_beyond_keeps_the_root_of_a_wrong_tip():
+    rig, truth, obs, maps = _setup(seed=7, n=8, posture="twisted")
+    fn = _solve_fn(rig, NAIVE)
+    bad = _wrong_forearm(obs, 0)
+    before = fn(bad)
+    limb = check_and_repair(bad, before, rig, maps, solve_fn=fn, options=SilhouetteOptions(variants=()))
+    beyond = check_and_repair(bad, before, rig, maps, solve_fn=fn, options=SilhouetteOptions(variants=(), null="beyond"))
+    assert limb.nulled.sum() == beyond.nulled.sum() > 0
+    arm = [J[n] for n in LIMB_JOINTS["left_arm"]]
+    n_limb = (~np.isfinite(limb.poses.joints_m[:, arm, 0])).sum()
+    n_beyond = (~np.isfinite(beyond.poses.joints_m[:, arm, 0])).sum()
+    assert n_beyond <= n_limb
+    with pytest.raises(ValueError):
+        SilhouetteOptions(null="some")
+    with pytest.raises(ValueError):
+        SilhouetteOptions(variants=("flip",))
+
+
+@settings(max_examples=12, deadline=None)
+@given(seed=st.integers(0, 10_000), cams=st.integers(3, 6), posture=st.sampled_from(["twisted", "lateral", "upright"]))
+def test_the_true_axis_never_fails(seed, cams, posture):
+    """Property: the true joints pass the check on any rig and pose (the tolerance's premise)."""
+    rng = np.random.default_rng(seed)
+    rig = random_rig(rng, cams)
+    params, _ = sample_poses(DEFAULT_BODY, 2, rng, posture)
+    truth = forward(DEFAULT_BODY, params)
+    maps = _maps(_masks(rig, truth))
+    out = limb_outside_px(truth, rig, maps)
+    assert not np.any(out > SilhouetteOptions().tolerance_px(BLOCK))

@@ -115,6 +115,18 @@ class TorsoOptions:
         at 1 px, seeds 1-4). With the planes overconfident, their noise (a second-order effect in
         upright frames, where both candidates fit them) outvoted the guess: at 1 px the mirror
         choice was wrong more often than the guess alone would choose. 1.0 = the plain energy.
+    choice_guess_forward_sigma : float
+        Robust torso, mirror choice only (see ``_choice_terms``): the guess' variance along the body's
+        forward axis gets ``(c rms)^2`` beyond its floor added, ``rms`` its rays' scatter (the
+        silhouette guess is biased forward in every view alike). 0 (default) = off. Measured on the
+        16 truth-mask dev renders (seeds 5151, 2027) with 1.0: upright navel 66 -> 40 mm, pooled
+        25.09 -> 25.02 mm; but on synthetic sequences with an unbiased 10 px guess the mirror errors
+        beyond 50 mm rise from 10-19 to 18-25 per 600 frames (docs/solver.md, round 9), hence off.
+    choice_extension_prior : bool
+        Robust torso, mirror choice only: an extension (navel in front of p1p2) costs
+        ``(o / o_max)^2``, ``o_max`` the offset of a ``max_backward_bow`` extension (no free zone).
+        Default False (exact data with extension and an exact guess still choose right; synthetic
+        sequences lose, as above).
     """
 
     parallel_threshold: float = 0.05
@@ -125,6 +137,8 @@ class TorsoOptions:
     newton_steps: int = 30
     soft_spheres_steps: int = 5
     choice_plane_variance_scale: float = 1.4
+    choice_guess_forward_sigma: float = 0.0
+    choice_extension_prior: bool = False
     width_constraint: bool = True
     corrections_move_limbs: bool = False
     label_k_sin: float = 3.03
@@ -551,6 +565,38 @@ def _plane_sigmas(Sa: np.ndarray, Sb: np.ndarray, n: np.ndarray, towards: np.nda
             np.sqrt(np.maximum(_nanto(var_along, fl), fl)))
 
 
+def _choice_terms(o2: np.ndarray, g_fwd: np.ndarray, g_rms: np.ndarray, sg: np.ndarray, guess_ok: np.ndarray,
+                  o_max: float, sg_floor: float, options: "TorsoOptions") -> np.ndarray:
+    """Energy added to the two mirror candidates (F, 2) for their choice only (chi-square units).
+
+    ``o2 (F, 2)``: the candidates' forward offsets from p1p2 (m); ``g_fwd (F,)``: ``fwd . (p0 - g)``,
+    so that ``g_fwd + o2`` is the candidate's forward distance from the guess; ``g_rms (F,)`` the
+    guess' ray rms (m); ``sg_floor`` its floor ``navel_guess_sigma (h1 + h2)``.
+
+    - ``choice_guess_forward_sigma`` (``c``): the guess' forward component is less trustworthy than
+      its others. The image guess interpolates between the neck and the pelvis in each view (a point
+      of the chord, in front of a bowed spine's bend) and its neck end sits where the head leaves the
+      trunk, forward of the spine when the trunk bows; its per-view errors share that bias, so they
+      do not average out as ``rms / sqrt(2 n - 3)``. Along the body's forward axis its variance gets
+      ``c^2 max(0, rms^2 - sg_floor^2)`` added (the views' scatter beyond the floor, not divided by
+      the views: exact data, rms 0, are unchanged).
+    - ``choice_extension_prior``: an extension (navel in front of p1p2) costs ``(o / o_max)^2``,
+      o_max the offset of a ``max_backward_bow`` extension: with no evidence either way (both
+      candidates fit the mid-planes, the guess is ambiguous along forward) the flexion wins, trunks
+      flexing far more often and further than they extend. One unit at ``max_backward_bow``.
+    """
+    add = np.zeros_like(o2)
+    if options.choice_guess_forward_sigma > 0:
+        sf2 = options.choice_guess_forward_sigma**2 * np.maximum(g_rms**2 - sg_floor**2, 0.0)
+        wg = np.where(guess_ok, 1.0 / sg**2, 0.0)
+        dw = np.where(guess_ok, 1.0 / (sg**2 + sf2), 0.0) - wg  # <= 0: part of the forward weight removed
+        d = g_fwd[:, None] + o2
+        add = add + dw[:, None] * d * d
+    if options.choice_extension_prior and options.forward_bow_prior:
+        add = add + (np.maximum(o2, 0.0) / o_max) ** 2
+    return np.where(np.isfinite(add), add, 0.0)
+
+
 def _circle_basis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two unit vectors (F, 3) orthogonal to unit ``axis`` (F, 3) and to each other."""
     helper = np.where((np.abs(axis[:, 0]) < 0.9)[:, None], np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]))
@@ -765,6 +811,10 @@ def solve_torso_robust(joints: np.ndarray, reasons: np.ndarray, navel_guess: np.
         dV = sum(wt * b * c for a, b, c, wt in terms)
         ct_, st_ = np.cos(t), np.sin(t)
         E = E + wt_scale * (dK0 + dP * ct_ + dQ * st_ + dU * (ct_ * ct_ - st_ * st_) + dV * (2.0 * st_ * ct_))
+    if options.choice_guess_forward_sigma > 0 or options.choice_extension_prior:
+        g_rms = np.zeros(F) if navel_guess_rms_m is None else _nanto(np.asarray(navel_guess_rms_m, float), 0.0)
+        E = E + _choice_terms(o2, _dot(fwd, fr.p0 - g), g_rms, sg, guess_ok, o_max,
+                              options.navel_guess_sigma * (h1 + h2), options)
     choice = np.argmin(E, axis=1)  # the lower energy: the single-frame rule
     message = np.where(ok[:, None], _nan_pinf0(E - np.min(E, axis=1, keepdims=True)), np.nan)
     if options.temporal and (F > 1 or prior is not None) and frames is not None:

@@ -417,6 +417,145 @@ def _judge(x: np.ndarray, t: np.ndarray, options: "TemporalOptions", dt: float) 
     return res, np.where(np.isfinite(res), thr, np.nan), pred
 
 
+@dataclass(frozen=True)
+class SwapOptions:
+    """Settings of :func:`repair_swaps`.
+
+    Attributes
+    ----------
+    window_s : float
+        How old a joint's last determined value may be to serve as its reference, seconds. 0.3 s:
+        turning the trunk by half a turn, which exchanges the shoulders' (hips') places, takes
+        longer (600 degrees/s is beyond a human pirouette), so within it a pair's roots cannot
+        trade places; hands can cross, so the distal joints alone decide only with the speed
+        margin below.
+    max_speed_m_s : float
+        The speed margin, m/s: the pair is swapped only if keeping the labels would move its joints,
+        summed, farther than swapping them by more than this speed times the references' ages
+        (2 m/s: :attr:`TemporalOptions.max_speed_m_s`), and by more than half the summed distances
+        between the two sides' references. Two hands passing each other are close at the
+        crossing, so neither assignment is far from the references there.
+    min_joints : int
+        Fewest joints of the pair (of 6) with a current value and both references to decide.
+    """
+
+    window_s: float = 0.3
+    max_speed_m_s: float = 2.0
+    min_joints: int = 1
+
+    def __post_init__(self) -> None:
+        for name in ("window_s", "max_speed_m_s"):
+            value = float(getattr(self, name))
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"SwapOptions.{name} = {value}: give a finite value >= 0")
+        if int(self.min_joints) < 1:
+            raise ValueError(f"SwapOptions.min_joints = {self.min_joints}: give an integer >= 1")
+
+
+# The limb pairs (arms, legs) as (left joints, right joints), solver.names.JOINTS order:
+# wrist, elbow, shoulder / ankle, knee, hip.
+_PAIRS = ((np.arange(0, 3), np.arange(3, 6)), (np.arange(6, 9), np.arange(9, 12)))
+
+
+def swap_permutation(swapped: np.ndarray) -> np.ndarray:
+    """(F, 15) int: per frame, the joint index each output joint is taken from (``swapped`` (F, 2)
+    bool: arms, legs exchanged left / right)."""
+    sw = np.asarray(swapped, bool).reshape(-1, 2)
+    perm = np.tile(np.arange(15), (sw.shape[0], 1))
+    for k, (left, right) in enumerate(_PAIRS):
+        perm[np.ix_(sw[:, k], left)] = right
+        perm[np.ix_(sw[:, k], right)] = left
+    return perm
+
+
+@dataclass(frozen=True, eq=False)
+class SwapState:
+    """What :func:`repair_swaps` carries from one piece of a sequence to the next.
+
+    Attributes
+    ----------
+    ref_m : (15, 3) float64
+        Every joint's last determined value (after repair), metres; NaN = none yet.
+    ref_t : (15,) float64
+        Its time, seconds (-inf = none).
+    """
+
+    ref_m: np.ndarray
+    ref_t: np.ndarray
+
+    @classmethod
+    def empty(cls) -> "SwapState":
+        return cls(np.full((15, 3), np.nan), np.full(15, -np.inf))
+
+
+def repair_swaps(joints_m: np.ndarray, times_s: np.ndarray, state: "SwapState | None" = None, *,
+                 options: SwapOptions = SwapOptions()) -> "tuple[np.ndarray, SwapState]":
+    """Which frames' arms / legs carry each other's labels, judged against the frames before.
+
+    Centre lines cannot tell a left arm from a right one; the labeller decides per view with
+    anatomical cues and continuity, and after an arm was hidden it can attach the labels the
+    wrong way round in every view at once: the solved pair is then consistent and plausible, but
+    swapped, which no single frame shows. Across frames it does show: each joint of the pair sits
+    where its *partner* was a moment before. Frame by frame, in order, each joint's reference is
+    its last determined value (after this function's own decisions) at most ``window_s`` before;
+    ``keep`` and ``swap`` sum the pair's distances to the references of the same and of the other
+    side, over the joints that have a value and both references; the pair is swapped when
+    ``keep - swap`` exceeds both ``max_speed_m_s`` times the references' summed ages (keeping
+    would need a faster move than that) and half the summed distances between the two sides'
+    references (a real swap moves each joint by about that distance; a solver error of a few
+    centimetres cannot pass). A frame without both sides' references (a side unseen for longer
+    than the window) is not judged and keeps its labels: carrying the last decision over would
+    also carry a wrong one on for ever.
+
+    Parameters
+    ----------
+    joints_m : (F, 15, 3) float64
+        Solved joints, metres, :data:`solver.names.JOINTS` order; NaN = undetermined.
+    times_s : (F,) float64
+        Their times, seconds, increasing.
+    state : SwapState or None
+        The state returned for the frames before (a sequence processed in pieces gives exactly
+        the result of the whole sequence at once); None at the start.
+    options : SwapOptions
+
+    Returns
+    -------
+    swapped : (F, 2) bool
+        Per frame: arms swapped, legs swapped. Apply with :func:`swap_permutation`.
+    state : SwapState
+        To pass with the next frames.
+    """
+    x = np.asarray(joints_m, float)
+    t = np.asarray(times_s, float)
+    st = state if state is not None else SwapState.empty()
+    ref, ref_t = st.ref_m.copy(), st.ref_t.copy()
+    swapped = np.zeros((x.shape[0], 2), bool)
+    win = options.window_s + 1e-9
+    for f in range(x.shape[0]):
+        xf = x[f]
+        fresh = (t[f] - ref_t) <= win
+        r = np.where(fresh[:, None], ref, np.nan)
+        age = np.where(fresh, t[f] - ref_t, np.nan)
+        perm = np.arange(15)
+        for k, (left, right) in enumerate(_PAIRS):
+            both = np.concatenate([left, right])
+            partner = np.concatenate([right, left])
+            cur, same, other = xf[both], r[both], r[partner]
+            ok = np.isfinite(cur).all(-1) & np.isfinite(same).all(-1) & np.isfinite(other).all(-1)
+            if ok.sum() >= options.min_joints:
+                keep = np.linalg.norm(cur[ok] - same[ok], axis=-1).sum()
+                swap = np.linalg.norm(cur[ok] - other[ok], axis=-1).sum()
+                apart = np.linalg.norm(same[ok] - other[ok], axis=-1).sum()
+                margin = max(options.max_speed_m_s * age[both][ok].sum(), 0.5 * apart)
+                swapped[f, k] = keep - swap > margin
+            if swapped[f, k]:
+                perm[left], perm[right] = right, left
+        xf = xf[perm]
+        det = np.isfinite(xf).all(-1)
+        ref[det], ref_t[det] = xf[det], t[f]
+    return swapped, SwapState(ref, ref_t)
+
+
 def temporal_pass(joints_m: np.ndarray, times_s: np.ndarray, body: "Body | None" = None, *,
                   options: TemporalOptions = TemporalOptions(),
                   smooth_frames: "tuple[int, int] | None" = None) -> TemporalResult:

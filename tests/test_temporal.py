@@ -254,3 +254,75 @@ def test_filled_joints_read_back_from_a_log(tmp_path):
     assert poses.filled.shape == (2, 15)
     assert [JOINTS[k] for k in np.flatnonzero(poses.filled[0])] == ["left_elbow", "navel"]
     assert not poses.filled[1].any()
+
+
+def _walking_body(n: int = 60, *, seed: int = 5, speed: float = 1.0, noise_m: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """(F, 15, 3) a random body pose carried along x at ``speed`` m/s (arms and legs apart), (F,) s."""
+    from data_tools.kinematics import forward, sample_poses
+    from data_tools.synthetic import DEFAULT_BODY
+
+    rng = np.random.default_rng(seed)
+    params, _ = sample_poses(DEFAULT_BODY, 1, rng, "upright")
+    pose = forward(DEFAULT_BODY, params)[0]
+    t = np.arange(n) / FPS
+    x = pose[None] + (speed * t)[:, None, None] * np.array([1.0, 0.0, 0.0])
+    return x + rng.normal(0, noise_m, x.shape), t
+
+
+def _swap(x: np.ndarray, frames: slice, pair: int) -> np.ndarray:
+    from solver.temporal import swap_permutation
+
+    sw = np.zeros((x.shape[0], 2), bool)
+    sw[frames, pair] = True
+    perm = swap_permutation(sw)
+    return np.take_along_axis(x, perm[..., None], axis=1)
+
+
+def test_swapped_arms_after_a_gap_are_found_and_put_back():
+    from solver.temporal import repair_swaps, swap_permutation
+
+    truth, t = _walking_body(noise_m=0.01)
+    raw = _swap(truth, slice(20, 27), 0)
+    raw[15:20, :6] = np.nan  # the arms hidden for 5 frames, then labelled the wrong way round
+    raw[20:27, 4] = np.nan  # and not all of them seen meanwhile
+    sw, _ = repair_swaps(raw, t)
+    assert np.array_equal(np.nonzero(sw[:, 0])[0], np.arange(20, 27))
+    assert not sw[:, 1].any()
+    fixed = np.take_along_axis(raw, swap_permutation(sw)[..., None], axis=1)
+    ok = np.isfinite(fixed).all(-1)
+    assert np.allclose(fixed[ok], truth[ok])
+
+
+def test_swapped_legs_without_a_gap_are_found_and_a_sequence_in_pieces_gives_the_same():
+    from solver.temporal import repair_swaps
+
+    truth, t = _walking_body(noise_m=0.01, seed=6)
+    raw = _swap(truth, slice(10, None), 1)
+    whole, _ = repair_swaps(raw, t)
+    assert np.array_equal(np.nonzero(whole[:, 1])[0], np.arange(10, 60)) and not whole[:, 0].any()
+    # Pieces of 7 frames, the state passed on: the runner's way.
+    parts, state = [], None
+    for a in range(0, 60, 7):
+        sw, state = repair_swaps(raw[a:a + 7], t[a:a + 7], state)
+        parts.append(sw)
+    assert np.array_equal(np.concatenate(parts), whole)
+
+
+def test_hands_that_cross_and_noisy_unswapped_sequences_are_left_alone():
+    from solver.temporal import repair_swaps
+
+    x, t = _walking_body(noise_m=0.0, speed=0.0)
+    # The wrists pass each other at 1.5 m/s each (a clap that goes on, arms crossing) and
+    # the elbows follow a little: their true labels never change.
+    lw, rw = x[0, 0].copy(), x[0, 3].copy()
+    s = np.clip((t - 0.3) * 1.5 / max(np.linalg.norm(rw - lw), 1e-9), 0.0, 1.0)[:, None]
+    x[:, 0] = lw + s * (rw - lw) * 1.6
+    x[:, 3] = rw + s * (lw - rw) * 1.6
+    x[:, 1] += 0.3 * (x[:, 0] - lw)
+    x[:, 4] += 0.3 * (x[:, 3] - rw)
+    assert not repair_swaps(x, t)[0].any()
+    rng = np.random.default_rng(1)
+    for seed in range(5):
+        y, t = _walking_body(noise_m=0.03, seed=10 + seed, speed=1.5)
+        y[rng.random(y.shape[:2]) < 0.3] = np.nan  # 30 % of joints undetermined, anywhere
+        assert not repair_swaps(y, t)[0].any(), seed

@@ -199,16 +199,42 @@ def _sample_points(joints_m: np.ndarray, samples: Sequence[float]) -> np.ndarray
 
 
 def _outside(points_m: np.ndarray, rig: Rig, maps: Sequence[Sequence["OutsideMap | None"]]) -> np.ndarray:
-    """Outside distance (F, C, ...) of world points (F, ...) in every view; NaN = no evidence."""
+    """Outside distance (F, C, ...) of world points (F, ...) in every view; NaN = no evidence.
+
+    Per camera one projection of all frames' points and one gather from the stacked maps (the
+    same map object may serve several rows: the repair's variants of one frame share it).
+    """
     F, C = points_m.shape[0], len(rig.cameras)
     out = np.full((F, C) + points_m.shape[1:-1], np.nan)
     for c, cam in enumerate(rig.cameras):
-        rows = [f for f in range(F) if maps[f][c] is not None]
-        if not rows:
+        slot, stack = np.full(F, -1, np.intp), []
+        seen: dict[int, int] = {}
+        for f in range(F):
+            m = maps[f][c]
+            if m is not None:
+                if id(m) not in seen:
+                    seen[id(m)] = len(stack)
+                    stack.append(m)
+                slot[f] = seen[id(m)]
+        if not stack:
             continue
+        rows = np.flatnonzero(slot >= 0)
         uv = cam.project(points_m[rows])  # NaN for points behind the camera / undetermined
-        for k, f in enumerate(rows):
-            out[f, c] = maps[f][c].lookup(uv[k])  # type: ignore[union-attr]
+        uniform = len({(m.block,) + m.distance_px.shape for m in stack}) == 1
+        if not uniform:  # maps of one camera at different sizes: one frame at a time
+            for k, f in enumerate(rows):
+                out[f, c] = stack[slot[f]].lookup(uv[k])
+            continue
+        block, (h, w) = stack[0].block, stack[0].distance_px.shape
+        data = np.stack([m.distance_px for m in stack])  # (U, h, w)
+        with np.errstate(invalid="ignore"):
+            bu = np.floor((uv[..., 0] + 0.5) / block)
+            bv = np.floor((uv[..., 1] + 0.5) / block)
+            ok = (bu >= 0) & (bu < w) & (bv >= 0) & (bv < h)
+        iu = np.where(ok, bu, 0).astype(np.intp)
+        iv = np.where(ok, bv, 0).astype(np.intp)
+        su = slot[rows].reshape((-1,) + (1,) * (iu.ndim - 1))
+        out[rows, c] = np.where(ok, data[su, iv, iu].astype(float), np.nan)
     return out
 
 
@@ -401,15 +427,19 @@ def check_and_repair(obs: Observations, poses: Poses, rig: Rig, maps: Sequence[S
         new_obs = Observations(obs.cameras, obs.frames, seg_new, pts_new,
                                np.where(np.isfinite(seg_new).all(axis=(-1, -2)), obs.segment_confidence, 0.0),
                                np.where(np.isfinite(pts_new).all(axis=-1), obs.point_confidence, 0.0))
-        new_poses = solve_fn(new_obs, independent=False)
-        # Only the frames that changed take the new solution (the others are the same input).
+        # Only the frames that changed are solved again (the others had the same input).
         keep = changed.any(axis=1)
-        joints = np.where(keep[:, None, None], new_poses.joints_m, poses.joints_m)
-        reasons = np.where(keep[:, None], new_poses.reasons, poses.reasons).astype(object)
-        posture = np.where(keep, new_poses.posture, poses.posture).astype(object)
-        diags = {k: np.where(keep.reshape((-1,) + (1,) * (np.ndim(v) - 1)), new_poses.diagnostics[k], v)
-                 for k, v in poses.diagnostics.items() if k in new_poses.diagnostics
-                 and np.shape(new_poses.diagnostics[k]) == np.shape(v)}
+        ki = np.flatnonzero(keep)
+        new_poses = solve_fn(new_obs.select_frames(ki), independent=False)
+        joints, reasons, posture = poses.joints_m.copy(), poses.reasons.copy(), poses.posture.copy()
+        joints[ki], reasons[ki], posture[ki] = new_poses.joints_m, new_poses.reasons, new_poses.posture
+        diags = {}
+        for k, v in poses.diagnostics.items():
+            nv = new_poses.diagnostics.get(k)
+            if nv is not None and np.shape(nv)[1:] == np.shape(v)[1:]:
+                v = np.array(v, copy=True)
+                v[ki] = nv
+            diags[k] = v
         poses = Poses(poses.frames, joints, reasons, posture, diags)
         obs = new_obs
         chain1 = chain0.copy()

@@ -430,24 +430,32 @@ class SwapOptions:
         trade places; hands can cross, so the distal joints alone decide only with the speed
         margin below.
     max_speed_m_s : float
-        The speed margin, m/s: the pair is swapped only if keeping the labels would move its joints,
-        summed, farther than swapping them by more than this speed times the references' ages
-        (2 m/s: :attr:`TemporalOptions.max_speed_m_s`), and by more than half the summed distances
-        between the two sides' references. Two hands passing each other are close at the
-        crossing, so neither assignment is far from the references there.
+        How fast a joint may move, m/s (2: :attr:`TemporalOptions.max_speed_m_s`): within it,
+        unswapped labels keep ``keep - swap`` below ``sum(2 max_speed age - apart)``, so only a
+        larger difference is a swap (:func:`repair_swaps`). Two hands passing each other are close
+        at the crossing, so neither assignment is far from the references there.
     min_joints : int
         Fewest joints of the pair (of 6) with a current value and both references to decide.
+    pairs : tuple of str
+        The pairs judged, of ``("arms", "legs")``. Default the arms only: legs stand and step
+        close together (ankles a hand's width apart in a stance, crossing at every step of a
+        walk), where the test's margin is of the size of the solver's own error; on the
+        development renders (seeds 4040, 8181) legs gave false swaps that then carried on, and
+        the arms none.
     """
 
     window_s: float = 0.3
     max_speed_m_s: float = 2.0
     min_joints: int = 1
+    pairs: tuple = ("arms",)
 
     def __post_init__(self) -> None:
         for name in ("window_s", "max_speed_m_s"):
             value = float(getattr(self, name))
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"SwapOptions.{name} = {value}: give a finite value >= 0")
+        if not set(self.pairs) <= {"arms", "legs"}:
+            raise ValueError(f"SwapOptions.pairs = {self.pairs}: give some of ('arms', 'legs')")
         if int(self.min_joints) < 1:
             raise ValueError(f"SwapOptions.min_joints = {self.min_joints}: give an integer >= 1")
 
@@ -500,10 +508,11 @@ def repair_swaps(joints_m: np.ndarray, times_s: np.ndarray, state: "SwapState | 
     its last determined value (after this function's own decisions) at most ``window_s`` before;
     ``keep`` and ``swap`` sum the pair's distances to the references of the same and of the other
     side, over the joints that have a value and both references; the pair is swapped when
-    ``keep - swap`` exceeds both ``max_speed_m_s`` times the references' summed ages (keeping
-    would need a faster move than that) and half the summed distances between the two sides'
-    references (a real swap moves each joint by about that distance; a solver error of a few
-    centimetres cannot pass). A frame without both sides' references (a side unseen for longer
+    ``keep - swap`` exceeds what the unswapped labels allow, ``sum(2 max_speed age - apart)`` (the
+    triangle inequality with each joint within ``max_speed_m_s`` times its reference's age of its
+    own reference), plus a quarter of the summed distances between the two sides' references (a
+    real swap makes ``keep - swap`` about twice their sum; a solver error of a few centimetres
+    cannot pass). A frame without both sides' references (a side unseen for longer
     than the window) is not judged and keeps its labels: carrying the last decision over would
     also carry a wrong one on for ever.
 
@@ -538,6 +547,8 @@ def repair_swaps(joints_m: np.ndarray, times_s: np.ndarray, state: "SwapState | 
         age = np.where(fresh, t[f] - ref_t, np.nan)
         perm = np.arange(15)
         for k, (left, right) in enumerate(_PAIRS):
+            if ("arms", "legs")[k] not in options.pairs:
+                continue
             both = np.concatenate([left, right])
             partner = np.concatenate([right, left])
             cur, same, other = xf[both], r[both], r[partner]
@@ -545,9 +556,13 @@ def repair_swaps(joints_m: np.ndarray, times_s: np.ndarray, state: "SwapState | 
             if ok.sum() >= options.min_joints:
                 keep = np.linalg.norm(cur[ok] - same[ok], axis=-1).sum()
                 swap = np.linalg.norm(cur[ok] - other[ok], axis=-1).sum()
-                apart = np.linalg.norm(same[ok] - other[ok], axis=-1).sum()
-                margin = max(options.max_speed_m_s * age[both][ok].sum(), 0.5 * apart)
-                swapped[f, k] = keep - swap > margin
+                apart = np.linalg.norm(same[ok] - other[ok], axis=-1)
+                # Without a swap, |x - own ref| <= v age and so |x - other ref| >= apart - v age:
+                # keep - swap <= sum(2 v age - apart). The pair is swapped only beyond that bound
+                # (where the sides are far apart against what they can move, it is negative and
+                # the floor rules) plus a quarter of the sides' distance for the solver's own error.
+                ambiguous = np.maximum(2.0 * options.max_speed_m_s * age[both][ok] - apart, 0.0).sum()
+                swapped[f, k] = keep - swap > ambiguous + 0.25 * apart.sum()
             if swapped[f, k]:
                 perm[left], perm[right] = right, left
         xf = xf[perm]

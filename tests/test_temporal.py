@@ -294,16 +294,18 @@ def test_swapped_arms_after_a_gap_are_found_and_put_back():
 
 
 def test_swapped_legs_without_a_gap_are_found_and_a_sequence_in_pieces_gives_the_same():
-    from solver.temporal import repair_swaps
+    from solver.temporal import SwapOptions, repair_swaps
 
     truth, t = _walking_body(noise_m=0.01, seed=6)
     raw = _swap(truth, slice(10, None), 1)
-    whole, _ = repair_swaps(raw, t)
+    assert not repair_swaps(raw, t)[0].any()  # legs are not judged by default (SwapOptions.pairs)
+    options = SwapOptions(pairs=("arms", "legs"))
+    whole, _ = repair_swaps(raw, t, options=options)
     assert np.array_equal(np.nonzero(whole[:, 1])[0], np.arange(10, 60)) and not whole[:, 0].any()
     # Pieces of 7 frames, the state passed on: the runner's way.
     parts, state = [], None
     for a in range(0, 60, 7):
-        sw, state = repair_swaps(raw[a:a + 7], t[a:a + 7], state)
+        sw, state = repair_swaps(raw[a:a + 7], t[a:a + 7], state, options=options)
         parts.append(sw)
     assert np.array_equal(np.concatenate(parts), whole)
 

@@ -314,10 +314,11 @@ class FrameWriter:
         cpu = ", ".join(f"{k} {1000 * v / max(n, 1):.1f}" for k, v in self.cpu_totals.items())
         if self.silhouette is not None:
             sc = self.silhouette_counts
-            parts += (f"; silhouette check: {sc.get('checked', 0)} limbs checked, "
-                      f"{sc.get('repaired_tip', 0) + sc.get('repaired_swap', 0) + sc.get('repaired_drop', 0)} repaired "
-                      f"(tip {sc.get('repaired_tip', 0)}, swap {sc.get('repaired_swap', 0)}, drop {sc.get('repaired_drop', 0)}), "
-                      f"{sc.get('nulled', 0)} nulled")
+            repaired = {k[len("repaired_"):]: n for k, n in sc.items() if k.startswith("repaired_")}
+            kinds = ", ".join(f"{k} {n}" for k, n in repaired.items() if n)
+            parts += (f"; silhouette check: {sc.get('checked', 0)} limbs checked, {sum(repaired.values())} repaired"
+                      f"{f' ({kinds})' if kinds else ''}, {sc.get('nulled', 0)} nulled, "
+                      f"{sc.get('torso_nulled', 0)} torso joints nulled")
         if self.temporal is not None:
             parts += (f"; temporal pass: {self.temporal_counts['filled']} joints filled, "
                       f"{self.temporal_counts['removed']} removed as outliers")

@@ -31,10 +31,11 @@ from .pose import Poses
 
 log = logging.getLogger(__name__)
 
-VARIANTS: tuple[str, ...] = ("tip", "swap", "drop")
+VARIANTS: tuple[str, ...] = ("tip", "lower", "upper", "swap", "drop")
 """Repair kinds, in order of preference on ties (least data changed first):
 ``tip`` = the limb's end point (wrist / ankle) dropped in one view (a lost hand or foot: the tip,
-not the line, is often wrong); ``swap`` = the left / right labels of the limb's pair (arms or legs)
+not the line, is often wrong); ``lower`` / ``upper`` = the limb's lower (forearm, shank) / upper (upper arm, thigh) centre line
+dropped in one view; ``swap`` = the left / right labels of the limb's pair (arms or legs)
 exchanged in one view (the labeller's most common error); ``drop`` = the limb's two segments and
 end point dropped in one view."""
 
@@ -164,9 +165,12 @@ class SilhouetteResult:
     outside_px : (F, 4) float64
         Each limb's worst outside distance over its samples and views after the repair (NaN: no
         evidence or undetermined), raw pixels.
-    checked, repaired_tip, repaired_swap, repaired_drop, nulled : (F,) int64
-        Per frame: limbs checked (determined and seen by at least one map), limbs repaired by each
-        variant kind, limbs nulled.
+    checked : (F,) int64
+        Per frame: limbs checked (determined and seen by at least one map).
+    repaired : (F, len(VARIANTS)) int64
+        Per frame and variant kind (:data:`VARIANTS` order): failing limbs that pass after it.
+    nulled : (F,) int64
+        Per frame: limbs nulled (still failing).
     torso_nulled : (F,) int64
         Per frame: torso joints (:data:`TORSO_CHECKED`) nulled by the torso check.
     """
@@ -175,18 +179,20 @@ class SilhouetteResult:
     observations: Observations
     outside_px: np.ndarray
     checked: np.ndarray
-    repaired_tip: np.ndarray
-    repaired_swap: np.ndarray
-    repaired_drop: np.ndarray
+    repaired: np.ndarray
     nulled: np.ndarray
-    torso_nulled: "np.ndarray | None" = None
+    torso_nulled: np.ndarray
+
+    def repaired_by(self, kind: str) -> np.ndarray:
+        """(F,) int64: limbs repaired by variant ``kind`` per frame."""
+        return self.repaired[:, VARIANTS.index(kind)]
 
     def frame_counts(self, i: int) -> dict[str, int]:
-        """The counts of row ``i`` as a flat dict (for a frame's ``/metrics``)."""
-        return {"checked": int(self.checked[i]), "repaired_tip": int(self.repaired_tip[i]),
-                "repaired_swap": int(self.repaired_swap[i]), "repaired_drop": int(self.repaired_drop[i]),
-                "nulled": int(self.nulled[i]),
-                "torso_nulled": 0 if self.torso_nulled is None else int(self.torso_nulled[i])}
+        """The counts of row ``i`` as a flat dict (for a frame's ``/metrics``): ``checked``,
+        ``repaired_<kind>`` per :data:`VARIANTS`, ``nulled``, ``torso_nulled``."""
+        return {"checked": int(self.checked[i]),
+                **{f"repaired_{k}": int(self.repaired[i, n]) for n, k in enumerate(VARIANTS)},
+                "nulled": int(self.nulled[i]), "torso_nulled": int(self.torso_nulled[i])}
 
 
 def _sample_points(joints_m: np.ndarray, samples: Sequence[float]) -> np.ndarray:
@@ -303,6 +309,10 @@ def _change(obs: Observations, kind: str, cam: int, limbs: np.ndarray) -> tuple[
             continue
         if kind == "tip":
             pts[rows, cam, _END_POINT[k]] = np.nan
+        elif kind == "lower":
+            seg[rows, cam, 2 * k] = np.nan
+        elif kind == "upper":
+            seg[rows, cam, 2 * k + 1] = np.nan
         elif kind == "drop":
             seg[rows, cam, 2 * k:2 * k + 2] = np.nan
             pts[rows, cam, _END_POINT[k]] = np.nan
@@ -372,7 +382,7 @@ def check_and_repair(obs: Observations, poses: Poses, rig: Rig, maps: Sequence[S
         fail0 = score0 > tau
     counts = {k: zeros.copy() for k in VARIANTS}
     if not fail0.any() and not options.check_torso:
-        return SilhouetteResult(poses, obs, score0, checked, counts["tip"], counts["swap"], counts["drop"], zeros.copy(),
+        return SilhouetteResult(poses, obs, score0, checked, np.zeros((F, len(VARIANTS)), np.int64), zeros.copy(),
                                 zeros.copy())
 
     rows = np.flatnonzero(fail0.any(axis=1))
@@ -486,7 +496,7 @@ def check_and_repair(obs: Observations, poses: Poses, rig: Rig, maps: Sequence[S
                                  f"{sub.cameras[int(torso_view[f, i])].name}'s silhouette")
         poses = Poses(poses.frames, joints, reasons, poses.posture, dict(poses.diagnostics))
         log.debug("silhouette check: %d limbs nulled in %d frames", int(nulled.sum()), int((nulled > 0).sum()))
-    return SilhouetteResult(poses, obs, score1, checked, counts["tip"], counts["swap"], counts["drop"], nulled,
+    return SilhouetteResult(poses, obs, score1, checked, np.stack([counts[k] for k in VARIANTS], axis=1), nulled,
                             torso_fail.sum(axis=1).astype(np.int64))
 
 

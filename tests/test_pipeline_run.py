@@ -65,7 +65,7 @@ def test_run_writes_every_topic(session, tmp_path):
     # The silhouette check (on by default) logs its per-frame counts and its CPU.
     assert "silhouette" in metrics["cpu_s"]
     counts = [m["silhouette"] for _, m in msgs["/metrics"]]
-    assert all(set(c) == {"checked", "repaired_tip", "repaired_swap", "repaired_drop", "nulled"} for c in counts)
+    assert all({"checked", "repaired_tip", "repaired_drop", "nulled", "torso_nulled"} <= set(c) for c in counts)
     assert sum(c["checked"] for c in counts) > 0
     assert contents_meta_check(out)
     for topic in ("/pose", "/metrics"):

@@ -100,7 +100,7 @@ def test_clean_frames_pass_unchanged():
     res = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig))
     assert np.array_equal(res.poses.joints_m, poses.joints_m, equal_nan=True)
     assert res.nulled.sum() == 0 and res.torso_nulled.sum() == 0
-    assert res.repaired_tip.sum() == res.repaired_drop.sum() == res.repaired_swap.sum() == 0
+    assert res.repaired.sum() == 0
     assert res.checked.sum() == np.isfinite(poses.joints_m[:, [J[LIMB_JOINTS[l][0]] for l in LIMBS], 0]).sum() > 0
     assert res.frame_counts(0)["checked"] == res.checked[0]
 
@@ -146,7 +146,7 @@ def test_a_wrong_forearm_is_repaired_or_nulled_never_worse(seed, posture, cam):
     assert np.all(e1[kept] <= e0[kept] + 0.005)
     assert np.array_equal(res.poses.joints_m[~failed], before.joints_m[~failed], equal_nan=True)
     # Every failing frame is repaired (and then consistent with all silhouettes) or nulled with a reason.
-    assert np.all((res.repaired_tip + res.repaired_drop + res.nulled)[failed] >= 1)
+    assert np.all((res.repaired.sum(axis=1) + res.nulled)[failed] >= 1)
     out1 = np.fmax.reduce(limb_outside_px(res.poses.joints_m, rig, maps)[:, 0], axis=-1)
     assert not np.any(out1 > tau)
     for f in np.flatnonzero(failed & ~kept):
@@ -155,7 +155,7 @@ def test_a_wrong_forearm_is_repaired_or_nulled_never_worse(seed, posture, cam):
     # On the failing frames the arm's worst joint error at least halves (NaN counts as removed).
     assert np.nanmean(np.where(kept, e1, 0.0)[failed]) < 0.5 * np.mean(e0[failed])
     # Repairs show in the returned observations: the changed view lost the wrong tip or line.
-    f = int(np.flatnonzero(res.repaired_tip + res.repaired_drop)[0])
+    f = int(np.flatnonzero(res.repaired.sum(axis=1))[0])
     assert np.isnan(res.observations.points_px[f, cam, POINT_INDEX["left_wrist"]]).all()
 
 
@@ -182,11 +182,11 @@ def test_a_swapped_pair_in_one_view_is_repaired_or_nulled():
     assert not np.any(out1 > tau)
     kept = np.isfinite(e1)
     assert np.all(e1[kept] <= e0[kept] + 0.005)
-    assert res.repaired_swap.sum() >= 1
+    assert res.repaired_by("swap").sum() >= 1
     # Where the swap was taken back, both arms are the truth again.
-    sw = res.repaired_swap > 0
+    sw = res.repaired_by("swap") > 0
     assert np.fmax.reduce(e1[sw], axis=None) < 1e-6
-    assert np.all((res.repaired_swap + res.repaired_drop + res.repaired_tip + res.nulled)[failed] >= 1)
+    assert np.all((res.repaired.sum(axis=1) + res.nulled)[failed] >= 1)
     nan = ~np.isfinite(res.poses.joints_m[..., 0])
     assert all(r for r in res.poses.reasons[nan])
 

@@ -21,6 +21,16 @@ Checks
    (greedy, at most 15 rounds). A removed wrist / ankle whose elbow / knee and distal axis remain is
    recomputed as ``middle - len_lo a_lo`` (§2.2.3's relation, used the other way round).
 
+3. Widths (:func:`gate_widths`): the two shoulders (hips) of the limb stage must lie the model's
+   shoulder (hip) width apart within ``rel_tol`` of it. Each root hangs off its elbow / knee along
+   the upper segment's axis; an upper segment seen in two views whose planes meet at a narrow angle
+   (opposite cameras) or carry one wrong line still gives a root, with nothing in its own data to
+   show it. The width is then a direct measurement of that error (at least ``|d - width|``), so no
+   noise term widens this tolerance (a root the frame's covariances call uncertain is exactly the
+   one to drop). Of the pair, the root whose upper segment has fewer views (ties: the narrower
+   plane angle, ``segment_plane_ratio``) is removed with a reason; the torso then lacks it and the
+   temporal pass (:mod:`solver.temporal`) may fill it from the neighbouring frames.
+
 Tolerances: ``rel_tol`` of the model length (bodies differ from their model by centimetres, limbs
 bend within the lengths) plus ``k_sigma`` times the joints' predicted noise (the frame's own
 estimate), so clean data, exact or noisy, are untouched.
@@ -54,6 +64,10 @@ class GatingOptions:
         Times the joints' predicted noise (combined std of the two joints) added to the tolerance.
     fix_swaps : bool
         Swap back arms or legs whose left / right labels contradict the other pair (check 1).
+    widths : bool
+        Check 3 (:func:`gate_widths`): of two shoulders (hips) whose distance differs from the
+        model's shoulder (hip) width by more than ``rel_tol`` of it, the one resting on the weaker
+        upper segment is removed.
     """
 
     enabled: bool = True
@@ -61,6 +75,7 @@ class GatingOptions:
     abs_tol_m: float = 0.03
     k_sigma: float = 5.0
     fix_swaps: bool = True
+    widths: bool = True
 
 
 def _edges(body: Body) -> list[tuple[str, str, float]]:
@@ -330,4 +345,54 @@ def fix_swapped_pairs(joints: np.ndarray, reasons: np.ndarray, sigma_m: np.ndarr
     return joints, reasons, out
 
 
-__all__ = ["GatingOptions", "fix_swapped_pairs", "gate_reach", "path_lengths"]
+_WIDTH_PAIRS = (("left_shoulder", "right_shoulder", 1, 3), ("left_hip", "right_hip", 5, 7))  # roots, upper segments
+
+
+def gate_widths(joints: np.ndarray, reasons: np.ndarray, body: Body, options: GatingOptions, *,
+                segment_views: np.ndarray, segment_plane_ratio: np.ndarray,
+                noise_m: "np.ndarray | None" = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Check 3 of the module docstring: shoulders (hips) the model's width apart.
+
+    Parameters
+    ----------
+    joints : (F, 15, 3) float64
+        Metres, NaN = undetermined (the limb stage's joints, before the torso).
+    reasons : (F, 15) object
+    body : Body
+    options : GatingOptions
+        ``rel_tol`` is the tolerance, as a fraction of the width.
+    segment_views, segment_plane_ratio : (F, 8)
+        Views of each segment's planes and their ``lambda_1 / lambda_2`` (the limb stage's
+        diagnostics): the weaker upper segment's root goes.
+    noise_m : (F,) float64, optional
+        The frame's joint noise (the median segment's plane rms, metres): ``k_sigma sqrt(2)`` times it
+        widens the tolerance (pixel noise alone moves two roots apart by that much).
+
+    Returns
+    -------
+    joints, reasons, and ``gated (F, 15)`` bool (removed here).
+    """
+    joints, reasons = joints.copy(), reasons.copy()
+    gated = np.zeros(joints.shape[:2], bool)
+    views = np.asarray(segment_views, float)
+    ratio = np.nan_to_num(np.asarray(segment_plane_ratio, float), nan=0.0)
+    for (a, b, sa, sb), width, what in zip(_WIDTH_PAIRS, (body.shoulder_width, body.hip_width), ("shoulder", "hip")):
+        ia, ib = J[a], J[b]
+        with np.errstate(invalid="ignore"):
+            d = np.sqrt(((joints[:, ia] - joints[:, ib]) ** 2).sum(-1))
+            tol = options.rel_tol * width + (0.0 if noise_m is None else options.k_sigma * np.sqrt(2.0) * np.nan_to_num(noise_m))
+            bad = np.isfinite(d) & (np.abs(d - width) > tol)
+        if not np.any(bad):
+            continue
+        a_weaker = (views[:, sa] < views[:, sb]) | ((views[:, sa] == views[:, sb]) & (ratio[:, sa] <= ratio[:, sb]))
+        for f in np.nonzero(bad)[0]:
+            drop, seg_v = (ia, views[f, sa]) if a_weaker[f] else (ib, views[f, sb])
+            joints[f, drop] = np.nan
+            gated[f, drop] = True
+            reasons[f, drop] = (f"{JOINTS[drop]} dropped: {a} and {b} {d[f]:.2f} m apart, the model's {what} width "
+                                f"{width:.2f} m (tolerance {np.broadcast_to(tol, d.shape)[f]:.2f} m); its upper segment is the weaker "
+                                f"({int(seg_v)} views)")
+    return joints, reasons, gated
+
+
+__all__ = ["GatingOptions", "fix_swapped_pairs", "gate_reach", "gate_widths", "path_lengths"]

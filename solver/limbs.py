@@ -114,6 +114,15 @@ class LimbOptions:
     tip_disagree_p : float
         Level of the test "do the tips disagree beyond the lines' own noise" (no ``tip_sigma``)
         that chooses between ``tip_bias_k`` and ``tip_bias_k_agree``.
+    confidence_power : float
+        Planes are weighted by the centre-line stage's segment confidence to this power
+        (``Observations.segment_confidence``; relative weights, mean 1 over a segment's views, so
+        the noise scale is unchanged), on top of the depth weights. The confidence is the line
+        fit's coverage by clean cross-sections times its residual term (``centerline.extract``):
+        upper arms below 0.45 measured 1.1 / 7.3 deg median / p90 angle error against 0.2 / 1.0-1.3
+        above (truth masks, 16 dev renders). With two views a segment's axis does not depend on the
+        weights (two planes meet in one line); with three or more the doubtful view counts less.
+        0 = unweighted (before session 4). Exact observations carry confidence 1: unchanged.
     """
 
     min_plane_angle: float = float(np.deg2rad(1.0))
@@ -134,6 +143,7 @@ class LimbOptions:
     tip_sigma: float = 0.1
     tip_consensus_p: float = 1e-3
     tip_disagree_p: float = 0.01
+    confidence_power: float = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -395,6 +405,18 @@ def _sym_eigvals(A: np.ndarray) -> np.ndarray:
     A = np.where(bad[..., None, None], _EYE3, A)
     w = _eigvals3(A) if A.size >= 9 * _CLOSED_FORM_MIN else np.linalg.eigvalsh(A)
     return np.where(bad[..., None], np.nan, w)
+
+
+def _confidence_weights(conf: np.ndarray, seen: np.ndarray, power: float) -> np.ndarray:
+    """Relative plane weights ``(F, C, 8)`` from the centre-line stage's segment confidences:
+    ``conf^power`` normalised to mean 1 over each segment's seen views (1 where unseen or without a
+    positive confidence), so that only the views' relative trust changes, not the noise scale."""
+    conf = np.asarray(conf, float)
+    good = seen & np.isfinite(conf) & (conf > 0)
+    c = np.where(good, conf, 1.0) ** power
+    n = good.sum(axis=1, keepdims=True)
+    mean = np.where(good, c, 0.0).sum(axis=1, keepdims=True) / np.maximum(n, 1)
+    return np.where(good & (n > 0), c / np.where(mean > 0, mean, 1.0), 1.0)
 
 
 def _depth_weights(points: np.ndarray, rig: "Rig | _RigArrays", focal: np.ndarray) -> np.ndarray:
@@ -704,7 +726,8 @@ def segment_axes(rig: Rig, xy: np.ndarray, normals: np.ndarray, options: LimbOpt
 
 
 def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: Body,
-                options: LimbOptions = LimbOptions()) -> LimbSolution:
+                options: LimbOptions = LimbOptions(), *,
+                segment_confidence: "np.ndarray | None" = None) -> LimbSolution:
     """Wrists, elbows, shoulders, ankles, knees, hips of ``F`` frames (§2.2), rejecting gross outliers.
 
     One pass of :func:`_solve_limbs_once`; then, with ``options.reject_outliers``, up to
@@ -720,15 +743,15 @@ def solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: 
     Parameters and notes: as :func:`_solve_limbs_once`.
     """
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):  # degenerate frames: NaN + reason
-        return _solve_limbs(segments_px, points_px, rig, body, options)
+        return _solve_limbs(segments_px, points_px, rig, body, options, segment_confidence)
 
 
 def _solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: Body,
-                 options: LimbOptions) -> LimbSolution:
+                 options: LimbOptions, conf: "np.ndarray | None" = None) -> LimbSolution:
     """:func:`solve_limbs` without the warning guard."""
     # Undistorted once (segments and points in one call); the re-solves below reuse the coordinates.
     xy_seg, xy_pts = undistorted_all(rig, segments_px, points_px)
-    sol, inner = _solve_limbs_once(segments_px, points_px, rig, body, options, (xy_seg, xy_pts))
+    sol, inner = _solve_limbs_once(segments_px, points_px, rig, body, options, (xy_seg, xy_pts), conf)
     F, C = segments_px.shape[:2]
     seg_bad = np.zeros((F, C, len(SEGMENTS)), bool)
     pt_bad = np.zeros((F, C, len(POINTS)), bool)
@@ -754,7 +777,8 @@ def _solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body:
         pts2 = np.where(pt_bad[todo][..., None], np.nan, points_px[todo])
         xy2 = (np.where(seg_bad[todo][..., None, None], np.nan, xy_seg[todo]),
                np.where(pt_bad[todo][..., None], np.nan, xy_pts[todo]))
-        cur, cur_inner = _solve_limbs_once(seg2, pts2, rig, body, options, xy2)
+        cur, cur_inner = _solve_limbs_once(seg2, pts2, rig, body, options, xy2,
+                                           None if conf is None else conf[todo])
         sol = _merge(sol, cur, todo)
     sol.diagnostics["segment_views_rejected"] = seg_bad.sum(axis=1)
     sol.diagnostics["point_views_rejected"] = pt_bad.sum(axis=1)
@@ -927,8 +951,8 @@ def _merge(sol: LimbSolution, again: LimbSolution, where: np.ndarray) -> LimbSol
 
 
 def _solve_limbs_once(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body: Body,
-                      options: LimbOptions, xy: "tuple[np.ndarray, np.ndarray] | None" = None
-                      ) -> tuple[LimbSolution, dict]:
+                      options: LimbOptions, xy: "tuple[np.ndarray, np.ndarray] | None" = None,
+                      conf: "np.ndarray | None" = None) -> tuple[LimbSolution, dict]:
     """Wrists, elbows, shoulders, ankles, knees, hips of ``F`` frames (§2.2), one pass.
 
     Parameters
@@ -1013,6 +1037,8 @@ def _solve_limbs_once(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, 
     wseg = np.repeat(wlimb, 2, axis=-1)  # (F, C, 8)
     seen = np.isfinite(normals).all(axis=-1)
     m = np.where(seen[..., None], normals, 0.0)
+    if conf is not None and options.confidence_power > 0:
+        wseg = wseg * _confidence_weights(conf, seen, options.confidence_power)
     ax = segment_axes(rig, xy_seg, normals, options, weights=wseg if options.fusion == "covariance" else None,
                       _seen=(seen, m))
     axes = ax["axes"]

@@ -15,7 +15,7 @@ from ._arrays import nanmedian_rows
 from .body import Body
 from .camera import Rig
 from .errors import InputError
-from .gating import GatingOptions, fix_swapped_pairs, gate_reach
+from .gating import GatingOptions, fix_swapped_pairs, gate_reach, gate_widths
 from .limbs import _LIMB_JOINT_IDX, LimbOptions, solve_limbs
 from .names import JOINT_INDEX, JOINTS, LIMB_JOINTS, LIMBS, POINT_INDEX, SEGMENTS
 from .observations import Observations
@@ -128,7 +128,8 @@ def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = S
         raise InputError("calibration", f"the observations name camera {missing[0]!r}, which the calibration lacks",
                          f"use a calibration with cameras {', '.join(obs.cameras)}")
     sub = rig.subset(obs.cameras)
-    limbs = solve_limbs(obs.segments_px, obs.points_px, sub, body, options.limbs)
+    limbs = solve_limbs(obs.segments_px, obs.points_px, sub, body, options.limbs,
+                        segment_confidence=obs.segment_confidence)
     sigma = _finite_rms(limbs.diagnostics["segment_plane_rms_m"])
     F = obs.n_frames
     limb_joints, limb_reasons, root_cov = limbs.joints_m, limbs.reasons, limbs.root_cov_m2
@@ -216,6 +217,15 @@ def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = S
                                               anchor_m=limbs.navel_guess_m, anchor_sigma_m=guess_sig,
                                               anchor_trusted=limbs.diagnostics["point_views"][:, -1] >= 3)
         gated |= gated1
+        if gate.widths:
+            sv, sr = limbs.diagnostics["segment_views"].copy(), limbs.diagnostics["segment_plane_ratio"].copy()
+            for pair, segs in ((0, [1, 3]), (1, [5, 7])):  # the segments follow a swapped pair's labels
+                sw = swapped[:, pair] == 1
+                sv[np.ix_(sw, segs)], sr[np.ix_(sw, segs)] = sv[np.ix_(sw, segs[::-1])], sr[np.ix_(sw, segs[::-1])]
+            limb_joints, limb_reasons, gated3 = gate_widths(limb_joints, limb_reasons, body, gate,
+                                                            segment_views=sv, segment_plane_ratio=sr,
+                                                            noise_m=robust_sigma0)
+            gated |= gated3
     if options.torso == "paper":
         torso = solve_torso_paper(limb_joints, limb_reasons, limbs.navel_guess_m, body, options.torso_options)
     else:

@@ -4,7 +4,7 @@ import pytest
 
 from data_tools.kinematics import forward, sample_poses
 from data_tools.synthetic import DEFAULT_BODY, add_noise, exact_observations, random_rig
-from solver import GatingOptions, Observations, SolverOptions, solve
+from solver import GatingOptions, LimbOptions, Observations, SolverOptions, solve
 from solver.names import JOINTS, POINT_INDEX, SEGMENT_INDEX, SEGMENTS
 
 ARMS = (("left_lower_arm", "right_lower_arm"), ("left_upper_arm", "right_upper_arm"))
@@ -81,3 +81,74 @@ def test_gate_leaves_clean_noisy_data_alone():
     off = solve(obs, rig, DEFAULT_BODY, options=SolverOptions(gating=GatingOptions(enabled=False)))
     assert not on.diagnostics["joint_gated"].any()
     assert np.array_equal(on.joints_m, off.joints_m, equal_nan=True)
+
+
+def _rotate_line(seg: np.ndarray, deg: float) -> np.ndarray:
+    """Segments (..., 2, 2) turned by ``deg`` about their distal end."""
+    c, s = np.cos(np.deg2rad(deg)), np.sin(np.deg2rad(deg))
+    d = seg[..., 1, :] - seg[..., 0, :]
+    out = seg.copy()
+    out[..., 1, 0] = seg[..., 0, 0] + c * d[..., 0] - s * d[..., 1]
+    out[..., 1, 1] = seg[..., 0, 1] + s * d[..., 0] + c * d[..., 1]
+    return out
+
+
+def test_width_check_drops_the_hip_of_a_wrong_two_view_thigh():
+    """Left thigh seen in 2 views, one of its lines turned by 6 deg: nothing in its own planes shows it
+    (two planes always meet), but the hips' distance does. The weaker root (the left hip, 2 views
+    against 5) is dropped with a reason where the width is off; the right hip is never dropped."""
+    rng = np.random.default_rng(3)
+    rig = random_rig(rng, 5)
+    params, _ = sample_poses(DEFAULT_BODY, 200, rng, "mixed")
+    truth = forward(DEFAULT_BODY, params)
+    obs = exact_observations(rig, truth)
+    seg = obs.segments_px.copy()
+    s = SEGMENT_INDEX["left_upper_leg"]
+    seg[:, 2:, s] = np.nan
+    seg[:, 0, s] = _rotate_line(seg[:, 0, s], 6.0)
+    bad = Observations(obs.cameras, obs.frames, seg, obs.points_px)
+    lh, rh = JOINTS.index("left_hip"), JOINTS.index("right_hip")
+    off = solve(bad, rig, DEFAULT_BODY, options=SolverOptions(gating=GatingOptions(widths=False)))
+    on = solve(bad, rig, DEFAULT_BODY)
+    limbs_off = off.joints_m  # the torso moves the roots afterwards: judge the final joints
+    e_off = np.linalg.norm(limbs_off[:, lh] - truth[:, lh], axis=-1)
+    e_on = np.linalg.norm(on.joints_m[:, lh] - truth[:, lh], axis=-1)
+    dropped = np.isnan(e_on) & np.isfinite(e_off)
+    assert dropped.sum() >= 5
+    assert all("left_hip dropped" in r for r in on.reasons[dropped, lh])
+    assert not any("right_hip dropped" in r for r in on.reasons[:, rh])
+    # Dropped exactly where the limb stage's hips are off the model's width beyond rel_tol (exact
+    # data: no noise term), and what stays is no worse on average.
+    from solver.limbs import solve_limbs
+    lim = solve_limbs(bad.segments_px, bad.points_px, rig, DEFAULT_BODY)
+    width = np.linalg.norm(lim.joints_m[:, lh] - lim.joints_m[:, rh], axis=-1)
+    off_width = np.abs(width - DEFAULT_BODY.hip_width) > 0.2 * DEFAULT_BODY.hip_width
+    assert np.all(off_width[dropped])
+    assert np.nanmean(e_on) <= np.nanmean(e_off) + 1e-9
+
+
+def test_confidence_weights_a_doubtful_line_down():
+    """One of five views' upper-arm lines turned by 5 deg: with its confidence low (0.2 against 0.9)
+    the shoulder moves less than without confidences; all confidences 1 = the unweighted solution.
+    (Outlier rejection off: on exact data it drops that view by itself.)"""
+    rng = np.random.default_rng(8)
+    rig = random_rig(rng, 5)
+    params, _ = sample_poses(DEFAULT_BODY, 100, rng, "mixed")
+    truth = forward(DEFAULT_BODY, params)
+    obs = exact_observations(rig, truth)
+    seg = obs.segments_px.copy()
+    s = SEGMENT_INDEX["right_upper_arm"]
+    seg[:, 1, s] = _rotate_line(seg[:, 1, s], 5.0)
+    conf = np.where(np.isfinite(seg).all(axis=(-1, -2)), 0.9, 0.0)
+    conf[:, 1, s] = 0.2
+    sh = JOINTS.index("right_shoulder")
+    opt = SolverOptions(limbs=LimbOptions(reject_outliers=False))
+    flat = solve(Observations(obs.cameras, obs.frames, seg, obs.points_px), rig, DEFAULT_BODY, options=opt)
+    weighted = solve(Observations(obs.cameras, obs.frames, seg, obs.points_px, segment_confidence=conf), rig,
+                     DEFAULT_BODY, options=opt)
+    e_flat = np.linalg.norm(flat.joints_m[:, sh] - truth[:, sh], axis=-1)
+    e_w = np.linalg.norm(weighted.joints_m[:, sh] - truth[:, sh], axis=-1)
+    assert np.nanmedian(e_w) < 0.6 * np.nanmedian(e_flat)
+    ones = solve(Observations(obs.cameras, obs.frames, seg, obs.points_px,
+                              segment_confidence=np.where(conf > 0, 1.0, 0.0)), rig, DEFAULT_BODY, options=opt)
+    assert np.allclose(ones.joints_m, flat.joints_m, equal_nan=True, atol=1e-12)

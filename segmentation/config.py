@@ -80,6 +80,18 @@ class SegmentationConfig:
         Area, in texture windows (window side squared), from which a region of shadow
         candidates is an extended cast shadow that its nearby pieces belong to (the largest
         region always is one).
+    speckle_fg_share : float
+        Round 8: isolated shadow pixels (outside the 3 x 3-opened bulk of the shadow) whose
+        8-neighbour ring is foreground for at least this share ... (a dark hand of the floor's
+        chromaticity, perforated by pixels that pass the shadow's colour test one by one: see
+        :func:`segmentation.difference._fill_speckles`); 1 disables.
+    speckle_shadow_windows : float
+        ... and that lie more than this many texture windows from every extended shadow region
+        (an anchor, ``shadow_anchor_windows``) are foreground; 0: at any distance.
+    speckle_no_loops : bool
+        ... except those that would close a loop of the foreground (enclose background of 9 px
+        or more that was open before: the gap between a hand and a thigh, see
+        :func:`segmentation.difference._without_new_loops`).
     texture_window_frac : float
         Side of the texture window, fraction of the image diagonal (odd, at least 5 pixels).
     open_frac, close_frac : float
@@ -225,6 +237,9 @@ class SegmentationConfig:
     shadow_max_enclosure: float = 0.5
     shadow_isolated_windows: float = 5.0
     shadow_anchor_windows: float = 8.0
+    speckle_fg_share: float = 0.75
+    speckle_shadow_windows: float = 4.0
+    speckle_no_loops: bool = True
     texture_window_frac: float = 0.015
     open_frac: float = 0.01
     close_frac: float = 0.0

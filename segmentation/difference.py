@@ -354,8 +354,113 @@ def classify_region(image: np.ndarray, plate: np.ndarray, sigma: float, config: 
         if keeps is None:
             keeps = _keeps_texture(image, plate, alpha, cand_m, not_cand, var, plate_sigma, config)
         shadow = cand_m & keeps
+        if config.speckle_fg_share < 1.0:
+            shadow = _fill_speckles(shadow, cv2.subtract(changed01, shadow.view(np.uint8)), config)
     foreground = changed01.view(bool) & ~shadow
     return foreground, shadow
+
+
+def _fill_speckles(shadow: np.ndarray, foreground: np.ndarray, config: SegmentationConfig) -> np.ndarray:
+    """``shadow`` without the isolated shadow pixels that lie inside the foreground (round 8).
+
+    A cast shadow is extended: its pixels form the bulk (what survives a 3 x 3 opening) of
+    large regions. Isolated shadow pixels outside that bulk (single pixels, short chains), the
+    texture test does not judge (:func:`_texture_votes` leaves them shadow as noise). Inside a
+    dark hand or face of the floor's chromaticity about a fifth of the pixels pass the colour
+    test of a shadow one by one; left as shadow they perforate it, the opening then erodes it or
+    cuts it off at the wrist, and the piece is dropped as too small. Such a speckle (an 8-connected
+    component of non-bulk shadow pixels) becomes foreground when at least
+    ``config.speckle_fg_share`` of its 8-neighbour ring is foreground and it lies more than
+    ``config.speckle_shadow_windows`` texture windows from every extended shadow region (the
+    anchors of :func:`_isolated_regions`): along a cast shadow's tinted penumbra and in the
+    dark contact shadow at the feet, foreground and shadow pixels are interleaved the same way
+    (colour and texture do not tell them apart on compressed video), but there they lie next to
+    the extended shadow. No texture evidence is used, so a flat floor behaves as a textured one.
+
+    Parameters
+    ----------
+    shadow : (h, w) bool
+        Shadow pixels (candidates the texture test kept).
+    foreground : (h, w) uint8
+        Changed pixels that are not shadow, 0 / 1.
+    config : SegmentationConfig
+
+    Returns
+    -------
+    (h, w) bool
+    """
+    k3 = np.ones((3, 3), np.uint8)
+    sh8 = shadow.view(np.uint8)
+    bulk = cv2.morphologyEx(sh8, cv2.MORPH_OPEN, k3)
+    speck = cv2.subtract(sh8, bulk)
+    if not cv2.countNonZero(speck) or not cv2.countNonZero(foreground):
+        return shadow
+    n, lab = cv2.connectedComponents(speck, connectivity=8)
+    lab_d = lab.astype(np.uint16) if n < 65536 else lab.astype(np.float32)
+    grown = cv2.dilate(lab_d, k3).astype(np.int64)
+    ring = (grown > 0) & (lab == 0)
+    idx = grown[ring]
+    around = np.bincount(idx, minlength=n).astype(np.float64)
+    by_fg = np.bincount(idx, weights=foreground[ring].astype(np.float64), minlength=n)
+    ok = by_fg >= config.speckle_fg_share * np.maximum(around, 1.0)
+    ok[0] = False
+    if not ok.any():
+        return shadow
+    flip = ok[lab]
+    h, w = shadow.shape
+    win = max(5, int(round(config.texture_window_frac * np.hypot(h, w))) | 1)
+    nb, blab, stats, _ = cv2.connectedComponentsWithStats(bulk, connectivity=8)
+    if nb > 1 and config.speckle_shadow_windows > 0:
+        area = stats[:, cv2.CC_STAT_AREA].astype(np.float64)
+        anchor = area >= config.shadow_anchor_windows * float(win * win)
+        anchor[0] = False
+        anchor[1 + int(np.argmax(area[1:]))] = True
+        away = cv2.compare(anchor.astype(np.uint8)[blab], 0, cv2.CMP_EQ)
+        dist = cv2.distanceTransform(away, cv2.DIST_L2, 3)
+        flip &= dist > float(config.speckle_shadow_windows * win)
+    if config.speckle_no_loops and flip.any():
+        flip = _without_new_loops(foreground, flip, lab)
+    return shadow & ~flip
+
+
+def _without_new_loops(foreground: np.ndarray, flip: np.ndarray, speckles: np.ndarray) -> np.ndarray:
+    """``flip`` without the speckle components that would close a loop of the foreground.
+
+    Filling the seam of mixed pixels across a wrist joins the hand to its sleeve; filling the
+    same kind of pixels in the gap between a hand and a thigh joins two parts that are already
+    joined through the body, and encloses the background between them (the skeleton then runs
+    from the arm into the leg). A background region (4-connected) of at least 9 pixels (3 x 3,
+    the opening's scale) that is enclosed after the flip but reached the region's border
+    before is such a loop; the speckle components next to it stay shadow.
+
+    Parameters
+    ----------
+    foreground : (h, w) uint8
+        0 / 1, before the flip.
+    flip : (h, w) bool
+        Speckle pixels to become foreground.
+    speckles : (h, w) int32
+        Their components' labels (0 = none).
+    """
+    def outside(bg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n, lab, st, _ = cv2.connectedComponentsWithStats(bg, connectivity=4)
+        edge = np.zeros(n, bool)
+        edge[np.unique(np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]]))] = True
+        edge[0] = False
+        return lab, edge | (st[:, cv2.CC_STAT_AREA] < 9)
+    bg_before = cv2.compare(foreground, 0, cv2.CMP_EQ)
+    bg_after = cv2.subtract(bg_before, flip.view(np.uint8) * np.uint8(255))
+    lab_b, out_b = outside(bg_before)
+    lab_a, small_or_out_a = outside(bg_after)
+    # Enclosed (and not tiny) after, open before: a new loop.
+    new = ~small_or_out_a[lab_a] & (lab_a > 0) & out_b[lab_b] & (lab_b > 0)
+    if not new.any():
+        return flip
+    touching = cv2.dilate(new.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool) & flip
+    bad = np.zeros(int(speckles.max()) + 1, bool)
+    bad[np.unique(speckles[touching])] = True
+    bad[0] = False
+    return flip & ~bad[speckles]
 
 
 def _local_chroma(image: np.ndarray, plate: np.ndarray, alpha: np.ndarray, p: np.ndarray, cand: np.ndarray,

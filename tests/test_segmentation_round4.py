@@ -64,8 +64,10 @@ def test_dark_trousers_on_a_dark_floor_are_kept_and_their_shadow_removed():
     assert np.mean(sil.mask[leg]) > 0.9
     assert iou(sil.mask, truth, sil.bbox, mask_bbox(truth)) > 0.93
     assert np.count_nonzero(sil.mask & shadow) <= 0.1 * np.count_nonzero(shadow)
-    # Without the local chromaticity test the trousers pass for shadow (what round 3 did).
-    old = make_background_model("plate", plate=plate, config=SegmentationConfig(shadow_chroma_local=False))
+    # Without the local chromaticity test the trousers pass for shadow (what round 3 did; round
+    # 8's speckle rule, off here, would rescue three quarters of them on its own).
+    old = make_background_model("plate", plate=plate, config=SegmentationConfig(shadow_chroma_local=False,
+                                                                                speckle_fg_share=1.0))
     assert np.mean(old.segment(img).mask[leg]) < 0.6
 
 

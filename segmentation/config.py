@@ -81,17 +81,23 @@ class SegmentationConfig:
         candidates is an extended cast shadow that its nearby pieces belong to (the largest
         region always is one).
     speckle_fg_share : float
-        Round 8: isolated shadow pixels (outside the 3 x 3-opened bulk of the shadow) whose
-        8-neighbour ring is foreground for at least this share ... (a dark hand of the floor's
-        chromaticity, perforated by pixels that pass the shadow's colour test one by one: see
-        :func:`segmentation.difference._fill_speckles`); 1 disables.
+        Round 8: isolated shadow pixels (8-connected pieces outside the 3 x 3-opened bulk of
+        the shadow, which the texture test does not judge) whose neighbours are foreground for
+        at least this share are foreground (a dark hand of the floor's chromaticity, perforated
+        by pixels that pass the shadow's colour test one by one: see
+        :func:`segmentation.difference._fill_speckles`); 1 disables ...
+    speckle_link_px : int
+        ... unless they are linked to an extended shadow region (an anchor, see
+        ``shadow_anchor_windows``) by a chain of shadow pixels with gaps of at most twice this
+        many pixels (the interleaved contact shadow along a foot); 0: not checked.
     speckle_shadow_windows : float
-        ... and that lie more than this many texture windows from every extended shadow region
-        (an anchor, ``shadow_anchor_windows``) are foreground; 0: at any distance.
+        ... or lie within this many texture windows of an anchor's bulk; 0 (default): not
+        checked (on the renders it changed nothing that the link test had not, and cost
+        0.3-1 ms per view).
     speckle_no_loops : bool
-        ... except those that would close a loop of the foreground (enclose background of 9 px
-        or more that was open before: the gap between a hand and a thigh, see
-        :func:`segmentation.difference._without_new_loops`).
+        ... or would close a loop of the foreground (add a hole of 9 px or more: the gap
+        between a hand and a thigh, see :func:`segmentation.difference._without_new_loops`).
+        Off by default: it changed no pixel on the renders and cost about 1.5 ms per view.
     texture_window_frac : float
         Side of the texture window, fraction of the image diagonal (odd, at least 5 pixels).
     open_frac, close_frac : float
@@ -238,8 +244,9 @@ class SegmentationConfig:
     shadow_isolated_windows: float = 5.0
     shadow_anchor_windows: float = 8.0
     speckle_fg_share: float = 0.75
-    speckle_shadow_windows: float = 4.0
-    speckle_no_loops: bool = True
+    speckle_link_px: int = 3
+    speckle_shadow_windows: float = 0.0
+    speckle_no_loops: bool = False
     texture_window_frac: float = 0.015
     open_frac: float = 0.01
     close_frac: float = 0.0

@@ -368,14 +368,21 @@ def _fill_speckles(shadow: np.ndarray, foreground: np.ndarray, config: Segmentat
     texture test does not judge (:func:`_texture_votes` leaves them shadow as noise). Inside a
     dark hand or face of the floor's chromaticity about a fifth of the pixels pass the colour
     test of a shadow one by one; left as shadow they perforate it, the opening then erodes it or
-    cuts it off at the wrist, and the piece is dropped as too small. Such a speckle (an 8-connected
-    component of non-bulk shadow pixels) becomes foreground when at least
-    ``config.speckle_fg_share`` of its 8-neighbour ring is foreground and it lies more than
-    ``config.speckle_shadow_windows`` texture windows from every extended shadow region (the
-    anchors of :func:`_isolated_regions`): along a cast shadow's tinted penumbra and in the
-    dark contact shadow at the feet, foreground and shadow pixels are interleaved the same way
-    (colour and texture do not tell them apart on compressed video), but there they lie next to
-    the extended shadow. No texture evidence is used, so a flat floor behaves as a textured one.
+    cuts it off at the wrist, and the piece is dropped as too small. Such a speckle (an
+    8-connected component of non-bulk shadow pixels) becomes foreground when at least
+    ``config.speckle_fg_share`` of its neighbours are foreground, unless
+
+    - it is linked to an extended shadow region (an anchor as in :func:`_isolated_regions`:
+      ``shadow_anchor_windows`` windows of area, or the largest) by a chain of shadow pixels
+      with gaps of at most ``2 config.speckle_link_px`` pixels, or (optional) lies within
+      ``config.speckle_shadow_windows`` texture windows of one: along a cast shadow's tinted
+      penumbra and in the dark contact shadow at the feet, foreground and shadow pixels are
+      interleaved the same way (colour and texture do not tell them apart on compressed
+      video), but there they run into the extended shadow;
+    - or, with ``config.speckle_no_loops`` (off by default), filling it would close a loop of
+      the foreground (:func:`_without_new_loops`).
+
+    No texture evidence is used, so a flat floor behaves as a textured one.
 
     Parameters
     ----------
@@ -396,31 +403,62 @@ def _fill_speckles(shadow: np.ndarray, foreground: np.ndarray, config: Segmentat
     if not cv2.countNonZero(speck) or not cv2.countNonZero(foreground):
         return shadow
     n, lab = cv2.connectedComponents(speck, connectivity=8)
-    lab_d = lab.astype(np.uint16) if n < 65536 else lab.astype(np.float32)
-    grown = cv2.dilate(lab_d, k3).astype(np.int64)
-    ring = (grown > 0) & (lab == 0)
-    idx = grown[ring]
-    around = np.bincount(idx, minlength=n).astype(np.float64)
-    by_fg = np.bincount(idx, weights=foreground[ring].astype(np.float64), minlength=n)
+    # The share of foreground among each speckle's neighbours, pooled over its pixels (a
+    # neighbour of two of its pixels counts twice): box sums read at the speckle pixels only.
+    sp = cv2.findNonZero(speck).reshape(-1, 2)
+    idx = sp[:, 1].astype(np.intp) * speck.shape[1] + sp[:, 0]
+    lab_s = lab.ravel()[idx]
+    n_fg = cv2.boxFilter(foreground, cv2.CV_8U, (3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT).ravel()[idx]
+    n_sp = cv2.boxFilter(speck, cv2.CV_8U, (3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT).ravel()[idx]
+    around = np.bincount(lab_s, weights=(9.0 - n_sp.astype(np.float64)), minlength=n)
+    by_fg = np.bincount(lab_s, weights=n_fg.astype(np.float64), minlength=n)
     ok = by_fg >= config.speckle_fg_share * np.maximum(around, 1.0)
     ok[0] = False
     if not ok.any():
         return shadow
-    flip = ok[lab]
     h, w = shadow.shape
+    flip_idx = idx[ok[lab_s]]
     win = max(5, int(round(config.texture_window_frac * np.hypot(h, w))) | 1)
-    nb, blab, stats, _ = cv2.connectedComponentsWithStats(bulk, connectivity=8)
-    if nb > 1 and config.speckle_shadow_windows > 0:
-        area = stats[:, cv2.CC_STAT_AREA].astype(np.float64)
+    # Clusters: the shadow grown by speckle_link_px, connected. An anchor cluster holds an
+    # extended region (its bulk's area), or is the largest.
+    k = 2 * int(config.speckle_link_px) + 1
+    grown = cv2.dilate(sh8, np.ones((k, k), np.uint8)) if k > 1 else sh8
+    nc, clusters = cv2.connectedComponents(grown, connectivity=8, ltype=cv2.CV_16U)
+    pts = cv2.findNonZero(bulk)
+    if pts is not None:
+        pts = pts.reshape(-1, 2)
+        area = np.bincount(clusters[pts[:, 1], pts[:, 0]], minlength=nc).astype(np.float64)
+        area[0] = 0.0
         anchor = area >= config.shadow_anchor_windows * float(win * win)
-        anchor[0] = False
-        anchor[1 + int(np.argmax(area[1:]))] = True
-        away = cv2.compare(anchor.astype(np.uint8)[blab], 0, cv2.CMP_EQ)
-        dist = cv2.distanceTransform(away, cv2.DIST_L2, 3)
-        flip &= dist > float(config.speckle_shadow_windows * win)
-    if config.speckle_no_loops and flip.any():
+        anchor[int(np.argmax(area))] = True
+        if config.speckle_link_px > 0:
+            flip_idx = flip_idx[~anchor[clusters.ravel()[flip_idx]]]
+        if flip_idx.size and config.speckle_shadow_windows > 0:
+            # Distance to the anchors' bulk, in a box around the flips only.
+            r = int(np.ceil(config.speckle_shadow_windows * win)) + 1
+            fy, fx = np.divmod(flip_idx, w)
+            y0, y1 = max(int(fy.min()) - r, 0), min(int(fy.max()) + r + 1, h)
+            x0, x1 = max(int(fx.min()) - r, 0), min(int(fx.max()) + r + 1, w)
+            near = anchor[clusters[y0:y1, x0:x1]] & (bulk[y0:y1, x0:x1] > 0)
+            if near.any():
+                dist = cv2.distanceTransform(np.ascontiguousarray(~near).view(np.uint8), cv2.DIST_L2, 3)
+                flip_idx = flip_idx[dist[fy - y0, fx - x0] > float(config.speckle_shadow_windows * win)]
+    if not flip_idx.size:
+        return shadow
+    flip = np.zeros((h, w), bool)
+    flip.ravel()[flip_idx] = True
+    if config.speckle_no_loops:
         flip = _without_new_loops(foreground, flip, lab)
     return shadow & ~flip
+
+
+def _holes(mask: np.ndarray, min_area: float) -> list[np.ndarray]:
+    """Contours of the holes (4-connected background enclosed by ``mask``, uint8 0 / 1) of at
+    least ``min_area`` pixels."""
+    contours, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    if hierarchy is None:
+        return []
+    return [c for c, hh in zip(contours, hierarchy[0]) if hh[3] >= 0 and cv2.contourArea(c) >= min_area]
 
 
 def _without_new_loops(foreground: np.ndarray, flip: np.ndarray, speckles: np.ndarray) -> np.ndarray:
@@ -429,9 +467,10 @@ def _without_new_loops(foreground: np.ndarray, flip: np.ndarray, speckles: np.nd
     Filling the seam of mixed pixels across a wrist joins the hand to its sleeve; filling the
     same kind of pixels in the gap between a hand and a thigh joins two parts that are already
     joined through the body, and encloses the background between them (the skeleton then runs
-    from the arm into the leg). A background region (4-connected) of at least 9 pixels (3 x 3,
-    the opening's scale) that is enclosed after the flip but reached the region's border
-    before is such a loop; the speckle components next to it stay shadow.
+    from the arm into the leg). When the flip adds holes of at least 9 pixels (3 x 3, the
+    opening's scale) to the foreground, the speckle components that border a hole of the
+    flipped foreground stay shadow (a slight excess: a flip on the rim of a hole that was there
+    before stays shadow too).
 
     Parameters
     ----------
@@ -442,23 +481,19 @@ def _without_new_loops(foreground: np.ndarray, flip: np.ndarray, speckles: np.nd
     speckles : (h, w) int32
         Their components' labels (0 = none).
     """
-    def outside(bg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        n, lab, st, _ = cv2.connectedComponentsWithStats(bg, connectivity=4)
-        edge = np.zeros(n, bool)
-        edge[np.unique(np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]]))] = True
-        edge[0] = False
-        return lab, edge | (st[:, cv2.CC_STAT_AREA] < 9)
-    bg_before = cv2.compare(foreground, 0, cv2.CMP_EQ)
-    bg_after = cv2.subtract(bg_before, flip.view(np.uint8) * np.uint8(255))
-    lab_b, out_b = outside(bg_before)
-    lab_a, small_or_out_a = outside(bg_after)
-    # Enclosed (and not tiny) after, open before: a new loop.
-    new = ~small_or_out_a[lab_a] & (lab_a > 0) & out_b[lab_b] & (lab_b > 0)
-    if not new.any():
+    after = cv2.bitwise_or(foreground, flip.view(np.uint8))
+    holes_after = _holes(after, 9.0)
+    if len(holes_after) <= len(_holes(np.ascontiguousarray(foreground), 9.0)):
         return flip
-    touching = cv2.dilate(new.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool) & flip
+    h, w = flip.shape
+    rim = np.zeros((h, w), np.uint8)
+    cv2.drawContours(rim, holes_after, -1, 1, thickness=cv2.FILLED)
+    rim = cv2.dilate(rim, np.ones((3, 3), np.uint8))
+    touching = np.flatnonzero(rim.view(bool) & flip)
+    if not touching.size:
+        return flip
     bad = np.zeros(int(speckles.max()) + 1, bool)
-    bad[np.unique(speckles[touching])] = True
+    bad[speckles.ravel()[touching]] = True
     bad[0] = False
     return flip & ~bad[speckles]
 

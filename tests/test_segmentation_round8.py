@@ -103,7 +103,7 @@ def test_speckles_next_to_the_cast_shadow_stay_shadow() -> None:
     # Without the distance to the extended shadow, the contact shadow's interleaved pixels would
     # turn the strip along the foot into person.
     plate, frame, person, _, shadow = _scene(0)
-    near = SegmentationConfig(speckle_shadow_windows=0.0)
+    near = SegmentationConfig(speckle_link_px=0)
     sil = make_background_model("plate", plate=plate, config=near).segment(frame)
     base = make_background_model("plate", plate=plate).segment(frame)
     assert base.mask[shadow].sum() < sil.mask[shadow].sum()

@@ -329,6 +329,12 @@ def _change(obs: Observations, kind: str, cam: int, limbs: np.ndarray) -> tuple[
     return seg, pts
 
 
+def _same(a: np.ndarray, b: np.ndarray, lead: int) -> np.ndarray:
+    """Whether ``a`` and ``b`` are equal (NaN equal to NaN) over all axes after the first ``lead - 1``."""
+    eq = (a == b) | (np.isnan(a) & np.isnan(b))
+    return eq.reshape(eq.shape[:lead - 1] + (-1,)).all(axis=-1)
+
+
 def _with_arrays(obs: Observations, seg: np.ndarray, pts: np.ndarray, frames: "np.ndarray | None" = None) -> Observations:
     return Observations(obs.cameras, obs.frames if frames is None else frames, seg, pts)
 
@@ -395,12 +401,18 @@ def check_and_repair(obs: Observations, poses: Poses, rig: Rig, maps: Sequence[S
     if kinds and R > 0:
         segs, ptss = zip(*(_change(sub_obs, kind, c, fl) for kind, c in kinds))
         V = len(kinds)
-        # Frame numbers far apart: the variants are unrelated frames for the solver.
-        var_obs = Observations(obs.cameras, np.arange(V * R, dtype=np.int64) * 1_000_000,
-                               np.concatenate(segs), np.concatenate(ptss))
-        var_maps = [maps[r] for _ in range(V) for r in rows]
-        var_poses = solve_fn(var_obs, independent=True)
-        vs = _worst(_chain_outside(var_poses.joints_m, sub, var_maps, options.samples)).reshape(V, R, 4)
+        seg_v, pts_v = np.stack(segs), np.stack(ptss)  # (V, R, C, ...)
+        # Only the copies that differ from their frame are solved (a view that saw nothing of the
+        # failing limbs gives the same frame again).
+        differs = (~_same(seg_v, sub_obs.segments_px[None], 3) | ~_same(pts_v, sub_obs.points_px[None], 3))  # (V, R)
+        vi, ri = np.nonzero(differs)
+        vs = np.full((V, R, 4), np.nan)
+        if vi.size:
+            # Frame numbers far apart: the variants are unrelated frames for the solver.
+            var_obs = Observations(obs.cameras, np.arange(vi.size, dtype=np.int64) * 1_000_000,
+                                   seg_v[vi, ri], pts_v[vi, ri])
+            var_poses = solve_fn(var_obs, independent=True)
+            vs[vi, ri] = _worst(_chain_outside(var_poses.joints_m, sub, [maps[rows[r]] for r in ri], options.samples))
         with np.errstate(invalid="ignore"):
             passes = np.isfinite(vs) & (vs <= tau)
         s0 = score0[rows]

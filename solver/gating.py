@@ -22,7 +22,8 @@ Checks
    recomputed as ``middle - len_lo a_lo`` (§2.2.3's relation, used the other way round).
 
 3. Widths (:func:`gate_widths`): the two shoulders (hips) of the limb stage must lie the model's
-   shoulder (hip) width apart within ``rel_tol`` of it. Each root hangs off its elbow / knee along
+   shoulder (hip) width apart within ``width_rel_tol`` of it (plus ``k_sigma sqrt 2`` times the
+   frame's noise, so that pixel noise alone never trips it). Each root hangs off its elbow / knee along
    the upper segment's axis; an upper segment seen in two views whose planes meet at a narrow angle
    (opposite cameras) or carry one wrong line still gives a root, with nothing in its own data to
    show it. The width is then a direct measurement of that error (at least ``|d - width|``), so no
@@ -66,8 +67,12 @@ class GatingOptions:
         Swap back arms or legs whose left / right labels contradict the other pair (check 1).
     widths : bool
         Check 3 (:func:`gate_widths`): of two shoulders (hips) whose distance differs from the
-        model's shoulder (hip) width by more than ``rel_tol`` of it, the one resting on the weaker
-        upper segment is removed.
+        model's shoulder (hip) width by more than ``width_rel_tol`` of it (plus the frame's noise),
+        the one resting on the weaker upper segment is removed.
+    width_rel_tol : float
+        That tolerance as a fraction of the width (0.3: shoulder girdles
+        move, and the model's widths are the subject's within centimetres; chosen on the dev seeds
+        5151 / 2027 among 0.2 / 0.3 / 0.4, end to end: docs/solver.md, session 4).
     """
 
     enabled: bool = True
@@ -76,6 +81,7 @@ class GatingOptions:
     k_sigma: float = 5.0
     fix_swaps: bool = True
     widths: bool = True
+    width_rel_tol: float = 0.3
 
 
 def _edges(body: Body) -> list[tuple[str, str, float]]:
@@ -360,7 +366,7 @@ def gate_widths(joints: np.ndarray, reasons: np.ndarray, body: Body, options: Ga
     reasons : (F, 15) object
     body : Body
     options : GatingOptions
-        ``rel_tol`` is the tolerance, as a fraction of the width.
+        ``width_rel_tol`` is the tolerance, as a fraction of the width; ``k_sigma`` scales ``noise_m``.
     segment_views, segment_plane_ratio : (F, 8)
         Views of each segment's planes and their ``lambda_1 / lambda_2`` (the limb stage's
         diagnostics): the weaker upper segment's root goes.
@@ -380,7 +386,7 @@ def gate_widths(joints: np.ndarray, reasons: np.ndarray, body: Body, options: Ga
         ia, ib = J[a], J[b]
         with np.errstate(invalid="ignore"):
             d = np.sqrt(((joints[:, ia] - joints[:, ib]) ** 2).sum(-1))
-            tol = options.rel_tol * width + (0.0 if noise_m is None else options.k_sigma * np.sqrt(2.0) * np.nan_to_num(noise_m))
+            tol = options.width_rel_tol * width + (0.0 if noise_m is None else options.k_sigma * np.sqrt(2.0) * np.nan_to_num(noise_m))
             bad = np.isfinite(d) & (np.abs(d - width) > tol)
         if not np.any(bad):
             continue

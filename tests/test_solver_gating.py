@@ -122,7 +122,7 @@ def test_width_check_drops_the_hip_of_a_wrong_two_view_thigh():
     from solver.limbs import solve_limbs
     lim = solve_limbs(bad.segments_px, bad.points_px, rig, DEFAULT_BODY)
     width = np.linalg.norm(lim.joints_m[:, lh] - lim.joints_m[:, rh], axis=-1)
-    off_width = np.abs(width - DEFAULT_BODY.hip_width) > 0.2 * DEFAULT_BODY.hip_width
+    off_width = np.abs(width - DEFAULT_BODY.hip_width) > GatingOptions().width_rel_tol * DEFAULT_BODY.hip_width
     assert np.all(off_width[dropped])
     assert np.nanmean(e_on) <= np.nanmean(e_off) + 1e-9
 

@@ -85,7 +85,9 @@ class SegmentationConfig:
         the shadow, which the texture test does not judge) whose neighbours are foreground for
         at least this share are foreground (a dark hand of the floor's chromaticity, perforated
         by pixels that pass the shadow's colour test one by one: see
-        :func:`segmentation.difference._fill_speckles`); 1 disables ...
+        :func:`segmentation.difference._fill_speckles`); 1 disables (the default: with 0.75
+        the masks are better, but end to end the walk sessions got worse through the
+        labeller, see docs/segmentation.md round 8) ...
     speckle_link_px : int
         ... unless they are linked to an extended shadow region (an anchor, see
         ``shadow_anchor_windows``) by a chain of shadow pixels with gaps of at most twice this
@@ -243,7 +245,7 @@ class SegmentationConfig:
     shadow_max_enclosure: float = 0.5
     shadow_isolated_windows: float = 5.0
     shadow_anchor_windows: float = 8.0
-    speckle_fg_share: float = 0.75
+    speckle_fg_share: float = 1.0
     speckle_link_px: int = 3
     speckle_shadow_windows: float = 0.0
     speckle_no_loops: bool = False

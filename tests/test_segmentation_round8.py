@@ -12,6 +12,8 @@ shadow-like mixed pixels at the wrist, and a real cast shadow (the plate darkene
 pixels near the feet are tinted like the hand's (a contact shadow). The hand must be kept, the
 shadow dropped. The rule uses no texture evidence, so a flat floor behaves the same (its
 shadows are no more person than without the rule; the scattered hand is kept there too).
+The rule is off by default (``speckle_fg_share`` = 1; end to end it cost the walk sessions, see
+docs/segmentation.md round 8): these tests switch it on.
 """
 from __future__ import annotations
 
@@ -22,6 +24,7 @@ import pytest
 from segmentation import SegmentationConfig, make_background_model
 
 WOOD = np.array([60.0, 100.0, 150.0])                           # BGR brown floor
+ON = SegmentationConfig(speckle_fg_share=0.75)                   # the rule (off by default, see the docs)
 
 
 def _scene(seed: int, *, textured: bool = True
@@ -75,7 +78,7 @@ def _scene(seed: int, *, textured: bool = True
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_perforated_hand_kept_shadow_dropped(seed: int) -> None:
     plate, frame, person, hand, shadow = _scene(seed)
-    sil = make_background_model("plate", plate=plate).segment(frame)
+    sil = make_background_model("plate", plate=plate, config=ON).segment(frame)
     assert sil.mask[hand].mean() >= 0.8
     assert sil.mask[shadow].mean() <= 0.02
     assert (sil.mask & person).sum() / (sil.mask | person).sum() >= 0.97
@@ -92,7 +95,7 @@ def test_without_the_speckle_rule_the_hand_is_lost() -> None:
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_flat_floor_rule_turns_no_shadow_into_person(seed: int) -> None:
     plate, frame, _, _, shadow = _scene(seed, textured=False)
-    on = make_background_model("plate", plate=plate).segment(frame)
+    on = make_background_model("plate", plate=plate, config=ON).segment(frame)
     off = make_background_model("plate", plate=plate, config=SegmentationConfig(speckle_fg_share=1.0)).segment(frame)
     # (Both keep 2-7 % of the tinted contact shadow on a flat floor: that is the flat floor's
     # limit, not this rule's; the rule adds at most a few edge pixels.)
@@ -103,7 +106,7 @@ def test_speckles_next_to_the_cast_shadow_stay_shadow() -> None:
     # Without the distance to the extended shadow, the contact shadow's interleaved pixels would
     # turn the strip along the foot into person.
     plate, frame, person, _, shadow = _scene(0)
-    near = SegmentationConfig(speckle_link_px=0)
+    near = SegmentationConfig(speckle_fg_share=0.75, speckle_link_px=0)
     sil = make_background_model("plate", plate=plate, config=near).segment(frame)
-    base = make_background_model("plate", plate=plate).segment(frame)
+    base = make_background_model("plate", plate=plate, config=ON).segment(frame)
     assert base.mask[shadow].sum() < sil.mask[shadow].sum()

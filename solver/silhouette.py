@@ -119,6 +119,11 @@ class SilhouetteOptions:
         What to remove of a limb that still fails: ``"limb"`` its three joints, ``"beyond"`` only
         the joints distal to the first failing sample counted from the root (a wrong wrist alone
         leaves elbow and shoulder).
+    lone_veto_views : int
+        0 (default): any view's silhouette can veto a limb. N > 0: a view that holds no centre line
+        and no end point of the limb cannot veto it alone when at least N other views saw both its
+        centre lines (that view's mask more likely lost the part: dark clothing taken as
+        background or shadow). Off by default (measured in docs/silhouette.md).
     check_torso : bool
         Also check the neck (its lines to both shoulders and the upper half of the spine, neck ->
         navel) and the pelvis (to both hips, lower half of the spine) of the solved frame; one that
@@ -131,6 +136,7 @@ class SilhouetteOptions:
     variants: tuple[str, ...] = ("tip", "drop")
     null: str = "limb"
     check_torso: bool = True
+    lone_veto_views: int = 0
 
     def __post_init__(self) -> None:
         bad = [v for v in self.variants if v not in VARIANTS]
@@ -273,9 +279,12 @@ def limb_outside_px(joints_m: np.ndarray, rig: Rig, maps: Sequence[Sequence["Out
     return np.moveaxis(worst, 1, 2)
 
 
-def _chain_outside(joints_m: np.ndarray, rig: Rig, maps, samples) -> np.ndarray:
-    """(F, 4, P) worst over views of the limb's samples ordered root -> tip (P = 2 T)."""
+def _chain_outside(joints_m: np.ndarray, rig: Rig, maps, samples, ignore: "np.ndarray | None" = None) -> np.ndarray:
+    """(F, 4, P) worst over views of the limb's samples ordered root -> tip (P = 2 T); views flagged
+    in ``ignore (F, 4, C)`` are no evidence for that limb."""
     d = _outside(_sample_points(joints_m, samples), rig, maps)  # (F, C, 4, 2, T): lower end->middle, upper middle->root
+    if ignore is not None:
+        d[np.moveaxis(ignore, 2, 1)] = np.nan
     with np.errstate(invalid="ignore"):
         w = np.fmax.reduce(d, axis=1)  # (F, 4, 2, T)
     return np.concatenate([w[:, :, 1, ::-1], w[:, :, 0, ::-1]], axis=-1)  # root ... middle, middle ... end
@@ -292,6 +301,18 @@ def _torso_outside(joints_m: np.ndarray, rig: Rig, maps, samples) -> tuple[np.nd
         worst = np.fmax.reduce(per_view, axis=1)
     view = np.argmax(np.nan_to_num(per_view, nan=-1.0), axis=1)
     return worst, view
+
+
+def _lone_vetoes(obs: Observations, per_view: np.ndarray, tau: float, n_views: int) -> np.ndarray:
+    """(F, 4, C) bool: views whose veto of a limb is set aside (:attr:`SilhouetteOptions.lone_veto_views`)."""
+    seg = np.isfinite(obs.segments_px).all(axis=(-1, -2))  # (F, C, 8)
+    pts = np.isfinite(obs.points_px).all(axis=-1)  # (F, C, 5)
+    both = np.moveaxis(seg[:, :, 0::2] & seg[:, :, 1::2], 1, 2)  # (F, 4, C)
+    anything = np.moveaxis(seg[:, :, 0::2] | seg[:, :, 1::2] | pts[:, :, _END_POINT], 1, 2)
+    with np.errstate(invalid="ignore"):
+        fails = per_view > tau
+    lone = fails.sum(axis=-1) == 1
+    return fails & lone[..., None] & ~anything & (both.sum(axis=-1) >= n_views)[..., None]
 
 
 def _worst(d: np.ndarray) -> np.ndarray:
@@ -381,7 +402,11 @@ def check_and_repair(obs: Observations, poses: Poses, rig: Rig, maps: Sequence[S
     blocks = {m.block for row in maps for m in row if m is not None}
     tau = max((options.tolerance_px(b) for b in blocks), default=np.inf)
     zeros = np.zeros(F, np.int64)
-    chain0 = _chain_outside(poses.joints_m, sub, maps, options.samples)  # (F, 4, P)
+    ignore = None
+    if options.lone_veto_views > 0:
+        ignore = _lone_vetoes(obs, limb_outside_px(poses.joints_m, sub, maps, samples=options.samples),
+                              options.tolerance_px(min(blocks)) if blocks else np.inf, options.lone_veto_views)
+    chain0 = _chain_outside(poses.joints_m, sub, maps, options.samples, ignore)  # (F, 4, P)
     score0 = _worst(chain0)
     checked = np.isfinite(score0).sum(axis=1).astype(np.int64)
     with np.errstate(invalid="ignore"):
@@ -412,7 +437,8 @@ def check_and_repair(obs: Observations, poses: Poses, rig: Rig, maps: Sequence[S
             var_obs = Observations(obs.cameras, np.arange(vi.size, dtype=np.int64) * 1_000_000,
                                    seg_v[vi, ri], pts_v[vi, ri])
             var_poses = solve_fn(var_obs, independent=True)
-            vs[vi, ri] = _worst(_chain_outside(var_poses.joints_m, sub, [maps[rows[r]] for r in ri], options.samples))
+            vs[vi, ri] = _worst(_chain_outside(var_poses.joints_m, sub, [maps[rows[r]] for r in ri], options.samples,
+                                               None if ignore is None else ignore[rows[ri]]))
         with np.errstate(invalid="ignore"):
             passes = np.isfinite(vs) & (vs <= tau)
         s0 = score0[rows]
@@ -465,7 +491,8 @@ def check_and_repair(obs: Observations, poses: Poses, rig: Rig, maps: Sequence[S
         poses = Poses(poses.frames, joints, reasons, posture, diags)
         obs = new_obs
         chain1 = chain0.copy()
-        chain1[keep] = _chain_outside(poses.joints_m[keep], sub, [maps[f] for f in np.flatnonzero(keep)], options.samples)
+        chain1[keep] = _chain_outside(poses.joints_m[keep], sub, [maps[f] for f in np.flatnonzero(keep)], options.samples,
+                                      None if ignore is None else ignore[keep])
     else:
         chain1 = chain0
     score1 = _worst(chain1)

@@ -220,3 +220,41 @@ def test_the_true_axis_never_fails(seed, cams, posture):
     maps = _maps(_masks(rig, truth))
     out = limb_outside_px(truth, rig, maps)
     assert not np.any(out > SilhouetteOptions().tolerance_px(BLOCK))
+
+
+def test_a_view_that_lost_the_part_vetoes_unless_lone_vetoes_are_set_aside():
+    """cam0's mask lost the left shank (and its labeller saw nothing of the left leg): the true leg
+    leaves that one silhouette. By default the leg is nulled; with ``lone_veto_views=3`` the four other
+    views that saw both its lines keep it."""
+    rng = np.random.default_rng(5)
+    rig = random_rig(rng, 5)
+    params, _ = sample_poses(DEFAULT_BODY, 4, rng, "upright")
+    truth = forward(DEFAULT_BODY, params)
+    masks = _masks(rig, truth)
+    for f in range(4):  # erase the left shank from cam0's mask: its pixels not covered by other parts
+        cam = rig.cameras[0]
+        uv = cam.project(truth[f])
+        shank = np.zeros_like(masks[f][0], np.uint8)
+        a, b = uv[J["left_ankle"]], uv[J["left_knee"]]
+        b = a + 0.8 * (b - a)
+        cv2.line(shank, tuple(np.round(a).astype(int)), tuple(np.round(b).astype(int)), 1, 40)
+        masks[f][0] &= ~shank.astype(bool)
+    maps = _maps(masks)
+    obs = exact_observations(rig, truth)
+    seg, pts = obs.segments_px.copy(), obs.points_px.copy()
+    seg[:, 0, SEGMENT_INDEX["left_lower_leg"]] = np.nan
+    seg[:, 0, SEGMENT_INDEX["left_upper_leg"]] = np.nan
+    pts[:, 0, POINT_INDEX["left_ankle"]] = np.nan
+    obs = Observations(obs.cameras, obs.frames, seg, pts)
+    poses = solve(obs, rig, DEFAULT_BODY)
+    leg = [J[n] for n in LIMB_JOINTS["left_leg"]]
+    assert np.nanmax(_err(poses, truth)[:, leg]) < 1e-6
+    out = limb_outside_px(poses.joints_m, rig, maps)[:, 2]
+    tau = SilhouetteOptions().tolerance_px(BLOCK)
+    assert np.all(out[:, 0] > tau) and not np.any(out[:, 1:] > tau)  # only cam0 objects
+    strict = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig))
+    assert np.isnan(strict.poses.joints_m[:, leg]).all()
+    assert all("left_leg projects" in r and "cam0" in r for r in strict.poses.reasons[:, leg].ravel())
+    lenient = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig), options=SilhouetteOptions(lone_veto_views=3))
+    assert lenient.nulled.sum() <= strict.nulled.sum() - 4
+    assert np.array_equal(lenient.poses.joints_m[:, leg], poses.joints_m[:, leg])

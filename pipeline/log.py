@@ -176,7 +176,9 @@ def infer_schema(doc: Any, title: str, description: str = "") -> dict[str, Any]:
 
 METRICS_DESCRIPTION = ("Per-frame figures: solver diagnostics ('solver', named by segment / point / limb / joint; "
                        "see docs/solver.md), per-stage timings in seconds ('timings_s'), per-view silhouette "
-                       "figures ('views'), the labeller's cost and notes ('labelling'). null = not available.")
+                       "figures ('views'), the labeller's cost and notes ('labelling'), the silhouette check's counts "
+                       "('silhouette'), the temporal pass's ('temporal'), the limb pairs whose left / right was "
+                       "exchanged back ('left_right_exchanged'). null = not available.")
 
 HULL_SCORE_SCHEMA: dict[str, Any] = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",

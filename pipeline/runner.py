@@ -54,6 +54,25 @@ def overlay_of(camera_index: int, obs: Observations, features: Any, reprojected_
     return Overlay(lines=lines, line_lists=line_lists, points=points, texts=texts)
 
 
+def exchange_sides(poses: Any, swapped: np.ndarray) -> Any:
+    """``poses`` with the joints (and the reasons, their side words exchanged too) of the pairs
+    flagged in ``swapped`` (F, 2) bool (arms, legs; :func:`solver.temporal.repair_swaps`)
+    exchanged left / right. Diagnostics stay the solver's."""
+    import dataclasses
+
+    from solver.temporal import swap_permutation
+
+    perm = swap_permutation(swapped)
+    joints = np.take_along_axis(np.asarray(poses.joints_m), perm[..., None], axis=1)
+    reasons = np.take_along_axis(np.asarray(poses.reasons, dtype=object), perm, axis=1)
+    moved = perm != np.arange(perm.shape[1])
+    for f, j in zip(*np.nonzero(moved)):
+        r = reasons[f, j]
+        if r:
+            reasons[f, j] = r.replace("left", "\0").replace("right", "left").replace("\0", "right")
+    return dataclasses.replace(poses, joints_m=joints, reasons=reasons)
+
+
 def _score_dict(score: Any) -> dict:
     if hasattr(score, "to_dict"):
         return dict(score.to_dict())
@@ -92,7 +111,7 @@ class FrameWriter:
 
     def __init__(self, out: LogWriter, session: Session, fps: float, *, solve: Callable, options: Any,
                  hull_check: bool = False, progress: Any = None, temporal: "TemporalOptions | None" = None,
-                 silhouette: Any = None) -> None:
+                 silhouette: Any = None, swaps: Any = None) -> None:
         self.out = out
         self.session = session
         self.fps = fps
@@ -124,6 +143,12 @@ class FrameWriter:
         self.silhouette = silhouette
         self.silhouette_counts: dict[str, int] = {}
         self._frame_silhouette: dict[int, dict[str, int]] = {}  # held frames' counts, for /metrics
+        # Left / right exchanged back across frames (solver.temporal.repair_swaps), its state
+        # carried from batch to batch so that the result is the whole sequence's.
+        self.swaps = swaps
+        self._swap_state: Any = None
+        self.swap_counts = {"arms": 0, "legs": 0}
+        self._frame_swaps: dict[int, list[str]] = {}
 
     def mark(self) -> None:
         """Start counting the labelling's CPU from now (e.g. once the workers have started: the
@@ -190,8 +215,24 @@ class FrameWriter:
                     self.silhouette_counts[key] = self.silhouette_counts.get(key, 0) + n_
             timings["silhouette"] = (time.perf_counter() - t1) / len(batch)
             cpu["silhouette"] = (time.thread_time() - c1) / len(batch)
+        swapped = None
+        if self.swaps is not None:
+            from solver.temporal import repair_swaps
+
+            t2, c2 = time.perf_counter(), time.thread_time()
+            times = np.array([b[0] for b in batch], float) / (self.fps if self.fps and self.fps > 0 else 30.0)
+            swapped, self._swap_state = repair_swaps(poses.joints_m, times, self._swap_state, options=self.swaps)
+            if swapped.any():
+                poses = exchange_sides(poses, swapped)
+            timings["swaps"] = (time.perf_counter() - t2) / len(batch)
+            cpu["swaps"] = (time.thread_time() - c2) / len(batch)
         self.prior = sequence_prior(poses, prior)
         for i, (frame, views, fo, label_s, label_cpu) in enumerate(batch):
+            if swapped is not None and swapped[i].any():
+                pairs = [name for name, on in zip(("arms", "legs"), swapped[i]) if on]
+                self._frame_swaps[frame] = pairs
+                for name in pairs:
+                    self.swap_counts[name] += 1
             self.held.append((frame, views, fo, poses, i, {**timings, "label": label_s},
                               {**cpu, "label": label_cpu}))
             if counts[i] is not None:
@@ -276,6 +317,9 @@ class FrameWriter:
         }
         if sil_counts is not None:
             figures["silhouette"] = sil_counts
+        exchanged = self._frame_swaps.pop(frame, None)
+        if self.swaps is not None:
+            figures["left_right_exchanged"] = exchanged or []
         if temporal is not None:
             figures["temporal"] = {"filled": int(np.isin(temporal[3], (FILLED, REPLACED)).sum()),
                                    "removed": int(np.isin(temporal[3], (REMOVED, REPLACED)).sum())}
@@ -319,6 +363,9 @@ class FrameWriter:
             parts += (f"; silhouette check: {sc.get('checked', 0)} limbs checked, {sum(repaired.values())} repaired"
                       f"{f' ({kinds})' if kinds else ''}, {sc.get('nulled', 0)} nulled, "
                       f"{sc.get('torso_nulled', 0)} torso joints nulled")
+        if self.swaps is not None and any(self.swap_counts.values()):
+            parts += "; left / right exchanged back in " + ", ".join(
+                f"{n} frames ({k})" for k, n in self.swap_counts.items() if n)
         if self.temporal is not None:
             parts += (f"; temporal pass: {self.temporal_counts['filled']} joints filled, "
                       f"{self.temporal_counts['removed']} removed as outliers")

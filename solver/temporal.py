@@ -436,6 +436,10 @@ class SwapOptions:
         at the crossing, so neither assignment is far from the references there.
     min_joints : int
         Fewest joints of the pair (of 6) with a current value and both references to decide.
+    link_m : float
+        Metres: the frame is judged only if the joints outside the pair moved, in median, within
+        ``max_speed_m_s`` times their references' ages plus this (a few centimetres of solver
+        error): unrelated poses in one call are not a motion.
     pairs : tuple of str
         The pairs judged, of ``("arms", "legs")``. Default the arms only: legs stand and step
         close together (ankles a hand's width apart in a stance, crossing at every step of a
@@ -448,9 +452,10 @@ class SwapOptions:
     max_speed_m_s: float = 2.0
     min_joints: int = 1
     pairs: tuple = ("arms",)
+    link_m: float = 0.05
 
     def __post_init__(self) -> None:
-        for name in ("window_s", "max_speed_m_s"):
+        for name in ("window_s", "max_speed_m_s", "link_m"):
             value = float(getattr(self, name))
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"SwapOptions.{name} = {value}: give a finite value >= 0")
@@ -512,7 +517,8 @@ def repair_swaps(joints_m: np.ndarray, times_s: np.ndarray, state: "SwapState | 
     triangle inequality with each joint within ``max_speed_m_s`` times its reference's age of its
     own reference), plus a quarter of the summed distances between the two sides' references (a
     real swap makes ``keep - swap`` about twice their sum; a solver error of a few centimetres
-    cannot pass). A frame without both sides' references (a side unseen for longer
+    cannot pass). Only frames of a sequence are judged: the joints outside the pair must have
+    moved, in median, within ``max_speed_m_s`` times their references' ages plus ``link_m``. A frame without both sides' references (a side unseen for longer
     than the window) is not judged and keeps its labels: carrying the last decision over would
     also carry a wrong one on for ever.
 
@@ -548,6 +554,16 @@ def repair_swaps(joints_m: np.ndarray, times_s: np.ndarray, state: "SwapState | 
         perm = np.arange(15)
         for k, (left, right) in enumerate(_PAIRS):
             if ("arms", "legs")[k] not in options.pairs:
+                continue
+            # Only frames of a sequence: the joints outside the pair (label-independent here)
+            # must have moved, in median, no more than max_speed allows plus a solver error
+            # (link_m); unrelated poses in one call are left alone.
+            rest = np.setdiff1d(np.arange(15), np.concatenate([left, right]))
+            seen_rest = np.isfinite(xf[rest]).all(-1) & np.isfinite(r[rest]).all(-1)
+            if not seen_rest.any():
+                continue
+            moved = np.linalg.norm(xf[rest][seen_rest] - r[rest][seen_rest], axis=-1)
+            if np.median(moved - options.max_speed_m_s * age[rest][seen_rest]) > options.link_m:
                 continue
             both = np.concatenate([left, right])
             partner = np.concatenate([right, left])

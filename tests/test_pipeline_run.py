@@ -67,6 +67,9 @@ def test_run_writes_every_topic(session, tmp_path):
     counts = [m["silhouette"] for _, m in msgs["/metrics"]]
     assert all({"checked", "repaired_tip", "repaired_drop", "nulled", "torso_nulled"} <= set(c) for c in counts)
     assert sum(c["checked"] for c in counts) > 0
+    # The left / right repair (on by default) lists the pairs it exchanged back: none in these
+    # unrelated random poses (no sequence: neither labelling is a motion).
+    assert all(m["left_right_exchanged"] == [] for _, m in msgs["/metrics"])
     assert contents_meta_check(out)
     for topic in ("/pose", "/metrics"):
         assert foxglove_schema_problems(json.loads(schemas[topic].data)) == [], topic
@@ -76,7 +79,8 @@ def test_run_writes_every_topic(session, tmp_path):
 
 
 def contents_meta_check(out) -> bool:
-    return read_log(out).metadata["silmocap"]["silhouette_check"] == "repair"
+    meta = read_log(out).metadata["silmocap"]
+    return meta["silhouette_check"] == "repair" and meta["swap_repair"] == "arms"
 
 
 @needs_labeller

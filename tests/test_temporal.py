@@ -328,3 +328,26 @@ def test_hands_that_cross_and_noisy_unswapped_sequences_are_left_alone():
         y, t = _walking_body(noise_m=0.03, seed=10 + seed, speed=1.5)
         y[rng.random(y.shape[:2]) < 0.3] = np.nan  # 30 % of joints undetermined, anywhere
         assert not repair_swaps(y, t)[0].any(), seed
+
+
+def test_exchange_sides_moves_joints_and_their_reasons():
+    import types
+
+    from pipeline.runner import exchange_sides
+
+    joints = np.arange(2 * 15 * 3, dtype=float).reshape(2, 15, 3)
+    joints[0, 3] = np.nan
+    reasons = np.full((2, 15), "", dtype=object)
+    reasons[0, 3] = "right_wrist seen in fewer than 2 views"
+    poses = types.SimpleNamespace(joints_m=joints, reasons=reasons)
+    import dataclasses
+
+    @dataclasses.dataclass(frozen=True)
+    class P:
+        joints_m: np.ndarray
+        reasons: np.ndarray
+
+    out = exchange_sides(P(joints, reasons), np.array([[True, False], [False, False]]))
+    assert np.isnan(out.joints_m[0, 0]).all() and np.array_equal(out.joints_m[0, 3], joints[0, 0])
+    assert out.reasons[0, 0] == "left_wrist seen in fewer than 2 views" and out.reasons[0, 3] == ""
+    assert np.array_equal(out.joints_m[0, 6:], joints[0, 6:]) and np.array_equal(out.joints_m[1], joints[1])

@@ -81,6 +81,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="log the solver's per-frame joints as they are: no temporal pass (default: gross "
                         "outliers removed against the neighbouring frames and gaps of up to --max-gap filled, "
                         "listed under 'filled' in /pose; each frame is written ~0.4 s of frames later)")
+    g.add_argument("--no-swap-repair", action="store_true",
+                   help="keep the labeller's left / right of the arms as they are (default: an arm pair whose "
+                        "joints each sit where the other side's just were, farther than they could have moved, "
+                        "is exchanged back; listed in /metrics as left_right_exchanged)")
     g.add_argument("--max-gap", type=float, default=None, metavar="SECONDS",
                    help="longest run of undetermined frames the temporal pass fills by interpolation "
                         "(default: 0.2; 0 = remove outliers only, fill nothing)")
@@ -159,6 +163,15 @@ SILHOUETTE_BLOCK = 2
 ~0.5 ms per 640x480 view in the workers; the check's tolerance grows by ``block * sqrt(2)`` px."""
 
 
+def swap_options(args: argparse.Namespace):
+    """The left / right repair's options of 'run' (None = off)."""
+    if getattr(args, "no_swap_repair", False):
+        return None
+    from solver.temporal import SwapOptions
+
+    return SwapOptions()
+
+
 def silhouette_options(args: argparse.Namespace):
     """The silhouette check's options of 'run' (None = off)."""
     if getattr(args, "no_silhouette_check", False):
@@ -219,7 +232,8 @@ def main(args: argparse.Namespace) -> int:
             "cameras": ",".join(session.cameras), "background": background, "torso": args.torso, "fps": f"{fps:g}",
             "images": str(bool(args.images)).lower(), "hull_check": str(hull_check).lower(), "workers": str(args.workers),
             "temporal": "off" if temporal is None else f"max_gap_s={temporal.max_gap_s:g}",
-            "silhouette_check": "off" if silhouette is None else ("check" if not silhouette.variants else "repair")}
+            "silhouette_check": "off" if silhouette is None else ("check" if not silhouette.variants else "repair"),
+            "swap_repair": "off" if getattr(args, "no_swap_repair", False) else "arms"}
     for i, w in enumerate(session.warnings):
         meta[f"warning_{i}"] = w
     t_start = time.perf_counter()
@@ -229,7 +243,8 @@ def main(args: argparse.Namespace) -> int:
                           attachments={"calibration.toml": session.calibration_text, "body.toml": session.body_text}) as out, \
                 progress(len(frames), quiet=args.quiet, desc="run (starting workers)") as bar:
             writer = FrameWriter(out, session, fps, solve=solve, options=SolverOptions(torso=args.torso),
-                                 hull_check=hull_check, progress=bar, temporal=temporal, silhouette=silhouette)
+                                 hull_check=hull_check, progress=bar, temporal=temporal, silhouette=silhouette,
+                                 swaps=swap_options(args))
             try:
                 # closing(): the worker processes stop as soon as the loop ends, also on an exception.
                 with contextlib.closing(iter_views(session, frames, settings, workers=args.workers, on_wait=writer.flush_stale)) as frames_views:

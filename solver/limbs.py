@@ -111,6 +111,29 @@ class LimbOptions:
         is 0.2-0.3 of its length); a pixel of noise is far below it.
     tip_consensus_p : float
         False-alarm probability of that test per limb and frame.
+    leg_tip_consensus : bool
+        Set aside, per leg, the views whose ankle lies DISTAL of the others' along the lower leg
+        beyond ``leg_tip_sigma`` (:func:`_tip_consensus` with direction -1; needs 3 views, keeps
+        2), and move the ankle proximally to the others' mean (at most :func:`_tip_bound`). The
+        ankle is placed a share of the lower leg above where the shank's axis leaves the
+        silhouette, and two things move that exit down and never up: a foot pointing at the
+        camera (the axis leaves through the toes, which a camera above sees below the heel) and a
+        floor shadow still joined at the sole. Measured on development renders (seed 5151, per
+        view, fraction of the lower leg, + = proximal): truth masks, views facing the toes median
+        -0.05 to -0.09, side views -0.01; segmented masks, side views too (-0.05, the shadows).
+    floor_ankle_fraction : float
+        The lowest an ankle joint can be above the floor (the contract's z = 0), as a fraction of
+        the lower leg: an ankle solved lower moves up its shank's axis to that height (shanks
+        within 60 degrees of vertical only; 0 = off). 0.16: a barefoot ankle (the malleolus is
+        0.039 of the stature above the sole, the lower leg 0.246 of it); shoes only raise it.
+    leg_tip_consensus_z : float
+        The one-sided level of that test: the most distal view's ankle against the mean of the
+        other views' (leave-one-out, standardised by both variances). 2.33 = 1 % false alarms per
+        leg and frame; the prior is not symmetric (about half the views facing the toes are low).
+    leg_tip_sigma : float
+        Per-view error of an ankle point along the lower leg, as a fraction of it, where neither
+        happens: the sole is a sharp silhouette edge on the shank's axis (side views on truth
+        masks: interquartile range ~0.03 of the lower leg).
     tip_disagree_p : float
         Level of the test "do the tips disagree beyond the lines' own noise" (no ``tip_sigma``)
         that chooses between ``tip_bias_k`` and ``tip_bias_k_agree``.
@@ -133,6 +156,10 @@ class LimbOptions:
     tip_consensus: bool = False
     tip_sigma: float = 0.1
     tip_consensus_p: float = 1e-3
+    leg_tip_consensus: bool = True
+    leg_tip_sigma: float = 0.03
+    leg_tip_consensus_z: float = 2.33
+    floor_ankle_fraction: float = 0.16
     tip_disagree_p: float = 0.01
 
 
@@ -470,7 +497,8 @@ def _axis_cov(ax: dict, s: "int | list[int]", sm2: np.ndarray) -> np.ndarray:
 
 
 def _tip_consensus(end: np.ndarray, a: np.ndarray, rays: np.ndarray, centers: np.ndarray, w: np.ndarray,
-                   sd2: np.ndarray, length: np.ndarray, bound: np.ndarray, options: LimbOptions
+                   sd2: np.ndarray, length: np.ndarray, bound: np.ndarray, options: LimbOptions,
+                   direction: "np.ndarray | None" = None, sigma: "np.ndarray | None" = None
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Do the views agree on the tip's position ALONG the distal axis? (``tip_bias``, any limb).
 
@@ -491,6 +519,12 @@ def _tip_consensus(end: np.ndarray, a: np.ndarray, rays: np.ndarray, centers: np
     (metres along ``a``, <= 0), the views set aside (F, C, 4) bool, and (F, 4) bool whether the
     tips disagree beyond the lines' noise alone (chi-square at ``tip_disagree_p`` without
     ``tip_sigma``: the sign of lost hands that sets the level of :func:`_tip_bias`'s test).
+
+    ``direction (4,)`` chooses per limb which views may be set aside: +1 the proximal ones (a
+    lost hand; the rule above, with ``options.tip_consensus``), -1 the distal ones (an ankle
+    found too low: ``options.leg_tip_consensus``), 0 none; the shift is then towards the
+    proximal end, at most ``bound``. ``sigma (4,)`` replaces ``tip_sigma`` per limb. Default:
+    +1 for every limb when ``options.tip_consensus`` is on, else 0; ``tip_sigma`` everywhere.
     """
     a0 = _nan0(a)[:, None]
     r = _nan0(rays)
@@ -499,9 +533,13 @@ def _tip_consensus(end: np.ndarray, a: np.ndarray, rays: np.ndarray, centers: np
     sin2 = 1.0 - bb * bb
     seen = np.isfinite(rays).all(-1) & np.isfinite(end).all(-1)[:, None] & np.isfinite(a).all(-1)[:, None]
     seen &= sin2 > 1e-9
+    if direction is None:
+        direction = np.full(len(length), 1.0 if options.tip_consensus else 0.0)
+    direction = np.asarray(direction, float)
+    tip_var = ((options.tip_sigma if sigma is None else np.asarray(sigma, float)) * length) ** 2
     with np.errstate(invalid="ignore", divide="ignore"):
         t = (bb * (r * w0).sum(-1) - (a0 * w0).sum(-1)) / np.where(seen, sin2, 1.0)
-        var = (options.tip_sigma * length) ** 2 + sd2[:, None] / np.where(seen, np.maximum(w, 1e-12) * sin2, 1.0)
+        var = tip_var + sd2[:, None] / np.where(seen, np.maximum(w, 1e-12) * sin2, 1.0)
     u = np.where(seen, 1.0 / var, 0.0)
     t = np.where(seen, t, 0.0)
 
@@ -513,15 +551,16 @@ def _tip_consensus(end: np.ndarray, a: np.ndarray, rays: np.ndarray, centers: np
     # Do the tips disagree beyond the lines' own noise (no tip error allowed)? Then hands may be
     # lost, and the length test of _tip_bias runs at tip_bias_k (2.5 sigma); else at tip_bias_k_agree (6 sigma).
     with np.errstate(invalid="ignore", divide="ignore"):
-        u_line = np.where(seen, 1.0 / (var - (options.tip_sigma * length) ** 2), 0.0)
+        u_line = np.where(seen, 1.0 / (var - tip_var), 0.0)
     t_line = (u_line * t).sum(1) / np.maximum(u_line.sum(1), 1e-300)
     c2_line = (u_line * (t - t_line[:, None]) ** 2).sum(1)
     n_all = seen.sum(1)
     q_any = np.array([np.inf] + [_chi2_quantile(options.tip_disagree_p, k) for k in range(1, rays.shape[1])] + [np.inf])
     disagree = (n_all >= 2) & (c2_line > q_any[np.minimum(np.maximum(n_all - 1, 0), len(q_any) - 1)])
-    if not options.tip_consensus:
+    if not direction.any():
         return np.zeros(t_all.shape), np.zeros(seen.shape, bool), disagree
-    keep = seen.copy()
+    keep = seen & (direction != 0)
+    n_all = np.where(direction != 0, n_all, 0)
     n = keep.sum(1)
     thr = {k: _chi2_quantile(options.tip_consensus_p, k) for k in range(1, rays.shape[1] + 1)}
     q = np.array([thr.get(k, np.inf) for k in range(rays.shape[1] + 1)])
@@ -530,16 +569,29 @@ def _tip_consensus(end: np.ndarray, a: np.ndarray, rays: np.ndarray, centers: np
         tm = mean(keep)
         c2 = (np.where(keep, u, 0.0) * (t - tm[:, None]) ** 2).sum(1)
         n = keep.sum(1)
-        worst = np.argmax(np.where(keep, t, -np.inf), axis=1)  # (F, 4) most proximal view
-        tw = np.take_along_axis(t, worst[:, None], 1)[:, 0]
-        drop = (n >= 3) & (c2 > q[np.minimum(n - 1, len(q) - 1)]) & (tw > tm)
+        st = direction * t  # (F, C, 4): larger = farther in the direction a view may be wrong
+        worst = np.argmax(np.where(keep, st, -np.inf), axis=1)  # (F, 4) the most proximal (distal) view
+        tw = np.take_along_axis(st, worst[:, None], 1)[:, 0]
+        drop = (n >= 3) & (c2 > q[np.minimum(n - 1, len(q) - 1)]) & (tw > direction * tm)
+        if (direction < 0).any():
+            # Low ankles are common (about half the views facing the toes), so each leg's most
+            # distal view is tested against the mean of the OTHERS, one-sided, at
+            # leg_tip_consensus_z: a chi-square over all views dilutes one view's offset.
+            uw = np.take_along_axis(u, worst[:, None], 1)[:, 0]
+            tw_t = np.take_along_axis(t, worst[:, None], 1)[:, 0]
+            uo = np.where(keep, u, 0.0).sum(1) - uw
+            to = ((np.where(keep, u, 0.0) * t).sum(1) - uw * tw_t) / np.maximum(uo, 1e-300)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                z = (to - tw_t) / np.sqrt(1.0 / np.maximum(uw, 1e-300) + 1.0 / np.maximum(uo, 1e-300))
+            drop = np.where(direction < 0, (n >= 3) & (z > options.leg_tip_consensus_z), drop)
         if not drop.any():
             break
         f_idx, k_idx = np.nonzero(drop)
         keep[f_idx, worst[f_idx, k_idx], k_idx] = False
-    shift = np.clip(mean(keep) - t_all, -bound, 0.0)
+    # Towards the end the set-aside views were not on: distal for lost hands, proximal for low ankles.
+    shift = np.clip(mean(keep) - t_all, np.where(direction > 0, -bound, 0.0), np.where(direction < 0, bound, 0.0))
     shift = np.where(n_all >= 3, shift, 0.0)
-    return shift, seen & ~keep, disagree
+    return shift, seen & (direction != 0) & ~keep, disagree
 
 
 @functools.lru_cache(maxsize=64)
@@ -1055,10 +1107,29 @@ def _solve_limbs_once(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, 
             s_line = np.maximum(np.where(n_lo >= 3, s_line, sd2[:, None]), 1e-4**2)
             tip_limbs = np.array([n in options.tip_bias_limbs for n in LIMBS])
             tip_bound = np.where(tip_limbs, _tip_bound(body), 0.0)
+            legs = np.array([n.endswith("_leg") for n in LIMBS])
+            direction = np.where(tip_limbs & options.tip_consensus, 1.0, 0.0)
+            direction = np.where(legs & options.leg_tip_consensus, -1.0, direction)
+            tip_bound = np.where(legs, _tip_bound(body), tip_bound)
+            sigma = np.where(legs, options.leg_tip_sigma, options.tip_sigma)
             tip_trim, tip_aside, tip_disagree = _tip_consensus(end, a_lo, rays_pts[:, :, limb_pts], centers, wpts[:, :, limb_pts],
-                                                 s_line, lengths[:, 0], tip_bound, options)
-            tip_aside &= tip_limbs
+                                                 s_line, lengths[:, 0], tip_bound, options, direction, sigma)
+            tip_aside &= (tip_limbs | legs)
             end = end + tip_trim[..., None] * _nan0(a_lo)  # zero without tip_consensus
+            if options.floor_ankle_fraction > 0:
+                # Not in the paper. The contract's world has +Z up and its origin on the floor, and
+                # no ankle joint comes closer to the floor than a barefoot ankle height: an ankle
+                # solved lower is a tip found too low (a foot pointing at a camera, a shadow joined
+                # at the sole), so it moves up its own shank's axis to that height. Only shanks
+                # within 60 degrees of vertical (a_lo, distal -> proximal, points up): a leg lying
+                # on the floor may put the ankle lower.
+                h_min = options.floor_ankle_fraction * lengths[:, 0]  # (4,)
+                az = _nan0(a_lo)[..., 2]
+                with np.errstate(invalid="ignore"):
+                    lift = np.where(legs & (az > 0.5), (h_min - end[..., 2]) / np.maximum(az, 0.5), 0.0)
+                lift = np.clip(np.nan_to_num(lift), 0.0, _tip_bound(body))
+                end = end + lift[..., None] * _nan0(a_lo)
+                tip_trim = tip_trim + lift
     M = Ms_lo + Ms_up
     b = bs_lo + bs_up
     w = _sym_eigvals(M)

@@ -19,7 +19,7 @@ import numpy as np
 
 from data_tools.kinematics import forward, sample_poses
 from data_tools.synthetic import DEFAULT_BODY, add_noise, exact_observations, random_rig
-from data_tools.kinematics import PoseParams, limb_axes, rot_x, rot_y, rot_z
+from data_tools.kinematics import PoseParams, above_floor, limb_axes, rot_x, rot_y, rot_z
 from solver import GatingOptions, LimbOptions, SolverOptions, TorsoOptions, sequence_prior, solve
 from solver.names import JOINT_INDEX, POINTS, SEGMENTS
 from solver.observations import Observations
@@ -62,7 +62,7 @@ def smooth_upright_sequence(rng: np.random.Generator, n: int, fps: float = 30.0)
     frames = np.arange(n, dtype=float)
     angles = np.stack([np.stack([np.interp(frames, kt, keys[:, k, a]) for a in range(4)], -1) for k in range(4)], 1)
     pelvis = np.stack([0.3 * np.sin(t / 3), 0.3 * np.cos(t / 4), np.full(n, 0.82)], -1)
-    return PoseParams(pelvis, Rw, Rc, limb_axes(Rc, Rw, angles))
+    return above_floor(DEFAULT_BODY, PoseParams(pelvis, Rw, Rc, limb_axes(Rc, Rw, angles)))  # feet on or above z = 0
 
 
 def _sequence_table(seed: int, n: int = 2400, seeds: int = 3) -> None:

@@ -18,6 +18,10 @@ from solver.body import Body
 from solver.names import JOINT_INDEX, JOINTS, POSTURES
 
 J = JOINT_INDEX
+#: Lowest height of an ankle joint above the floor in sampled poses, as a fraction of the lower
+#: leg: a barefoot ankle is 0.039 of the stature above the sole and the lower leg 0.246 of it
+#: (0.16; Drillis & Contini 1966), plus a thin shoe sole.
+FLOOR_ANKLE_FRACTION = 0.2
 
 
 def rot_x(a: np.ndarray) -> np.ndarray:
@@ -185,7 +189,20 @@ def sample_poses(body: Body, n: int, rng: np.random.Generator, posture: str = "m
     axes = limb_axes(Rc, Rw, angles)
     pelvis = np.stack([rng.uniform(-0.5, 0.5, n), rng.uniform(-0.5, 0.5, n),
                        np.full(n, float(body.upper_leg.mean() + body.lower_leg.mean()) * 0.95)], -1)
-    return PoseParams(pelvis, Rw, Rc, axes), labels
+    # The contract's floor is z = 0: a flexed hip or knee would put the feet below it at this
+    # pelvis height (no extra random draws).
+    return above_floor(body, PoseParams(pelvis, Rw, Rc, axes)), labels
 
 
-__all__ = ["PoseParams", "forward", "limb_axes", "sample_poses", "rot_x", "rot_y", "rot_z"]
+def above_floor(body: Body, params: PoseParams) -> PoseParams:
+    """``params`` with each frame raised (pelvis z only) until its lower ankle is at least
+    :data:`FLOOR_ANKLE_FRACTION` of the lower leg above the floor z = 0 (frames already there
+    unchanged): poses are physically valid, their feet on or above the contract's floor."""
+    ankles = forward(body, params)[:, [J["left_ankle"], J["right_ankle"]], 2]
+    floor = FLOOR_ANKLE_FRACTION * np.asarray(body.lower_leg, float)[None, :]  # (1, 2) per leg
+    pelvis = np.array(params.pelvis_m, dtype=float)
+    pelvis[:, 2] += np.maximum(0.0, (floor - ankles).max(1))
+    return PoseParams(pelvis, params.waist_rot, params.chest_rot, params.axes)
+
+
+__all__ = ["FLOOR_ANKLE_FRACTION", "PoseParams", "above_floor", "forward", "limb_axes", "sample_poses", "rot_x", "rot_y", "rot_z"]

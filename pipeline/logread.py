@@ -469,8 +469,9 @@ def _hull_checks(rows: list[tuple[int, dict[str, Any]]]) -> HullChecks | None:
         return None
     n = len(rows)
     frames = np.array([int(r[0]) for r in rows], np.int64)
-    inside = np.array([float(r[1].get("axis_inside", np.nan)) for r in rows])
-    near = np.array([float(r[1].get("hull_near", np.nan)) for r in rows])
+    # The writer stores NaN (an undetermined score) as JSON null.
+    inside = np.array([np.nan if r[1].get("axis_inside") is None else float(r[1]["axis_inside"]) for r in rows])
+    near = np.array([np.nan if r[1].get("hull_near") is None else float(r[1]["hull_near"]) for r in rows])
     flagged = np.array([bool(r[1].get("flagged", False)) for r in rows])
     reasons = np.array([str(r[1].get("reason", "")) for r in rows] or [""], object)[:n]
     return HullChecks(frames, inside, near, flagged, reasons)

@@ -161,6 +161,9 @@ class LimbOptions:
     leg_tip_consensus_z: float = 2.33
     floor_ankle_fraction: float = 0.16
     tip_disagree_p: float = 0.01
+    leg_tip_rule: str = "reference"
+    leg_tip_resolve: bool = True
+    leg_tip_reference_k: float = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -498,8 +501,8 @@ def _axis_cov(ax: dict, s: "int | list[int]", sm2: np.ndarray) -> np.ndarray:
 
 def _tip_consensus(end: np.ndarray, a: np.ndarray, rays: np.ndarray, centers: np.ndarray, w: np.ndarray,
                    sd2: np.ndarray, length: np.ndarray, bound: np.ndarray, options: LimbOptions,
-                   direction: "np.ndarray | None" = None, sigma: "np.ndarray | None" = None
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                   direction: "np.ndarray | None" = None, sigma: "np.ndarray | None" = None,
+                   point_sd2: "np.ndarray | None" = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Do the views agree on the tip's position ALONG the distal axis? (``tip_bias``, any limb).
 
     Per view ``c`` the point of the axis line ``end + t a`` nearest the tip's ray gives ``t_c``
@@ -588,10 +591,41 @@ def _tip_consensus(end: np.ndarray, a: np.ndarray, rays: np.ndarray, centers: np
             break
         f_idx, k_idx = np.nonzero(drop)
         keep[f_idx, worst[f_idx, k_idx], k_idx] = False
+    if options.leg_tip_rule == "reference" and (direction < 0).any():
+        # The tip's own ray noise (point_sd2: the frame's ray distance variance) enters t as
+        # 1 / sin^2 of the ray's angle to the axis: a view seeing the shank nearly end-on cannot
+        # place the ankle along it, and must not be set aside for its noise.
+        var_ref = var if point_sd2 is None else var + point_sd2[:, None, None] / np.where(seen, np.maximum(w, 1e-12) * sin2, 1.0)
+        keep = np.where((direction < 0)[None, None], _distal_aside(t, var_ref, seen, options.leg_tip_reference_k), keep)
     # Towards the end the set-aside views were not on: distal for lost hands, proximal for low ankles.
     shift = np.clip(mean(keep) - t_all, np.where(direction > 0, -bound, 0.0), np.where(direction < 0, bound, 0.0))
     shift = np.where(n_all >= 3, shift, 0.0)
     return shift, seen & (direction != 0) & ~keep, disagree
+
+
+def _distal_aside(t: np.ndarray, var: np.ndarray, seen: np.ndarray, k: float) -> np.ndarray:
+    """The views (F, C, L) bool to keep when tips can only be wrong DISTALLY (low ankles).
+
+    ``t, var (F, C, L)``: per view the tip's position along the axis (metres, + = proximal) and
+    its variance; ``seen (F, C, L)``. The reference is each limb's SECOND most proximal view: a
+    view may be found too low for reasons that strike many views at once (feet pointing at two
+    cameras in front, shadows at the sole in every view), so a mean of all views, or a test of
+    one view against the others' mean, is pulled down by the very error it looks for; the
+    second most proximal view is robust to one view found too HIGH (a foot cut off), and is
+    unbiased but for order statistics when no view is low (about +0.3 sigma with 4 views). A
+    view more than ``k`` standard deviations of the difference (``sqrt(var_c + var_ref)``)
+    below the reference is set aside; with fewer than 3 views nothing is (two views cannot
+    tell which is low).
+    """
+    tt = np.where(seen, t, -np.inf)
+    order = np.argsort(-tt, axis=1)  # (F, C, L) most proximal first
+    ref_i = order[:, 1:2]
+    t_ref = np.take_along_axis(t, ref_i, 1)
+    v_ref = np.take_along_axis(var, ref_i, 1)
+    with np.errstate(invalid="ignore"):
+        low = seen & (t < t_ref - k * np.sqrt(np.where(seen, var, 0.0) + v_ref))
+    low &= (seen.sum(1) >= 3)[:, None]
+    return seen & ~low
 
 
 @functools.lru_cache(maxsize=64)
@@ -785,6 +819,22 @@ def _solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body:
     seg_bad = np.zeros((F, C, len(SEGMENTS)), bool)
     pt_bad = np.zeros((F, C, len(POINTS)), bool)
     todo = np.arange(F)
+    if options.leg_tip_resolve and options.leg_tip_consensus and options.tip_bias != "off" and options.fusion == "covariance":
+        # Low ankle views that the leg tip consensus set aside are dropped and their frames solved
+        # again: shifting the ankle along the shank alone leaves those rays in the triangulation
+        # (they pull it across the axis too) and in the frame's noise estimate.
+        legs = [k for k, n in enumerate(LIMBS) if n.endswith("_leg")]
+        aside = np.zeros((F, C, len(POINTS)), bool)
+        aside[:, :, np.asarray(_LIMB_PTS)[legs]] = inner["tip_aside"][:, :, legs]
+        redo = np.nonzero(aside.any(axis=(1, 2)))[0]
+        if redo.size:
+            pt_bad[redo] |= aside[redo]
+            pts2 = np.where(pt_bad[redo][..., None], np.nan, points_px[redo])
+            xy2 = (xy_seg[redo], np.where(pt_bad[redo][..., None], np.nan, xy_pts[redo]))
+            again, again_inner = _solve_limbs_once(segments_px[redo], pts2, rig, body, options, xy2)
+            sol = _merge(sol, again, redo)
+            inner = {k: (v if k in ("limb_pts", "seg_ends", "centers") else _put(v, again_inner[k], redo))
+                     for k, v in inner.items()}
     cur, cur_inner = sol, inner
     for _ in range(options.outlier_rounds if options.reject_outliers else 0):
         if todo.size == 0:
@@ -811,6 +861,13 @@ def _solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body:
     sol.diagnostics["segment_views_rejected"] = seg_bad.sum(axis=1)
     sol.diagnostics["point_views_rejected"] = pt_bad.sum(axis=1)
     return sol
+
+
+def _put(a: np.ndarray, b: np.ndarray, where: np.ndarray) -> np.ndarray:
+    """A copy of ``a`` with the rows ``where`` replaced by ``b``."""
+    out = a.copy()
+    out[where] = b
+    return out
 
 
 def _robust_pool(values: np.ndarray, dof: np.ndarray, q: float = 0.25) -> np.ndarray:
@@ -1113,7 +1170,7 @@ def _solve_limbs_once(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, 
             tip_bound = np.where(legs, _tip_bound(body), tip_bound)
             sigma = np.where(legs, options.leg_tip_sigma, options.tip_sigma)
             tip_trim, tip_aside, tip_disagree = _tip_consensus(end, a_lo, rays_pts[:, :, limb_pts], centers, wpts[:, :, limb_pts],
-                                                 s_line, lengths[:, 0], tip_bound, options, direction, sigma)
+                                                 s_line, lengths[:, 0], tip_bound, options, direction, sigma, sd2)
             tip_aside &= (tip_limbs | legs)
             end = end + tip_trim[..., None] * _nan0(a_lo)  # zero without tip_consensus
             if options.floor_ankle_fraction > 0:
@@ -1241,7 +1298,7 @@ def _solve_limbs_once(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, 
     navel = POINT_INDEX["navel"]
     inner = {"m": m, "dd": dd, "seen": seen, "wseg": wseg, "wresid": ax["weighted_residual"], "pviews": pviews,
              "prms": prms, "limb_pts": limb_pts, "seg_ends": seg_ends, "rays": rays_pts, "centers": centers,
-             "wpts": wpts}
+             "wpts": wpts, "tip_aside": tip_aside}
     return LimbSolution(joints, reasons, axes, axis_reasons, pts[:, navel], prms[:, navel], diagnostics, root_cov), inner
 
 

@@ -137,6 +137,21 @@ class LimbOptions:
     tip_disagree_p : float
         Level of the test "do the tips disagree beyond the lines' own noise" (no ``tip_sigma``)
         that chooses between ``tip_bias_k`` and ``tip_bias_k_agree``.
+    leg_tip_rule : str
+        How ``leg_tip_consensus`` finds the low views: ``"reference"`` (default,
+        :func:`_distal_aside`): every view more than ``leg_tip_reference_k`` standard deviations
+        below the leg's second most proximal view (low ankles strike several views at once, so a
+        mean of the views is pulled down by them); ``"z"``: the most distal view against the
+        others' mean at ``leg_tip_consensus_z`` (the first prototype; at most C - 3 views).
+    leg_tip_reference_k : float
+        That level, in standard deviations of the difference (each view's ``leg_tip_sigma``, line
+        and ray noise). 1.0: keeping a low view costs its bias (0.05-0.09 lower legs, 1.7-3 sigma,
+        in about half the views facing the toes), setting a good one aside only a view's share of
+        the variance. Measured on 4-camera dev sessions among 0.75 / 1.0 / 1.64 / 2.33.
+    leg_tip_resolve : bool
+        Drop the ankle points of the views set aside and solve those frames again (else only shift
+        the ankle along the shank): the low rays also pull the ankle across the axis and inflate
+        the frame's noise estimate. They count in ``point_views_rejected``.
     """
 
     min_plane_angle: float = float(np.deg2rad(1.0))
@@ -1096,6 +1111,8 @@ def _solve_limbs_once(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, 
         raise ValueError(f"LimbOptions.fusion is {options.fusion!r}; choose 'covariance' or 'paper'")
     if options.tip_bias not in ("proximal", "both", "off"):
         raise ValueError(f"LimbOptions.tip_bias is {options.tip_bias!r}; choose 'proximal', 'both' or 'off'")
+    if options.leg_tip_rule not in ("reference", "z"):
+        raise ValueError(f"LimbOptions.leg_tip_rule is {options.leg_tip_rule!r}; choose 'reference' or 'z'")
     if xy is None:
         xy = undistorted_all(rig, segments_px, points_px)
     xy_seg, xy_pts = xy

@@ -121,3 +121,9 @@ def test_legs_lying_on_the_floor_are_untouched():
     assert np.all(truth[:, ANKLES, 2] < h)
     poses = solve(exact_observations(rig, truth), rig, DEFAULT_BODY)
     assert np.linalg.norm(poses.joints_m[:, LEG_JOINTS] - truth[:, LEG_JOINTS], axis=-1).max() < 1e-6
+
+
+def test_bad_leg_tip_rule_is_refused():
+    _, rig, truth = _case(0, n=2)
+    with pytest.raises(ValueError, match="leg_tip_rule"):
+        solve(exact_observations(rig, truth), rig, DEFAULT_BODY, options=SolverOptions(limbs=LimbOptions(leg_tip_rule="mean")))

@@ -148,6 +148,12 @@ class LimbOptions:
         and ray noise). 1.0: keeping a low view costs its bias (0.05-0.09 lower legs, 1.7-3 sigma,
         in about half the views facing the toes), setting a good one aside only a view's share of
         the variance. Measured on 4-camera dev sessions among 0.75 / 1.0 / 1.64 / 2.33.
+    leg_tip_high_k : float
+        With 4 or more views, views more than this many standard deviations ABOVE the views'
+        median (a foot lost in segmentation places the ankle too high, as a lost hand does the
+        wrist) are not taken as the reference (0 = off). 1.64: one-sided 5 %. Measured need:
+        arms_raised 2027 segmented masks, legs 36.8 mm without the leg rule, 44.4 with it and no
+        guard, 36.7 with it (other dev pickles unchanged to 0.3 mm).
     leg_tip_resolve : bool
         Drop the ankle points of the views set aside and solve those frames again (else only shift
         the ankle along the shank): the low rays also pull the ankle across the axis and inflate
@@ -179,6 +185,7 @@ class LimbOptions:
     leg_tip_rule: str = "reference"
     leg_tip_resolve: bool = True
     leg_tip_reference_k: float = 1.0
+    leg_tip_high_k: float = 1.64
 
 
 @dataclass(frozen=True, eq=False)
@@ -611,14 +618,16 @@ def _tip_consensus(end: np.ndarray, a: np.ndarray, rays: np.ndarray, centers: np
         # 1 / sin^2 of the ray's angle to the axis: a view seeing the shank nearly end-on cannot
         # place the ankle along it, and must not be set aside for its noise.
         var_ref = var if point_sd2 is None else var + point_sd2[:, None, None] / np.where(seen, np.maximum(w, 1e-12) * sin2, 1.0)
-        keep = np.where((direction < 0)[None, None], _distal_aside(t, var_ref, seen, options.leg_tip_reference_k), keep)
+        keep = np.where((direction < 0)[None, None], _distal_aside(t, var_ref, seen, options.leg_tip_reference_k,
+                                                                     options.leg_tip_high_k or None), keep)
     # Towards the end the set-aside views were not on: distal for lost hands, proximal for low ankles.
     shift = np.clip(mean(keep) - t_all, np.where(direction > 0, -bound, 0.0), np.where(direction < 0, bound, 0.0))
     shift = np.where(n_all >= 3, shift, 0.0)
     return shift, seen & (direction != 0) & ~keep, disagree
 
 
-def _distal_aside(t: np.ndarray, var: np.ndarray, seen: np.ndarray, k: float) -> np.ndarray:
+def _distal_aside(t: np.ndarray, var: np.ndarray, seen: np.ndarray, k: float,
+                  k_high: "float | None" = None) -> np.ndarray:
     """The views (F, C, L) bool to keep when tips can only be wrong DISTALLY (low ankles).
 
     ``t, var (F, C, L)``: per view the tip's position along the axis (metres, + = proximal) and
@@ -632,14 +641,26 @@ def _distal_aside(t: np.ndarray, var: np.ndarray, seen: np.ndarray, k: float) ->
     below the reference is set aside; with fewer than 3 views nothing is (two views cannot
     tell which is low).
     """
-    tt = np.where(seen, t, -np.inf)
+    if k_high is not None:
+        # Views found far too HIGH (a foot lost in segmentation, like a lost hand) would make the
+        # reference itself high: with 4 or more views, those beyond k_high standard deviations
+        # above the views' median are no reference (they are kept, not judged here).
+        F_, C_, L_ = t.shape
+        tv = np.moveaxis(np.where(seen, t, np.nan), 1, 2).reshape(F_ * L_, C_)
+        med = nanmedian_rows(tv).reshape(F_, 1, L_)
+        with np.errstate(invalid="ignore"):
+            high = seen & (t > med + k_high * np.sqrt(np.where(seen, var, 0.0))) & (seen.sum(1) >= 4)[:, None]
+        cand = seen & ~high
+    else:
+        high, cand = np.zeros_like(seen), seen
+    tt = np.where(cand, t, -np.inf)
     order = np.argsort(-tt, axis=1)  # (F, C, L) most proximal first
     ref_i = order[:, 1:2]
     t_ref = np.take_along_axis(t, ref_i, 1)
     v_ref = np.take_along_axis(var, ref_i, 1)
     with np.errstate(invalid="ignore"):
         low = seen & (t < t_ref - k * np.sqrt(np.where(seen, var, 0.0) + v_ref))
-    low &= (seen.sum(1) >= 3)[:, None]
+    low &= (cand.sum(1) >= 3)[:, None]
     return seen & ~low
 
 

@@ -111,6 +111,29 @@ class LimbOptions:
         is 0.2-0.3 of its length); a pixel of noise is far below it.
     tip_consensus_p : float
         False-alarm probability of that test per limb and frame.
+    leg_tip_consensus : bool
+        Set aside, per leg, the views whose ankle lies DISTAL of the others' along the lower leg
+        beyond ``leg_tip_sigma`` (:func:`_tip_consensus` with direction -1; needs 3 views, keeps
+        2), and move the ankle proximally to the others' mean (at most :func:`_tip_bound`). The
+        ankle is placed a share of the lower leg above where the shank's axis leaves the
+        silhouette, and two things move that exit down and never up: a foot pointing at the
+        camera (the axis leaves through the toes, which a camera above sees below the heel) and a
+        floor shadow still joined at the sole. Measured on development renders (seed 5151, per
+        view, fraction of the lower leg, + = proximal): truth masks, views facing the toes median
+        -0.05 to -0.09, side views -0.01; segmented masks, side views too (-0.05, the shadows).
+    floor_ankle_fraction : float
+        The lowest an ankle joint can be above the floor (the contract's z = 0), as a fraction of
+        the lower leg: an ankle solved lower moves up its shank's axis to that height (shanks
+        within 60 degrees of vertical only; 0 = off). 0.16: a barefoot ankle (the malleolus is
+        0.039 of the stature above the sole, the lower leg 0.246 of it); shoes only raise it.
+    leg_tip_consensus_z : float
+        The one-sided level of that test: the most distal view's ankle against the mean of the
+        other views' (leave-one-out, standardised by both variances). 2.33 = 1 % false alarms per
+        leg and frame; the prior is not symmetric (about half the views facing the toes are low).
+    leg_tip_sigma : float
+        Per-view error of an ankle point along the lower leg, as a fraction of it, where neither
+        happens: the sole is a sharp silhouette edge on the shank's axis (side views on truth
+        masks: interquartile range ~0.03 of the lower leg).
     tip_disagree_p : float
         Level of the test "do the tips disagree beyond the lines' own noise" (no ``tip_sigma``)
         that chooses between ``tip_bias_k`` and ``tip_bias_k_agree``.
@@ -123,6 +146,27 @@ class LimbOptions:
         above (truth masks, 16 dev renders). With two views a segment's axis does not depend on the
         weights (two planes meet in one line); with three or more the doubtful view counts less.
         0 = unweighted (before session 4). Exact observations carry confidence 1: unchanged.
+    leg_tip_rule : str
+        How ``leg_tip_consensus`` finds the low views: ``"reference"`` (default,
+        :func:`_distal_aside`): every view more than ``leg_tip_reference_k`` standard deviations
+        below the leg's second most proximal view (low ankles strike several views at once, so a
+        mean of the views is pulled down by them); ``"z"``: the most distal view against the
+        others' mean at ``leg_tip_consensus_z`` (the first prototype; at most C - 3 views).
+    leg_tip_reference_k : float
+        That level, in standard deviations of the difference (each view's ``leg_tip_sigma``, line
+        and ray noise). 1.0: keeping a low view costs its bias (0.05-0.09 lower legs, 1.7-3 sigma,
+        in about half the views facing the toes), setting a good one aside only a view's share of
+        the variance. Measured on 4-camera dev sessions among 0.75 / 1.0 / 1.64 / 2.33.
+    leg_tip_high_k : float
+        With 4 or more views, views more than this many standard deviations ABOVE the views'
+        median (a foot lost in segmentation places the ankle too high, as a lost hand does the
+        wrist) are not taken as the reference (0 = off). 1.64: one-sided 5 %. Measured need:
+        arms_raised 2027 segmented masks, legs 36.8 mm without the leg rule, 44.4 with it and no
+        guard, 36.7 with it (other dev pickles unchanged to 0.3 mm).
+    leg_tip_resolve : bool
+        Drop the ankle points of the views set aside and solve those frames again (else only shift
+        the ankle along the shank): the low rays also pull the ankle across the axis and inflate
+        the frame's noise estimate. They count in ``point_views_rejected``.
     """
 
     min_plane_angle: float = float(np.deg2rad(1.0))
@@ -142,8 +186,16 @@ class LimbOptions:
     tip_consensus: bool = False
     tip_sigma: float = 0.1
     tip_consensus_p: float = 1e-3
+    leg_tip_consensus: bool = True
+    leg_tip_sigma: float = 0.03
+    leg_tip_consensus_z: float = 2.33
+    floor_ankle_fraction: float = 0.16
     tip_disagree_p: float = 0.01
     confidence_power: float = 1.0
+    leg_tip_rule: str = "reference"
+    leg_tip_resolve: bool = True
+    leg_tip_reference_k: float = 1.0
+    leg_tip_high_k: float = 1.64
 
 
 @dataclass(frozen=True, eq=False)
@@ -492,8 +544,9 @@ def _axis_cov(ax: dict, s: "int | list[int]", sm2: np.ndarray) -> np.ndarray:
 
 
 def _tip_consensus(end: np.ndarray, a: np.ndarray, rays: np.ndarray, centers: np.ndarray, w: np.ndarray,
-                   sd2: np.ndarray, length: np.ndarray, bound: np.ndarray, options: LimbOptions
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                   sd2: np.ndarray, length: np.ndarray, bound: np.ndarray, options: LimbOptions,
+                   direction: "np.ndarray | None" = None, sigma: "np.ndarray | None" = None,
+                   point_sd2: "np.ndarray | None" = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Do the views agree on the tip's position ALONG the distal axis? (``tip_bias``, any limb).
 
     Per view ``c`` the point of the axis line ``end + t a`` nearest the tip's ray gives ``t_c``
@@ -513,6 +566,12 @@ def _tip_consensus(end: np.ndarray, a: np.ndarray, rays: np.ndarray, centers: np
     (metres along ``a``, <= 0), the views set aside (F, C, 4) bool, and (F, 4) bool whether the
     tips disagree beyond the lines' noise alone (chi-square at ``tip_disagree_p`` without
     ``tip_sigma``: the sign of lost hands that sets the level of :func:`_tip_bias`'s test).
+
+    ``direction (4,)`` chooses per limb which views may be set aside: +1 the proximal ones (a
+    lost hand; the rule above, with ``options.tip_consensus``), -1 the distal ones (an ankle
+    found too low: ``options.leg_tip_consensus``), 0 none; the shift is then towards the
+    proximal end, at most ``bound``. ``sigma (4,)`` replaces ``tip_sigma`` per limb. Default:
+    +1 for every limb when ``options.tip_consensus`` is on, else 0; ``tip_sigma`` everywhere.
     """
     a0 = _nan0(a)[:, None]
     r = _nan0(rays)
@@ -521,9 +580,13 @@ def _tip_consensus(end: np.ndarray, a: np.ndarray, rays: np.ndarray, centers: np
     sin2 = 1.0 - bb * bb
     seen = np.isfinite(rays).all(-1) & np.isfinite(end).all(-1)[:, None] & np.isfinite(a).all(-1)[:, None]
     seen &= sin2 > 1e-9
+    if direction is None:
+        direction = np.full(len(length), 1.0 if options.tip_consensus else 0.0)
+    direction = np.asarray(direction, float)
+    tip_var = ((options.tip_sigma if sigma is None else np.asarray(sigma, float)) * length) ** 2
     with np.errstate(invalid="ignore", divide="ignore"):
         t = (bb * (r * w0).sum(-1) - (a0 * w0).sum(-1)) / np.where(seen, sin2, 1.0)
-        var = (options.tip_sigma * length) ** 2 + sd2[:, None] / np.where(seen, np.maximum(w, 1e-12) * sin2, 1.0)
+        var = tip_var + sd2[:, None] / np.where(seen, np.maximum(w, 1e-12) * sin2, 1.0)
     u = np.where(seen, 1.0 / var, 0.0)
     t = np.where(seen, t, 0.0)
 
@@ -535,15 +598,16 @@ def _tip_consensus(end: np.ndarray, a: np.ndarray, rays: np.ndarray, centers: np
     # Do the tips disagree beyond the lines' own noise (no tip error allowed)? Then hands may be
     # lost, and the length test of _tip_bias runs at tip_bias_k (2.5 sigma); else at tip_bias_k_agree (6 sigma).
     with np.errstate(invalid="ignore", divide="ignore"):
-        u_line = np.where(seen, 1.0 / (var - (options.tip_sigma * length) ** 2), 0.0)
+        u_line = np.where(seen, 1.0 / (var - tip_var), 0.0)
     t_line = (u_line * t).sum(1) / np.maximum(u_line.sum(1), 1e-300)
     c2_line = (u_line * (t - t_line[:, None]) ** 2).sum(1)
     n_all = seen.sum(1)
     q_any = np.array([np.inf] + [_chi2_quantile(options.tip_disagree_p, k) for k in range(1, rays.shape[1])] + [np.inf])
     disagree = (n_all >= 2) & (c2_line > q_any[np.minimum(np.maximum(n_all - 1, 0), len(q_any) - 1)])
-    if not options.tip_consensus:
+    if not direction.any():
         return np.zeros(t_all.shape), np.zeros(seen.shape, bool), disagree
-    keep = seen.copy()
+    keep = seen & (direction != 0)
+    n_all = np.where(direction != 0, n_all, 0)
     n = keep.sum(1)
     thr = {k: _chi2_quantile(options.tip_consensus_p, k) for k in range(1, rays.shape[1] + 1)}
     q = np.array([thr.get(k, np.inf) for k in range(rays.shape[1] + 1)])
@@ -552,16 +616,74 @@ def _tip_consensus(end: np.ndarray, a: np.ndarray, rays: np.ndarray, centers: np
         tm = mean(keep)
         c2 = (np.where(keep, u, 0.0) * (t - tm[:, None]) ** 2).sum(1)
         n = keep.sum(1)
-        worst = np.argmax(np.where(keep, t, -np.inf), axis=1)  # (F, 4) most proximal view
-        tw = np.take_along_axis(t, worst[:, None], 1)[:, 0]
-        drop = (n >= 3) & (c2 > q[np.minimum(n - 1, len(q) - 1)]) & (tw > tm)
+        st = direction * t  # (F, C, 4): larger = farther in the direction a view may be wrong
+        worst = np.argmax(np.where(keep, st, -np.inf), axis=1)  # (F, 4) the most proximal (distal) view
+        tw = np.take_along_axis(st, worst[:, None], 1)[:, 0]
+        drop = (n >= 3) & (c2 > q[np.minimum(n - 1, len(q) - 1)]) & (tw > direction * tm)
+        if (direction < 0).any():
+            # Low ankles are common (about half the views facing the toes), so each leg's most
+            # distal view is tested against the mean of the OTHERS, one-sided, at
+            # leg_tip_consensus_z: a chi-square over all views dilutes one view's offset.
+            uw = np.take_along_axis(u, worst[:, None], 1)[:, 0]
+            tw_t = np.take_along_axis(t, worst[:, None], 1)[:, 0]
+            uo = np.where(keep, u, 0.0).sum(1) - uw
+            to = ((np.where(keep, u, 0.0) * t).sum(1) - uw * tw_t) / np.maximum(uo, 1e-300)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                z = (to - tw_t) / np.sqrt(1.0 / np.maximum(uw, 1e-300) + 1.0 / np.maximum(uo, 1e-300))
+            drop = np.where(direction < 0, (n >= 3) & (z > options.leg_tip_consensus_z), drop)
         if not drop.any():
             break
         f_idx, k_idx = np.nonzero(drop)
         keep[f_idx, worst[f_idx, k_idx], k_idx] = False
-    shift = np.clip(mean(keep) - t_all, -bound, 0.0)
+    if options.leg_tip_rule == "reference" and (direction < 0).any():
+        # The tip's own ray noise (point_sd2: the frame's ray distance variance) enters t as
+        # 1 / sin^2 of the ray's angle to the axis: a view seeing the shank nearly end-on cannot
+        # place the ankle along it, and must not be set aside for its noise.
+        var_ref = var if point_sd2 is None else var + point_sd2[:, None, None] / np.where(seen, np.maximum(w, 1e-12) * sin2, 1.0)
+        keep = np.where((direction < 0)[None, None], _distal_aside(t, var_ref, seen, options.leg_tip_reference_k,
+                                                                     options.leg_tip_high_k or None), keep)
+    # Towards the end the set-aside views were not on: distal for lost hands, proximal for low ankles.
+    shift = np.clip(mean(keep) - t_all, np.where(direction > 0, -bound, 0.0), np.where(direction < 0, bound, 0.0))
     shift = np.where(n_all >= 3, shift, 0.0)
-    return shift, seen & ~keep, disagree
+    return shift, seen & (direction != 0) & ~keep, disagree
+
+
+def _distal_aside(t: np.ndarray, var: np.ndarray, seen: np.ndarray, k: float,
+                  k_high: "float | None" = None) -> np.ndarray:
+    """The views (F, C, L) bool to keep when tips can only be wrong DISTALLY (low ankles).
+
+    ``t, var (F, C, L)``: per view the tip's position along the axis (metres, + = proximal) and
+    its variance; ``seen (F, C, L)``. The reference is each limb's SECOND most proximal view: a
+    view may be found too low for reasons that strike many views at once (feet pointing at two
+    cameras in front, shadows at the sole in every view), so a mean of all views, or a test of
+    one view against the others' mean, is pulled down by the very error it looks for; the
+    second most proximal view is robust to one view found too HIGH (a foot cut off), and is
+    unbiased but for order statistics when no view is low (about +0.3 sigma with 4 views). A
+    view more than ``k`` standard deviations of the difference (``sqrt(var_c + var_ref)``)
+    below the reference is set aside; with fewer than 3 views nothing is (two views cannot
+    tell which is low).
+    """
+    if k_high is not None:
+        # Views found far too HIGH (a foot lost in segmentation, like a lost hand) would make the
+        # reference itself high: with 4 or more views, those beyond k_high standard deviations
+        # above the views' median are no reference (they are kept, not judged here).
+        F_, C_, L_ = t.shape
+        tv = np.moveaxis(np.where(seen, t, np.nan), 1, 2).reshape(F_ * L_, C_)
+        med = nanmedian_rows(tv).reshape(F_, 1, L_)
+        with np.errstate(invalid="ignore"):
+            high = seen & (t > med + k_high * np.sqrt(np.where(seen, var, 0.0))) & (seen.sum(1) >= 4)[:, None]
+        cand = seen & ~high
+    else:
+        high, cand = np.zeros_like(seen), seen
+    tt = np.where(cand, t, -np.inf)
+    order = np.argsort(-tt, axis=1)  # (F, C, L) most proximal first
+    ref_i = order[:, 1:2]
+    t_ref = np.take_along_axis(t, ref_i, 1)
+    v_ref = np.take_along_axis(var, ref_i, 1)
+    with np.errstate(invalid="ignore"):
+        low = seen & (t < t_ref - k * np.sqrt(np.where(seen, var, 0.0) + v_ref))
+    low &= (cand.sum(1) >= 3)[:, None]
+    return seen & ~low
 
 
 @functools.lru_cache(maxsize=64)
@@ -756,6 +878,22 @@ def _solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body:
     seg_bad = np.zeros((F, C, len(SEGMENTS)), bool)
     pt_bad = np.zeros((F, C, len(POINTS)), bool)
     todo = np.arange(F)
+    if options.leg_tip_resolve and options.leg_tip_consensus and options.tip_bias != "off" and options.fusion == "covariance":
+        # Low ankle views that the leg tip consensus set aside are dropped and their frames solved
+        # again: shifting the ankle along the shank alone leaves those rays in the triangulation
+        # (they pull it across the axis too) and in the frame's noise estimate.
+        legs = [k for k, n in enumerate(LIMBS) if n.endswith("_leg")]
+        aside = np.zeros((F, C, len(POINTS)), bool)
+        aside[:, :, np.asarray(_LIMB_PTS)[legs]] = inner["tip_aside"][:, :, legs]
+        redo = np.nonzero(aside.any(axis=(1, 2)))[0]
+        if redo.size:
+            pt_bad[redo] |= aside[redo]
+            pts2 = np.where(pt_bad[redo][..., None], np.nan, points_px[redo])
+            xy2 = (xy_seg[redo], np.where(pt_bad[redo][..., None], np.nan, xy_pts[redo]))
+            again, again_inner = _solve_limbs_once(segments_px[redo], pts2, rig, body, options, xy2)
+            sol = _merge(sol, again, redo)
+            inner = {k: (v if k in ("limb_pts", "seg_ends", "centers") else _put(v, again_inner[k], redo))
+                     for k, v in inner.items()}
     cur, cur_inner = sol, inner
     for _ in range(options.outlier_rounds if options.reject_outliers else 0):
         if todo.size == 0:
@@ -783,6 +921,13 @@ def _solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body:
     sol.diagnostics["segment_views_rejected"] = seg_bad.sum(axis=1)
     sol.diagnostics["point_views_rejected"] = pt_bad.sum(axis=1)
     return sol
+
+
+def _put(a: np.ndarray, b: np.ndarray, where: np.ndarray) -> np.ndarray:
+    """A copy of ``a`` with the rows ``where`` replaced by ``b``."""
+    out = a.copy()
+    out[where] = b
+    return out
 
 
 def _robust_pool(values: np.ndarray, dof: np.ndarray, q: float = 0.25) -> np.ndarray:
@@ -1011,6 +1156,8 @@ def _solve_limbs_once(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, 
         raise ValueError(f"LimbOptions.fusion is {options.fusion!r}; choose 'covariance' or 'paper'")
     if options.tip_bias not in ("proximal", "both", "off"):
         raise ValueError(f"LimbOptions.tip_bias is {options.tip_bias!r}; choose 'proximal', 'both' or 'off'")
+    if options.leg_tip_rule not in ("reference", "z"):
+        raise ValueError(f"LimbOptions.leg_tip_rule is {options.leg_tip_rule!r}; choose 'reference' or 'z'")
     if xy is None:
         xy = undistorted_all(rig, segments_px, points_px)
     xy_seg, xy_pts = xy
@@ -1081,10 +1228,29 @@ def _solve_limbs_once(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, 
             s_line = np.maximum(np.where(n_lo >= 3, s_line, sd2[:, None]), 1e-4**2)
             tip_limbs = np.array([n in options.tip_bias_limbs for n in LIMBS])
             tip_bound = np.where(tip_limbs, _tip_bound(body), 0.0)
+            legs = np.array([n.endswith("_leg") for n in LIMBS])
+            direction = np.where(tip_limbs & options.tip_consensus, 1.0, 0.0)
+            direction = np.where(legs & options.leg_tip_consensus, -1.0, direction)
+            tip_bound = np.where(legs, _tip_bound(body), tip_bound)
+            sigma = np.where(legs, options.leg_tip_sigma, options.tip_sigma)
             tip_trim, tip_aside, tip_disagree = _tip_consensus(end, a_lo, rays_pts[:, :, limb_pts], centers, wpts[:, :, limb_pts],
-                                                 s_line, lengths[:, 0], tip_bound, options)
-            tip_aside &= tip_limbs
+                                                 s_line, lengths[:, 0], tip_bound, options, direction, sigma, sd2)
+            tip_aside &= (tip_limbs | legs)
             end = end + tip_trim[..., None] * _nan0(a_lo)  # zero without tip_consensus
+            if options.floor_ankle_fraction > 0:
+                # Not in the paper. The contract's world has +Z up and its origin on the floor, and
+                # no ankle joint comes closer to the floor than a barefoot ankle height: an ankle
+                # solved lower is a tip found too low (a foot pointing at a camera, a shadow joined
+                # at the sole), so it moves up its own shank's axis to that height. Only shanks
+                # within 60 degrees of vertical (a_lo, distal -> proximal, points up): a leg lying
+                # on the floor may put the ankle lower.
+                h_min = options.floor_ankle_fraction * lengths[:, 0]  # (4,)
+                az = _nan0(a_lo)[..., 2]
+                with np.errstate(invalid="ignore"):
+                    lift = np.where(legs & (az > 0.5), (h_min - end[..., 2]) / np.maximum(az, 0.5), 0.0)
+                lift = np.clip(np.nan_to_num(lift), 0.0, _tip_bound(body))
+                end = end + lift[..., None] * _nan0(a_lo)
+                tip_trim = tip_trim + lift
     M = Ms_lo + Ms_up
     b = bs_lo + bs_up
     w = _sym_eigvals(M)
@@ -1196,7 +1362,7 @@ def _solve_limbs_once(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, 
     navel = POINT_INDEX["navel"]
     inner = {"m": m, "dd": dd, "seen": seen, "wseg": wseg, "wresid": ax["weighted_residual"], "pviews": pviews,
              "prms": prms, "limb_pts": limb_pts, "seg_ends": seg_ends, "rays": rays_pts, "centers": centers,
-             "wpts": wpts}
+             "wpts": wpts, "tip_aside": tip_aside}
     return LimbSolution(joints, reasons, axes, axis_reasons, pts[:, navel], prms[:, navel], diagnostics, root_cov), inner
 
 

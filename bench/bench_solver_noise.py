@@ -207,15 +207,16 @@ def main(argv: list[str]) -> None:
     reps = -(-args.speed_frames // obs.n_frames)
     big = Observations.concatenate([add_noise(obs, np.random.default_rng(k), 1.0) for k in range(reps)])
     big = big.select_frames(slice(0, args.speed_frames))
-    print(f"\nSolve speed, {big.n_frames} frames x 5 cameras in one call (median of 3):\n")
-    print("| torso | seconds | frames/s |")
+    # CPU time (process_time), not wall: on a shared machine the wall time is mostly the others' load.
+    print(f"\nSolve speed, {big.n_frames} frames x 5 cameras in one call (CPU time, median of 3):\n")
+    print("| torso | CPU seconds | frames per CPU second |")
     print("| --- | --- | --- |")
     for torso, opts in CONFIGS.items():
         times = []
         for _ in range(3):
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             solve(big, rig, DEFAULT_BODY, options=opts)
-            times.append(time.perf_counter() - t0)
+            times.append(time.process_time() - t0)
         t = float(np.median(times))
         print(f"| {torso} | {t:.2f} | {big.n_frames / t:,.0f} |")
     extra = f" --session={args.session} --observations={args.observations}" if args.session and args.observations else ""

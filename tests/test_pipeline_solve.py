@@ -143,13 +143,16 @@ def test_a_signalled_solve_keeps_its_frames(tmp_path, sig):
     from pipeline.logread import read_log
 
     solve_inputs(tmp_path, 400, n_cameras=3)
-    delay = 0.01
+    # SIGINT is sent at frame 40: 0.03 s per frame leaves the run 10 s to go, so a stalled test
+    # process (a shared machine) still signals it mid-run (seen once with 0.01 s: the run had ended).
+    delay = 0.01 if sig == "SIGKILL" else 0.03
     proc = _start_solve(tmp_path, delay)
     last = signal_and_drain(proc, getattr(signal, sig), wait_for_frame(proc, 250 if sig == "SIGKILL" else 40))
     contents = read_log(tmp_path / "out.mcap")
     frames = contents.poses.frames.tolist()
     assert frames == list(range(len(frames)))
     if sig == "SIGINT":
+        assert last < 399, "the run ended before the signal: nothing was tested"
         assert proc.returncode == 130 and not contents.truncated
         assert len(frames) == last + 1
     else:

@@ -131,7 +131,12 @@ def _start_solve(tmp_path, delay_s):
     env = dict(os.environ, PYTHONPATH=repo, SILMOCAP_TEST_FRAME_DELAY_S=str(delay_s))
     cmd = [sys.executable, "-m", "pipeline.cli", "-q", "solve", "--calibration", str(tmp_path / "calibration.toml"),
            "--body", str(tmp_path / "body.toml"), str(tmp_path / "obs.json"), "-o", str(tmp_path / "out.mcap"), "--batch", "16"]
-    return subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env)
+    # A shell without job control starts background commands with SIGINT ignored, and Python then
+    # installs no KeyboardInterrupt handler: give the child the default disposition, as a terminal does.
+    import signal
+
+    return subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, env=env,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
 @needs_solver
@@ -143,9 +148,7 @@ def test_a_signalled_solve_keeps_its_frames(tmp_path, sig):
     from pipeline.logread import read_log
 
     solve_inputs(tmp_path, 400, n_cameras=3)
-    # SIGINT is sent at frame 40: 0.03 s per frame leaves the run 10 s to go, so a stalled test
-    # process (a shared machine) still signals it mid-run (seen once with 0.01 s: the run had ended).
-    delay = 0.01 if sig == "SIGKILL" else 0.03
+    delay = 0.01
     proc = _start_solve(tmp_path, delay)
     last = signal_and_drain(proc, getattr(signal, sig), wait_for_frame(proc, 250 if sig == "SIGKILL" else 40))
     contents = read_log(tmp_path / "out.mcap")

@@ -44,6 +44,7 @@ import numpy as np
 
 from .body import Body
 from .names import JOINT_INDEX, JOINTS, LIMB_JOINTS, LIMBS
+from .temporal import swap_permutation
 
 J = JOINT_INDEX
 
@@ -329,19 +330,14 @@ def fix_swapped_pairs(joints: np.ndarray, reasons: np.ndarray, sigma_m: np.ndarr
     legs_swapped = opposed & (vote < -thr)
     arms_swapped = opposed & (vote > thr)
     undecided = opposed & ~legs_swapped & ~arms_swapped
+    swapped = np.stack([arms_swapped, legs_swapped], axis=1)
+    perm = swap_permutation(swapped)
+    joints = np.take_along_axis(joints, perm[..., None], axis=1)
+    reasons = np.take_along_axis(reasons, perm, axis=1)
+    out[swapped] = 1
     swaps = ((0, ("left_arm", "right_arm")), (1, ("left_leg", "right_leg")))
     for pair, (a, b) in swaps:
         ia, ib = [J[n] for n in LIMB_JOINTS[a]], [J[n] for n in LIMB_JOINTS[b]]
-        sw = arms_swapped if pair == 0 else legs_swapped
-        ja, jb = joints[sw][:, ia].copy(), joints[sw][:, ib].copy()
-        tmp = joints[sw]
-        tmp[:, ia], tmp[:, ib] = jb, ja
-        joints[sw] = tmp
-        ra, rb = reasons[sw][:, ia].copy(), reasons[sw][:, ib].copy()
-        tmpr = reasons[sw]
-        tmpr[:, ia], tmpr[:, ib] = rb, ra
-        reasons[sw] = tmpr
-        out[sw, pair] = 1
         for idx in ia + ib:
             joints[undecided, idx] = np.nan
             reasons[undecided, idx] = ("left and right contradict between arms and legs (shoulder line turned "

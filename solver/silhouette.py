@@ -83,16 +83,20 @@ class OutsideMap:
 
     def lookup(self, uv_px: np.ndarray) -> np.ndarray:
         """Outside distance (...) float64 at raw pixels ``uv_px`` (..., 2); NaN off the image or non-finite."""
-        uv = np.asarray(uv_px, float)
-        h, w = self.distance_px.shape
-        with np.errstate(invalid="ignore"):
-            # Pixel centres are at integer coordinates: pixel (u, v) covers [u - 0.5, u + 0.5).
-            bu = np.floor((uv[..., 0] + 0.5) / self.block)
-            bv = np.floor((uv[..., 1] + 0.5) / self.block)
-            ok = (bu >= 0) & (bu < w) & (bv >= 0) & (bv < h)
-        iu = np.where(ok, bu, 0).astype(np.intp)
-        iv = np.where(ok, bv, 0).astype(np.intp)
+        iv, iu, ok = _blocks(np.asarray(uv_px, float), self.block, self.distance_px.shape)
         return np.where(ok, self.distance_px[iv, iu].astype(float), np.nan)
+
+
+def _blocks(uv: np.ndarray, block: int, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Block row and column indices (...) of raw pixels ``uv`` (..., 2) in a map of ``shape``, and
+    (...) bool whether each falls on the map (off it or non-finite: indices 0, no evidence)."""
+    h, w = shape
+    with np.errstate(invalid="ignore"):
+        # Pixel centres are at integer coordinates: pixel (u, v) covers [u - 0.5, u + 0.5).
+        bu = np.floor((uv[..., 0] + 0.5) / block)
+        bv = np.floor((uv[..., 1] + 0.5) / block)
+        ok = (bu >= 0) & (bu < w) & (bv >= 0) & (bv < h)
+    return np.where(ok, bv, 0).astype(np.intp), np.where(ok, bu, 0).astype(np.intp), ok
 
 
 @dataclass(frozen=True)
@@ -237,14 +241,8 @@ def _outside(points_m: np.ndarray, rig: Rig, maps: Sequence[Sequence["OutsideMap
             for k, f in enumerate(rows):
                 out[f, c] = stack[slot[f]].lookup(uv[k])
             continue
-        block, (h, w) = stack[0].block, stack[0].distance_px.shape
         data = np.stack([m.distance_px for m in stack])  # (U, h, w)
-        with np.errstate(invalid="ignore"):
-            bu = np.floor((uv[..., 0] + 0.5) / block)
-            bv = np.floor((uv[..., 1] + 0.5) / block)
-            ok = (bu >= 0) & (bu < w) & (bv >= 0) & (bv < h)
-        iu = np.where(ok, bu, 0).astype(np.intp)
-        iv = np.where(ok, bv, 0).astype(np.intp)
+        iv, iu, ok = _blocks(uv, stack[0].block, stack[0].distance_px.shape)
         su = slot[rows].reshape((-1,) + (1,) * (iu.ndim - 1))
         out[rows, c] = np.where(ok, data[su, iv, iu].astype(float), np.nan)
     return out

@@ -132,6 +132,7 @@ class FrameWriter:
         self.prior: Any = None
         self.temporal = temporal
         dt = 1.0 / fps if fps and fps > 0 else 1.0 / 30.0
+        self._dt = dt
         self.lag = temporal.lag_frames(dt) if temporal is not None else 0
         self._keep = temporal.history_frames(dt) if temporal is not None else 0
         # Solved, not yet written: (frame, views, fo, poses, row in poses, timings, cpu) each.
@@ -220,7 +221,7 @@ class FrameWriter:
             from solver.temporal import repair_swaps
 
             t2, c2 = time.perf_counter(), time.thread_time()
-            times = np.array([b[0] for b in batch], float) / (self.fps if self.fps and self.fps > 0 else 30.0)
+            times = np.array([b[0] for b in batch], float) * self._dt
             swapped, self._swap_state = repair_swaps(poses.joints_m, times, self._swap_state, options=self.swaps)
             if swapped.any():
                 poses = exchange_sides(poses, swapped)

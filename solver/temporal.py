@@ -468,6 +468,9 @@ class SwapOptions:
 # The limb pairs (arms, legs) as (left joints, right joints), solver.names.JOINTS order:
 # wrist, elbow, shoulder / ankle, knee, hip.
 _PAIRS = ((np.arange(0, 3), np.arange(3, 6)), (np.arange(6, 9), np.arange(9, 12)))
+# Per pair: its 6 joints (left then right), each one's partner, and the 9 joints outside it.
+_PAIR_JOINTS = tuple((np.concatenate([l, r]), np.concatenate([r, l]), np.setdiff1d(np.arange(15), np.concatenate([l, r])))
+                     for l, r in _PAIRS)
 
 
 def swap_permutation(swapped: np.ndarray) -> np.ndarray:
@@ -552,21 +555,18 @@ def repair_swaps(joints_m: np.ndarray, times_s: np.ndarray, state: "SwapState | 
         r = np.where(fresh[:, None], ref, np.nan)
         age = np.where(fresh, t[f] - ref_t, np.nan)
         perm = np.arange(15)
-        for k, (left, right) in enumerate(_PAIRS):
+        for k, ((left, right), (both, partner, rest)) in enumerate(zip(_PAIRS, _PAIR_JOINTS)):
             if ("arms", "legs")[k] not in options.pairs:
                 continue
             # Only frames of a sequence: the joints outside the pair (label-independent here)
             # must have moved, in median, no more than max_speed allows plus a solver error
             # (link_m); unrelated poses in one call are left alone.
-            rest = np.setdiff1d(np.arange(15), np.concatenate([left, right]))
             seen_rest = np.isfinite(xf[rest]).all(-1) & np.isfinite(r[rest]).all(-1)
             if not seen_rest.any():
                 continue
             moved = np.linalg.norm(xf[rest][seen_rest] - r[rest][seen_rest], axis=-1)
             if np.median(moved - options.max_speed_m_s * age[rest][seen_rest]) > options.link_m:
                 continue
-            both = np.concatenate([left, right])
-            partner = np.concatenate([right, left])
             cur, same, other = xf[both], r[both], r[partner]
             ok = np.isfinite(cur).all(-1) & np.isfinite(same).all(-1) & np.isfinite(other).all(-1)
             if ok.sum() >= options.min_joints:

@@ -224,6 +224,7 @@ def main(args: argparse.Namespace) -> int:
 
         temporal = TemporalOptions() if args.max_gap is None else TemporalOptions(max_gap_s=args.max_gap)
     silhouette = silhouette_options(args)
+    swaps = swap_options(args)
     cl_config = CenterlineConfig()
     labeller = Labeller(session.rig, session.body, config=cl_config)
     settings = ViewSettings(background=background, images=args.images, masks=hull_check, centerline_config=cl_config,
@@ -233,7 +234,7 @@ def main(args: argparse.Namespace) -> int:
             "images": str(bool(args.images)).lower(), "hull_check": str(hull_check).lower(), "workers": str(args.workers),
             "temporal": "off" if temporal is None else f"max_gap_s={temporal.max_gap_s:g}",
             "silhouette_check": "off" if silhouette is None else ("check" if not silhouette.variants else "repair"),
-            "swap_repair": "off" if getattr(args, "no_swap_repair", False) else "arms"}
+            "swap_repair": "off" if swaps is None else ",".join(swaps.pairs)}
     for i, w in enumerate(session.warnings):
         meta[f"warning_{i}"] = w
     t_start = time.perf_counter()
@@ -244,7 +245,7 @@ def main(args: argparse.Namespace) -> int:
                 progress(len(frames), quiet=args.quiet, desc="run (starting workers)") as bar:
             writer = FrameWriter(out, session, fps, solve=solve, options=SolverOptions(torso=args.torso),
                                  hull_check=hull_check, progress=bar, temporal=temporal, silhouette=silhouette,
-                                 swaps=swap_options(args))
+                                 swaps=swaps)
             try:
                 # closing(): the worker processes stop as soon as the loop ends, also on an exception.
                 with contextlib.closing(iter_views(session, frames, settings, workers=args.workers, on_wait=writer.flush_stale)) as frames_views:

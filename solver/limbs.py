@@ -612,15 +612,18 @@ def _tip_consensus(end: np.ndarray, a: np.ndarray, rays: np.ndarray, centers: np
     thr = {k: _chi2_quantile(options.tip_consensus_p, k) for k in range(1, rays.shape[1] + 1)}
     q = np.array([thr.get(k, np.inf) for k in range(rays.shape[1] + 1)])
     q[:2] = np.inf
-    for _ in range(max(rays.shape[1] - 3, 0)):
+    # The trimming rounds, for the limbs whose views they judge: the "reference" rule judges the
+    # legs' low views below (_distal_aside) in place of these rounds.
+    trim = np.where((direction < 0) & (options.leg_tip_rule == "reference"), 0.0, direction)
+    for _ in range(max(rays.shape[1] - 3, 0) if trim.any() else 0):
         tm = mean(keep)
         c2 = (np.where(keep, u, 0.0) * (t - tm[:, None]) ** 2).sum(1)
         n = keep.sum(1)
-        st = direction * t  # (F, C, 4): larger = farther in the direction a view may be wrong
+        st = trim * t  # (F, C, 4): larger = farther in the direction a view may be wrong
         worst = np.argmax(np.where(keep, st, -np.inf), axis=1)  # (F, 4) the most proximal (distal) view
         tw = np.take_along_axis(st, worst[:, None], 1)[:, 0]
-        drop = (n >= 3) & (c2 > q[np.minimum(n - 1, len(q) - 1)]) & (tw > direction * tm)
-        if (direction < 0).any():
+        drop = (trim != 0) & (n >= 3) & (c2 > q[np.minimum(n - 1, len(q) - 1)]) & (tw > trim * tm)
+        if (trim < 0).any():
             # Low ankles are common (about half the views facing the toes), so each leg's most
             # distal view is tested against the mean of the OTHERS, one-sided, at
             # leg_tip_consensus_z: a chi-square over all views dilutes one view's offset.
@@ -630,7 +633,7 @@ def _tip_consensus(end: np.ndarray, a: np.ndarray, rays: np.ndarray, centers: np
             to = ((np.where(keep, u, 0.0) * t).sum(1) - uw * tw_t) / np.maximum(uo, 1e-300)
             with np.errstate(invalid="ignore", divide="ignore"):
                 z = (to - tw_t) / np.sqrt(1.0 / np.maximum(uw, 1e-300) + 1.0 / np.maximum(uo, 1e-300))
-            drop = np.where(direction < 0, (n >= 3) & (z > options.leg_tip_consensus_z), drop)
+            drop = np.where(trim < 0, (n >= 3) & (z > options.leg_tip_consensus_z), drop)
         if not drop.any():
             break
         f_idx, k_idx = np.nonzero(drop)

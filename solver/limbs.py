@@ -893,7 +893,8 @@ def _solve_limbs(segments_px: np.ndarray, points_px: np.ndarray, rig: Rig, body:
             pt_bad[redo] |= aside[redo]
             pts2 = np.where(pt_bad[redo][..., None], np.nan, points_px[redo])
             xy2 = (xy_seg[redo], np.where(pt_bad[redo][..., None], np.nan, xy_pts[redo]))
-            again, again_inner = _solve_limbs_once(segments_px[redo], pts2, rig, body, options, xy2)
+            again, again_inner = _solve_limbs_once(segments_px[redo], pts2, rig, body, options, xy2,
+                                                   None if conf is None else conf[redo])
             sol = _merge(sol, again, redo)
             inner = {k: (v if k in ("limb_pts", "seg_ends", "centers") else _put(v, again_inner[k], redo))
                      for k, v in inner.items()}

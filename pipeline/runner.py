@@ -120,7 +120,6 @@ class FrameWriter:
         self.hull_check = hull_check
         self.progress = progress
         self.pending: list[tuple[int, list, Any, float, float]] = []
-        self._pending_since = 0.0  # perf_counter() when the oldest pending frame was added
         self.totals: dict[str, float] = {}
         self.cpu_totals: dict[str, float] = {}
         # CPU time of this thread when it last finished writing / collecting: the CPU spent until
@@ -158,20 +157,8 @@ class FrameWriter:
 
     def add(self, frame: int, views: list, fo: Any, *, label_s: float) -> None:
         now = time.thread_time()
-        if not self.pending:
-            self._pending_since = time.perf_counter()
         self.pending.append((frame, views, fo, label_s, now - self._cpu_mark))
         self._cpu_mark = now
-
-    def flush_stale(self, max_age_s: float = 0.5) -> None:
-        """Solve and write the pending frames if the oldest has waited ``max_age_s`` seconds or more.
-
-        Called while waiting for the workers: at a high frame rate batches fill up (one solver
-        call per batch: 1.2 ms of CPU per frame in batches of 8, 0.8 in 16, 6 one by one), at a
-        low one the frames still reach the log within about ``max_age_s``.
-        """
-        if self.pending and time.perf_counter() - self._pending_since >= max_age_s:
-            self.flush()
 
     def flush(self) -> None:
         """Solve the pending frames together; write, in order, every solved frame past the temporal lag."""

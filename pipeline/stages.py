@@ -35,7 +35,7 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures import TimeoutError as FutureTimeout
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any, Iterator, Sequence
 
 import numpy as np
 
@@ -420,8 +420,7 @@ def split_cameras(cameras: Sequence[str], workers: int) -> list[list[str]]:
 
 def iter_views(session: Session, frames: range, settings: ViewSettings, *, workers: int = 2,
                block: int = 4, in_flight: int = 2,
-               stall_timeout: "float | None" = None,
-               on_wait: "Callable[[], None] | None" = None) -> Iterator[tuple[int, list[ViewResult]]]:
+               stall_timeout: "float | None" = None) -> Iterator[tuple[int, list[ViewResult]]]:
     """Every frame's per-view results, in frame order, all of the session's cameras in rig order.
 
     Parameters
@@ -435,10 +434,6 @@ def iter_views(session: Session, frames: range, settings: ViewSettings, *, worke
     stall_timeout : float, optional
         Seconds a worker process may take for one block (its start-up included) before the run
         fails with :class:`SilmocapError` (default :func:`stall_timeout_s`, 120 s).
-    on_wait : callable, optional
-        Called (in this process) before waiting for a worker's block that is not done yet: the
-        consumer's deferred work (e.g. solving and writing the frames labelled so far) is done
-        while the workers compute, instead of after.
     """
     cameras = list(session.cameras)
     if workers <= 1:
@@ -495,8 +490,6 @@ def iter_views(session: Session, frames: range, settings: ViewSettings, *, worke
             parts = []
             for k, q in enumerate(pending):
                 fut = q.pop(0)
-                if on_wait is not None and not fut.done():
-                    on_wait()
                 try:
                     # A worker that produces nothing for stall_s (stuck in a lock, a decoder, the
                     # system out of memory and swapping) fails the run in one line instead of

@@ -263,21 +263,29 @@ def test_a_stuck_worker_fails_the_run_instead_of_hanging_it(session, monkeypatch
     assert time.monotonic() - t0 < 60 and not multiprocessing.active_children()
 
 
-def test_frames_waiting_too_long_are_solved_before_the_batch_is_full():
-    from pipeline.runner import FrameWriter
+def test_batches_are_counted_from_the_first_frame_whatever_the_timing(tmp_path, monkeypatch):
+    """Slow workers do not cut a batch short: the robust torso's Viterbi backtracks over its batch,
+    so where a batch ends changes joints, and a run's result must not depend on the machine's load."""
+    import time
 
-    class Recording(FrameWriter):
-        flushed: list = []
+    from pipeline import runner, stages
 
-        def flush(self):
-            self.flushed.append([f for f, *_ in self.pending])
-            self.pending = []
+    root, _ = make_session(tmp_path / "sess", 10, n_cameras=2, video=False)
+    slow = stages.ViewWorker.next_block
 
-    w = Recording(None, None, 30.0, solve=None, options=None)
-    w.flush_stale(0.0)  # nothing pending: nothing to do
-    w.add(5, [], None, label_s=0.0)
-    w.add(6, [], None, label_s=0.0)
-    w.flush_stale(60.0)  # fresh frames wait for a fuller batch
-    assert w.flushed == []
-    w.flush_stale(0.0)
-    assert w.flushed == [[5, 6]] and w.pending == []
+    def next_block(self, n):  # forked workers inherit the patch: each block of frames takes 0.7 s
+        time.sleep(0.7)
+        return slow(self, n)
+
+    batches: list[list[int]] = []
+    solve = runner.FrameWriter._solve_pending
+
+    def record(self):
+        batches.append([f for f, *_ in self.pending])
+        return solve(self)
+
+    monkeypatch.setattr(stages.ViewWorker, "next_block", next_block)
+    monkeypatch.setattr(runner.FrameWriter, "_solve_pending", record)
+    monkeypatch.setenv("SILMOCAP_WORKER_START", "fork")
+    assert _run(root, "-o", tmp_path / "out.mcap", "--workers", "2", "--batch", "6") == 0
+    assert batches == [[0, 1, 2, 3, 4, 5], [6, 7, 8, 9]]

@@ -95,9 +95,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--no-silhouette-repair", action="store_true",
                    help="with the silhouette check: null the limbs that fail it without trying to repair them")
     g.add_argument("--batch", type=int, default=16, metavar="N",
-                   help="frames solved together by the vectorised solver, at most (default: 16; frames "
-                        "waiting longer than 0.5 s are solved without waiting for a full batch; larger = "
-                        "more frames lost to a crash, slightly faster)")
+                   help="frames solved together by the vectorised solver (default: 16). Batches are "
+                        "counted from the first frame, never cut short by timing, so a run's result does "
+                        "not depend on the machine's load; larger = more frames lost to a crash, slightly "
+                        "faster")
     add_output_flags(parser)
 
 
@@ -248,7 +249,7 @@ def main(args: argparse.Namespace) -> int:
                                  swaps=swaps)
             try:
                 # closing(): the worker processes stop as soon as the loop ends, also on an exception.
-                with contextlib.closing(iter_views(session, frames, settings, workers=args.workers, on_wait=writer.flush_stale)) as frames_views:
+                with contextlib.closing(iter_views(session, frames, settings, workers=args.workers)) as frames_views:
                     for frame, views in frames_views:
                         if frame == frames.start:
                             bar.set_description("run", refresh=False)  # the workers' start-up is over

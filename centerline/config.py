@@ -178,6 +178,27 @@ class CenterlineConfig:
     short_straight_confidence : float
         Round 8: the confidence of such an upper arm's segment is its line fit's times this (the
         line is the whole arm's, the elbow a length-ratio guess). 1: off (the fit's confidence).
+    arm_hips_weight : float
+        Session 5: the weight of the arms' anatomy vote from the hips' left direction (the legs'
+        labels) against their own (forward from both kinds' bends and feet, which needs no
+        labels), whose size is at most 1. On the 24 dev sessions of seeds 9505 / 9404 / 9222 the
+        hips part's sign was right in 88 %, the own part's in 91 % of the frames: they count
+        alike (1). Until session 5 it was 2, so a legs' mistake turned the arms with it.
+    weak_link : float or None
+        Session 5: a continuity vote this weak (|vote| <= 0.2; right in 63-91 % of such frames)
+        makes the labels provisional again, as at a chain's start, carrying what the frames
+        before said up to ``provisional_clear`` (one clear vote): contrary frames after it then
+        re-decide within a frame or two. None: round 7's rule (chains start only where there is
+        no link at all).
+    single_root_navel : bool
+        Session 5: with one side's root only (the other limb hidden: no fit), the anatomy vote
+        compares that root with the triangulated navel guess along the body's left, instead of
+        giving none (a root's side of the navel was right in 88-93 % of the dev fits).
+    relabel_link : float
+        Session 5: a provisional re-decision reports the frames since the chain's start as
+        mislabelled too (:attr:`FrameObservation.relabelled`), but not past a link weaker than
+        this (|vote| <= 0.4: arms right in 91 % at 0.2-0.4, 99 % above): such a link may itself
+        have been the mistake.
     """
 
     subject_height_m: float | None = None
@@ -226,6 +247,10 @@ class CenterlineConfig:
     shoulder_root_fraction: float = 0.5
     short_straight_confidence: float = 0.6
     short_straight_one_line: bool = True
+    arm_hips_weight: float = 1.0
+    weak_link: float | None = 0.2
+    single_root_navel: bool = True
+    relabel_link: float = 0.4
 
 
 __all__ = ["CenterlineConfig"]

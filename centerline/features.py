@@ -133,6 +133,11 @@ class FrameObservation:
         The chosen assignment's geometric disagreement (smaller is better; diagnostics).
     reasons : tuple of str
         Frame-level notes (e.g. "arms: left/right decided by continuity only").
+    relabelled : tuple of (str, int)
+        Limb pairs ("arm" / "leg") whose provisional labels this frame re-decided, each with the
+        first frame that carried the mistake: every frame from it up to this one (exclusive) is
+        linked to this one by clear continuity and had its left / right exchanged too; a caller
+        still holding those frames may exchange their sides (session 5). Empty = nothing to redo.
     """
 
     observations: Observations
@@ -141,6 +146,7 @@ class FrameObservation:
     points_m: np.ndarray
     cost: float = float("nan")
     reasons: tuple[str, ...] = ()
+    relabelled: tuple[tuple[str, int], ...] = ()
 
 
 __all__ = ["LimbCandidate", "ViewFeatures", "ViewLabels", "FrameObservation"]

@@ -136,6 +136,11 @@ class Labeller:
         # Per kind: this frame's left / right rests on nothing (a chain's start without a clear
         # anatomy vote; round 8): its observations are withheld.
         self._weak_start: dict[str, bool] = {}
+        # Per kind: the frame the current provisional chain started at (session 5), and this
+        # frame's re-decision of a provisional chain: its start frame (see FrameObservation.relabelled).
+        self._chain_start: dict[str, int] = {}
+        self._relabel: dict[str, int] = {}
+        self._unsure_since: dict[str, int] = {}
 
     def reset(self) -> None:
         """Forget the previous frame (e.g. after a cut)."""
@@ -146,6 +151,9 @@ class Labeller:
         self._votes.clear()
         self._provisional.clear()
         self._weak_start.clear()
+        self._chain_start.clear()
+        self._relabel.clear()
+        self._unsure_since.clear()
         self._prev_frame = None
 
     # -- geometry -----------------------------------------------------------------------------------
@@ -356,6 +364,7 @@ class Labeller:
         labels_out: dict[str, list[list[str]]] = {"arm": [[] for _ in range(C)], "leg": [[] for _ in range(C)]}
         frame_reasons: list[str] = []
         self._frame = frame
+        self._relabel.clear()
         continuous = self._prev_frame is not None and 0 < frame - self._prev_frame <= 3
         points_m = np.full((len(POINTS), 3), np.nan)
         total_cost = 0.0
@@ -366,6 +375,7 @@ class Labeller:
                 pconf[0, c, POINTS.index("navel")] = vf.navel_confidence
         prepared, navel_m = self._prepare_views(views)
         points_m[POINTS.index("navel")] = navel_m
+        body_cues["navel"] = navel_m
         for kind in ("leg", "arm"):
             limb0 = 0 if kind == "arm" else 2  # left limb index in LIMBS
             lengths = self.body.limb_lengths()[limb0]
@@ -508,7 +518,8 @@ class Labeller:
         obs = Observations(self.rig.names, np.array([frame]), seg, pts, sconf, pconf)
         labels = tuple(ViewLabels(self.rig.names[c], tuple(labels_out["arm"][c]), tuple(labels_out["leg"][c]),
                                   tuple(seg_reason[c])) for c in range(C))
-        return FrameObservation(obs, tuple(views), labels, points_m, total_cost, tuple(frame_reasons))
+        relabelled = tuple((kind, first) for kind, first in sorted(self._relabel.items()) if first < frame)
+        return FrameObservation(obs, tuple(views), labels, points_m, total_cost, tuple(frame_reasons), relabelled)
 
     def _forward(self, kind: str, fits: list[_Limb3D], *, weighted: bool = False) -> np.ndarray:
         """Horizontal body-forward estimate (unnormalised; ~0 when there is no cue).
@@ -551,9 +562,18 @@ class Labeller:
         from it turn sign (see :meth:`_global_swap`).
         """
         r0, r1 = fits[0].root, fits[1].root
-        if not (_ok(r0) and _ok(r1)):
+        navel = body_cues.get("navel")
+        if _ok(r0) and _ok(r1):
+            sep = r0 - r1
+        elif self.config.single_root_navel and navel is not None and _ok(navel) and (_ok(r0) or _ok(r1)):
+            # One side seen (the other limb hidden against the trunk or behind it): its root
+            # against the body's middle, the triangulated navel guess (session 5). On the 24 dev
+            # sessions a root's side of the navel along the estimated left is right in 88-93 %
+            # of the fits, as often as the two roots' order (the roots lie ~0.1 m (hips) and
+            # ~0.2 m (shoulders) to the side; the guess's horizontal error is smaller).
+            sep = (r0 - navel) if _ok(r0) else (navel - r1)
+        else:
             return 0.0, 0.0
-        sep = r0 - r1
         sep = sep - (sep @ _Z) * _Z
         ns = _norm(sep)
         if ns < 1e-6:
@@ -566,7 +586,7 @@ class Labeller:
             own = float(np.tanh(3.0 * (sep @ left) / (_norm(left) * ns))) * min(1.0, nf)
         ld = body_cues.get("left")
         if ld is not None:
-            hips = 2.0 * float(np.tanh(3.0 * (sep @ ld) / (_norm(ld) * ns)))
+            hips = self.config.arm_hips_weight * float(np.tanh(3.0 * (sep @ ld) / (_norm(ld) * ns)))
         # Roots from an inconsistent fit (its views' planes and rays disagree: e.g. one limb's
         # pieces grouped with the other's, an elbow seen as an extra tip) are guesses, and so
         # is the left / right they imply: the vote shrinks with the worse fit's cost (about
@@ -683,12 +703,29 @@ class Labeller:
         own, hips = self._anatomy_parts(kind, fits, body_cues)
         cont = self._continuity(kind, fits) if continuous else 0.0
         swapped, why = self._swap_rule(kind, own, hips, cont)
+        if abs(cont) <= self.config.relabel_link:
+            # A link this weak may itself be the mistake: earlier frames are not redone past it.
+            self._unsure_since[kind] = self._frame
+        if why.startswith("left/right re-decided"):
+            self._chain_start[kind] = self._frame  # the frames before had the other labels
         self._weak_start[kind] = clear is not None and cont == 0.0 and abs(own + hips) <= clear
         if clear is None:
             return swapped, why
         if cont == 0.0:
             # No link to the previous labels (the start, or nothing to compare): a new chain.
             self._provisional[kind] = [0.0, 0.0]
+            self._chain_start[kind] = self._frame
+        elif self.config.weak_link is not None and abs(cont) <= self.config.weak_link:
+            # A weak link (session 5): continuity this unclear keeps the identities in only
+            # 63-91 % of frames (24 dev sessions), so the labels after it are provisional again.
+            # What the frames before it said is carried, but no more than one clear vote: the
+            # link may have exchanged the limbs, and votes since then must be able to say so.
+            chain = self._provisional.get(kind, [clear, 0.0])
+            size = abs(chain[0] + chain[1])
+            if size > clear:
+                chain = [clear * chain[0] / size, clear * chain[1] / size]
+            self._provisional[kind] = list(chain)
+            self._chain_start[kind] = self._frame
         chain = self._provisional.get(kind)
         if chain is None:
             return swapped, why
@@ -705,6 +742,9 @@ class Labeller:
             n, tot, sq = self._votes.get(kind, (0.0, 0.0, 0.0))
             self._votes[kind] = (n, -tot, sq)
             out = not swapped, "left/right re-decided: anatomy since the start contradicted the first labels"
+            # Every frame since the chain's start is linked to this one by clear continuity, so
+            # it carried the same mistake: the caller may exchange those frames' sides too.
+            self._relabel[kind] = max(self._chain_start.get(kind, self._frame), self._unsure_since.get(kind, self._frame))
         if abs(total) >= self.config.evidence_flip:
             # As much support as it takes to overturn established labels: established.
             del self._provisional[kind]

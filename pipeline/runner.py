@@ -73,6 +73,24 @@ def exchange_sides(poses: Any, swapped: np.ndarray) -> Any:
     return dataclasses.replace(poses, joints_m=joints, reasons=reasons)
 
 
+_PAIR_OF_KIND = {"arm": 0, "leg": 1}
+
+
+def exchange_observation_sides(obs: Observations, pair: int) -> Observations:
+    """``obs`` with the left and right limb of ``pair`` (0 arms, 1 legs) exchanged in every view:
+    segments, points and their confidences (the labeller's re-decision of earlier frames)."""
+    import dataclasses
+
+    seg = np.arange(len(SEGMENTS))
+    first = 4 * pair                                   # SEGMENTS: left lower, left upper, right lower, right upper
+    seg[first:first + 2], seg[first + 2:first + 4] = seg[first + 2:first + 4].copy(), seg[first:first + 2].copy()
+    pts = np.arange(len(POINTS))                       # POINTS: l/r wrist, l/r ankle, navel
+    pts[2 * pair], pts[2 * pair + 1] = 2 * pair + 1, 2 * pair
+    return dataclasses.replace(obs, segments_px=obs.segments_px[:, :, seg], points_px=obs.points_px[:, :, pts],
+                               segment_confidence=obs.segment_confidence[:, :, seg],
+                               point_confidence=obs.point_confidence[:, :, pts])
+
+
 def _score_dict(score: Any) -> dict:
     if hasattr(score, "to_dict"):
         return dict(score.to_dict())
@@ -150,6 +168,9 @@ class FrameWriter:
         self._swap_state: Any = None
         self.swap_counts = {"arms": 0, "legs": 0}
         self._frame_swaps: dict[int, list[str]] = {}
+        # Frames whose sides were exchanged after the labeller re-decided them (:meth:`relabel`).
+        self.relabel_counts = {"arms": 0, "legs": 0}
+        self._frame_relabelled: dict[int, list[str]] = {}
 
     def mark(self) -> None:
         """Start counting the labelling's CPU from now (e.g. once the workers have started: the
@@ -157,11 +178,58 @@ class FrameWriter:
         self._cpu_mark = time.thread_time()
 
     def add(self, frame: int, views: list, fo: Any, *, label_s: float) -> None:
+        for kind, first in getattr(fo, "relabelled", ()):
+            self.relabel(kind, first)
         now = time.thread_time()
         if not self.pending:
             self._pending_since = time.perf_counter()
         self.pending.append((frame, views, fo, label_s, now - self._cpu_mark))
         self._cpu_mark = now
+
+    def relabel(self, kind: str, first: int) -> None:
+        """The labeller re-decided the left / right of ``kind`` ("arm" / "leg"): the frames from
+        ``first`` on that this writer still holds carried the exchanged labels. Pending frames get
+        their observations exchanged before they are solved; solved, held ones their joints (and
+        the temporal pass's and the swap repair's copies of them). Frames already written stay as
+        they are: the look-back is bounded by the batch and the temporal lag, like the log's latency."""
+        import dataclasses
+
+        pair = _PAIR_OF_KIND[kind]
+        n = 0
+        for k, (frame, views, fo, label_s, label_cpu) in enumerate(self.pending):
+            if frame >= first and dataclasses.is_dataclass(fo):
+                fo = dataclasses.replace(fo, observations=exchange_observation_sides(fo.observations, pair))
+                self.pending[k] = (frame, views, fo, label_s, label_cpu)
+                self._frame_relabelled.setdefault(frame, []).append(kind + "s")
+                n += 1
+        from solver.temporal import swap_permutation
+
+        mask = np.zeros((1, 2), bool)
+        mask[0, pair] = True
+        perm = swap_permutation(mask)[0]
+        held_frames = []
+        for k, (frame, views, fo, poses, i, timings, cpu) in enumerate(self.held):
+            if frame >= first:
+                rows = np.zeros((len(poses.joints_m), 2), bool)
+                rows[i, pair] = True
+                self.held[k] = (frame, views, fo, exchange_sides(poses, rows), i, timings, cpu)
+                held_frames.append(frame)
+                self._frame_relabelled.setdefault(frame, []).append(kind + "s")
+                n += 1
+        if held_frames:
+            for k, frame in enumerate(self._raw_frames):
+                if frame >= first:
+                    self._raw_joints[k] = self._raw_joints[k][perm]
+            if self._swap_state is not None:
+                # The repair's references came from the frames just exchanged (the latest
+                # determined values): exchanged with them, or the next frames would look swapped.
+                st = self._swap_state
+                recent = st.ref_t >= first * self._dt - 1e-9
+                moved = (recent | recent[perm]) & (perm != np.arange(perm.size))
+                ref, ref_t = st.ref_m.copy(), st.ref_t.copy()
+                ref[moved], ref_t[moved] = st.ref_m[perm][moved], st.ref_t[perm][moved]
+                self._swap_state = dataclasses.replace(st, ref_m=ref, ref_t=ref_t)
+        self.relabel_counts[kind + "s"] += n
 
     def flush_stale(self, max_age_s: float = 0.5) -> None:
         """Solve and write the pending frames if the oldest has waited ``max_age_s`` seconds or more.
@@ -314,7 +382,8 @@ class FrameWriter:
             "cpu_s": cpu_s,
             "solver": frame_diagnostics(poses.diagnostics, i),
             "views": {v.camera: {"area_px": v.area_px, "quality": v.quality, "reason": v.reason} for v in views},
-            "labelling": {"cost": float(getattr(fo, "cost", float("nan"))), "reasons": list(getattr(fo, "reasons", ()))},
+            "labelling": {"cost": float(getattr(fo, "cost", float("nan"))), "reasons": list(getattr(fo, "reasons", ())),
+                          "relabelled": self._frame_relabelled.pop(frame, [])},
         }
         if sil_counts is not None:
             figures["silhouette"] = sil_counts
@@ -367,6 +436,9 @@ class FrameWriter:
         if self.swaps is not None and any(self.swap_counts.values()):
             parts += "; left / right exchanged back in " + ", ".join(
                 f"{n} frames ({k})" for k, n in self.swap_counts.items() if n)
+        if any(self.relabel_counts.values()):
+            parts += "; left / right re-decided afterwards in " + ", ".join(
+                f"{n} frames ({k})" for k, n in self.relabel_counts.items() if n)
         if self.temporal is not None:
             parts += (f"; temporal pass: {self.temporal_counts['filled']} joints filled, "
                       f"{self.temporal_counts['removed']} removed as outliers")

@@ -1,0 +1,113 @@
+"""centerline.Labeller, session 5: weak links, the arms' hips cue, one root against the navel,
+and the frames a provisional re-decision reports back (``FrameObservation.relabelled``)."""
+from __future__ import annotations
+
+import numpy as np
+
+from centerline import CenterlineConfig, Labeller
+from centerline.label import _Limb3D
+from data_tools.synthetic import DEFAULT_BODY, random_rig
+
+BODY = DEFAULT_BODY
+Z3, NAN3 = np.zeros(3), np.full(3, np.nan)
+
+
+def _blank_fits():
+    return [_Limb3D(NAN3, np.full((2, 3), np.nan), NAN3, Z3, -1.0, Z3) for _ in range(2)]
+
+
+def _weak_link_run(config):
+    """Established labels (three frames of +0.8 with clear continuity), then a weak link (-0.05,
+    no anatomy) that exchanges them by mistake, then clear continuity (+0.9) with every frame's
+    anatomy (-0.4) saying so. Returns (frame of the re-decision or None, the labeller)."""
+    lab = Labeller(random_rig(np.random.default_rng(3), 4), BODY, config=config)
+    fits = _blank_fits()
+    plan = [(None, 0.8), (0.9, 0.8), (0.9, 0.8), (-0.05, 0.0)] + [(0.9, -0.4)] * 12
+    for f, (cont, anat) in enumerate(plan):
+        lab._frame = f
+        lab._relabel.clear()
+        lab._continuity = lambda kind, fits, c=cont: c
+        lab._anatomy_parts = lambda kind, fits, cues, a=anat: (a, 0.0)
+        swapped, why = lab._global_swap("leg", fits, {}, cont is not None)
+        if f == 3:
+            assert swapped is True                      # the weak link's mistake
+        elif f > 3 and swapped:
+            assert why.startswith("left/right re-decided")
+            return f, lab
+    return None, lab
+
+
+def test_a_weak_link_makes_established_labels_provisional_again():
+    """After a weak link (continuity right in only 63-91 % of such frames) the labels are
+    provisional again, carrying at most one clear vote from before: two contrary frames re-decide
+    them. Without the rule the established labels wait for the decayed evidence / t test (four
+    frames); the frames since the link are reported for the caller to exchange too."""
+    new, lab = _weak_link_run(CenterlineConfig(weak_link=0.2))
+    old, _ = _weak_link_run(CenterlineConfig(weak_link=None))
+    assert new == 5
+    assert old is not None and old >= 7
+    assert lab._relabel == {"leg": 3}                 # frames 3 and 4 carried the mistake
+
+
+def test_a_link_under_relabel_link_bounds_the_frames_redone():
+    """Frames are redone back to the chain's start only across links clearer than
+    ``relabel_link`` (right in 99-100 % of the dev frames); a link of 0.3 inside the chain may be
+    the mistake itself, so the frames before it are left alone."""
+    lab = Labeller(random_rig(np.random.default_rng(4), 4), BODY, config=CenterlineConfig(weak_link=0.2))
+    fits = _blank_fits()
+    plan = [(None, 0.1), (0.9, 0.0), (0.3, 0.0), (0.9, -0.5)]
+    for f, (cont, anat) in enumerate(plan):
+        lab._frame = f
+        lab._relabel.clear()
+        lab._continuity = lambda kind, fits, c=cont: c
+        lab._anatomy_parts = lambda kind, fits, cues, a=anat: (a, 0.0)
+        swapped, why = lab._global_swap("leg", fits, {}, cont is not None)
+    assert swapped is True and why.startswith("left/right re-decided")
+    assert lab._relabel == {"leg": 2}                 # not 0: the 0.3 link at frame 2 is the bound
+
+
+def _arm_fits(x0, x1, bend):
+    up = np.array([0.0, 0.0, 1.0])
+    axes = np.stack([up, up])
+
+    def arm(x):
+        if x is None:
+            return _Limb3D(NAN3, np.full((2, 3), np.nan), NAN3, Z3, 0.0, Z3)
+        return _Limb3D(np.array([x, 0.0, 0.9]), axes, np.array([x, 0.0, 1.45]), bend, -2.0, Z3)
+
+    return [arm(x0), arm(x1)]
+
+
+def test_the_arms_own_cue_is_not_outvoted_by_mislabelled_hips():
+    """The arms' cues from the hips (only as right as the legs' labels: 88 % of the dev frames)
+    and from their own forward (91 %) count alike: with clear elbows saying fit 0 is the left arm
+    and the (mislabelled) hips saying the opposite, round 3's double weight for the hips
+    decided for them (a legs' mistake turned the arms, mixed_6cam_40f_s9222 frames 9-21); now
+    neither decides and continuity does."""
+    # Elbows bent towards -y: the body faces +y, its left is +x, fit 0 (at +x) is the left arm.
+    fits = _arm_fits(0.2, -0.2, np.array([0.0, -1.2, 0.0]))
+    wrong_hips = {"left": np.array([-1.0, 0.0, 0.0])}
+    old = Labeller(random_rig(np.random.default_rng(5), 4), BODY, config=CenterlineConfig(arm_hips_weight=2.0))
+    new = Labeller(random_rig(np.random.default_rng(5), 4), BODY)
+    own_old, hips_old = old._anatomy_parts("arm", fits, wrong_hips)
+    own_new, hips_new = new._anatomy_parts("arm", fits, wrong_hips)
+    assert own_old > 0 and own_new > 0
+    assert own_old + hips_old < -0.3                  # the hips decided, wrongly
+    assert abs(own_new + hips_new) < 0.05             # a tie: anatomy has no say
+    right_hips = {"left": np.array([1.0, 0.0, 0.0])}
+    assert sum(new._anatomy_parts("arm", fits, right_hips)) > 0.9   # agreeing cues still add up
+
+
+def test_one_seen_arm_votes_by_its_root_against_the_navel():
+    """With one arm seen (the other against the trunk: no fit), its shoulder's side of the navel
+    along the body's left says which arm it is; before, one root gave no vote at all."""
+    fits = _arm_fits(0.2, None, np.array([0.0, -1.2, 0.0]))           # faces +y, left = +x
+    navel = {"navel": np.array([0.0, 0.0, 1.0])}
+    lab = Labeller(random_rig(np.random.default_rng(6), 4), BODY)
+    assert sum(lab._anatomy_parts("arm", fits, navel)) > 0.5          # fit 0 is the left arm
+    assert sum(lab._anatomy_parts("arm", fits[::-1], navel)) < -0.5   # the same arm as fit 1
+    mirrored = {"navel": np.array([0.4, 0.0, 1.0])}                   # the arm right of the navel
+    assert sum(lab._anatomy_parts("arm", fits, mirrored)) < -0.5
+    off = Labeller(random_rig(np.random.default_rng(6), 4), BODY, config=CenterlineConfig(single_root_navel=False))
+    assert off._anatomy_parts("arm", fits, navel) == (0.0, 0.0)
+    assert lab._anatomy_parts("arm", fits, {}) == (0.0, 0.0)          # no navel guess: no vote

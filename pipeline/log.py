@@ -41,7 +41,9 @@ import json
 import logging
 import math
 import os
+import struct
 import time
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator, Mapping, Sequence
@@ -460,18 +462,60 @@ def compressed_image(frame_id: str, t_ns: int, data: bytes, fmt: str):
     return CompressedImage(timestamp=_ts(t_ns), frame_id=frame_id, data=data, format=fmt)
 
 
-def encode_mask(mask: np.ndarray) -> bytes:
-    """PNG bytes (1-bit grayscale, decoded as 0 / 255) of a mask (H, W) bool."""
-    import cv2
+def _png_chunk(kind: bytes, data: bytes) -> bytes:
+    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(data, zlib.crc32(kind)))
 
-    # A bilevel (1 bit per pixel) PNG: 5x quicker to encode than 8-bit at the same compression
-    # level and a third of the size; PNG decoders (browsers, Foxglove, cv2.imdecode) expand it to
-    # 8-bit 0 / 255.
-    m = np.ascontiguousarray(mask, dtype=bool).view(np.uint8) * np.uint8(255)
-    ok, buf = cv2.imencode(".png", m, [cv2.IMWRITE_PNG_BILEVEL, 1, cv2.IMWRITE_PNG_COMPRESSION, 1])
-    if not ok:  # pragma: no cover
-        raise RuntimeError("PNG encoding failed")
-    return buf.tobytes()
+
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_PNG_IEND = _png_chunk(b"IEND", b"")
+_PNG_IDAT_MAX = 8192
+"""Bytes of compressed data per IDAT chunk: libpng's (``PNG_ZBUF_SIZE``), so that the file is byte
+for byte what ``cv2.imencode(".png", m, [IMWRITE_PNG_BILEVEL, 1, IMWRITE_PNG_COMPRESSION, 1])`` writes."""
+
+
+def encode_mask(mask: np.ndarray) -> bytes:
+    """PNG bytes (1-bit grayscale, decoded as 0 / 255) of a mask (H, W) bool.
+
+    A bilevel (1 bit per pixel) PNG: PNG decoders (browsers, Foxglove, cv2.imdecode) expand it to
+    8-bit 0 / 255. Written here with numpy's ``packbits`` and zlib (level 1, no row filter):
+    the same bytes as OpenCV's bilevel PNG at compression level 1 (libpng: filter "none" for
+    bit depths below 8, its zlib window shrunk for small images, IDAT chunks of 8 KiB; checked
+    in tests/test_pipeline_encode.py), in a quarter of the CPU (0.08 against 0.33 ms for 640 x 480):
+    libpng spends its time packing the bytes to bits one pixel at a time.
+    """
+    m = np.ascontiguousarray(mask, dtype=bool)
+    if m.ndim != 2 or m.size == 0:
+        raise ValueError(f"a mask must be a non-empty (H, W) bool array, got shape {m.shape}")
+    H, W = m.shape
+    row = (W + 7) // 8 + 1
+    raw = np.zeros((H, row), np.uint8)  # each row: filter type 0 (none), then the packed bits
+    raw[:, 1:] = np.packbits(m, axis=1)
+    # libpng's png_deflate_claim: for at most 16 KiB of image data the window is the smallest
+    # power of two that holds the data and zlib's look-ahead (262 bytes), at least 2^9 (zlib's least).
+    size, wbits = H * row, 15
+    if size <= 16384:
+        while wbits > 9 and size + 262 <= 1 << (wbits - 1):
+            wbits -= 1
+    z = zlib.compressobj(1, zlib.DEFLATED, wbits)
+    data = z.compress(raw.data) + z.flush()
+    if size <= 16384:
+        # libpng's optimize_cmf: the zlib header then states the smallest window that holds the
+        # data (possibly below zlib's 2^9), its check bits recomputed.
+        cmf, cinfo = data[0], data[0] >> 4
+        half = 1 << (cinfo + 7)
+        if cmf & 0x0F == 8 and cinfo <= 7 and size <= half:
+            while True:
+                half >>= 1
+                cinfo -= 1
+                if not (cinfo > 0 and size <= half):
+                    break
+            cmf = (cmf & 0x0F) | (cinfo << 4)
+            flg = data[1] & 0xE0
+            flg += 0x1F - ((cmf << 8) + flg) % 0x1F
+            data = bytes((cmf, flg)) + data[2:]
+    ihdr = _png_chunk(b"IHDR", struct.pack(">IIBBBBB", W, H, 1, 0, 0, 0, 0))
+    idat = b"".join(_png_chunk(b"IDAT", data[i:i + _PNG_IDAT_MAX]) for i in range(0, len(data), _PNG_IDAT_MAX))
+    return _PNG_SIGNATURE + ihdr + idat + _PNG_IEND
 
 
 def encode_jpeg(image_bgr: np.ndarray, quality: int = 80) -> bytes:

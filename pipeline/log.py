@@ -37,6 +37,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import functools
+import itertools
 import json
 import logging
 import math
@@ -551,6 +552,8 @@ class Overlay:
 
 
 def _varint(n: int) -> bytes:
+    if n < 0x80:
+        return _SMALL_VARINTS[n]
     out = bytearray()
     while True:
         b = n & 0x7F
@@ -560,6 +563,9 @@ def _varint(n: int) -> bytes:
         else:
             out.append(b)
             return bytes(out)
+
+
+_SMALL_VARINTS = tuple(bytes((i,)) for i in range(0x80))
 
 
 def _field_bytes(number: int, payload: bytes) -> bytes:
@@ -592,14 +598,13 @@ def _points_field(number: int, pts: np.ndarray) -> bytes:
 def annotations_bytes(overlay: Overlay, t_ns: int) -> bytes:
     """``foxglove.ImageAnnotations`` of an :class:`Overlay` (NaN points dropped), serialised.
 
-    The point lists are written straight in protobuf's wire format (:func:`_points_field`), the
-    rest (timestamps, colours, texts) by the protobuf library; concatenated serialised fields
-    form a valid message (protobuf appends repeated fields in order).
+    The point lists and the texts are written straight in protobuf's wire format
+    (:func:`_points_field`; the texts as the library writes them), the rest (timestamps, colours,
+    the annotations' headers) by the protobuf library; concatenated serialised fields form a
+    valid message (protobuf appends repeated fields in order).
     """
     from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
-    from foxglove_schemas_protobuf.Point2_pb2 import Point2
     from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
-    from foxglove_schemas_protobuf.TextAnnotation_pb2 import TextAnnotation
 
     points_no = ImageAnnotations.DESCRIPTOR.fields_by_name["points"].number
     point_list_no = PointsAnnotation.DESCRIPTOR.fields_by_name["points"].number
@@ -613,18 +618,19 @@ def annotations_bytes(overlay: Overlay, t_ns: int) -> bytes:
             continue
         arrays = [np.asarray(pts, float).reshape(-1, 2) for pts, _ in items]
         if kind == PointsAnnotation.Type.LINE_LIST:
-            # A pair with a NaN end is dropped whole.
+            # A pair with a NaN end is dropped whole (every array has whole pairs, so the pairs
+            # of the concatenation are the arrays' pairs).
             arrays = [a[: len(a) // 2 * 2] for a in arrays]
-            keep = [np.repeat(np.isfinite(a.reshape(-1, 2, 2)).all(axis=(1, 2)), 2) for a in arrays]
             flat = np.concatenate(arrays)
-            ok = np.concatenate(keep)
+            ok = np.repeat(np.isfinite(flat.reshape(-1, 4)).all(axis=1), 2)
         else:
             flat = np.concatenate(arrays)
             ok = np.isfinite(flat).all(axis=1)
         # All the kind's points in wire format at once, each item a slice of it.
         wire = np.frombuffer(_points_field(point_list_no, flat[ok]), np.uint8).reshape(-1, _POINT2_WIRE.itemsize)
-        kept = np.r_[0, np.cumsum(ok)]
-        bounds = np.r_[0, np.cumsum([len(a) for a in arrays])]
+        kept = np.zeros(len(ok) + 1, np.int64)
+        np.cumsum(ok, out=kept[1:])
+        bounds = np.fromiter(itertools.accumulate((len(a) for a in arrays), initial=0), np.int64, len(arrays) + 1)
         ends = kept[bounds[1:]]
         counts = ends - kept[bounds[:-1]]
         for (_, rgba), n, end in zip(items, counts.tolist(), ends.tolist()):
@@ -636,15 +642,42 @@ def annotations_bytes(overlay: Overlay, t_ns: int) -> bytes:
                 head = heads[key] = PointsAnnotation(timestamp=ts, type=kind, thickness=thickness,
                                                      outline_color=_color(rgba)).SerializeToString()
             parts.append(_field_bytes(points_no, head + wire[end - n:end].tobytes()))
-    texts = ImageAnnotations()
-    for pos, text, rgba in overlay.texts:
-        pos = np.asarray(pos, float)
-        if not np.isfinite(pos).all():
-            continue
-        texts.texts.append(TextAnnotation(timestamp=ts, position=Point2(x=float(pos[0]), y=float(pos[1])), text=text,
-                                          font_size=12.0, text_color=_color(rgba), background_color=_color((0, 0, 0, 0.5))))
-    parts.append(texts.SerializeToString())
+    if overlay.texts:
+        # The texts in wire format too: the bytes protobuf writes for the same TextAnnotation
+        # messages (fields in number order, a proto3 double omitted when +0.0, an empty text
+        # omitted; tests/test_pipeline_encode.py checks them against the library's), ~10 us per
+        # text less, ~60 texts per 4-camera frame.
+        texts_no = ImageAnnotations.DESCRIPTOR.fields_by_name["texts"].number
+        head = _field_bytes(1, ts.SerializeToString())
+        background = _field_bytes(6, _color_bytes((0, 0, 0, 0.5)))
+        for pos, text, rgba in overlay.texts:
+            x, y = (float(v) for v in np.asarray(pos, float).reshape(2))
+            if not (math.isfinite(x) and math.isfinite(y)):
+                continue
+            body = head + _field_bytes(2, _double_field(1, x) + _double_field(2, y))
+            if text:
+                body += _field_bytes(3, str(text).encode("utf-8"))
+            parts.append(_field_bytes(texts_no, body + _TEXT_FONT + _field_bytes(5, _color_bytes(rgba)) + background))
     return b"".join(parts)
+
+
+_TEXT_FONT = bytes([(4 << 3) | 1]) + struct.pack("<d", 12.0)
+# TextAnnotation.font_size (field 4, a double) = 12.0, in wire format.
+
+
+def _double_field(number: int, value: float) -> bytes:
+    """A proto3 double field (wire type 1) as protobuf writes it: nothing for +0.0 (the default)."""
+    raw = struct.pack("<d", value)
+    return b"" if raw == bytes(8) else bytes([(number << 3) | 1]) + raw
+
+
+def _color_bytes(rgba: Sequence[float]) -> bytes:
+    return _color_bytes_of(tuple(float(v) for v in rgba))
+
+
+@functools.lru_cache(maxsize=256)
+def _color_bytes_of(rgba: tuple) -> bytes:
+    return _color_of(rgba).SerializeToString()
 
 
 def annotations_message(overlay: Overlay, t_ns: int):

@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import logging
 import math
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -160,10 +159,25 @@ class TemporalResult:
 
 
 def _nanmedian(a: np.ndarray, axis: int, keepdims: bool = False) -> np.ndarray:
-    """``np.nanmedian`` that gives NaN for an all-NaN slice without a warning."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        return np.nanmedian(a, axis=axis, keepdims=keepdims)
+    """``np.nanmedian`` that gives NaN for an all-NaN slice without a warning.
+
+    The same values as ``np.nanmedian`` (bit for bit: the mean of the two middle values, or the
+    middle value, of the sorted non-NaN ones, as numpy's masked median takes them for slices
+    shorter than 600), from one sort along the last axis: numpy goes through masked arrays
+    there, ~5x slower on the temporal pass's (F, pairs, J, 3) slopes.
+    """
+    x = np.moveaxis(np.asarray(a, dtype=float), axis, -1)
+    if x.shape[-1] == 0:
+        med = np.full(x.shape[:-1], np.nan)
+        return np.expand_dims(med, axis) if keepdims else med
+    s = np.sort(x, axis=-1)  # NaN sorted last
+    n = np.count_nonzero(~np.isnan(x), axis=-1)[..., None]
+    h = n // 2
+    lo = np.take_along_axis(s, np.where(n % 2 == 1, h, h - 1).clip(0), axis=-1)
+    hi = np.take_along_axis(s, h.clip(0, x.shape[-1] - 1), axis=-1)
+    with np.errstate(invalid="ignore"):
+        med = np.where(n > 0, (lo + hi) / 2.0, np.nan)[..., 0]
+    return np.expand_dims(med, axis) if keepdims else med
 
 
 def _frame_step(times_s: np.ndarray) -> float:

@@ -242,6 +242,17 @@ def pose_message(frame: int, t_ns: int, joints_m: np.ndarray, reasons: Sequence[
 
 def _json_safe(value: Any) -> Any:
     """Numbers, lists and dicts for JSON: NaN / inf -> null, numpy -> Python."""
+    # The exact built-in types first (a /metrics message has ~200 leaves per frame); everything
+    # else (numpy scalars and arrays, subclasses) takes the general path below, with the same results.
+    kind = type(value)
+    if kind is float:
+        return value if math.isfinite(value) else None
+    if kind is str or value is None or kind is int or kind is bool:
+        return value
+    if kind is dict:
+        return {k if type(k) is str else str(k): _json_safe(v) for k, v in value.items()}
+    if kind is list:
+        return [_json_safe(v) for v in value]
     if isinstance(value, dict):
         return {str(k): _json_safe(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):

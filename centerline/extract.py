@@ -837,11 +837,19 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
 
     pred_l = pred.tolist()
     paths = {int(t): _trace(pred_l, int(t), torso) for t in tips}
+    branches_of: dict[int, np.ndarray] = {}
+
     def branch(t: int) -> np.ndarray:
-        p = paths[t]
-        inside = np.nonzero(core[p])[0]
-        end = int(inside[0]) if inside.size else len(p) - 1
-        return p[: end + 1]
+        # Each tip's branch once (the head, leg and arm choices ask for it several times).
+        b = branches_of.get(t)
+        if b is None:
+            p = paths[t]
+            inside = np.flatnonzero(core[p])
+            end = int(inside[0]) if inside.size else len(p) - 1
+            b = branches_of[t] = p[: end + 1]
+        return b
+
+    attached: dict[int, float] = {}
 
     # The torso's axis: principal direction of the core skeleton pixels, pointing up. Limbs
     # attached below its middle are legs, above are arms (whatever their tips' heights).
@@ -858,8 +866,10 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
     mid = 0.5 * (float(proj.min()) + float(proj.max()))
 
     def attach(t: int) -> float:
-        b = branch(t)
-        return float((uv[b[-1]] - cc) @ axis) - mid
+        a = attached.get(t)
+        if a is None:
+            a = attached[t] = float((uv[branch(t)[-1]] - cc) @ axis) - mid
+        return a
 
     # Head: an upward, thick, short branch attached above the middle.
     head = None

@@ -620,6 +620,7 @@ def annotations_bytes(overlay: Overlay, t_ns: int) -> bytes:
     points_no = ImageAnnotations.DESCRIPTOR.fields_by_name["points"].number
     point_list_no = PointsAnnotation.DESCRIPTOR.fields_by_name["points"].number
     ts = _ts(t_ns)
+    ts_field = _field_bytes(1, ts.SerializeToString())
     parts: list[bytes] = []
     heads: dict[tuple, bytes] = {}
     for kind, items, thickness in ((PointsAnnotation.Type.LINE_STRIP, overlay.lines, 1.5),
@@ -650,25 +651,29 @@ def annotations_bytes(overlay: Overlay, t_ns: int) -> bytes:
             key = (kind, tuple(rgba))
             head = heads.get(key)
             if head is None:  # every skeleton branch of a view has the same header
-                head = heads[key] = PointsAnnotation(timestamp=ts, type=kind, thickness=thickness,
-                                                     outline_color=_color(rgba)).SerializeToString()
+                # = PointsAnnotation(timestamp=ts, type=kind, thickness=thickness,
+                # outline_color=rgba).SerializeToString(): the timestamp (field 1) first, then the
+                # rest, which is the same in every frame.
+                head = heads[key] = ts_field + _points_header(int(kind), float(thickness), tuple(float(v) for v in rgba))
             parts.append(_field_bytes(points_no, head + wire[end - n:end].tobytes()))
     if overlay.texts:
         # The texts in wire format too: the bytes protobuf writes for the same TextAnnotation
         # messages (fields in number order, a proto3 double omitted when +0.0, an empty text
         # omitted; tests/test_pipeline_encode.py checks them against the library's), ~10 us per
         # text less, ~60 texts per 4-camera frame.
-        texts_no = ImageAnnotations.DESCRIPTOR.fields_by_name["texts"].number
-        head = _field_bytes(1, ts.SerializeToString())
+        texts_tag = _varint((ImageAnnotations.DESCRIPTOR.fields_by_name["texts"].number << 3) | 2)
+        head = ts_field
+        tail = _TEXT_FONT
         background = _field_bytes(6, _color_bytes((0, 0, 0, 0.5)))
         for pos, text, rgba in overlay.texts:
             x, y = (float(v) for v in np.asarray(pos, float).reshape(2))
             if not (math.isfinite(x) and math.isfinite(y)):
                 continue
-            body = head + _field_bytes(2, _double_field(1, x) + _double_field(2, y))
-            if text:
-                body += _field_bytes(3, str(text).encode("utf-8"))
-            parts.append(_field_bytes(texts_no, body + _TEXT_FONT + _field_bytes(5, _color_bytes(rgba)) + background))
+            point = _double_field(1, x) + _double_field(2, y)
+            raw = str(text).encode("utf-8") if text else b""
+            body = b"".join((head, b"\x12", _varint(len(point)), point,
+                             (b"\x1a" + _varint(len(raw)) + raw) if raw else b"", tail, _color_field(rgba), background))
+            parts.append(texts_tag + _varint(len(body)) + body)
     return b"".join(parts)
 
 
@@ -680,6 +685,24 @@ def _double_field(number: int, value: float) -> bytes:
     """A proto3 double field (wire type 1) as protobuf writes it: nothing for +0.0 (the default)."""
     raw = struct.pack("<d", value)
     return b"" if raw == bytes(8) else bytes([(number << 3) | 1]) + raw
+
+
+@functools.lru_cache(maxsize=256)
+def _points_header(kind: int, thickness: float, rgba: tuple) -> bytes:
+    """A PointsAnnotation's type, outline colour and thickness, serialised (no timestamp, no points)."""
+    from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
+
+    return PointsAnnotation(type=kind, thickness=thickness, outline_color=_color(rgba)).SerializeToString()
+
+
+def _color_field(rgba: Sequence[float]) -> bytes:
+    """TextAnnotation.text_color (field 5) of a colour, in wire format."""
+    return _color_field_of(tuple(float(v) for v in rgba))
+
+
+@functools.lru_cache(maxsize=256)
+def _color_field_of(rgba: tuple) -> bytes:
+    return _field_bytes(5, _color_bytes_of(rgba))
 
 
 def _color_bytes(rgba: Sequence[float]) -> bytes:

@@ -256,7 +256,9 @@ def refine_boundary(mask: np.ndarray, image: np.ndarray, plate: np.ndarray, sigm
         # from the integral image (int32), as means per pixel like INTER_AREA's.
         masked = _pad(cv2.bitwise_and(img_box, img_box, mask=inner8), padded)
         # uint16 x 16: the 4 x 4 block means OpenCV's area resize returns are then exact sums.
-        blocks = cv2.resize(cv2.multiply(masked, 16, dtype=cv2.CV_16U), (ws, hs),
+        # (numpy's widening multiply: the same values as cv2.multiply(masked, 16, dtype=CV_16U),
+        # which takes a slow path for 3 channels and a scalar, ~10x the time.)
+        blocks = cv2.resize(masked.astype(np.uint16) * np.uint16(16), (ws, hs),
                             interpolation=cv2.INTER_AREA).astype(np.float32) * np.float32(1.0 / (q * q))
         counts = cv2.resize(_pad(cv2.multiply(inner8, q * q), padded), (ws, hs),
                             interpolation=cv2.INTER_AREA).astype(np.float32) * np.float32(1.0 / (q * q))

@@ -388,7 +388,9 @@ class PlateModel(_Tracked):
         x0, y0, x1, y1 = roi
         img8 = np.ascontiguousarray(image[y0:y1, x0:x1])
         gains = (float(gain[0]), float(gain[1]), float(gain[2]), 0.0) if cfg.gain_compensation else (1.0, 1.0, 1.0, 0.0)
-        plate = cv2.multiply(self._plate[y0:y1, x0:x1], gains)
+        # gain * plate per channel as a diagonal colour transform: the same float32 products as
+        # cv2.multiply by the scalar (the off-diagonal terms add exact zeros), in half its time.
+        plate = cv2.transform(self._plate[y0:y1, x0:x1], np.diag(np.asarray(gains[:3], np.float32)))
         plate8 = cv2.convertScaleAbs(plate)
         # |gain * plate|^2 from the cached per-channel squares: one weighted channel sum.
         g2 = np.square(np.asarray(gains[:3], np.float32)).reshape(1, 3)

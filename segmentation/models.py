@@ -390,11 +390,14 @@ class PlateModel(_Tracked):
         gains = (float(gain[0]), float(gain[1]), float(gain[2]), 0.0) if cfg.gain_compensation else (1.0, 1.0, 1.0, 0.0)
         # gain * plate per channel as a diagonal colour transform: the same float32 products as
         # cv2.multiply by the scalar (the off-diagonal terms add exact zeros), in half its time.
-        plate = cv2.transform(self._plate[y0:y1, x0:x1], np.diag(np.asarray(gains[:3], np.float32)))
+        raw = np.ascontiguousarray(self._plate[y0:y1, x0:x1])
+        plate = cv2.transform(raw, np.diag(np.asarray(gains[:3], np.float32)))
         plate8 = cv2.convertScaleAbs(plate)
-        # |gain * plate|^2 from the cached per-channel squares: one weighted channel sum.
+        # |gain * plate|^2 from the per-channel squares: one weighted channel sum. (The squares of
+        # the region, as _plate_sq3 holds them, from the copy just made: cheaper than reading
+        # the cached full-frame squares' region from memory.)
         g2 = np.square(np.asarray(gains[:3], np.float32)).reshape(1, 3)
-        plate_sq = cv2.transform(self._plate_sq3[y0:y1, x0:x1], g2)
+        plate_sq = cv2.transform(cv2.multiply(raw, raw), g2)
         fg, shadow = classify_region(img8, plate, sigma, cfg, plate_sigma=min(self._plate_sigma, sigma), plate8=plate8,
                                      plate_sq=plate_sq)
         previous = self._prev_mask[y0:y1, x0:x1] if self._prev_area else None

@@ -166,7 +166,8 @@ def _nanmedian(a: np.ndarray, axis: int, keepdims: bool = False) -> np.ndarray:
     shorter than 600), from one sort along the last axis: numpy goes through masked arrays
     there, ~5x slower on the temporal pass's (F, pairs, J, 3) slopes.
     """
-    x = np.moveaxis(np.asarray(a, dtype=float), axis, -1)
+    x = np.asarray(a)
+    x = np.moveaxis(x if x.dtype.kind == "f" else x.astype(float), axis, -1)  # float32 stays float32, as in numpy
     if x.shape[-1] == 0:
         med = np.full(x.shape[:-1], np.nan)
         return np.expand_dims(med, axis) if keepdims else med

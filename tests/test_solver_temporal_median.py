@@ -35,3 +35,16 @@ def test_nanmedian_of_all_nan_and_empty_slices_is_nan_without_warning() -> None:
     np.testing.assert_array_equal(_nanmedian(a, axis=1), [np.nan, 1.0, 3.0])  # pytest: warnings are errors
     assert _nanmedian(np.zeros((3, 0, 2)), axis=1).shape == (3, 2)
     assert np.isnan(_nanmedian(np.zeros((3, 0, 2)), axis=1, keepdims=True)).all()
+
+
+def test_nanmedian_keeps_numpys_dtype() -> None:
+    rng = np.random.default_rng(7)
+    a = rng.normal(size=(5, 9, 3)).astype(np.float32)
+    a[rng.random(a.shape) < 0.3] = np.nan
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        ref = np.nanmedian(a, axis=1)
+    got = _nanmedian(a, axis=1)
+    assert got.dtype == ref.dtype == np.float32
+    np.testing.assert_array_equal(got, ref)
+    np.testing.assert_array_equal(_nanmedian(np.array([[1, 2, 4]]), axis=1), [2.0])

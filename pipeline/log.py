@@ -37,11 +37,14 @@ from __future__ import annotations
 import contextlib
 import errno
 import functools
+import itertools
 import json
 import logging
 import math
 import os
+import struct
 import time
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator, Mapping, Sequence
@@ -239,6 +242,17 @@ def pose_message(frame: int, t_ns: int, joints_m: np.ndarray, reasons: Sequence[
 
 def _json_safe(value: Any) -> Any:
     """Numbers, lists and dicts for JSON: NaN / inf -> null, numpy -> Python."""
+    # The exact built-in types first (a /metrics message has ~200 leaves per frame); everything
+    # else (numpy scalars and arrays, subclasses) takes the general path below, with the same results.
+    kind = type(value)
+    if kind is float:
+        return value if math.isfinite(value) else None
+    if kind is str or value is None or kind is int or kind is bool:
+        return value
+    if kind is dict:
+        return {k if type(k) is str else str(k): _json_safe(v) for k, v in value.items()}
+    if kind is list:
+        return [_json_safe(v) for v in value]
     if isinstance(value, dict):
         return {str(k): _json_safe(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
@@ -460,18 +474,60 @@ def compressed_image(frame_id: str, t_ns: int, data: bytes, fmt: str):
     return CompressedImage(timestamp=_ts(t_ns), frame_id=frame_id, data=data, format=fmt)
 
 
-def encode_mask(mask: np.ndarray) -> bytes:
-    """PNG bytes (1-bit grayscale, decoded as 0 / 255) of a mask (H, W) bool."""
-    import cv2
+def _png_chunk(kind: bytes, data: bytes) -> bytes:
+    return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(data, zlib.crc32(kind)))
 
-    # A bilevel (1 bit per pixel) PNG: 5x quicker to encode than 8-bit at the same compression
-    # level and a third of the size; PNG decoders (browsers, Foxglove, cv2.imdecode) expand it to
-    # 8-bit 0 / 255.
-    m = np.ascontiguousarray(mask, dtype=bool).view(np.uint8) * np.uint8(255)
-    ok, buf = cv2.imencode(".png", m, [cv2.IMWRITE_PNG_BILEVEL, 1, cv2.IMWRITE_PNG_COMPRESSION, 1])
-    if not ok:  # pragma: no cover
-        raise RuntimeError("PNG encoding failed")
-    return buf.tobytes()
+
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_PNG_IEND = _png_chunk(b"IEND", b"")
+_PNG_IDAT_MAX = 8192
+"""Bytes of compressed data per IDAT chunk: libpng's (``PNG_ZBUF_SIZE``), so that the file is byte
+for byte what ``cv2.imencode(".png", m, [IMWRITE_PNG_BILEVEL, 1, IMWRITE_PNG_COMPRESSION, 1])`` writes."""
+
+
+def encode_mask(mask: np.ndarray) -> bytes:
+    """PNG bytes (1-bit grayscale, decoded as 0 / 255) of a mask (H, W) bool.
+
+    A bilevel (1 bit per pixel) PNG: PNG decoders (browsers, Foxglove, cv2.imdecode) expand it to
+    8-bit 0 / 255. Written here with numpy's ``packbits`` and zlib (level 1, no row filter):
+    the same bytes as OpenCV's bilevel PNG at compression level 1 (libpng: filter "none" for
+    bit depths below 8, its zlib window shrunk for small images, IDAT chunks of 8 KiB; checked
+    in tests/test_pipeline_encode.py), in a quarter of the CPU (0.08 against 0.33 ms for 640 x 480):
+    libpng spends its time packing the bytes to bits one pixel at a time.
+    """
+    m = np.ascontiguousarray(mask, dtype=bool)
+    if m.ndim != 2 or m.size == 0:
+        raise ValueError(f"a mask must be a non-empty (H, W) bool array, got shape {m.shape}")
+    H, W = m.shape
+    row = (W + 7) // 8 + 1
+    raw = np.zeros((H, row), np.uint8)  # each row: filter type 0 (none), then the packed bits
+    raw[:, 1:] = np.packbits(m, axis=1)
+    # libpng's png_deflate_claim: for at most 16 KiB of image data the window is the smallest
+    # power of two that holds the data and zlib's look-ahead (262 bytes), at least 2^9 (zlib's least).
+    size, wbits = H * row, 15
+    if size <= 16384:
+        while wbits > 9 and size + 262 <= 1 << (wbits - 1):
+            wbits -= 1
+    z = zlib.compressobj(1, zlib.DEFLATED, wbits)
+    data = z.compress(raw.data) + z.flush()
+    if size <= 16384:
+        # libpng's optimize_cmf: the zlib header then states the smallest window that holds the
+        # data (possibly below zlib's 2^9), its check bits recomputed.
+        cmf, cinfo = data[0], data[0] >> 4
+        half = 1 << (cinfo + 7)
+        if cmf & 0x0F == 8 and cinfo <= 7 and size <= half:
+            while True:
+                half >>= 1
+                cinfo -= 1
+                if not (cinfo > 0 and size <= half):
+                    break
+            cmf = (cmf & 0x0F) | (cinfo << 4)
+            flg = data[1] & 0xE0
+            flg += 0x1F - ((cmf << 8) + flg) % 0x1F
+            data = bytes((cmf, flg)) + data[2:]
+    ihdr = _png_chunk(b"IHDR", struct.pack(">IIBBBBB", W, H, 1, 0, 0, 0, 0))
+    idat = b"".join(_png_chunk(b"IDAT", data[i:i + _PNG_IDAT_MAX]) for i in range(0, len(data), _PNG_IDAT_MAX))
+    return _PNG_SIGNATURE + ihdr + idat + _PNG_IEND
 
 
 def encode_jpeg(image_bgr: np.ndarray, quality: int = 80) -> bytes:
@@ -507,6 +563,8 @@ class Overlay:
 
 
 def _varint(n: int) -> bytes:
+    if n < 0x80:
+        return _SMALL_VARINTS[n]
     out = bytearray()
     while True:
         b = n & 0x7F
@@ -516,6 +574,9 @@ def _varint(n: int) -> bytes:
         else:
             out.append(b)
             return bytes(out)
+
+
+_SMALL_VARINTS = tuple(bytes((i,)) for i in range(0x80))
 
 
 def _field_bytes(number: int, payload: bytes) -> bytes:
@@ -548,18 +609,18 @@ def _points_field(number: int, pts: np.ndarray) -> bytes:
 def annotations_bytes(overlay: Overlay, t_ns: int) -> bytes:
     """``foxglove.ImageAnnotations`` of an :class:`Overlay` (NaN points dropped), serialised.
 
-    The point lists are written straight in protobuf's wire format (:func:`_points_field`), the
-    rest (timestamps, colours, texts) by the protobuf library; concatenated serialised fields
-    form a valid message (protobuf appends repeated fields in order).
+    The point lists and the texts are written straight in protobuf's wire format
+    (:func:`_points_field`; the texts as the library writes them), the rest (timestamps, colours,
+    the annotations' headers) by the protobuf library; concatenated serialised fields form a
+    valid message (protobuf appends repeated fields in order).
     """
     from foxglove_schemas_protobuf.ImageAnnotations_pb2 import ImageAnnotations
-    from foxglove_schemas_protobuf.Point2_pb2 import Point2
     from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
-    from foxglove_schemas_protobuf.TextAnnotation_pb2 import TextAnnotation
 
     points_no = ImageAnnotations.DESCRIPTOR.fields_by_name["points"].number
     point_list_no = PointsAnnotation.DESCRIPTOR.fields_by_name["points"].number
     ts = _ts(t_ns)
+    ts_field = _field_bytes(1, ts.SerializeToString())
     parts: list[bytes] = []
     heads: dict[tuple, bytes] = {}
     for kind, items, thickness in ((PointsAnnotation.Type.LINE_STRIP, overlay.lines, 1.5),
@@ -569,18 +630,19 @@ def annotations_bytes(overlay: Overlay, t_ns: int) -> bytes:
             continue
         arrays = [np.asarray(pts, float).reshape(-1, 2) for pts, _ in items]
         if kind == PointsAnnotation.Type.LINE_LIST:
-            # A pair with a NaN end is dropped whole.
+            # A pair with a NaN end is dropped whole (every array has whole pairs, so the pairs
+            # of the concatenation are the arrays' pairs).
             arrays = [a[: len(a) // 2 * 2] for a in arrays]
-            keep = [np.repeat(np.isfinite(a.reshape(-1, 2, 2)).all(axis=(1, 2)), 2) for a in arrays]
             flat = np.concatenate(arrays)
-            ok = np.concatenate(keep)
+            ok = np.repeat(np.isfinite(flat.reshape(-1, 4)).all(axis=1), 2)
         else:
             flat = np.concatenate(arrays)
             ok = np.isfinite(flat).all(axis=1)
         # All the kind's points in wire format at once, each item a slice of it.
         wire = np.frombuffer(_points_field(point_list_no, flat[ok]), np.uint8).reshape(-1, _POINT2_WIRE.itemsize)
-        kept = np.r_[0, np.cumsum(ok)]
-        bounds = np.r_[0, np.cumsum([len(a) for a in arrays])]
+        kept = np.zeros(len(ok) + 1, np.int64)
+        np.cumsum(ok, out=kept[1:])
+        bounds = np.fromiter(itertools.accumulate((len(a) for a in arrays), initial=0), np.int64, len(arrays) + 1)
         ends = kept[bounds[1:]]
         counts = ends - kept[bounds[:-1]]
         for (_, rgba), n, end in zip(items, counts.tolist(), ends.tolist()):
@@ -589,18 +651,67 @@ def annotations_bytes(overlay: Overlay, t_ns: int) -> bytes:
             key = (kind, tuple(rgba))
             head = heads.get(key)
             if head is None:  # every skeleton branch of a view has the same header
-                head = heads[key] = PointsAnnotation(timestamp=ts, type=kind, thickness=thickness,
-                                                     outline_color=_color(rgba)).SerializeToString()
+                # = PointsAnnotation(timestamp=ts, type=kind, thickness=thickness,
+                # outline_color=rgba).SerializeToString(): the timestamp (field 1) first, then the
+                # rest, which is the same in every frame.
+                head = heads[key] = ts_field + _points_header(int(kind), float(thickness), tuple(float(v) for v in rgba))
             parts.append(_field_bytes(points_no, head + wire[end - n:end].tobytes()))
-    texts = ImageAnnotations()
-    for pos, text, rgba in overlay.texts:
-        pos = np.asarray(pos, float)
-        if not np.isfinite(pos).all():
-            continue
-        texts.texts.append(TextAnnotation(timestamp=ts, position=Point2(x=float(pos[0]), y=float(pos[1])), text=text,
-                                          font_size=12.0, text_color=_color(rgba), background_color=_color((0, 0, 0, 0.5))))
-    parts.append(texts.SerializeToString())
+    if overlay.texts:
+        # The texts in wire format too: the bytes protobuf writes for the same TextAnnotation
+        # messages (fields in number order, a proto3 double omitted when +0.0, an empty text
+        # omitted; tests/test_pipeline_encode.py checks them against the library's), ~10 us per
+        # text less, ~60 texts per 4-camera frame.
+        texts_tag = _varint((ImageAnnotations.DESCRIPTOR.fields_by_name["texts"].number << 3) | 2)
+        head = ts_field
+        tail = _TEXT_FONT
+        background = _field_bytes(6, _color_bytes((0, 0, 0, 0.5)))
+        for pos, text, rgba in overlay.texts:
+            x, y = (float(v) for v in np.asarray(pos, float).reshape(2))
+            if not (math.isfinite(x) and math.isfinite(y)):
+                continue
+            point = _double_field(1, x) + _double_field(2, y)
+            raw = str(text).encode("utf-8") if text else b""
+            body = b"".join((head, b"\x12", _varint(len(point)), point,
+                             (b"\x1a" + _varint(len(raw)) + raw) if raw else b"", tail, _color_field(rgba), background))
+            parts.append(texts_tag + _varint(len(body)) + body)
     return b"".join(parts)
+
+
+_TEXT_FONT = bytes([(4 << 3) | 1]) + struct.pack("<d", 12.0)
+# TextAnnotation.font_size (field 4, a double) = 12.0, in wire format.
+
+
+def _double_field(number: int, value: float) -> bytes:
+    """A proto3 double field (wire type 1) as protobuf writes it: nothing for +0.0 (the default)."""
+    raw = struct.pack("<d", value)
+    return b"" if raw == bytes(8) else bytes([(number << 3) | 1]) + raw
+
+
+@functools.lru_cache(maxsize=256)
+def _points_header(kind: int, thickness: float, rgba: tuple) -> bytes:
+    """A PointsAnnotation's type, outline colour and thickness, serialised (no timestamp, no points)."""
+    from foxglove_schemas_protobuf.PointsAnnotation_pb2 import PointsAnnotation
+
+    return PointsAnnotation(type=kind, thickness=thickness, outline_color=_color(rgba)).SerializeToString()
+
+
+def _color_field(rgba: Sequence[float]) -> bytes:
+    """TextAnnotation.text_color (field 5) of a colour, in wire format."""
+    return _color_field_of(tuple(float(v) for v in rgba))
+
+
+@functools.lru_cache(maxsize=256)
+def _color_field_of(rgba: tuple) -> bytes:
+    return _field_bytes(5, _color_bytes_of(rgba))
+
+
+def _color_bytes(rgba: Sequence[float]) -> bytes:
+    return _color_bytes_of(tuple(float(v) for v in rgba))
+
+
+@functools.lru_cache(maxsize=256)
+def _color_bytes_of(rgba: tuple) -> bytes:
+    return _color_of(rgba).SerializeToString()
 
 
 def annotations_message(overlay: Overlay, t_ns: int):

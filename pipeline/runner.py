@@ -143,6 +143,9 @@ class FrameWriter:
         self.temporal_counts: dict[str, int] = {"filled": 0, "removed": 0}
         self.silhouette = silhouette
         self.silhouette_counts: dict[str, int] = {}
+        # The last solved frame before the silhouette check (frame, (15, 3) joints): the steady-limb
+        # rule (SilhouetteOptions.steady_speed_m_s) compares each batch's first frame with it.
+        self._sil_previous: "tuple[int, np.ndarray] | None" = None
         self._frame_silhouette: dict[int, dict[str, int]] = {}  # held frames' counts, for /metrics
         # Left / right exchanged back across frames (solver.temporal.repair_swaps), its state
         # carried from batch to batch so that the result is the whole sequence's.
@@ -208,7 +211,10 @@ class FrameWriter:
             def solve_fn(o: Observations, independent: bool = False) -> Any:
                 return self.solve(o, rig, body, options=self.options, prior=None if independent else prior)
 
-            result = check_and_repair(obs, poses, rig, maps, solve_fn=solve_fn, options=self.silhouette)
+            raw_last = (int(batch[-1][0]), np.array(poses.joints_m[-1], float))
+            result = check_and_repair(obs, poses, rig, maps, solve_fn=solve_fn, options=self.silhouette,
+                                      previous=self._sil_previous, frame_step_s=self._dt)
+            self._sil_previous = raw_last
             poses = result.poses
             counts = [result.frame_counts(i) for i in range(len(batch))]
             for c_ in counts:

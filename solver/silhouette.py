@@ -128,6 +128,15 @@ class SilhouetteOptions:
         and no end point of the limb cannot veto it alone when at least N other views saw both its
         centre lines (that view's mask more likely lost the part: dark clothing taken as
         background or shadow). Off by default (measured in docs/silhouette.md).
+    steady_speed_m_s : float
+        0 (default): off. > 0: a limb that only one view's silhouette vetoes (every other view with
+        evidence passes it, at least ``steady_views`` of them) is kept when each of its three joints
+        moved at most this speed times the frame step since the previous frame's solve (a lone veto
+        of a limb the solver finds where it just was is more likely that view's mask having lost the
+        part, e.g. dark clothing taken for shadow, than a wrong limb: wrong limbs come from
+        labelling errors, which jump). m/s.
+    steady_views : int
+        Views with evidence, besides the vetoing one, that must pass a steady limb.
     check_torso : bool
         Also check the neck (its lines to both shoulders and the upper half of the spine, neck ->
         navel) and the pelvis (to both hips, lower half of the spine) of the solved frame; one that
@@ -141,11 +150,15 @@ class SilhouetteOptions:
     null: str = "limb"
     check_torso: bool = True
     lone_veto_views: int = 0
+    steady_speed_m_s: float = 1.5
+    steady_views: int = 2
 
     def __post_init__(self) -> None:
         bad = [v for v in self.variants if v not in VARIANTS]
         if bad:
             raise ValueError(f"unknown repair variant {bad[0]!r}; choose from {', '.join(VARIANTS)}")
+        if not (np.isfinite(self.steady_speed_m_s) and self.steady_speed_m_s >= 0):
+            raise ValueError(f"SilhouetteOptions.steady_speed_m_s is {self.steady_speed_m_s}; give a value >= 0")
         if self.null not in NULL_MODES:
             raise ValueError(f"SilhouetteOptions.null is {self.null!r}; choose one of {', '.join(NULL_MODES)}")
 
@@ -313,6 +326,31 @@ def _lone_vetoes(obs: Observations, per_view: np.ndarray, tau: float, n_views: i
     return fails & lone[..., None] & ~anything & (both.sum(axis=-1) >= n_views)[..., None]
 
 
+def _steady_vetoes(joints_m: np.ndarray, frames: np.ndarray, per_view: np.ndarray, tau: float, reach_m: float,
+                   min_views: int, previous: "tuple[int, np.ndarray] | None") -> np.ndarray:
+    """(F, 4, C) bool: lone vetoes of steady limbs (:attr:`SilhouetteOptions.steady_speed_m_s`).
+
+    ``joints_m`` (F, 15, 3) the solved joints of consecutive-or-not ``frames`` (F,); ``previous`` the
+    frame index and (15, 3) joints solved just before the first (None: unknown); ``reach_m`` how far
+    a joint may have moved in one frame step.
+    """
+    F = joints_m.shape[0]
+    prev = np.full_like(joints_m, np.nan)
+    step = np.zeros(F, bool)
+    if F > 1:
+        step[1:] = np.diff(frames) == 1
+        prev[1:] = joints_m[:-1]
+    if previous is not None and F and frames[0] - previous[0] == 1:
+        prev[0], step[0] = previous[1], True
+    moved = np.linalg.norm(joints_m[:, _LIMB_J] - prev[:, _LIMB_J], axis=-1)  # (F, 4, 3); NaN where unknown
+    with np.errstate(invalid="ignore"):
+        steady = step[:, None] & (moved <= reach_m).all(axis=-1)  # NaN compares False: unknown is not steady
+        fails = per_view > tau
+        passes = per_view <= tau
+    lone = (fails.sum(axis=-1) == 1) & (passes.sum(axis=-1) >= min_views)
+    return fails & (lone & steady)[..., None]
+
+
 def _worst(d: np.ndarray) -> np.ndarray:
     with np.errstate(invalid="ignore"):
         return np.fmax.reduce(d, axis=-1)
@@ -359,7 +397,8 @@ def _with_arrays(obs: Observations, seg: np.ndarray, pts: np.ndarray, frames: "n
 
 
 def check_and_repair(obs: Observations, poses: Poses, rig: Rig, maps: Sequence[Sequence["OutsideMap | None"]], *,
-                     solve_fn: Callable[..., Poses], options: SilhouetteOptions = SilhouetteOptions()) -> SilhouetteResult:
+                     solve_fn: Callable[..., Poses], options: SilhouetteOptions = SilhouetteOptions(),
+                     previous: "tuple[int, np.ndarray] | None" = None, frame_step_s: float = 1.0 / 30.0) -> SilhouetteResult:
     """Check every solved limb against the silhouettes; repair or null the ones that leave them.
 
     Parameters
@@ -377,6 +416,11 @@ def check_and_repair(obs: Observations, poses: Poses, rig: Rig, maps: Sequence[S
         body and options. ``independent=True`` for the repair variants (frames unrelated to each
         other: no sequence prior); the final re-solve of the changed batch gets ``False``.
     options : SilhouetteOptions
+    previous : (int, (15, 3) float64 array) or None
+        The frame index and the solved joints (as ``poses``: before this check) of the frame before
+        the first of ``obs``, for :attr:`SilhouetteOptions.steady_speed_m_s` across batches.
+    frame_step_s : float
+        Seconds from one frame index to the next (for ``steady_speed_m_s``).
 
     Returns
     -------
@@ -401,9 +445,15 @@ def check_and_repair(obs: Observations, poses: Poses, rig: Rig, maps: Sequence[S
     tau = max((options.tolerance_px(b) for b in blocks), default=np.inf)
     zeros = np.zeros(F, np.int64)
     ignore = None
-    if options.lone_veto_views > 0:
-        ignore = _lone_vetoes(obs, limb_outside_px(poses.joints_m, sub, maps, samples=options.samples),
-                              options.tolerance_px(min(blocks)) if blocks else np.inf, options.lone_veto_views)
+    if options.lone_veto_views > 0 or options.steady_speed_m_s > 0:
+        per_view0 = limb_outside_px(poses.joints_m, sub, maps, samples=options.samples)
+        tau_min = options.tolerance_px(min(blocks)) if blocks else np.inf
+        ignore = np.zeros(per_view0.shape, bool)
+        if options.lone_veto_views > 0:
+            ignore |= _lone_vetoes(obs, per_view0, tau_min, options.lone_veto_views)
+        if options.steady_speed_m_s > 0:
+            ignore |= _steady_vetoes(poses.joints_m, np.asarray(obs.frames), per_view0, tau_min,
+                                     options.steady_speed_m_s * frame_step_s, options.steady_views, previous)
     chain0 = _chain_outside(poses.joints_m, sub, maps, options.samples, ignore)  # (F, 4, P)
     score0 = _worst(chain0)
     checked = np.isfinite(score0).sum(axis=1).astype(np.int64)

@@ -258,3 +258,78 @@ def test_a_view_that_lost_the_part_vetoes_unless_lone_vetoes_are_set_aside():
     lenient = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig), options=SilhouetteOptions(lone_veto_views=3))
     assert lenient.nulled.sum() <= strict.nulled.sum() - 4
     assert np.array_equal(lenient.poses.joints_m[:, leg], poses.joints_m[:, leg])
+
+
+def _walking_lost_shank(n=5, step_m=0.01, seed=5):
+    """One upright pose translated by ``step_m`` per frame (a steady limb), cam0's mask without the
+    left shank in every frame (dark trousers taken for shadow); exact observations."""
+    rng = np.random.default_rng(seed)
+    rig = random_rig(rng, 5)
+    params, _ = sample_poses(DEFAULT_BODY, 1, rng, "upright")
+    truth = forward(DEFAULT_BODY, params)[0][None] + np.arange(n)[:, None, None] * np.array([step_m, 0.0, 0.0])
+    masks = _masks(rig, truth)
+    cam = rig.cameras[0]
+    for f in range(n):
+        uv = cam.project(truth[f])
+        shank = np.zeros_like(masks[f][0], np.uint8)
+        a, b = uv[J["left_ankle"]], uv[J["left_knee"]]
+        b = a + 0.8 * (b - a)
+        cv2.line(shank, tuple(np.round(a).astype(int)), tuple(np.round(b).astype(int)), 1, 40)
+        masks[f][0] &= ~shank.astype(bool)
+    obs = exact_observations(rig, truth)
+    return rig, truth, obs, _maps(masks)
+
+
+def test_a_steady_limb_that_one_view_alone_vetoes_is_kept():
+    """The leg moves 10 mm per frame (0.3 m/s at 30 fps) and only cam0's silhouette (which lost the
+    shank) objects: with the default ``steady_speed_m_s`` it is kept from the second frame on (the
+    first has no previous frame), in the first too when the previous batch's last frame is given;
+    with the rule off, or with the frames not consecutive, it is nulled as before."""
+    rig, truth, obs, maps = _walking_lost_shank()
+    poses = solve(obs, rig, DEFAULT_BODY)
+    leg = [J[n] for n in LIMB_JOINTS["left_leg"]]
+    assert np.nanmax(_err(poses, truth)[:, leg]) < 1e-6
+    tau = SilhouetteOptions().tolerance_px(BLOCK)
+    out = limb_outside_px(poses.joints_m, rig, maps)[:, LIMBS.index("left_leg")]
+    assert np.all(out[:, 0] > tau) and not np.any(out[:, 1:] > tau)  # cam0 alone objects, every frame
+
+    off = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig), options=SilhouetteOptions(steady_speed_m_s=0.0))
+    assert np.isnan(off.poses.joints_m[:, leg]).all()
+    on = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig))
+    assert np.isnan(on.poses.joints_m[0, leg]).all()  # no previous frame: no evidence of steadiness
+    assert np.array_equal(on.poses.joints_m[1:, leg], poses.joints_m[1:, leg])
+    assert on.nulled.tolist() == [1, 0, 0, 0, 0]
+    before = (int(obs.frames[0]) - 1, truth[0] - np.array([0.01, 0.0, 0.0]))
+    carried = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig), previous=before)
+    assert np.array_equal(carried.poses.joints_m[:, leg], poses.joints_m[:, leg])
+    stale = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig), previous=(int(obs.frames[0]) - 2, before[1]))
+    assert np.isnan(stale.poses.joints_m[0, leg]).all()  # a frame missing in between: not the previous frame
+
+    apart = Observations(obs.cameras, obs.frames * 2, obs.segments_px, obs.points_px)  # every other frame
+    gaps = check_and_repair(apart, poses, rig, maps, solve_fn=_solve_fn(rig))
+    assert np.isnan(gaps.poses.joints_m[:, leg]).all()
+
+
+def test_a_fast_or_twice_vetoed_limb_is_not_excused_as_steady():
+    """The same leg moving 80 mm per frame (2.4 m/s at 30 fps) is nulled; at 10 mm per frame but with
+    cam1's silhouette losing the shank too (two views object) it is nulled as well."""
+    rig, truth, obs, maps = _walking_lost_shank(step_m=0.08)
+    poses = solve(obs, rig, DEFAULT_BODY)
+    leg = [J[n] for n in LIMB_JOINTS["left_leg"]]
+    fast = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig))
+    assert np.isnan(fast.poses.joints_m[:, leg]).all()
+    rig, truth, obs, maps = _walking_lost_shank()
+    cam = rig.cameras[1]
+    for f, row in enumerate(maps):
+        uv = cam.project(truth[f])
+        m = np.zeros(cam.size[::-1], np.uint8)
+        a, b = uv[J["left_ankle"]], uv[J["left_knee"]]
+        cv2.line(m, tuple(np.round(a).astype(int)), tuple(np.round(a + 0.8 * (b - a)).astype(int)), 1, 40)
+        mask = _masks(rig, truth[f:f + 1])[0][1] & ~m.astype(bool)
+        row[1] = outside_map(mask, BLOCK)
+    poses = solve(obs, rig, DEFAULT_BODY)
+    out = limb_outside_px(poses.joints_m, rig, maps)[:, LIMBS.index("left_leg")]
+    tau = SilhouetteOptions().tolerance_px(BLOCK)
+    assert np.all((out[:, :2] > tau).sum(axis=1) == 2)
+    twice = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig))
+    assert np.isnan(twice.poses.joints_m[1:, leg]).all()

@@ -137,6 +137,13 @@ class SilhouetteOptions:
         labelling errors, which jump). m/s.
     steady_views : int
         Views with evidence, besides the vetoing one, that must pass a steady limb.
+    steady_partner_pairs : tuple of str
+        Pairs (``"arms"``, ``"legs"``) whose limb is not excused as steady while the other limb of
+        the pair fails in some view: both legs inconsistent is the signature of their left / right
+        mixed up where they pass each other (steady as well, since the labeller keeps the mix-up
+        for frames). Default ``("legs",)``: with ``()`` the leg swaps kept raised the swapped frames
+        on the development seeds (6.2 -> 6.6 %), with ``("arms", "legs")`` the arms gained nothing
+        but lost coverage (docs/silhouette.md, session 5).
     check_torso : bool
         Also check the neck (its lines to both shoulders and the upper half of the spine, neck ->
         navel) and the pelvis (to both hips, lower half of the spine) of the solved frame; one that
@@ -152,6 +159,7 @@ class SilhouetteOptions:
     lone_veto_views: int = 0
     steady_speed_m_s: float = 1.5
     steady_views: int = 2
+    steady_partner_pairs: tuple[str, ...] = ("legs",)
 
     def __post_init__(self) -> None:
         bad = [v for v in self.variants if v not in VARIANTS]
@@ -159,6 +167,9 @@ class SilhouetteOptions:
             raise ValueError(f"unknown repair variant {bad[0]!r}; choose from {', '.join(VARIANTS)}")
         if not (np.isfinite(self.steady_speed_m_s) and self.steady_speed_m_s >= 0):
             raise ValueError(f"SilhouetteOptions.steady_speed_m_s is {self.steady_speed_m_s}; give a value >= 0")
+        bad_pairs = [p for p in self.steady_partner_pairs if p not in ("arms", "legs")]
+        if bad_pairs:
+            raise ValueError(f"SilhouetteOptions.steady_partner_pairs holds {bad_pairs[0]!r}; choose from 'arms', 'legs'")
         if self.null not in NULL_MODES:
             raise ValueError(f"SilhouetteOptions.null is {self.null!r}; choose one of {', '.join(NULL_MODES)}")
 
@@ -327,12 +338,14 @@ def _lone_vetoes(obs: Observations, per_view: np.ndarray, tau: float, n_views: i
 
 
 def _steady_vetoes(joints_m: np.ndarray, frames: np.ndarray, per_view: np.ndarray, tau: float, reach_m: float,
-                   min_views: int, previous: "tuple[int, np.ndarray] | None") -> np.ndarray:
+                   min_views: int, previous: "tuple[int, np.ndarray] | None",
+                   partner_pairs: tuple[str, ...] = ()) -> np.ndarray:
     """(F, 4, C) bool: lone vetoes of steady limbs (:attr:`SilhouetteOptions.steady_speed_m_s`).
 
     ``joints_m`` (F, 15, 3) the solved joints of consecutive-or-not ``frames`` (F,); ``previous`` the
     frame index and (15, 3) joints solved just before the first (None: unknown); ``reach_m`` how far
-    a joint may have moved in one frame step.
+    a joint may have moved in one frame step; ``partner_pairs`` the pairs (``"arms"``, ``"legs"``)
+    whose limbs are not excused while the other limb of the pair fails in some view.
     """
     F = joints_m.shape[0]
     prev = np.full_like(joints_m, np.nan)
@@ -348,6 +361,11 @@ def _steady_vetoes(joints_m: np.ndarray, frames: np.ndarray, per_view: np.ndarra
         fails = per_view > tau
         passes = per_view <= tau
     lone = (fails.sum(axis=-1) == 1) & (passes.sum(axis=-1) >= min_views)
+    if partner_pairs:
+        # Both limbs of a pair inconsistent with the silhouettes: the pair's left / right mixed up
+        # (legs passing each other), which is steady too; not a lost part.
+        paired = np.array([("arms" in partner_pairs)] * 2 + [("legs" in partner_pairs)] * 2)
+        lone &= ~(paired & fails[:, _PARTNER].any(axis=-1))
     return fails & (lone & steady)[..., None]
 
 
@@ -453,7 +471,8 @@ def check_and_repair(obs: Observations, poses: Poses, rig: Rig, maps: Sequence[S
             ignore |= _lone_vetoes(obs, per_view0, tau_min, options.lone_veto_views)
         if options.steady_speed_m_s > 0:
             ignore |= _steady_vetoes(poses.joints_m, np.asarray(obs.frames), per_view0, tau_min,
-                                     options.steady_speed_m_s * frame_step_s, options.steady_views, previous)
+                                     options.steady_speed_m_s * frame_step_s, options.steady_views, previous,
+                                     options.steady_partner_pairs)
     chain0 = _chain_outside(poses.joints_m, sub, maps, options.samples, ignore)  # (F, 4, P)
     score0 = _worst(chain0)
     checked = np.isfinite(score0).sum(axis=1).astype(np.int64)

@@ -260,9 +260,9 @@ def test_a_view_that_lost_the_part_vetoes_unless_lone_vetoes_are_set_aside():
     assert np.array_equal(lenient.poses.joints_m[:, leg], poses.joints_m[:, leg])
 
 
-def _walking_lost_shank(n=5, step_m=0.01, seed=5):
+def _walking_lost_shank(n=5, step_m=0.01, seed=5, sides=("left",)):
     """One upright pose translated by ``step_m`` per frame (a steady limb), cam0's mask without the
-    left shank in every frame (dark trousers taken for shadow); exact observations."""
+    shanks of ``sides`` in every frame (dark trousers taken for shadow); exact observations."""
     rng = np.random.default_rng(seed)
     rig = random_rig(rng, 5)
     params, _ = sample_poses(DEFAULT_BODY, 1, rng, "upright")
@@ -272,9 +272,10 @@ def _walking_lost_shank(n=5, step_m=0.01, seed=5):
     for f in range(n):
         uv = cam.project(truth[f])
         shank = np.zeros_like(masks[f][0], np.uint8)
-        a, b = uv[J["left_ankle"]], uv[J["left_knee"]]
-        b = a + 0.8 * (b - a)
-        cv2.line(shank, tuple(np.round(a).astype(int)), tuple(np.round(b).astype(int)), 1, 40)
+        for side in sides:
+            a, b = uv[J[f"{side}_ankle"]], uv[J[f"{side}_knee"]]
+            b = a + 0.8 * (b - a)
+            cv2.line(shank, tuple(np.round(a).astype(int)), tuple(np.round(b).astype(int)), 1, 40)
         masks[f][0] &= ~shank.astype(bool)
     obs = exact_observations(rig, truth)
     return rig, truth, obs, _maps(masks)
@@ -333,3 +334,19 @@ def test_a_fast_or_twice_vetoed_limb_is_not_excused_as_steady():
     assert np.all((out[:, :2] > tau).sum(axis=1) == 2)
     twice = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig))
     assert np.isnan(twice.poses.joints_m[1:, leg]).all()
+
+
+def test_steady_legs_are_not_excused_while_the_other_leg_fails_too():
+    """cam0 lost both shanks: each leg alone fails in cam0 only, but both legs failing is also the
+    signature of their left / right mixed up, so by default (``steady_partner_pairs=("legs",)``)
+    neither is excused; with ``()`` both are kept from the second frame on."""
+    rig, truth, obs, maps = _walking_lost_shank(sides=("left", "right"))
+    poses = solve(obs, rig, DEFAULT_BODY)
+    legs = [J[n] for n in LIMB_JOINTS["left_leg"] + LIMB_JOINTS["right_leg"]]
+    assert np.nanmax(_err(poses, truth)[:, legs]) < 1e-6
+    default = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig))
+    assert np.isnan(default.poses.joints_m[:, legs]).all()
+    free = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig), options=SilhouetteOptions(steady_partner_pairs=()))
+    assert np.array_equal(free.poses.joints_m[1:, legs], poses.joints_m[1:, legs])
+    with pytest.raises(ValueError, match="steady_partner_pairs"):
+        SilhouetteOptions(steady_partner_pairs=("hands",))

@@ -229,6 +229,9 @@ class FrameWriter:
                 ref, ref_t = st.ref_m.copy(), st.ref_t.copy()
                 ref[moved], ref_t[moved] = st.ref_m[perm][moved], st.ref_t[perm][moved]
                 self._swap_state = dataclasses.replace(st, ref_m=ref, ref_t=ref_t)
+        if self._sil_previous is not None and self._sil_previous[0] >= first:
+            # The steady-limb rule compares the next batch with this frame: in the new labels too.
+            self._sil_previous = (self._sil_previous[0], self._sil_previous[1][perm])
         self.relabel_counts[kind + "s"] += n
 
     def flush(self) -> None:

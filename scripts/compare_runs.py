@@ -16,11 +16,10 @@ Usage (from anywhere; the trees are given explicitly)::
 A session may carry ``:START:STOP`` (passed as ``--frames START:STOP``). Prints one markdown
 row per session; exit status 1 when any /pose differs beyond ``--tol`` metres or in its nulls.
 
-``--workers 1`` makes the comparison exact: with worker processes the main process solves the
-frames labelled so far when the oldest has waited 0.5 s for the workers (``FrameWriter.flush_stale``),
-so the solver's batch boundaries, and with them the batch-carried choices (sequence prior,
-silhouette repair, temporal windows), depend on the machine's load: two runs of the *same* tree
-can differ in a few frames. In one process the batches are always ``--batch`` frames.
+Since 6c5c885 the solver's batches are ``--batch`` frames counted from the first frame whatever
+the timing, so two runs of one tree give the same /pose with worker processes too (before, the
+main process cut batches short when the workers were slow, and the batch-carried choices then
+depended on the machine's load; ``--workers 1`` was needed for an exact comparison).
 """
 from __future__ import annotations
 

@@ -199,6 +199,24 @@ class CenterlineConfig:
         mislabelled too (:attr:`FrameObservation.relabelled`), but not past a link weaker than
         this (|vote| <= 0.4: arms right in 91 % at 0.2-0.4, 99 % above): such a link may itself
         have been the mistake.
+    relabel_map : {"off", "redecided", "always"}
+        Session 5 (H5): which earlier frames a frame redoes, by the most likely start of the
+        mistake over the last ``relabel_window`` frames (each frame's anatomy and continuity
+        link as log-odds; see ``Labeller._relabel_map``). "redecided": frames whose labels were
+        just re-decided (provisional or established); "always": every frame (a fixed-lag
+        smoother); "off": session 5 H2's rule (provisional re-decisions, back to the chain's
+        start or the last link under ``relabel_link``).
+    relabel_window : int
+        Frames looked back (H5): the runner holds the solver's batch plus the temporal lag
+        (13 frames at 30 fps); frames it no longer holds are not redone anyway.
+    relabel_logodds : (float, float)
+        H5: the log-odds that a frame's labels are right given its anatomy vote *a*,
+        ``w_a tanh(|a| / 0.3)``, and its continuity link *c*, ``min(w_c |c|, 6)`` (w_a, w_c). Fitted
+        to the reliabilities measured on the 24 dev sessions (seeds 9505 / 9404 / 9222): anatomy
+        |a| < 0.05 / 0.05-0.1 / 0.1-0.2 / 0.2-0.3 / 0.3-0.5 / > 0.5 right in 63-71 / 70-81 / 85-87 /
+        93-96 / 92-93 / 97-98 % (log-odds 0.5-0.9, 0.8-1.5, 1.7-1.8, 2.5-3.0, 2.4, 3.6-4.0); arms'
+        continuity 0.05-0.2 / 0.2-0.3 / 0.3-0.4 / 0.4-0.6 / > 0.6 in 80-86 / 88 / 94 / 97 / 100 %
+        (1.2-1.5, 1.9, 2.4, 3.4, 5.7), the legs' a little more.
     """
 
     subject_height_m: float | None = None
@@ -251,6 +269,9 @@ class CenterlineConfig:
     weak_link: float | None = 0.2
     single_root_navel: bool = True
     relabel_link: float = 0.4
+    relabel_map: str = "redecided"
+    relabel_window: int = 15
+    relabel_logodds: tuple[float, float] = (4.0, 8.0)
 
 
 __all__ = ["CenterlineConfig"]

@@ -141,6 +141,8 @@ class Labeller:
         self._chain_start: dict[str, int] = {}
         self._relabel: dict[str, int] = {}
         self._unsure_since: dict[str, int] = {}
+        # Per kind: recent frames' [anatomy, link] log-odds for the labels they were given (H5).
+        self._history: dict[str, dict[int, list[float]]] = {}
 
     def reset(self) -> None:
         """Forget the previous frame (e.g. after a cut)."""
@@ -154,6 +156,7 @@ class Labeller:
         self._chain_start.clear()
         self._relabel.clear()
         self._unsure_since.clear()
+        self._history.clear()
         self._prev_frame = None
 
     # -- geometry -----------------------------------------------------------------------------------
@@ -699,9 +702,16 @@ class Labeller:
         decision is held by continuity until the decayed contrary evidence passes
         ``evidence_flip`` (5-9 frames in the e2e bench), though the frames since had said so.
         """
-        clear = self.config.provisional_clear
         own, hips = self._anatomy_parts(kind, fits, body_cues)
         cont = self._continuity(kind, fits) if continuous else 0.0
+        out = self._decide(kind, own, hips, cont)
+        if self.config.relabel_map != "off":
+            self._relabel_map(kind, own + hips, cont, out)
+        return out
+
+    def _decide(self, kind: str, own: float, hips: float, cont: float) -> tuple[bool, str]:
+        """:meth:`_global_swap`'s decision from this frame's anatomy votes and continuity."""
+        clear = self.config.provisional_clear
         swapped, why = self._swap_rule(kind, own, hips, cont)
         if abs(cont) <= self.config.relabel_link:
             # A link this weak may itself be the mistake: earlier frames are not redone past it.
@@ -752,6 +762,48 @@ class Labeller:
             sign = -1.0 if out[0] else 1.0
             self._provisional[kind] = [sign * s_own, sign * s_hips]
         return out
+
+    def _relabel_map(self, kind: str, anat: float, cont: float, out: tuple[bool, str]) -> None:
+        """Which of the recent frames to redo (session 5, H5): the most likely start of a mistake.
+
+        Each frame of the last ``relabel_window`` is kept with two log-odds for the labels it
+        was given (``relabel_logodds``, fitted to the measured reliabilities): its anatomy vote's
+        (``4 tanh(|a| / 0.3)``, + when it agrees) and its continuity link's (``8 |c|``, at most 6,
+        + when the labels follow it). Exchanging the labels of frames
+        k .. now-1 (the current frame's stay) changes the log-likelihood by
+        ``-sum(anatomy[k:now]) - link[k] - link[now]``: the block's anatomy turns, the links at
+        both its ends turn. The best k (gain > 0) is reported (:attr:`FrameObservation.relabelled`)
+        and the history turns with it. In mode "redecided" only frames whose labels were just
+        re-decided look back (the current frame's link was just broken, so that block
+        starts where the evidence turned, not at a fixed link threshold); in "always" every frame
+        does (a fixed-lag smoother over the frames the runner still holds).
+        """
+        swapped, why = out
+        hist = self._history.setdefault(kind, {})
+        frame = self._frame
+        wa, wl = self.config.relabel_logodds
+        a_lo = wa * math.tanh(abs(anat) / 0.3) * (1.0 if (anat > 0.0) == (not swapped) else -1.0) if anat != 0.0 else 0.0
+        l_lo = min(wl * abs(cont), 6.0) * (1.0 if (cont >= 0.0) == (not swapped) else -1.0) if cont != 0.0 else 0.0
+        hist[frame] = [a_lo, l_lo]
+        for f in [f for f in hist if f <= frame - self.config.relabel_window]:
+            del hist[f]
+        self._relabel.pop(kind, None)
+        if self.config.relabel_map == "redecided" and not why.startswith("left/right re-decided"):
+            return
+        best, best_k, block = 0.0, frame, 0.0
+        k = frame - 1
+        while k in hist and frame - k < self.config.relabel_window:
+            block += hist[k][0]
+            gain = -block - hist[k][1] - hist[frame][1]
+            if gain > best:
+                best, best_k = gain, k
+            k -= 1
+        if best_k < frame:
+            for f in range(best_k, frame):
+                hist[f][0] = -hist[f][0]
+            hist[best_k][1] = -hist[best_k][1]
+            hist[frame][1] = -hist[frame][1]
+            self._relabel[kind] = best_k
 
     def _swap_rule(self, kind: str, own: float, hips: float, cont: float) -> tuple[bool, str]:
         """Whether fits[1] (not fits[0]) is the left limb, and a note when the cues are weak,

@@ -53,7 +53,8 @@ def test_a_link_under_relabel_link_bounds_the_frames_redone():
     """Frames are redone back to the chain's start only across links clearer than
     ``relabel_link`` (right in 99-100 % of the dev frames); a link of 0.3 inside the chain may be
     the mistake itself, so the frames before it are left alone."""
-    lab = Labeller(random_rig(np.random.default_rng(4), 4), BODY, config=CenterlineConfig(weak_link=0.2))
+    lab = Labeller(random_rig(np.random.default_rng(4), 4), BODY,
+                   config=CenterlineConfig(weak_link=0.2, relabel_map="off"))
     fits = _blank_fits()
     plan = [(None, 0.1), (0.9, 0.0), (0.3, 0.0), (0.9, -0.5)]
     for f, (cont, anat) in enumerate(plan):
@@ -64,6 +65,63 @@ def test_a_link_under_relabel_link_bounds_the_frames_redone():
         swapped, why = lab._global_swap("leg", fits, {}, cont is not None)
     assert swapped is True and why.startswith("left/right re-decided")
     assert lab._relabel == {"leg": 2}                 # not 0: the 0.3 link at frame 2 is the bound
+
+
+def _play(config, plan):
+    """Run *plan* [(continuity or None, anatomy)] through a labeller's left / right decision
+    (blank fits); returns the labeller and, per frame, (swapped, why, the frames reported)."""
+    lab = Labeller(random_rig(np.random.default_rng(5), 4), BODY, config=config)
+    fits = _blank_fits()
+    out = []
+    for f, (cont, anat) in enumerate(plan):
+        lab._frame = f
+        lab._relabel.clear()
+        lab._continuity = lambda kind, fits, c=cont: c
+        lab._anatomy_parts = lambda kind, fits, cues, a=anat: (a, 0.0)
+        swapped, why = lab._global_swap("leg", fits, {}, cont is not None)
+        out.append((swapped, why, dict(lab._relabel)))
+    return lab, out
+
+
+def test_a_redecision_redoes_back_to_the_likeliest_mistake():
+    """H5: the frames a re-decision redoes start where the evidence says the mistake began. Here
+    a 0.05 link at frame 2 (right in ~65 % of such frames) is followed by a 0.3 link at frame 3
+    (right in 91-100 %); the anatomy of frames 2-5 contradicts the labels. H2's rule stops at the
+    0.3 link (under ``relabel_link``); the likeliest start is the weaker link before it."""
+    plan = [(None, 0.5), (0.9, 0.5), (0.05, -0.2), (0.3, -0.2), (0.9, -0.2), (0.9, -0.2), (0.9, -0.3),
+            (0.9, -0.3)]
+    _, old = _play(CenterlineConfig(relabel_map="off"), plan)
+    _, new = _play(CenterlineConfig(), plan)
+    f_old = next(f for f, (_, why, _) in enumerate(old) if why.startswith("left/right re-decided"))
+    f_new = next(f for f, (_, why, _) in enumerate(new) if why.startswith("left/right re-decided"))
+    assert f_old == f_new
+    assert old[f_old][2] == {"leg": 3}
+    assert new[f_new][2] == {"leg": 2}
+
+
+def test_an_established_redecision_redoes_frames_too():
+    """H5: re-decisions of established labels (the decayed evidence / t test) report frames too;
+    H2's rule reported only provisional ones."""
+    plan = [(None, 0.9)] + [(0.9, 0.9)] * 3 + [(0.1, 0.0)] + [(0.9, -0.6)] * 8
+    cfg = dict(weak_link=None)
+    _, old = _play(CenterlineConfig(relabel_map="off", **cfg), plan)
+    _, new = _play(CenterlineConfig(**cfg), plan)
+    f = next(f for f, (_, why, _) in enumerate(new) if why.startswith("left/right re-decided"))
+    assert new[f][1] == old[f][1] == "left/right re-decided: anatomy contradicted continuity"
+    assert old[f][2] == {}
+    assert new[f][2] == {"leg": 4}                    # the 0.1 link at frame 4 was the mistake
+
+
+def test_always_redoes_a_block_between_two_weak_links():
+    """H5, mode "always": a block of frames between two weak links whose anatomy contradicts its
+    labels is redone when the second link comes, though the current frame's labels stand."""
+    plan = [(None, 0.5), (0.9, 0.5), (0.9, 0.5), (0.05, -0.1), (0.9, -0.1), (0.9, -0.1), (-0.05, 0.1),
+            (0.9, 0.1)]
+    _, out = _play(CenterlineConfig(relabel_map="always"), plan)
+    reported = [(f, r) for f, (_, _, r) in enumerate(out) if r]
+    assert reported == [(6, {"leg": 3})]
+    _, red = _play(CenterlineConfig(), plan)
+    assert not any(r for _, _, r in red)              # nothing re-decided: nothing redone
 
 
 def _arm_fits(x0, x1, bend):

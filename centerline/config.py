@@ -199,13 +199,12 @@ class CenterlineConfig:
         mislabelled too (:attr:`FrameObservation.relabelled`), but not past a link weaker than
         this (|vote| <= 0.4: arms right in 91 % at 0.2-0.4, 99 % above): such a link may itself
         have been the mistake.
-    relabel_map : {"off", "redecided", "always"}
-        Session 5 (H5): which earlier frames a frame redoes, by the most likely start of the
-        mistake over the last ``relabel_window`` frames (each frame's anatomy and continuity
-        link as log-odds; see ``Labeller._relabel_map``). "redecided": frames whose labels were
-        just re-decided (provisional or established); "always": every frame (a fixed-lag
-        smoother); "off": session 5 H2's rule (provisional re-decisions, back to the chain's
-        start or the last link under ``relabel_link``).
+    relabel_map : {"redecided", "off"}
+        Session 5 (H5): which earlier frames a re-decision (provisional or established) redoes:
+        "redecided", those from the most likely start of the mistake over the last
+        ``relabel_window`` frames (each frame's anatomy and continuity link as log-odds; see
+        ``Labeller._relabel_map``); "off": session 5 H2's rule (provisional re-decisions only,
+        back to the chain's start or the last link under ``relabel_link``).
     relabel_window : int
         Frames looked back (H5): the runner holds the solver's batch plus the temporal lag
         (13 frames at 30 fps); frames it no longer holds are not redone anyway.

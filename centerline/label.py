@@ -773,10 +773,12 @@ class Labeller:
         k .. now-1 (the current frame's stay) changes the log-likelihood by
         ``-sum(anatomy[k:now]) - link[k] - link[now]``: the block's anatomy turns, the links at
         both its ends turn. The best k (gain > 0) is reported (:attr:`FrameObservation.relabelled`)
-        and the history turns with it. In mode "redecided" only frames whose labels were just
-        re-decided look back (the current frame's link was just broken, so that block
-        starts where the evidence turned, not at a fixed link threshold); in "always" every frame
-        does (a fixed-lag smoother over the frames the runner still holds).
+        and the history turns with it. Only frames whose labels were just re-decided look back:
+        the block then starts where the evidence says the mistake began, not at a fixed link
+        threshold. (Looking back from every frame, a fixed-lag smoother, was tried: consecutive
+        frames' anatomy errors are not independent, e.g. knee bends read backwards in a whole
+        stretch of a T-pose, and such stretches were "corrected" into swaps: 14 -> 36 swapped
+        frames on the dev replay, 18 with a margin of one clear vote.)
         """
         swapped, why = out
         hist = self._history.setdefault(kind, {})
@@ -788,7 +790,7 @@ class Labeller:
         for f in [f for f in hist if f <= frame - self.config.relabel_window]:
             del hist[f]
         self._relabel.pop(kind, None)
-        if self.config.relabel_map == "redecided" and not why.startswith("left/right re-decided"):
+        if not why.startswith("left/right re-decided"):
             return
         best, best_k, block = 0.0, frame, 0.0
         k = frame - 1

@@ -112,18 +112,6 @@ def test_an_established_redecision_redoes_frames_too():
     assert new[f][2] == {"leg": 4}                    # the 0.1 link at frame 4 was the mistake
 
 
-def test_always_redoes_a_block_between_two_weak_links():
-    """H5, mode "always": a block of frames between two weak links whose anatomy contradicts its
-    labels is redone when the second link comes, though the current frame's labels stand."""
-    plan = [(None, 0.5), (0.9, 0.5), (0.9, 0.5), (0.05, -0.1), (0.9, -0.1), (0.9, -0.1), (-0.05, 0.1),
-            (0.9, 0.1)]
-    _, out = _play(CenterlineConfig(relabel_map="always"), plan)
-    reported = [(f, r) for f, (_, _, r) in enumerate(out) if r]
-    assert reported == [(6, {"leg": 3})]
-    _, red = _play(CenterlineConfig(), plan)
-    assert not any(r for _, _, r in red)              # nothing re-decided: nothing redone
-
-
 def _arm_fits(x0, x1, bend):
     up = np.array([0.0, 0.0, 1.0])
     axes = np.stack([up, up])

@@ -134,10 +134,11 @@ class FrameObservation:
     reasons : tuple of str
         Frame-level notes (e.g. "arms: left/right decided by continuity only").
     relabelled : tuple of (str, int)
-        Limb pairs ("arm" / "leg") whose provisional labels this frame re-decided, each with the
-        first frame that carried the mistake: every frame from it up to this one (exclusive) is
-        linked to this one by clear continuity and had its left / right exchanged too; a caller
-        still holding those frames may exchange their sides (session 5). Empty = nothing to redo.
+        Limb pairs ("arm" / "leg") whose labels this frame re-decided (provisional or
+        established), each with the first frame that carried the mistake: every frame from it up
+        to this one (exclusive) had its left / right exchanged too (the likeliest start of the
+        mistake, ``CenterlineConfig.relabel_map``); a caller still holding those frames may
+        exchange their sides (session 5). Empty = nothing to redo.
     """
 
     observations: Observations

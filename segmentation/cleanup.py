@@ -59,6 +59,8 @@ def clean(raw: np.ndarray, person_height_px: float, config: SegmentationConfig, 
     """
     m = raw.view(np.uint8) if raw.dtype == bool and raw.flags.c_contiguous else (np.asarray(raw) != 0).view(np.uint8)
     k_open, k_close = kernel_sizes(person_height_px, config)
+    if shadow is not None and config.shadow_crack_px >= 2:
+        m = _shadow_cracks_closed(m, shadow, config.shadow_crack_px)
     if k_open >= 2:
         m = cv2.morphologyEx(m, cv2.MORPH_OPEN, _disk(k_open))
     if k_close >= 2:
@@ -127,6 +129,27 @@ def clean(raw: np.ndarray, person_height_px: float, config: SegmentationConfig, 
         cv2.drawContours(holes, small, -1, 1, thickness=cv2.FILLED)
         mask |= holes.astype(bool)
     return mask, int(np.count_nonzero(keep)), discarded
+
+
+def _shadow_cracks_closed(m: np.ndarray, shadow: np.ndarray, k: int) -> np.ndarray:
+    """``m`` (uint8 0 / 1) with the isolated shadow pixels a k x k closing of ``m`` adds (uint8 0 / 1).
+
+    Session 5. A bare limb of the floor's chromaticity, darker than it, is perforated by pixels
+    that pass the shadow's colour test one by one: pin holes and cracks a pixel or two wide. The
+    opening that follows widens every one of them by its kernel, and a perforated shin falls
+    apart into pieces that the component rules then drop, with the foot below it. Only shadow
+    pixels outside the shadow's 3 x 3-opened bulk join (a gap that shows the plate stays open;
+    the bulk of a cast shadow is no crack), and none within ``k`` pixels of that bulk: where a
+    foot stands in its shadow, the shadow's mixed edge pixels and the foreground specks in it
+    would close over the floor.
+    """
+    p = k
+    closed = cv2.morphologyEx(cv2.copyMakeBorder(m, p, p, p, p, cv2.BORDER_CONSTANT, value=0),
+                              cv2.MORPH_CLOSE, np.ones((k, k), np.uint8))[p:-p, p:-p]
+    sh = np.ascontiguousarray(shadow.view(np.uint8) if shadow.dtype == bool else (np.asarray(shadow) != 0).view(np.uint8))
+    bulk = cv2.morphologyEx(sh, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    near = cv2.dilate(bulk, np.ones((2 * k + 1, 2 * k + 1), np.uint8))
+    return cv2.bitwise_or(m, cv2.bitwise_and(closed, cv2.subtract(cv2.subtract(sh, bulk), near)))
 
 
 def _share(contour: np.ndarray, where: np.ndarray) -> float:

@@ -100,6 +100,15 @@ class SegmentationConfig:
         ... or would close a loop of the foreground (add a hole of 9 px or more: the gap
         between a hand and a thigh, see :func:`segmentation.difference._without_new_loops`).
         Off by default: it changed no pixel on the renders and cost about 1.5 ms per view.
+    speckle_texture : bool
+        Session 5: shadow candidates outside the 3 x 3-opened bulk of the candidates (isolated
+        pixels and lines, which the texture test used to leave shadow whatever it said) take the
+        texture verdict of their own window where it can judge (informative plate texture and at
+        least a window side's worth of candidate pixels in the window; see
+        :func:`segmentation.difference._texture_votes`). A bare shin of the floor's colour is
+        perforated by such pixels and shows none of the floor's texture; the clean-up's opening
+        then shattered it and dropped the foot below it. Measured in docs/segmentation.md
+        "Session 5". False: as in rounds 1-8.
     texture_window_frac : float
         Side of the texture window, fraction of the image diagonal (odd, at least 5 pixels).
     open_frac, close_frac : float
@@ -111,6 +120,13 @@ class SegmentationConfig:
         the torso, the gap between the legs), so the arm merged with the torso and the legs
         closed a loop in the skeleton. Cracks where the person matches the plate are left to
         the hole rule (``hole_changed_share``) and the boundary pass.
+    shadow_crack_px : int
+        Session 5: before the opening, the isolated shadow pixels (outside the shadow's bulk and
+        farther than this from it) that a closing of this side (pixels) of the raw foreground
+        would add join it: pin holes and cracks through a bare limb of the floor's colour (see
+        :func:`segmentation.cleanup._shadow_cracks_closed`). 0 or 1: off (the default: with 5,
+        on top of ``speckle_texture``, the legs of two hard seeds gained more, but the
+        development seeds' feet grew into their shadows; docs/segmentation.md "Session 5").
     component_min_frac : float
         Besides the largest component, keep components of at least this fraction of its area
         (round 4: 0.01, about half of a hand's area; round 1-3's 0.002 kept specks of ~50 px,
@@ -252,6 +268,8 @@ class SegmentationConfig:
     texture_window_frac: float = 0.015
     open_frac: float = 0.01
     close_frac: float = 0.0
+    shadow_crack_px: int = 0
+    speckle_texture: bool = True
     component_min_frac: float = 0.01
     component_gap_frac: float = 0.25
     component_max_shadow_border: float = 0.5

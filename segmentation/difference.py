@@ -715,10 +715,23 @@ def _texture_votes(gi: np.ndarray, gb: np.ndarray, a: np.ndarray, wgt: np.ndarra
     else:
         says = pixel_says
     size = (sl[1].stop - sl[1].start, sl[0].stop - sl[0].start)
+    if config.speckle_texture:
+        # Session 5: candidates outside the bulk take their window's texture verdict where it can
+        # be judged (informative plate texture, at least a window side's worth of candidate
+        # pixels in the window); elsewhere they stay shadow. A bare shin of the floor's colour
+        # is perforated by such pixels, and a shin's speckles show none of the floor's texture;
+        # a shadow's do (its penumbra lines, the pixels among a shadow's foreground specks).
+        judged = (rho >= config.shadow_texture_min_rho) & (n_eff >= np.float32(win))
+        iso_says = pixel_says | ~judged
     if reduced:
         says = cv2.resize(says.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool)
-    # Candidates outside the bulk are isolated noise: whatever they are called, they stay shadow.
-    ok[sl] = says | (bulk[sl] == 0)
+        if config.speckle_texture:
+            iso_says = cv2.resize(iso_says.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool)
+    if config.speckle_texture:
+        ok[sl] = np.where(bulk[sl] == 0, iso_says, says)
+    else:
+        # Candidates outside the bulk are isolated noise: whatever they are called, they stay shadow.
+        ok[sl] = says | (bulk[sl] == 0)
     return ok
 
 

@@ -67,8 +67,13 @@ def test_dark_trousers_on_a_dark_floor_are_kept_and_their_shadow_removed():
     # Without the local chromaticity test the trousers pass for shadow (what round 3 did; round
     # 8's speckle rule, off here, would rescue three quarters of them on its own).
     old = make_background_model("plate", plate=plate, config=SegmentationConfig(shadow_chroma_local=False,
-                                                                                speckle_fg_share=1.0))
+                                                                                speckle_fg_share=1.0,
+                                                                                speckle_texture=False))
     assert np.mean(old.segment(img).mask[leg]) < 0.6
+    # Session 5's texture verdict for isolated candidates rescues them without it too.
+    s5 = make_background_model("plate", plate=plate, config=SegmentationConfig(shadow_chroma_local=False,
+                                                                               speckle_fg_share=1.0))
+    assert np.mean(s5.segment(img).mask[leg]) > 0.9
 
 
 def test_the_boundary_ring_does_not_grow_into_the_cast_shadow():

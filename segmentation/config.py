@@ -124,9 +124,10 @@ class SegmentationConfig:
         Session 5: before the opening, the isolated shadow pixels (outside the shadow's bulk and
         farther than this from it) that a closing of this side (pixels) of the raw foreground
         would add join it: pin holes and cracks through a bare limb of the floor's colour (see
-        :func:`segmentation.cleanup._shadow_cracks_closed`). 0 or 1: off (the default: with 5,
-        on top of ``speckle_texture``, the legs of two hard seeds gained more, but the
-        development seeds' feet grew into their shadows; docs/segmentation.md "Session 5").
+        :func:`segmentation.cleanup._shadow_cracks_closed`). 5: a pin hole or crack is a pixel or
+        two wide whatever the person's size (a matter of per-pixel colour noise, like
+        ``boundary_ring_px``). 0 or 1: off. Without the distance to the shadow's bulk the
+        development seeds' feet grew into their shadows (docs/segmentation.md "Session 5").
     component_min_frac : float
         Besides the largest component, keep components of at least this fraction of its area
         (round 4: 0.01, about half of a hand's area; round 1-3's 0.002 kept specks of ~50 px,
@@ -268,7 +269,7 @@ class SegmentationConfig:
     texture_window_frac: float = 0.015
     open_frac: float = 0.01
     close_frac: float = 0.0
-    shadow_crack_px: int = 0
+    shadow_crack_px: int = 5
     speckle_texture: bool = True
     component_min_frac: float = 0.01
     component_gap_frac: float = 0.25

@@ -68,9 +68,10 @@ def test_dark_trousers_on_a_dark_floor_are_kept_and_their_shadow_removed():
     # 8's speckle rule, off here, would rescue three quarters of them on its own).
     old = make_background_model("plate", plate=plate, config=SegmentationConfig(shadow_chroma_local=False,
                                                                                 speckle_fg_share=1.0,
-                                                                                speckle_texture=False))
+                                                                                speckle_texture=False,
+                                                                                shadow_crack_px=0))
     assert np.mean(old.segment(img).mask[leg]) < 0.6
-    # Session 5's texture verdict for isolated candidates rescues them without it too.
+    # Session 5's rules (texture verdict of isolated candidates, shadow cracks) rescue them without it too.
     s5 = make_background_model("plate", plate=plate, config=SegmentationConfig(shadow_chroma_local=False,
                                                                                speckle_fg_share=1.0))
     assert np.mean(s5.segment(img).mask[leg]) > 0.9

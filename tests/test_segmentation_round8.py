@@ -86,10 +86,15 @@ def test_perforated_hand_kept_shadow_dropped(seed: int) -> None:
 
 def test_without_the_speckle_rule_the_hand_is_lost() -> None:
     plate, frame, _, hand, shadow = _scene(0)
-    off = SegmentationConfig(speckle_fg_share=1.0)
+    off = SegmentationConfig(speckle_fg_share=1.0, speckle_texture=False, shadow_crack_px=0)
     sil = make_background_model("plate", plate=plate, config=off).segment(frame)
     assert sil.mask[hand].mean() <= 0.3
     assert sil.mask[shadow].mean() <= 0.02
+    # Session 5's defaults (texture verdict of isolated candidates, shadow cracks closed before
+    # the opening) keep it without the speckle rule, and add none of the cast shadow.
+    s5 = make_background_model("plate", plate=plate, config=SegmentationConfig(speckle_fg_share=1.0)).segment(frame)
+    assert s5.mask[hand].mean() >= 0.9
+    assert s5.mask[shadow].mean() <= 0.02
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

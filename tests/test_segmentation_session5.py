@@ -102,3 +102,8 @@ def test_isolated_candidates_take_their_windows_texture_verdict():
     assert after[1][shin].mean() < 0.15 and after[0][shin].mean() > 0.85
     # The cast shadow shows the floor's texture: it stays shadow.
     assert after[1][shadow].mean() > 0.99 and before[1][shadow].mean() > 0.99
+
+
+def test_both_rules_are_on_by_default():
+    cfg = SegmentationConfig()
+    assert cfg.speckle_texture and cfg.shadow_crack_px >= 2

@@ -16,57 +16,6 @@ def _blank_fits():
     return [_Limb3D(NAN3, np.full((2, 3), np.nan), NAN3, Z3, -1.0, Z3) for _ in range(2)]
 
 
-def _weak_link_run(config):
-    """Established labels (three frames of +0.8 with clear continuity), then a weak link (-0.05,
-    no anatomy) that exchanges them by mistake, then clear continuity (+0.9) with every frame's
-    anatomy (-0.4) saying so. Returns (frame of the re-decision or None, the labeller)."""
-    lab = Labeller(random_rig(np.random.default_rng(3), 4), BODY, config=config)
-    fits = _blank_fits()
-    plan = [(None, 0.8), (0.9, 0.8), (0.9, 0.8), (-0.05, 0.0)] + [(0.9, -0.4)] * 12
-    for f, (cont, anat) in enumerate(plan):
-        lab._frame = f
-        lab._relabel.clear()
-        lab._continuity = lambda kind, fits, c=cont: c
-        lab._anatomy_parts = lambda kind, fits, cues, a=anat: (a, 0.0)
-        swapped, why = lab._global_swap("leg", fits, {}, cont is not None)
-        if f == 3:
-            assert swapped is True                      # the weak link's mistake
-        elif f > 3 and swapped:
-            assert why.startswith("left/right re-decided")
-            return f, lab
-    return None, lab
-
-
-def test_a_weak_link_makes_established_labels_provisional_again():
-    """After a weak link (continuity right in only 63-91 % of such frames) the labels are
-    provisional again, carrying at most one clear vote from before: two contrary frames re-decide
-    them. Without the rule the established labels wait for the decayed evidence / t test (four
-    frames); the frames since the link are reported for the caller to exchange too."""
-    new, lab = _weak_link_run(CenterlineConfig(weak_link=0.2))
-    old, _ = _weak_link_run(CenterlineConfig(weak_link=None))
-    assert new == 5
-    assert old is not None and old >= 7
-    assert lab._relabel == {"leg": 3}                 # frames 3 and 4 carried the mistake
-
-
-def test_a_link_under_relabel_link_bounds_the_frames_redone():
-    """Frames are redone back to the chain's start only across links clearer than
-    ``relabel_link`` (right in 99-100 % of the dev frames); a link of 0.3 inside the chain may be
-    the mistake itself, so the frames before it are left alone."""
-    lab = Labeller(random_rig(np.random.default_rng(4), 4), BODY,
-                   config=CenterlineConfig(weak_link=0.2, relabel_map="off"))
-    fits = _blank_fits()
-    plan = [(None, 0.1), (0.9, 0.0), (0.3, 0.0), (0.9, -0.5)]
-    for f, (cont, anat) in enumerate(plan):
-        lab._frame = f
-        lab._relabel.clear()
-        lab._continuity = lambda kind, fits, c=cont: c
-        lab._anatomy_parts = lambda kind, fits, cues, a=anat: (a, 0.0)
-        swapped, why = lab._global_swap("leg", fits, {}, cont is not None)
-    assert swapped is True and why.startswith("left/right re-decided")
-    assert lab._relabel == {"leg": 2}                 # not 0: the 0.3 link at frame 2 is the bound
-
-
 def _play(config, plan):
     """Run *plan* [(continuity or None, anatomy)] through a labeller's left / right decision
     (blank fits); returns the labeller and, per frame, (swapped, why, the frames reported)."""
@@ -81,6 +30,43 @@ def _play(config, plan):
         swapped, why = lab._global_swap("leg", fits, {}, cont is not None)
         out.append((swapped, why, dict(lab._relabel)))
     return lab, out
+
+
+def _weak_link_run(config):
+    """Established labels (three frames of +0.8 with clear continuity), then a weak link (-0.05,
+    no anatomy) that exchanges them by mistake, then clear continuity (+0.9) with every frame's
+    anatomy (-0.4) saying so. Returns (frame of the re-decision or None, the frames it reported)."""
+    plan = [(None, 0.8), (0.9, 0.8), (0.9, 0.8), (-0.05, 0.0)] + [(0.9, -0.4)] * 12
+    _, out = _play(config, plan)
+    assert out[3][0] is True                          # the weak link's mistake
+    f = next((f for f, (swapped, _, _) in enumerate(out) if f > 3 and swapped), None)
+    if f is None:
+        return None, None
+    assert out[f][1].startswith("left/right re-decided")
+    return f, out[f][2]
+
+
+def test_a_weak_link_makes_established_labels_provisional_again():
+    """After a weak link (continuity right in only 63-91 % of such frames) the labels are
+    provisional again, carrying at most one clear vote from before: two contrary frames re-decide
+    them. Without the rule the established labels wait for the decayed evidence / t test (four
+    frames); the frames since the link are reported for the caller to exchange too."""
+    new, redone = _weak_link_run(CenterlineConfig(weak_link=0.2))
+    old, _ = _weak_link_run(CenterlineConfig(weak_link=None))
+    assert new == 5
+    assert old is not None and old >= 7
+    assert redone == {"leg": 3}                       # frames 3 and 4 carried the mistake
+
+
+def test_a_link_under_relabel_link_bounds_the_frames_redone():
+    """Frames are redone back to the chain's start only across links clearer than
+    ``relabel_link`` (right in 99-100 % of the dev frames); a link of 0.3 inside the chain may be
+    the mistake itself, so the frames before it are left alone."""
+    _, out = _play(CenterlineConfig(weak_link=0.2, relabel_map="off"),
+                   [(None, 0.1), (0.9, 0.0), (0.3, 0.0), (0.9, -0.5)])
+    swapped, why, redone = out[-1]
+    assert swapped is True and why.startswith("left/right re-decided")
+    assert redone == {"leg": 2}                 # not 0: the 0.3 link at frame 2 is the bound
 
 
 def test_a_redecision_redoes_back_to_the_likeliest_mistake():

@@ -60,17 +60,11 @@ def exchange_sides(poses: Any, swapped: np.ndarray) -> Any:
     exchanged left / right. Diagnostics stay the solver's."""
     import dataclasses
 
-    from solver.temporal import swap_permutation
+    from solver.temporal import exchange_reasons, swap_permutation
 
     perm = swap_permutation(swapped)
     joints = np.take_along_axis(np.asarray(poses.joints_m), perm[..., None], axis=1)
-    reasons = np.take_along_axis(np.asarray(poses.reasons, dtype=object), perm, axis=1)
-    moved = perm != np.arange(perm.shape[1])
-    for f, j in zip(*np.nonzero(moved)):
-        r = reasons[f, j]
-        if r:
-            reasons[f, j] = r.replace("left", "\0").replace("right", "left").replace("\0", "right")
-    return dataclasses.replace(poses, joints_m=joints, reasons=reasons)
+    return dataclasses.replace(poses, joints_m=joints, reasons=exchange_reasons(poses.reasons, perm))
 
 
 _PAIR_OF_KIND = {"arm": 0, "leg": 1}

@@ -44,7 +44,7 @@ import numpy as np
 
 from .body import Body
 from .names import JOINT_INDEX, JOINTS, LIMB_JOINTS, LIMBS
-from .temporal import swap_permutation
+from .temporal import exchange_reasons, swap_permutation
 
 J = JOINT_INDEX
 
@@ -333,7 +333,7 @@ def fix_swapped_pairs(joints: np.ndarray, reasons: np.ndarray, sigma_m: np.ndarr
     swapped = np.stack([arms_swapped, legs_swapped], axis=1)
     perm = swap_permutation(swapped)
     joints = np.take_along_axis(joints, perm[..., None], axis=1)
-    reasons = np.take_along_axis(reasons, perm, axis=1)
+    reasons = exchange_reasons(reasons, perm)  # each reason names its own joint's side
     out[swapped] = 1
     swaps = ((0, ("left_arm", "right_arm")), (1, ("left_leg", "right_leg")))
     for pair, (a, b) in swaps:

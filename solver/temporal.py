@@ -499,6 +499,19 @@ def swap_permutation(swapped: np.ndarray) -> np.ndarray:
     return perm
 
 
+def exchange_reasons(reasons: np.ndarray, perm: np.ndarray) -> np.ndarray:
+    """(F, 15) object: ``reasons`` taken along ``perm`` (:func:`swap_permutation`), with "left" and
+    "right" exchanged in the moved ones, so that a reason still names its own joint's side (the
+    right wrist's "left_wrist seen in 1 view" becomes "right_wrist seen in 1 view")."""
+    out = np.take_along_axis(np.asarray(reasons, dtype=object), perm, axis=1)
+    moved = perm != np.arange(perm.shape[1])
+    for f, j in zip(*np.nonzero(moved)):
+        r = out[f, j]
+        if r:
+            out[f, j] = r.replace("left", "\0").replace("right", "left").replace("\0", "right")
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class SwapState:
     """What :func:`repair_swaps` carries from one piece of a sequence to the next.

@@ -152,3 +152,28 @@ def test_confidence_weights_a_doubtful_line_down():
     ones = solve(Observations(obs.cameras, obs.frames, seg, obs.points_px,
                               segment_confidence=np.where(conf > 0, 1.0, 0.0)), rig, DEFAULT_BODY, options=opt)
     assert np.allclose(ones.joints_m, flat.joints_m, equal_nan=True, atol=1e-12)
+
+
+def test_arms_swapped_back_carry_reasons_that_name_their_own_side():
+    """The gate swaps a pair back with its reasons; the reasons' side words follow, so that a
+    null right wrist does not say "left_wrist ..." (the same rule as the runner's left / right repair)."""
+    from solver.gating import fix_swapped_pairs
+    from solver.temporal import swap_permutation
+
+    rng = np.random.default_rng(7)
+    params, _ = sample_poses(DEFAULT_BODY, 40, rng, "mixed")
+    truth = forward(DEFAULT_BODY, params)
+    labelled = np.take_along_axis(truth, swap_permutation(np.tile([True, False], (40, 1)))[..., None], axis=1)
+    reasons = np.full((40, 15), None, dtype=object)
+    iw = JOINTS.index("left_wrist")
+    labelled[:, iw] = np.nan  # the joint labelled left (truly the right wrist) is not seen
+    reasons[:, iw] = "left_wrist seen in fewer than 2 views"
+    joints, out_reasons, swapped = fix_swapped_pairs(labelled, reasons, np.zeros((40, 15)), DEFAULT_BODY,
+                                                     GatingOptions())
+    back = swapped[:, 0] == 1
+    assert back.sum() >= 10 and not np.any(swapped[:, 1] == 1)
+    ir = JOINTS.index("right_wrist")
+    assert np.all(out_reasons[back, ir] == "right_wrist seen in fewer than 2 views")
+    assert np.all(out_reasons[back, iw] == None)  # noqa: E711 - object array
+    keep = [j for j in range(15) if j != ir]
+    np.testing.assert_allclose(joints[back][:, keep], truth[back][:, keep])

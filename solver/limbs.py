@@ -1089,9 +1089,7 @@ def _chi2_1_quantile(p: float) -> float:
 def _merge(sol: LimbSolution, again: LimbSolution, where: np.ndarray) -> LimbSolution:
     """``sol`` with the frames ``where`` (index or mask) replaced by ``again`` (solved for those only)."""
     def put(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        out = a.copy()
-        out[where] = b
-        return out
+        return _put(a, b, where)
 
     diag = {k: put(v, again.diagnostics[k]) for k, v in sol.diagnostics.items()}
     return LimbSolution(put(sol.joints_m, again.joints_m), put(sol.reasons, again.reasons), put(sol.axes, again.axes),

@@ -11,13 +11,18 @@ ARMS = (("left_lower_arm", "right_lower_arm"), ("left_upper_arm", "right_upper_a
 LEGS = (("left_lower_leg", "right_lower_leg"), ("left_upper_leg", "right_upper_leg"))
 
 
-def _case(seed: int, n: int = 200):
+def _exact_case(seed: int, n: int):
+    """A 5-camera rig, ``n`` sampled poses and their exact observations: (rng, rig, obs, truth)."""
     rng = np.random.default_rng(seed)
     rig = random_rig(rng, 5)
     params, _ = sample_poses(DEFAULT_BODY, n, rng, "mixed")
     truth = forward(DEFAULT_BODY, params)
-    obs = add_noise(exact_observations(rig, truth), np.random.default_rng(seed + 1), 1.0)
-    return rng, rig, obs, truth
+    return rng, rig, exact_observations(rig, truth), truth
+
+
+def _case(seed: int, n: int = 200):
+    rng, rig, obs, truth = _exact_case(seed, n)
+    return rng, rig, add_noise(obs, np.random.default_rng(seed + 1), 1.0), truth
 
 
 def _swap(seg, pts, views, pairs, points):
@@ -97,11 +102,7 @@ def test_width_check_drops_the_hip_of_a_wrong_two_view_thigh():
     """Left thigh seen in 2 views, one of its lines turned by 6 deg: nothing in its own planes shows it
     (two planes always meet), but the hips' distance does. The weaker root (the left hip, 2 views
     against 5) is dropped with a reason where the width is off; the right hip is never dropped."""
-    rng = np.random.default_rng(3)
-    rig = random_rig(rng, 5)
-    params, _ = sample_poses(DEFAULT_BODY, 200, rng, "mixed")
-    truth = forward(DEFAULT_BODY, params)
-    obs = exact_observations(rig, truth)
+    _, rig, obs, truth = _exact_case(3, 200)
     seg = obs.segments_px.copy()
     s = SEGMENT_INDEX["left_upper_leg"]
     seg[:, 2:, s] = np.nan
@@ -131,11 +132,7 @@ def test_confidence_weights_a_doubtful_line_down():
     """One of five views' upper-arm lines turned by 5 deg: with its confidence low (0.2 against 0.9)
     the shoulder moves less than without confidences; all confidences 1 = the unweighted solution.
     (Outlier rejection off: on exact data it drops that view by itself.)"""
-    rng = np.random.default_rng(8)
-    rig = random_rig(rng, 5)
-    params, _ = sample_poses(DEFAULT_BODY, 100, rng, "mixed")
-    truth = forward(DEFAULT_BODY, params)
-    obs = exact_observations(rig, truth)
+    _, rig, obs, truth = _exact_case(8, 100)
     seg = obs.segments_px.copy()
     s = SEGMENT_INDEX["right_upper_arm"]
     seg[:, 1, s] = _rotate_line(seg[:, 1, s], 5.0)

@@ -80,6 +80,9 @@ def evaluate(session: Path, log: Path) -> dict[str, object]:
             "swapped": cmp.swapped.any(axis=1), "arm_swaps": int(cmp.swaps[0]), "leg_swaps": int(cmp.swaps[2])}
 
 
+OPTIONS = ("frames", "seed", "sessions", "scenarios", "run-args", "keep")  # what main() reads; python -m bench refuses others
+
+
 def main(argv: list[str]) -> None:
     n_frames = int(option(argv, "frames", "40"))
     seeds = [int(x) for x in option(argv, "seed", "2027").split(",") if x]  # several: all pooled in one row

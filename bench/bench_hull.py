@@ -40,6 +40,9 @@ def _perturbed(joints: np.ndarray) -> dict[str, np.ndarray]:
     return {"true": joints, "forearm swung out": arm, "legs crossed": legs, "shift 0.25 m": shift}
 
 
+OPTIONS = ("quick",)  # what main() reads; python -m bench refuses others
+
+
 def main(argv: list[str]) -> None:
     import cv2
 

@@ -306,6 +306,9 @@ def speed(sessions: list[Path], against: Path | None, every: int = 3, n_frames: 
               f"({int(np.sum(~np.isfinite(d)))} segments or candidates only on one side)")
 
 
+OPTIONS = ("frames", "sessions", "masks", "speed", "against", "every")  # what main() reads; python -m bench refuses others
+
+
 def main(argv: list[str]) -> None:
     n_frames = 30
     sessions: list[Path] = []

@@ -26,6 +26,9 @@ def _timed(cmd: list[str]) -> float:
     return time.perf_counter() - t0
 
 
+OPTIONS = ("repeat", "session")  # what main() reads; python -m bench refuses others
+
+
 def main(argv: list[str]) -> None:
     import numpy as np
     import tomli_w

@@ -42,6 +42,9 @@ def _run(n_frames: int, seed: int, size: tuple[int, int], n_cameras: int) -> dic
             "cpu_ms": 1e3 * cpu / n_frames}
 
 
+OPTIONS = ("quick",)  # what main() reads; python -m bench refuses others
+
+
 def main(argv: list[str]) -> None:
     import os
 

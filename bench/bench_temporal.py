@@ -49,6 +49,9 @@ def _sliding_cpu_ms(joints: np.ndarray, times: np.ndarray, options, batch: int =
     return 1000.0 * (time.process_time() - c0) / max(F, 1)
 
 
+OPTIONS = ("seed", "sessions", "max-gap")  # what main() reads; python -m bench refuses others
+
+
 def main(argv: list[str]) -> None:
     from bench.bench_e2e import CAMERAS, _render
     from pipeline.commands.review import compare_with_truth, read_truth

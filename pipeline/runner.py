@@ -123,7 +123,7 @@ class FrameWriter:
 
     def __init__(self, out: LogWriter, session: Session, fps: float, *, solve: Callable, options: Any,
                  hull_check: bool = False, progress: Any = None, temporal: "TemporalOptions | None" = None,
-                 silhouette: Any = None, swaps: Any = None) -> None:
+                 silhouette: Any = None, swaps: Any = None, fills: Any = None) -> None:
         self.out = out
         self.session = session
         self.fps = fps
@@ -152,6 +152,8 @@ class FrameWriter:
         self._raw_frames: list[int] = []
         self._raw_joints: list[np.ndarray] = []
         self.temporal_counts: dict[str, int] = {"filled": 0, "removed": 0}
+        # The temporal pass's fills checked against their own frame (solver.fills.refine_fills).
+        self.fills = fills
         self.silhouette = silhouette
         self.silhouette_counts: dict[str, int] = {}
         # The last solved frame before the silhouette check (frame, (15, 3) joints): the steady-limb
@@ -324,6 +326,8 @@ class FrameWriter:
                 joints = result.joints_m[first:first + n]
                 flags = result.flags[first:first + n]
                 reasons = [[result.reason(first + k, j) for j in range(len(JOINTS))] for k in range(n)]
+                if self.fills is not None:
+                    joints, flags, reasons = self._check_fills(result, times, first, ready, reasons)
                 filled = [[JOINTS[j] for j in np.flatnonzero(np.isin(flags[k], (FILLED, REPLACED)))] for k in range(n)]
             # Keep only what later windows read: the history and the frames still held.
             drop = max(0, len(self._raw_joints) - len(self.held) - self._keep)
@@ -338,6 +342,30 @@ class FrameWriter:
                 extra = (joints[k], reasons[k], filled[k], flags[k])
             self._write(i, frame, views, fo, poses, timings, cpu, temporal=extra)
         self._cpu_mark = time.thread_time()
+
+    def _check_fills(self, result: Any, times: np.ndarray, first: int, ready: list, reasons: list) -> tuple:
+        """The ready frames' fills refined with their own frame's evidence, or dropped with a reason
+        (:func:`solver.fills.refine_fills`); (joints (n, 15, 3), flags (n, 15), reasons) of those frames."""
+        from solver.fills import fill_prior_sigma, refine_fills
+        from solver.temporal import MISSING
+
+        n = len(ready)
+        fl = np.isin(result.flags, (FILLED, REPLACED))
+        prior = fill_prior_sigma(fl, times, end_sigma_m=self.fills.end_sigma_m,
+                                 accel_m_s2=self.fills.prior_accel_m_s2)[first:first + n]
+        obs = Observations.concatenate([fo.observations for _, _, fo, *_ in ready])
+        maps = []
+        for _, views, *_ in ready:
+            by_camera = {v.camera: getattr(v, "outside", None) for v in views}
+            maps.append([by_camera.get(c) for c in obs.cameras])
+        fr = refine_fills(result.joints_m[first:first + n], fl[first:first + n], prior, obs, self.session.rig,
+                          self.session.body, maps, options=self.fills)
+        flags = result.flags[first:first + n].copy()
+        flags[fr.dropped & (flags == FILLED)] = MISSING
+        flags[fr.dropped & (flags == REPLACED)] = REMOVED
+        for k, j in zip(*np.nonzero(fr.dropped)):
+            reasons[k][j] = fr.reasons[k, j]
+        return fr.joints_m, flags, reasons
 
     def _write(self, i: int, frame: int, views: list, fo: Any, poses: Any, timings: dict, cpu: dict,
                *, temporal: "tuple | None" = None) -> None:

@@ -246,7 +246,7 @@ def main(args: argparse.Namespace) -> int:
                 progress(len(frames), quiet=args.quiet, desc="run (starting workers)") as bar:
             writer = FrameWriter(out, session, fps, solve=solve, options=SolverOptions(torso=args.torso),
                                  hull_check=hull_check, progress=bar, temporal=temporal, silhouette=silhouette,
-                                 swaps=swaps)
+                                 swaps=swaps, fills=_fill_options(temporal))
             try:
                 # closing(): the worker processes stop as soon as the loop ends, also on an exception.
                 with contextlib.closing(iter_views(session, frames, settings, workers=args.workers)) as frames_views:
@@ -284,3 +284,12 @@ def main(args: argparse.Namespace) -> int:
         print(f"  CPU s (user + system, start-up included): main process {own.ru_utime + own.ru_stime:.1f}, "
               f"worker processes {children.ru_utime + children.ru_stime:.1f}")
     return 0
+
+
+def _fill_options(temporal: "object | None") -> "object | None":
+    """The fill check (:mod:`solver.fills`) that goes with the temporal pass (None without it)."""
+    if temporal is None:
+        return None
+    from solver.fills import FillOptions
+
+    return FillOptions()

@@ -83,6 +83,16 @@ class FillOptions:
         Gauss-Newton rounds (bone lengths are relinearised, robust weights recomputed).
     max_sigma_m : float
         Largest posterior standard deviation of a kept fill, metres.
+    max_move : float
+        Largest move of a kept fill from its interpolation, in units of the interpolation's spread:
+        beyond it the frame's evidence and the neighbouring frames contradict each other, so one
+        of them is wrong (measured: mostly the evidence, a mislabelled view), and the joint is
+        dropped rather than guessed (inf = off).
+    check_silhouette : bool
+        Also drop a fill whose limb's axis projects outside a view's silhouette (maps given).
+        Off by default: measured on the 13 development seeds, the silhouette maps are often short
+        of the true limb (up to 40 px and more, lost parts), so the check dropped 3 good fills for
+        each bad one (docs/temporal.md).
     boundary_px : float
         Silhouette tolerance (``SilhouetteOptions.boundary_px``); plus the map's block diagonal.
     """
@@ -97,13 +107,15 @@ class FillOptions:
     robust_k: float = 4.0
     iterations: int = 6
     max_sigma_m: float = 0.06
+    max_move: float = 2.0
+    check_silhouette: bool = False
     boundary_px: float = 2.0
 
     def __post_init__(self) -> None:
         for name in ("end_sigma_m", "prior_accel_m_s2", "line_sigma_px", "point_sigma_px", "bone_sigma_m",
-                     "torso_sigma_m", "navel_sigma_m", "robust_k", "max_sigma_m", "boundary_px"):
+                     "torso_sigma_m", "navel_sigma_m", "robust_k", "max_sigma_m", "boundary_px", "max_move"):
             value = float(getattr(self, name))
-            if not (math.isfinite(value) and value >= 0.0):
+            if not (value >= 0.0 and (math.isfinite(value) or name == "max_move")):
                 raise ValueError(f"FillOptions.{name} = {value}: give a finite value >= 0")
         for name in ("end_sigma_m", "line_sigma_px", "point_sigma_px", "bone_sigma_m", "torso_sigma_m", "navel_sigma_m"):
             if float(getattr(self, name)) <= 0.0:
@@ -213,8 +225,8 @@ def refine_fills(joints_m: np.ndarray, filled: np.ndarray, prior_sigma_m: np.nda
         Holds at least ``obs.cameras``.
     body : Body
     maps : sequence (F) of sequences (C) of OutsideMap or None, optional
-        The views' silhouette maps (:class:`solver.silhouette.OutsideMap`, ``obs.cameras`` order);
-        None: no silhouette check.
+        The views' silhouette maps (:class:`solver.silhouette.OutsideMap`, ``obs.cameras`` order),
+        for :attr:`FillOptions.check_silhouette`; None: no silhouette check.
     options : FillOptions
 
     Returns
@@ -246,7 +258,14 @@ def refine_fills(joints_m: np.ndarray, filled: np.ndarray, prior_sigma_m: np.nda
         reasons[f, j] = (f"{JOINTS[j]} not filled: the neighbouring frames and this frame's views leave it "
                          f"{sig_out[f, j]:.2f} m uncertain (at most {options.max_sigma_m:.2f} m)")
     dropped |= uncertain
-    if maps is not None:
+    with np.errstate(invalid="ignore"):
+        jumped = fl & ~dropped & (moved > options.max_move * np.asarray(prior_sigma_m, float))
+    for f, j in zip(*np.nonzero(jumped)):
+        reasons[f, j] = (f"{JOINTS[j]} not filled: this frame's views put it {moved[f, j]:.2f} m from the "
+                         f"neighbouring frames' interpolation (more than {options.max_move:g} x its spread "
+                         f"{prior_sigma_m[f, j]:.2f} m): one of them is wrong")
+    dropped |= jumped
+    if maps is not None and options.check_silhouette:
         bad = _silhouette_contradictions(np.where(dropped[..., None], np.nan, out), fl & ~dropped, sub, maps, options)
         for f, j, limb, cam, px in bad:
             dropped[f, j] = True

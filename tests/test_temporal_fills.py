@@ -106,11 +106,26 @@ def test_a_fill_the_silhouette_contradicts_is_dropped_with_its_reason():
     outside = OutsideMap(np.full((48, 64), 200, np.uint8), 10)
     maps = [[inside] * len(rig.cameras) for _ in range(3)]
     maps[1] = [inside, outside] + [inside] * (len(rig.cameras) - 2)
-    r = refine_fills(x, filled, np.where(filled, 0.05, np.nan), obs, rig, DEFAULT_BODY, maps)
+    r = refine_fills(x, filled, np.where(filled, 0.05, np.nan), obs, rig, DEFAULT_BODY, maps,
+                     options=FillOptions(check_silhouette=True))
+    assert not refine_fills(x, filled, np.where(filled, 0.05, np.nan), obs, rig, DEFAULT_BODY, maps).dropped.any()
     assert r.kept[[0, 2], ANKLE].all()
     assert r.dropped[1, ANKLE] and np.isnan(r.joints_m[1, ANKLE]).all()
     assert "silhouette" in r.reasons[1, ANKLE] and rig.cameras[1].name in r.reasons[1, ANKLE]
     assert np.isfinite(r.joints_m[1, KNEE]).all()  # a determined joint of the limb stays
+
+
+def test_a_fill_the_frame_puts_far_from_its_interpolation_is_dropped():
+    truth, rig, obs, rng = _case(n=4, seed=9)
+    x, filled = _wrong(truth, [WRIST], rng, by_m=0.1)
+    # The interpolation claims 3 cm; two views put the wrist 10 cm away: one of them is wrong.
+    r = refine_fills(x, filled, np.where(filled, 0.03, np.nan), _only_views(obs, [0, 1]), rig, DEFAULT_BODY)
+    assert r.dropped[:, WRIST].all() and np.isnan(r.joints_m[:, WRIST]).all()
+    assert all("one of them is wrong" in s for s in r.reasons[:, WRIST])
+    kept = refine_fills(x, filled, np.where(filled, 0.03, np.nan), _only_views(obs, [0, 1]), rig, DEFAULT_BODY,
+                        options=FillOptions(max_move=float("inf"), max_sigma_m=1.0))
+    assert kept.kept[:, WRIST].all()
+    assert np.all(kept.moved_m[:, WRIST] > 2 * 0.03)  # the evidence won (mostly): it was right here
 
 
 def test_prior_sigma_grows_with_the_distance_to_the_gap_ends():

@@ -15,10 +15,13 @@ interpolation as a prior whose spread grows with the distance to the gap's ends
 determined ones fixed), one vectorised system of 45 unknowns per frame. Then it keeps a fill only if
 
 - its posterior spread (the largest standard deviation of the solution's covariance) is at most
-  ``max_sigma_m``: a joint neither the prior nor the frame pins down is not a measurement; and
-- the filled limb's axis projects inside every view's silhouette (the check of
-  :mod:`solver.silhouette`: the true axis of a limb projects inside every silhouette, occluded or
-  not), so a fill the frame contradicts is not logged.
+  ``max_sigma_m``: a joint neither the prior nor the frame pins down is not a measurement;
+- the frame's evidence moved it at most ``max_move`` times the interpolation's spread: farther,
+  the frame and its neighbours contradict each other, one of them is wrong, and on the
+  development renders it was mostly the evidence (a mislabelled view) where the interpolation was
+  wrong too (its ends were: half of such fills were more than 60 mm off before any refinement);
+- optionally (``check_silhouette``, off by default: measured weak), the filled limb's axis projects
+  inside every view's silhouette (the check of :mod:`solver.silhouette`).
 
 A joint that fails becomes undetermined with a reason.
 

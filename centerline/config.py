@@ -216,6 +216,20 @@ class CenterlineConfig:
         93-96 / 92-93 / 97-98 % (log-odds 0.5-0.9, 0.8-1.5, 1.7-1.8, 2.5-3.0, 2.4, 3.6-4.0); arms'
         continuity 0.05-0.2 / 0.2-0.3 / 0.3-0.4 / 0.4-0.6 / > 0.6 in 80-86 / 88 / 94 / 97 / 100 %
         (1.2-1.5, 1.9, 2.4, 3.4, 5.7), the legs' a little more.
+    facing_decay : float or None
+        Session 6: the legs' anatomy vote takes the body's forward direction from the legs'
+        feet and knee bends of the recent frames, summed with this per-frame decay (a body turns
+        a few degrees per frame; the feet and bends of one frame point the wrong way in ~12 % of
+        the frames of 4-camera walks, a decayed sum in ~3 %). The cue needs no labels (both
+        legs' cues are added), so a labelling mistake does not feed back into it. None: this
+        frame's cues only (before session 6).
+    leg_sep_from_ankles : bool
+        Session 6: the legs' left / right is read from the two triangulated ankles' order along
+        the body's left (the left foot stands left of the right one) instead of the hips
+        extrapolated from them along the fitted axes (a few degrees of axis error move a hip
+        by centimetres of its ~0.1 m offset): with the true forward, the ankles' order was right
+        in 97 % of the frames of the 12 swap-prone dev sessions, the hips' in 88 %. The hips
+        (or one hip against the navel) still vote where an ankle is missing.
     """
 
     subject_height_m: float | None = None
@@ -271,6 +285,8 @@ class CenterlineConfig:
     relabel_map: str = "redecided"
     relabel_window: int = 15
     relabel_logodds: tuple[float, float] = (4.0, 8.0)
+    facing_decay: float | None = 0.85
+    leg_sep_from_ankles: bool = True
 
 
 __all__ = ["CenterlineConfig"]

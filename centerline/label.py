@@ -143,6 +143,8 @@ class Labeller:
         self._unsure_since: dict[str, int] = {}
         # Per kind: recent frames' [anatomy, link] log-odds for the labels they were given (H5).
         self._history: dict[str, dict[int, list[float]]] = {}
+        # Session 6: the decayed sum of the legs' (label-free) forward cues, and its frame.
+        self._facing: tuple[int, np.ndarray] | None = None
 
     def reset(self) -> None:
         """Forget the previous frame (e.g. after a cut)."""
@@ -157,6 +159,7 @@ class Labeller:
         self._relabel.clear()
         self._unsure_since.clear()
         self._history.clear()
+        self._facing = None
         self._prev_frame = None
 
     # -- geometry -----------------------------------------------------------------------------------
@@ -409,6 +412,8 @@ class Labeller:
                 for j, cd in enumerate(cs):
                     sides[(j + b) % 2].append(cd)
             self._cur_sides[kind] = [[(cd.view, _key_points(views[cd.view], kind, cd.index)) for cd in side] for side in sides]
+            if kind == "leg" and self.config.facing_decay is not None:
+                body_cues["facing"] = self._update_facing(fits, continuous)
             swap, why = self._global_swap(kind, fits, body_cues, continuous)
             if why:
                 frame_reasons.append(f"{kind}s: {why}")
@@ -544,6 +549,21 @@ class Labeller:
             fwd = -(w[0] * fits[0].bend + w[1] * fits[1].bend)     # elbows bend the other way
         return fwd - (fwd @ _Z) * _Z
 
+    def _update_facing(self, fits: list[_Limb3D], continuous: bool) -> np.ndarray:
+        """The body's forward from the legs' feet and bends of the recent frames (session 6).
+
+        This frame's label-free forward (:meth:`_forward` of both legs, each weighed by its
+        fit's consistency) plus the previous sum decayed by ``facing_decay`` per frame since;
+        without a recent previous frame the sum starts afresh. A horizontal (3,) vector whose
+        length grows with the agreeing frames' cues.
+        """
+        now = self._forward("leg", fits, weighted=True)
+        d = float(self.config.facing_decay)
+        if continuous and self._facing is not None and 0 < self._frame - self._facing[0] <= 3:
+            now = now + d ** (self._frame - self._facing[0]) * self._facing[1]
+        self._facing = (self._frame, now)
+        return now
+
     def _anatomy(self, kind: str, fits: list[_Limb3D], body_cues: dict[str, np.ndarray]) -> float:
         """Signed vote in [-1, 1] that fits[0] (not fits[1]) is the left limb.
 
@@ -566,7 +586,11 @@ class Labeller:
         """
         r0, r1 = fits[0].root, fits[1].root
         navel = body_cues.get("navel")
-        if _ok(r0) and _ok(r1):
+        t0, t1 = fits[0].tip, fits[1].tip
+        if kind == "leg" and self.config.leg_sep_from_ankles and _ok(t0) and _ok(t1):
+            # Session 6: the ankles' own order (see CenterlineConfig.leg_sep_from_ankles).
+            sep = t0 - t1
+        elif _ok(r0) and _ok(r1):
             sep = r0 - r1
         elif self.config.single_root_navel and navel is not None and _ok(navel) and (_ok(r0) or _ok(r1)):
             # One side seen (the other limb hidden against the trunk or behind it): its root
@@ -582,7 +606,10 @@ class Labeller:
         if ns < 1e-6:
             return 0.0, 0.0
         own = hips = 0.0
-        fwd = self._forward(kind, fits) + body_cues.get("forward", np.zeros(3))
+        if kind == "leg" and "facing" in body_cues:
+            fwd = body_cues["facing"]            # session 6: the recent frames' forward, this one's in it
+        else:
+            fwd = self._forward(kind, fits) + body_cues.get("forward", np.zeros(3))
         nf = _norm(fwd)
         if nf > 0.1:
             left = np.cross(fwd, _Z)

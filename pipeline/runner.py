@@ -185,7 +185,13 @@ class FrameWriter:
         ``first`` on that this writer still holds carried the exchanged labels. Pending frames get
         their observations exchanged before they are solved; solved, held ones their joints (and
         the temporal pass's and the swap repair's copies of them). Frames already written stay as
-        they are: the look-back is bounded by the batch and the temporal lag, like the log's latency."""
+        they are: the look-back is bounded by the batch and the temporal lag, like the log's latency.
+
+        A held frame whose pair the swap repair (:func:`solver.temporal.repair_swaps`) already
+        exchanged is left as it is (session 6): the repair saw the same mistake against the frames
+        before and its joints are already in the re-decided labels; exchanging them again undid
+        the repair (upright_8cam_40f_s9909 frames 26-31: the arms swapped in the log, though both
+        mechanisms had found the mistake)."""
         import dataclasses
 
         pair = _PAIR_OF_KIND[kind]
@@ -202,8 +208,10 @@ class FrameWriter:
         mask[0, pair] = True
         perm = swap_permutation(mask)[0]
         held_frames = []
+        name = kind + "s"
+        repaired = [frame for frame, *_ in self.held if frame >= first and name in self._frame_swaps.get(frame, ())]
         for k, (frame, views, fo, poses, i, timings, cpu) in enumerate(self.held):
-            if frame >= first:
+            if frame >= first and frame not in repaired:
                 rows = np.zeros((len(poses.joints_m), 2), bool)
                 rows[i, pair] = True
                 self.held[k] = (frame, views, fo, exchange_sides(poses, rows), i, timings, cpu)
@@ -212,13 +220,13 @@ class FrameWriter:
                 n += 1
         if held_frames:
             for k, frame in enumerate(self._raw_frames):
-                if frame >= first:
+                if frame >= first and frame not in repaired:
                     self._raw_joints[k] = self._raw_joints[k][perm]
             if self._swap_state is not None:
                 # The repair's references came from the frames just exchanged (the latest
                 # determined values): exchanged with them, or the next frames would look swapped.
                 st = self._swap_state
-                recent = st.ref_t >= first * self._dt - 1e-9
+                recent = (st.ref_t >= first * self._dt - 1e-9) & ~np.isin(np.round(st.ref_t / self._dt), repaired)
                 moved = (recent | recent[perm]) & (perm != np.arange(perm.size))
                 ref, ref_t = st.ref_m.copy(), st.ref_t.copy()
                 ref[moved], ref_t[moved] = st.ref_m[perm][moved], st.ref_t[perm][moved]

@@ -107,3 +107,47 @@ def test_frames_already_written_are_left_as_they_are():
     w.finish()
     assert w.relabel_counts == {"arms": 0, "legs": 1}        # frame 8 only: 0-7 were written
     assert [f for f, m in enumerate(out.metrics) if m["labelling"]["relabelled"]] == [8]
+
+
+def test_frames_the_swap_repair_already_exchanged_are_not_exchanged_again():
+    """Session 6: frames 10-19 carry exchanged arm labels; the swap repair (solver.temporal.
+    repair_swaps, run on each solved batch) finds them against frame 9 and exchanges them back;
+    then frame 20 re-decides and reports 10 as the first wrong frame. The held frames the repair
+    already exchanged are right: exchanging them again put the arms the wrong way round in the
+    log (upright_8cam_40f_s9909 frames 26-31). The log equals the temporal pass of the right joints."""
+    from data_tools.synthetic import DEFAULT_BODY, random_rig
+    from pipeline.runner import FrameWriter
+    from solver.pose import Poses
+    from solver.temporal import SwapOptions
+    from test_temporal import _FakeOut, _walking_body
+
+    x, t = _walking_body(40, seed=3)
+    rig = random_rig(np.random.default_rng(1), 3)
+    session = types.SimpleNamespace(rig=rig, body=DEFAULT_BODY)
+    arms = swap_permutation(np.array([[True, False]]))[0]
+
+    def solve(obs, rig, body, *, options, prior):
+        f = np.asarray(obs.frames)
+        joints = x[f].copy()
+        wrong = obs.points_px[:, 0, 0, 0] < 0
+        joints[wrong] = joints[wrong][:, arms]
+        return Poses(frames=f, joints_m=joints, reasons=np.full(joints.shape[:2], "", object),
+                     posture=np.full(f.size, "upright", object))
+
+    out = _FakeOut()
+    w = FrameWriter(out, session, FPS, solve=solve, options=None, temporal=TemporalOptions(), swaps=SwapOptions())
+    for f in range(len(t)):
+        obs = Observations.empty(rig.names, np.array([f]))
+        pts = obs.points_px.copy()
+        pts[0, 0, 0], pts[0, 0, 1] = (-1.0, 1.0) if 10 <= f < 20 else (1.0, -1.0)
+        obs = dataclasses.replace(obs, points_px=pts)
+        w.add(f, [], _Fo(obs, (("arm", 10),) if f == 20 else ()), label_s=0.0)
+        if len(w.pending) >= 3:
+            w.flush()
+    w.finish()
+    repaired = [f for f, m in enumerate(out.metrics) if m.get("left_right_exchanged")]
+    assert repaired and min(repaired) == 10               # the repair found the mistake
+    full = temporal_pass(x, t)
+    for f, d in enumerate(out.poses):
+        got = np.array([[np.nan] * 3 if v is None else [v["x"], v["y"], v["z"]] for v in d["joints"].values()])
+        assert np.allclose(got, full.joints_m[f], equal_nan=True, atol=1e-9), f

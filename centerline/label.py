@@ -606,12 +606,15 @@ class Labeller:
         if ns < 1e-6:
             return 0.0, 0.0
         own = hips = 0.0
-        if kind == "leg" and "facing" in body_cues:
-            fwd = body_cues["facing"]            # session 6: the recent frames' forward, this one's in it
-        else:
-            fwd = self._forward(kind, fits) + body_cues.get("forward", np.zeros(3))
+        fwd = self._forward(kind, fits) + body_cues.get("forward", np.zeros(3))
         nf = _norm(fwd)
+        facing = body_cues.get("facing") if kind == "leg" else None
         if nf > 0.1:
+            if facing is not None and _norm(facing) > 0.1:
+                # Session 6: the direction from the recent frames' forward (this frame's in it),
+                # the vote's size from this frame's own cues: a frame without fresh cues adds no
+                # vote (the carried forward would count the same old evidence frame after frame).
+                fwd = facing
             left = np.cross(fwd, _Z)
             own = float(np.tanh(3.0 * (sep @ left) / (_norm(left) * ns))) * min(1.0, nf)
         ld = body_cues.get("left")

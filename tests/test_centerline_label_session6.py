@@ -91,3 +91,18 @@ def test_the_ankles_order_outvotes_hips_extrapolated_across():
     one = [_leg(np.nan, 0.1, 0.3 * FORWARD, Z3), _leg(-0.13, -0.1, 0.3 * FORWARD, Z3)]
     one[0] = _Limb3D(np.full(3, np.nan), one[0].axes, one[0].root, one[0].bend, -2.0, Z3)
     assert _vote(_labeller(CenterlineConfig()), 0, one) > 0.3
+
+
+def test_a_frame_without_its_own_forward_cues_adds_no_vote():
+    """The carried forward gives a frame's vote its direction, not its weight: a frame whose legs
+    show no foot and no bend votes nothing, as before. Otherwise the same old cue would vote again
+    in every following frame, and such a run of correlated weak votes re-decided straight legs in
+    tpose_4cam_40f_s9222 (frames 3-8: 0 -> 6 swapped frames in a first version)."""
+    lab = _labeller(CenterlineConfig())
+    for f, fits in enumerate(_walk(6, backwards=False)):
+        assert _vote(lab, f, fits) > 0.3
+    bare = [_leg(0.12, 0.1, Z3, Z3), _leg(-0.12, -0.1, Z3, Z3)]
+    assert _vote(lab, 6, bare) == 0.0
+    assert lab._facing is not None and lab._facing[1][1] > 1.0      # the forward is still carried
+    weak = [_leg(0.12, 0.1, 0.15 * FORWARD, Z3), _leg(-0.12, -0.1, Z3, Z3)]
+    assert 0.0 < _vote(lab, 7, weak) <= 0.15 + 1e-9                  # a faint cue: a faint vote

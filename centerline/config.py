@@ -221,8 +221,10 @@ class CenterlineConfig:
         feet and knee bends of the recent frames, summed with this per-frame decay (a body turns
         a few degrees per frame; the feet and bends of one frame point the wrong way in ~12 % of
         the frames of 4-camera walks, a decayed sum in ~3 %). The cue needs no labels (both
-        legs' cues are added), so a labelling mistake does not feed back into it. None: this
-        frame's cues only (before session 6).
+        legs' cues are added), so a labelling mistake does not feed back into it. The sum gives
+        the vote its direction only; its size still comes from this frame's own feet and bends
+        (a frame without them votes nothing: the carried cue would otherwise vote again in every
+        following frame, a run of correlated votes). None: this frame's cues only (before session 6).
     leg_sep_from_ankles : bool
         Session 6: the legs' left / right is read from the two triangulated ankles' order along
         the body's left (the left foot stands left of the right one) instead of the hips

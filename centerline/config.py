@@ -73,6 +73,17 @@ class CenterlineConfig:
     upper_arm_taper : float
         The upper arm's radius growth per unit length (elbow -> shoulder), a human-anatomy
         prior (about 0.05) used to turn the outer edge into the centre line's direction.
+    upper_arm_edge_radius : str
+        How far the outer edge is moved inwards to the upper arm's centre line: ``"elbow"``
+        (default, session 6) the arm's outer half width measured at the elbow end of the forearm's
+        line (at least the forearm's median radius, at most 1.5 times it); ``"forearm"`` the
+        forearm's median radius (earlier sessions: 2.5 px outwards on walk renders).
+    upper_arm_edge_rms_px : float
+        Pixels: the outer edge's span (0.7, 0.55, 0.4 of the upper arm) is used only if a line fits
+        it to this rms, else the next shorter span is tried. 0.5 (session 6; 1.0 before): a straight
+        edge digitised on the pixel grid scatters about 0.3 px; the spans between 0.5 and 1.0 px
+        were edges bending into the shoulder's outline (upper arm lines 3.5 deg median, 12 deg p90
+        off their axis on walk truth masks; 0.7 / 4.6 deg after).
     foot_fraction : float
         A bend of a leg's path within this fraction of the lower leg's image length from the tip
         is the ankle (the foot at a right angle to the shank), if sharper than ``foot_bend_deg``.
@@ -236,6 +247,8 @@ class CenterlineConfig:
     min_segment_fraction: float = 0.3
     upper_arm_from_edge: bool = True
     upper_arm_taper: float = 0.05
+    upper_arm_edge_radius: str = "elbow"
+    upper_arm_edge_rms_px: float = 0.5
     foot_fraction: float = 0.6
     foot_bend_deg: float = 40.0
     foot_widening: float = 1.3

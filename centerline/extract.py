@@ -446,6 +446,14 @@ def _outer_upper_arm(cand: LimbCandidate, contour: np.ndarray, cc: np.ndarray, a
     i0 = int(np.argmin(np.linalg.norm(contour - (e + n * r_elbow), axis=1)))
     if np.linalg.norm(contour[i0] - (e + n * r_elbow)) > 2.0 * r_elbow + 2.0:
         return cand
+    # Session 6: the inward offset is the arm's outer half width measured at the elbow end of the
+    # forearm's line (its outer side is the free contour there), not the forearm's median radius
+    # (``r_elbow``, dominated by the thinner wrist half): an arm is thickest at the elbow and the
+    # upper arm is at least that thick, so the forearm's median put the upper arm's centre line
+    # outwards of its axis by the difference (measured on walk renders' truth masks: +2.5 px median,
+    # both ends, the whole bias of those lines; 20-40 mm at the shoulder).
+    r_out = float((contour[i0] - e) @ n)
+    r_up = min(max(r_out, r_elbow), 1.5 * r_elbow) if config.upper_arm_edge_radius == "elbow" else r_elbow
     span = int(1.3 * float(body.upper_arm.mean()) * scale) + 2
     M = len(contour)
     best = None
@@ -469,7 +477,11 @@ def _outer_upper_arm(cand: LimbCandidate, contour: np.ndarray, cc: np.ndarray, a
         _, sv, vt = np.linalg.svd(pts - c, full_matrices=False)
         d = vt[0] if (pts[-1] - pts[0]) @ vt[0] > 0 else -vt[0]
         rms = float(sv[1] / np.sqrt(len(pts)))
-        if rms > 1.0:
+        # Session 6: an arm's straight outer edge fits a line to the pixel grid's own scatter; an rms
+        # above ``upper_arm_edge_rms_px`` means the span bends into the shoulder's or the torso's outline
+        # (those lines measured 3.5 deg median / 12 deg p90 off the axis on walk truth masks): try the
+        # shorter span.
+        if rms > config.upper_arm_edge_rms_px:
             continue
         if float(d @ dl) > np.cos(np.radians(10.0)) and not cand.straight:
             pass  # nearly collinear with the forearm: a straight arm, still the upper arm's edge
@@ -485,7 +497,7 @@ def _outer_upper_arm(cand: LimbCandidate, contour: np.ndarray, cc: np.ndarray, a
         t = config.upper_arm_taper
         dc = d + t * ne
         dc = dc / np.linalg.norm(dc)
-        start = pts[0] + ne * r_elbow
+        start = pts[0] + ne * r_up
         end = start + dc * float((pts[-1] - pts[0]) @ d)
         segs = cand.segments_px.copy()
         segs[1] = [start, end]

@@ -1,0 +1,58 @@
+"""Session 6, upper arms from the outer edge (``centerline.extract._outer_upper_arm``).
+
+Synthetic silhouettes (tests/centerline_synth.py, radii as the renders': the upper arm 0.040 m at the
+elbow to 0.055 m at the shoulder, the forearm 0.027 at the wrist to 0.040). An arm hanging beside
+the trunk seen from the front: the upper arm's inner edge is lost in the torso, its centre line is
+the outer edge moved inwards. Before session 6 the edge was moved by the forearm's median radius
+(thinner than the upper arm), which put the line outwards of the axis; now by the arm's outer half
+width measured at the elbow end of the forearm's line.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from centerline import CenterlineConfig, extract_view
+from data_tools.kinematics import forward
+from data_tools.synthetic import exact_observations
+from solver.camera import Rig
+
+from centerline_synth import render_mask
+from test_centerline_extract import BODY, front_camera, pose
+
+# The span rule is held at the old value so that only the radius rule differs.
+NEW = CenterlineConfig(upper_arm_edge_rms_px=1.0)
+OLD = CenterlineConfig(upper_arm_edge_rms_px=1.0, upper_arm_edge_radius="forearm")
+
+
+def _midpoint_offsets(arms, config):
+    """Signed distance (px) of the true upper arm's midpoint from each edge-derived line, + = outwards."""
+    cam = front_camera()
+    p = pose(arms=arms, legs=(0.0, 3.0, 0.0, 5.0))
+    joints = forward(BODY, p)[0]
+    mask = render_mask(cam, joints, BODY, chest_rot=p.chest_rot[0], waist_rot=p.waist_rot[0])
+    truth = exact_observations(Rig((cam,)), joints[None]).segments_px[0, 0]
+    centre = 0.5 * (truth[1, 1] + truth[3, 1])  # between the shoulders
+    out = []
+    for c in extract_view(mask, cam, BODY, config=config).arms:
+        if not any("outer edge" in r for r in c.reasons):
+            continue
+        seg = c.segments_px[1]
+        k = min((1, 3), key=lambda k: float(np.linalg.norm(seg.mean(0) - truth[k].mean(0))))
+        d = (seg[1] - seg[0]) / np.linalg.norm(seg[1] - seg[0])
+        n = np.array([-d[1], d[0]])
+        if (seg.mean(0) - centre) @ n < 0:
+            n = -n  # n points away from the body's centre line
+        out.append(float((seg.mean(0) - truth[k].mean(0)) @ n))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("arms", [(0.0, 5.0, 0.0, 30.0), (-10.0, 6.0, 0.0, 20.0), (10.0, 8.0, 0.0, 40.0)])
+def test_outer_edge_line_is_not_outwards_of_the_axis(arms):
+    old, new = _midpoint_offsets(arms, OLD), _midpoint_offsets(arms, NEW)
+    assert len(new) >= 1 and len(old) == len(new)
+    # The old rule: outwards by about the difference of the radii (1-2 px at this distance).
+    assert old.mean() > 0.8, old
+    # The new one: within the edge's own scatter of the axis, and always nearer it than the old.
+    assert np.abs(new).max() < 1.3 and np.abs(new).mean() < 0.8, new
+    assert np.all(np.abs(new) < np.abs(old)), (old, new)

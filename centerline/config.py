@@ -84,6 +84,10 @@ class CenterlineConfig:
         edge digitised on the pixel grid scatters about 0.3 px; the spans between 0.5 and 1.0 px
         were edges bending into the shoulder's outline (upper arm lines 3.5 deg median, 12 deg p90
         off their axis on walk truth masks; 0.7 / 4.6 deg after).
+    hidden_distal_cap : bool
+        Where a limb's proximal part is hidden (a straight, short path), end the distal line a joint
+        trim before the farthest the middle joint can be from the tip (the distal segment, and the
+        hand for arms, at full image length); ``False``: the whole visible path (before session 6).
     foot_fraction : float
         A bend of a leg's path within this fraction of the lower leg's image length from the tip
         is the ankle (the foot at a right angle to the shank), if sharper than ``foot_bend_deg``.
@@ -249,6 +253,7 @@ class CenterlineConfig:
     upper_arm_taper: float = 0.05
     upper_arm_edge_radius: str = "elbow"
     upper_arm_edge_rms_px: float = 0.5
+    hidden_distal_cap: bool = True
     foot_fraction: float = 0.6
     foot_bend_deg: float = 40.0
     foot_widening: float = 1.3

@@ -18,11 +18,11 @@ from data_tools.synthetic import exact_observations
 from solver.camera import Rig
 
 from centerline_synth import render_mask
-from test_centerline_extract import BODY, front_camera, pose
+from test_centerline_extract import BODY, angle_deg, front_camera, pose
 
-# The span rule is held at the old value so that only the radius rule differs.
-NEW = CenterlineConfig(upper_arm_edge_rms_px=1.0)
-OLD = CenterlineConfig(upper_arm_edge_rms_px=1.0, upper_arm_edge_radius="forearm")
+# Only the radius rule differs.
+NEW = CenterlineConfig()
+OLD = CenterlineConfig(upper_arm_edge_radius="forearm")
 
 
 def _midpoint_offsets(arms, config):
@@ -51,8 +51,45 @@ def _midpoint_offsets(arms, config):
 def test_outer_edge_line_is_not_outwards_of_the_axis(arms):
     old, new = _midpoint_offsets(arms, OLD), _midpoint_offsets(arms, NEW)
     assert len(new) >= 1 and len(old) == len(new)
-    # The old rule: outwards by about the difference of the radii (1-2 px at this distance).
-    assert old.mean() > 0.8, old
-    # The new one: within the edge's own scatter of the axis, and always nearer it than the old.
-    assert np.abs(new).max() < 1.3 and np.abs(new).mean() < 0.8, new
-    assert np.all(np.abs(new) < np.abs(old)), (old, new)
+    # The old rule: outwards by up to the difference of the radii (1-2 px at this distance); the
+    # new one nearer the axis (what is left is the upper arm's own taper above the elbow).
+    assert old.mean() > 0.7, old
+    assert new.mean() < old.mean() - 0.25 and np.abs(new).max() < 1.3, (old, new)
+    assert np.all(np.abs(new) <= np.abs(old) + 1e-9), (old, new)
+
+
+def _arm_lines(arms, config):
+    cam = front_camera()
+    p = pose(arms=arms, legs=(0.0, 3.0, 0.0, 5.0))
+    joints = forward(BODY, p)[0]
+    mask = render_mask(cam, joints, BODY, chest_rot=p.chest_rot[0], waist_rot=p.waist_rot[0])
+    truth = exact_observations(Rig((cam,)), joints[None]).segments_px[0, 0]
+    out = []
+    for c in extract_view(mask, cam, BODY, config=config).arms:
+        lo = c.segments_px[0]
+        if not np.all(np.isfinite(lo)):
+            continue
+        k = min((0, 2), key=lambda k: float(np.linalg.norm(lo.mean(0) - truth[k].mean(0))))
+        t = truth[k]
+        d = t[1] - t[0]
+        reach = float((lo[1] - t[0]) @ d / (d @ d))  # 0 at the wrist, 1 at the elbow
+        up = c.segments_px[1]
+        up_angle = angle_deg(up, truth[k + 1]) if np.all(np.isfinite(up)) else np.nan
+        out.append((reach, up_angle, c.reasons))
+    return out
+
+
+@pytest.mark.parametrize("arms", [(0.0, 8.0, 0.0, 20.0), (0.0, 10.0, 0.0, 10.0), (-10.0, 6.0, 0.0, 20.0)])
+def test_hidden_upper_arm_keeps_the_forearm_line_below_the_elbow(arms):
+    # The arms hang beside the trunk: the skeleton path is straight and short (the upper arm is
+    # hidden in the torso's outline), but the visible path runs on up the upper arm to where it
+    # leaves the torso. Before session 6 the forearm's line took the whole path, so it ended on
+    # the upper arm and the outer edge's upper arm started there.
+    old = _arm_lines(arms, CenterlineConfig(hidden_distal_cap=False))
+    new = _arm_lines(arms, CenterlineConfig())
+    assert len(new) == 2 and len(old) == 2
+    assert max(r for r, _, _ in old) > 1.1, old
+    for reach, up_angle, reasons in new:
+        assert reach <= 1.0, (reach, reasons)
+        # The upper arm, from the outer edge that now starts at the elbow, within 2 degrees.
+        assert up_angle < 2.0, (up_angle, reasons)

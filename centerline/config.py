@@ -85,9 +85,10 @@ class CenterlineConfig:
         were edges bending into the shoulder's outline (upper arm lines 3.5 deg median, 12 deg p90
         off their axis on walk truth masks; 0.7 / 4.6 deg after).
     hidden_distal_cap : bool
-        Where a limb's proximal part is hidden (a straight, short path), end the distal line a joint
-        trim before the farthest the middle joint can be from the tip (the distal segment, and the
-        hand for arms, at full image length); ``False``: the whole visible path (before session 6).
+        Where an arm's upper part is hidden (a straight, short path), end the forearm's line a joint
+        trim before the farthest the elbow can be from the tip (the forearm and hand at full image
+        length); ``False``: the whole visible path (before session 6). Legs are not capped (their
+        path's tip is the sole or toe, a foot's height and length beyond the ankle).
     foot_fraction : float
         A bend of a leg's path within this fraction of the lower leg's image length from the tip
         is the ankle (the foot at a right angle to the shank), if sharper than ``foot_bend_deg``.

@@ -618,13 +618,13 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
     # A straight-looking limb is still fitted as two lines (split by the length ratio): a limb
     # bent slightly, or bent towards the camera, has its two segments in different planes.
     if hidden:
-        # Session 6: the visible path runs on past the elbow where the upper arm leaves the torso
-        # (the arm hangs beside it): the distal line stops a joint trim before the farthest the
-        # elbow can be from the tip (the distal segment and hand unforeshortened), else its
+        # Session 6 (arms): the visible path runs on past the elbow where the upper arm leaves the
+        # torso (the arm hangs beside it): the distal line stops a joint trim before the farthest
+        # the elbow can be from the tip (the forearm and hand unforeshortened), else its
         # proximal end lay on the upper arm (29 % of forearm lines ended beyond the elbow, p90 1.5
         # forearms, on walk / twisted truth masks) and a bent arm's line took the upper arm's angle.
         s_max = total - root_trim
-        if config.hidden_distal_cap:
+        if config.hidden_distal_cap and kind == "arm":
             s_max = min(s_max, (lengths[0] + extra) * scale - trim_joint)
         parts = [(r_tip, s_max)]
         reasons.append(f"upper {kind}: hidden (the visible part is straight and short)")

@@ -446,6 +446,14 @@ def _outer_upper_arm(cand: LimbCandidate, contour: np.ndarray, cc: np.ndarray, a
     i0 = int(np.argmin(np.linalg.norm(contour - (e + n * r_elbow), axis=1)))
     if np.linalg.norm(contour[i0] - (e + n * r_elbow)) > 2.0 * r_elbow + 2.0:
         return cand
+    # Session 6: the inward offset is the arm's outer half width measured at the elbow end of the
+    # forearm's line (its outer side is the free contour there), not the forearm's median radius
+    # (``r_elbow``, dominated by the thinner wrist half): an arm is thickest at the elbow and the
+    # upper arm is at least that thick, so the forearm's median put the upper arm's centre line
+    # outwards of its axis by the difference (measured on walk renders' truth masks: +2.5 px median,
+    # both ends, the whole bias of those lines; 20-40 mm at the shoulder).
+    r_out = float((contour[i0] - e) @ n)
+    r_up = min(max(r_out, r_elbow), 1.5 * r_elbow) if config.upper_arm_edge_radius == "elbow" else r_elbow
     span = int(1.3 * float(body.upper_arm.mean()) * scale) + 2
     M = len(contour)
     best = None
@@ -469,7 +477,11 @@ def _outer_upper_arm(cand: LimbCandidate, contour: np.ndarray, cc: np.ndarray, a
         _, sv, vt = np.linalg.svd(pts - c, full_matrices=False)
         d = vt[0] if (pts[-1] - pts[0]) @ vt[0] > 0 else -vt[0]
         rms = float(sv[1] / np.sqrt(len(pts)))
-        if rms > 1.0:
+        # Session 6: an arm's straight outer edge fits a line to the pixel grid's own scatter; an rms
+        # above ``upper_arm_edge_rms_px`` means the span bends into the shoulder's or the torso's outline
+        # (those lines measured 3.5 deg median / 12 deg p90 off the axis on walk truth masks): try the
+        # shorter span.
+        if rms > config.upper_arm_edge_rms_px:
             continue
         if float(d @ dl) > np.cos(np.radians(10.0)) and not cand.straight:
             pass  # nearly collinear with the forearm: a straight arm, still the upper arm's edge
@@ -485,7 +497,7 @@ def _outer_upper_arm(cand: LimbCandidate, contour: np.ndarray, cc: np.ndarray, a
         t = config.upper_arm_taper
         dc = d + t * ne
         dc = dc / np.linalg.norm(dc)
-        start = pts[0] + ne * r_elbow
+        start = pts[0] + ne * r_up
         end = start + dc * float((pts[-1] - pts[0]) @ d)
         segs = cand.segments_px.copy()
         segs[1] = [start, end]
@@ -606,7 +618,15 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
     # A straight-looking limb is still fitted as two lines (split by the length ratio): a limb
     # bent slightly, or bent towards the camera, has its two segments in different planes.
     if hidden:
-        parts = [(r_tip, total - root_trim)]
+        # Session 6 (arms): the visible path runs on past the elbow where the upper arm leaves the
+        # torso (the arm hangs beside it): the distal line stops a joint trim before the farthest
+        # the elbow can be from the tip (the forearm and hand unforeshortened), else its
+        # proximal end lay on the upper arm (29 % of forearm lines ended beyond the elbow, p90 1.5
+        # forearms, on walk / twisted truth masks) and a bent arm's line took the upper arm's angle.
+        s_max = total - root_trim
+        if config.hidden_distal_cap and kind == "arm":
+            s_max = min(s_max, (lengths[0] + extra) * scale - trim_joint)
+        parts = [(r_tip, s_max)]
         reasons.append(f"upper {kind}: hidden (the visible part is straight and short)")
     min_len = config.min_segment_fraction * lengths * scale
     for j, (s0, s1) in enumerate(parts):

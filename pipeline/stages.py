@@ -110,8 +110,9 @@ def outside_map(mask: np.ndarray, block: int) -> "Any | None":
 
     The mask is max-pooled over ``block`` x ``block`` pixels (a block is silhouette if any pixel
     is), then OpenCV's Euclidean distance transform of the complement, in full-resolution
-    pixels (x ``block``), rounded down and saturated to uint8. About 0.5 ms for 640x480 at block 2,
-    0.2 ms at block 4 (one core).
+    pixels (x ``block``), rounded down and saturated to uint8. The distance transform is deferred
+    (:meth:`solver.silhouette.OutsideMap.deferred` with :func:`pooled_distance`): it costs ~0.45 ms
+    for 640x480 at block 2 (one core), the pooling ~0.1 ms; most maps never need it.
 
     Parameters
     ----------
@@ -139,9 +140,20 @@ def outside_map(mask: np.ndarray, block: int) -> "Any | None":
     # A box average of 0 / 255 is > 0 wherever the block holds any silhouette pixel (255 / block^2
     # >= 1 for blocks up to 15): a max-pool at OpenCV's speed.
     pooled = cv2.resize(mask.view(np.uint8) * np.uint8(255), (w, h), interpolation=cv2.INTER_AREA) > 0
+    # The distance transform (~0.45 ms, most of this function) only where the silhouette check
+    # asks for a distance outside the silhouette: in the main process, on demand (most views' limbs
+    # project inside: their maps never need it).
+    return OutsideMap.deferred(pooled, int(block), pooled_distance)
+
+
+def pooled_distance(pooled: np.ndarray, block: int) -> np.ndarray:
+    """(h, w) uint8: distance (full-resolution pixels, rounded down, saturated at 255) of every block
+    of a pooled silhouette ``pooled`` (h, w) bool to the nearest silhouette block (:func:`outside_map`)."""
+    import cv2
+
     # 5x5 mask: within ~2 % of the exact Euclidean distance, at 3/4 of DIST_MASK_PRECISE's time.
-    d = cv2.distanceTransform((~pooled).view(np.uint8), cv2.DIST_L2, 5)
-    return OutsideMap(np.minimum(d * block, 255.0).astype(np.uint8), int(block))
+    d = cv2.distanceTransform((~np.ascontiguousarray(pooled, bool)).view(np.uint8), cv2.DIST_L2, 5)
+    return np.minimum(d * block, 255.0).astype(np.uint8)
 
 
 @dataclass(frozen=True, eq=False)

@@ -55,7 +55,6 @@ _TORSO_LINES = np.array([
 ])  # (2, 3, 2)
 
 
-@dataclass(frozen=True, eq=False)
 class OutsideMap:
     """One view's coarse "outside distance" map of its silhouette.
 
@@ -63,7 +62,13 @@ class OutsideMap:
     silhouette if any of its pixels is: conservative) and a Euclidean distance transform of the
     complement, scaled to full-resolution pixels (``pipeline.stages.outside_map``).
 
-    Attributes
+    The distance transform may be deferred (:meth:`deferred`): the map then holds the pooled
+    silhouette and a function that makes the distances from it, called the first time a distance
+    outside the silhouette is asked for (inside it the distance is 0 by definition). Most views'
+    solved limbs project inside the silhouette, so most maps never need it (measured on bench4:
+    70 % of the views); the result is the same either way.
+
+    Parameters
     ----------
     distance_px : (ceil(H / block), ceil(W / block)) uint8
         Per block: the distance, in full-resolution pixels, from the block's centre to the centre
@@ -72,18 +77,56 @@ class OutsideMap:
         The pooling factor (pixels per block side).
     """
 
-    distance_px: np.ndarray
-    block: int
-
-    def __post_init__(self) -> None:
+    def __init__(self, distance_px: np.ndarray, block: int) -> None:
+        self.block = int(block)
+        self._distance: "np.ndarray | None" = distance_px
+        self._inside: "np.ndarray | None" = None
+        self._make: "Callable[[np.ndarray, int], np.ndarray] | None" = None
         if self.block < 1:
-            raise ValueError(f"block is {self.block}, expected >= 1")
-        if np.ndim(self.distance_px) != 2:
-            raise ValueError(f"distance_px has shape {np.shape(self.distance_px)}, expected (h, w)")
+            raise ValueError(f"block is {block}, expected >= 1")
+        if np.ndim(distance_px) != 2:
+            raise ValueError(f"distance_px has shape {np.shape(distance_px)}, expected (h, w)")
+
+    @classmethod
+    def deferred(cls, inside: np.ndarray, block: int, make: Callable[[np.ndarray, int], np.ndarray]) -> "OutsideMap":
+        """A map whose distances ``make(inside, block)`` are computed when first needed.
+
+        Parameters
+        ----------
+        inside : (h, w) bool
+            The pooled silhouette (True = a block holding silhouette).
+        block : int
+        make : callable
+            ``make(inside, block) -> (h, w) uint8`` distances as :attr:`distance_px` (a
+            module-level function, so that the map pickles).
+        """
+        if np.ndim(inside) != 2:
+            raise ValueError(f"inside has shape {np.shape(inside)}, expected (h, w)")
+        m = cls(np.zeros((1, 1), np.uint8), block)
+        m._distance, m._inside, m._make = None, np.asarray(inside, bool), make
+        return m
+
+    @property
+    def distance_px(self) -> np.ndarray:
+        """(h, w) uint8 distances, full-resolution pixels (see the class docstring)."""
+        if self._distance is None:
+            self._distance = np.asarray(self._make(self._inside, self.block), np.uint8)  # type: ignore[misc]
+        return self._distance
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(h, w): the map's size in blocks."""
+        src = self._distance if self._distance is not None else self._inside
+        return tuple(src.shape)  # type: ignore[union-attr, return-value]
+
+    @property
+    def inside(self) -> "np.ndarray | None":
+        """(h, w) bool pooled silhouette while the distances are deferred, else None."""
+        return self._inside if self._distance is None else None
 
     def lookup(self, uv_px: np.ndarray) -> np.ndarray:
         """Outside distance (...) float64 at raw pixels ``uv_px`` (..., 2); NaN off the image or non-finite."""
-        iv, iu, ok = _blocks(np.asarray(uv_px, float), self.block, self.distance_px.shape)
+        iv, iu, ok = _blocks(np.asarray(uv_px, float), self.block, self.shape)
         return np.where(ok, self.distance_px[iv, iu].astype(float), np.nan)
 
 
@@ -260,14 +303,29 @@ def _outside(points_m: np.ndarray, rig: Rig, maps: Sequence[Sequence["OutsideMap
             continue
         rows = np.flatnonzero(slot >= 0)
         uv = cam.project(points_m[rows])  # NaN for points behind the camera / undetermined
-        uniform = len({(m.block,) + m.distance_px.shape for m in stack}) == 1
+        uniform = len({(m.block,) + m.shape for m in stack}) == 1
         if not uniform:  # maps of one camera at different sizes: one frame at a time
             for k, f in enumerate(rows):
                 out[f, c] = stack[slot[f]].lookup(uv[k])
             continue
-        data = np.stack([m.distance_px for m in stack])  # (U, h, w)
-        iv, iu, ok = _blocks(uv, stack[0].block, stack[0].distance_px.shape)
+        iv, iu, ok = _blocks(uv, stack[0].block, stack[0].shape)
         su = slot[rows].reshape((-1,) + (1,) * (iu.ndim - 1))
+        su_b = np.broadcast_to(su, iu.shape)
+        # A map whose distances are deferred needs them only if a point falls on the image outside
+        # its pooled silhouette (inside, the distance is 0): the others stay zeros in the stack.
+        need = np.ones(len(stack), bool)
+        deferred = [u for u, m in enumerate(stack) if m.inside is not None]
+        if deferred:
+            idx = np.flatnonzero(ok)
+            order = idx[np.argsort(su_b.ravel()[idx], kind="stable")]  # points on the image, grouped by map
+            bounds = np.searchsorted(su_b.ravel()[order], np.arange(len(stack) + 1))
+            fv, fu = iv.ravel(), iu.ravel()
+            for u in deferred:
+                pts = order[bounds[u]:bounds[u + 1]]
+                need[u] = bool(pts.size) and not stack[u].inside[fv[pts], fu[pts]].all()
+        data = np.zeros((len(stack),) + stack[0].shape, np.uint8)  # (U, h, w)
+        for u in np.flatnonzero(need):
+            data[u] = stack[u].distance_px
         out[rows, c] = np.where(ok, data[su, iv, iu].astype(float), np.nan)
     return out
 

@@ -91,6 +91,43 @@ def test_outside_map_is_conservative_and_off_image_is_no_evidence():
         OutsideMap(np.zeros((3, 3), np.uint8), 0)
 
 
+def test_deferred_maps_give_the_eager_maps_results_and_skip_unneeded_distances():
+    import pickle
+
+    from pipeline.stages import pooled_distance
+    from solver.silhouette import _outside
+
+    rig, truth, obs, maps = _setup(seed=5, n=5)
+    calls = []
+
+    def eager(m):
+        return OutsideMap(pooled_distance(m._inside, m.block), m.block)
+
+    def counted(inside, block):
+        calls.append(1)
+        return pooled_distance(inside, block)
+
+    deferred = [[OutsideMap.deferred(m._inside, m.block, counted) for m in row] for row in maps]
+    eager_maps = [[eager(m) for m in row] for row in maps]
+    wrong = truth.copy()
+    wrong[1, J["left_wrist"]] += (0.0, 0.0, 0.6)  # one frame's wrist far outside every silhouette
+    for joints in (truth, wrong):
+        pts = np.concatenate([joints, 0.5 * (joints[:, :-1] + joints[:, 1:])], axis=1)
+        a = _outside(pts, rig, eager_maps)
+        b = _outside(pts, rig, [[pickle.loads(pickle.dumps(m)) for m in row] for row in maps])  # as sent by a worker
+        assert np.array_equal(np.isnan(a), np.isnan(_outside(pts, rig, deferred)))
+        assert np.array_equal(np.isnan(a), np.isnan(b)) and np.array_equal(a[~np.isnan(a)], b[~np.isnan(b)])
+    # The true joints project inside every silhouette: no distance transform was needed for them.
+    calls.clear()
+    deferred = [[OutsideMap.deferred(m._inside, m.block, counted) for m in row] for row in maps]
+    _outside(truth, rig, deferred)
+    assert not calls
+    _outside(wrong, rig, deferred)
+    assert 0 < len(calls) <= len(rig.cameras)
+    m = deferred[0][0]
+    assert m.shape == m.distance_px.shape and np.array_equal(m.distance_px, eager(maps[0][0]).distance_px)
+
+
 def test_clean_frames_pass_unchanged():
     rig, truth, obs, maps = _setup()
     poses = solve(obs, rig, DEFAULT_BODY)

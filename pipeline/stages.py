@@ -105,7 +105,7 @@ class ViewSettings:
     outside_block: int = 0
 
 
-def outside_map(mask: np.ndarray, block: int) -> "Any | None":
+def outside_map(mask: np.ndarray, block: int, *, bbox: "tuple[int, int, int, int] | None" = None) -> "Any | None":
     """The silhouette's coarse outside-distance map (:class:`solver.silhouette.OutsideMap`).
 
     The mask is max-pooled over ``block`` x ``block`` pixels (a block is silhouette if any pixel
@@ -119,6 +119,9 @@ def outside_map(mask: np.ndarray, block: int) -> "Any | None":
     mask : (H, W) bool
     block : int
         Pooling factor, >= 1.
+    bbox : (x0, y0, x1, y1) int, optional
+        The mask's end-exclusive bounding box (:attr:`segmentation.Silhouette.bbox`), if known:
+        only the blocks over it are pooled (the others hold no silhouette).
 
     Returns
     -------
@@ -129,6 +132,21 @@ def outside_map(mask: np.ndarray, block: int) -> "Any | None":
 
     from solver.silhouette import OutsideMap
 
+    if bbox is not None:
+        x0, y0, x1, y1 = (int(v) for v in bbox)
+        if x1 <= x0 or y1 <= y0:
+            return None
+        H, W = mask.shape
+        h, w = -(-H // block), -(-W // block)
+        # The blocks over the box, pooled as below (a block's value depends on its own pixels only).
+        bx0, by0, bx1, by1 = x0 // block, y0 // block, -(-x1 // block), -(-y1 // block)
+        region = np.zeros(((by1 - by0) * block, (bx1 - bx0) * block), np.uint8)
+        sy1, sx1 = min(by1 * block, H), min(bx1 * block, W)
+        region[:sy1 - by0 * block, :sx1 - bx0 * block] = mask[by0 * block:sy1, bx0 * block:sx1].view(np.uint8)
+        pooled = np.zeros((h, w), bool)
+        pooled[by0:by1, bx0:bx1] = cv2.resize(region * np.uint8(255), (bx1 - bx0, by1 - by0),
+                                              interpolation=cv2.INTER_AREA) > 0
+        return OutsideMap.deferred(pooled, int(block), pooled_distance)
     if not mask.any():
         return None
     H, W = mask.shape
@@ -332,7 +350,8 @@ class ViewWorker:
         png = encode_mask(sil.mask)
         bits = np.packbits(sil.mask, axis=1) if self.settings.masks else None
         jpeg = encode_jpeg(image) if self.settings.images else None
-        outside = outside_map(sil.mask, self.settings.outside_block) if self.settings.outside_block > 0 and not sil.empty else None
+        outside = outside_map(sil.mask, self.settings.outside_block, bbox=sil.bbox) \
+            if self.settings.outside_block > 0 and not sil.empty else None
         t3, c3 = time.perf_counter(), time.thread_time()
         return ViewResult(camera, features, int(sil.area_px), float(sil.quality), reason, png, bits, jpeg,
                           {"decode": decode_s, "segmentation": t1 - t0, "centerline": t2 - t1, "encode": t3 - t2},

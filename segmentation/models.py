@@ -55,9 +55,15 @@ class _Tracked:
         self._n_frames = 0
 
     def _finish(self, mask: np.ndarray, n_components: int, shadow_px: int, *, sigma: float = math.nan,
-                gain: float = math.nan, extra: tuple[tuple[float, str], ...] = ()) -> Silhouette:
-        area = int(np.count_nonzero(mask))
-        bbox = mask_bbox(mask) if area else (0, 0, 0, 0)
+                gain: float = math.nan, extra: tuple[tuple[float, str], ...] = (),
+                area_bbox: "tuple[int, Box] | None" = None) -> Silhouette:
+        # ``area_bbox``: the mask's area and box when the caller knows them (from the region it
+        # segmented: the mask is zero outside it), to save two passes over the full frame.
+        if area_bbox is None:
+            area = int(np.count_nonzero(mask))
+            bbox = mask_bbox(mask) if area else (0, 0, 0, 0)
+        else:
+            area, bbox = area_bbox
         prev_iou = math.nan
         if self._prev_mask is not None and self._prev_area:
             prev_iou = iou(mask, self._prev_mask, bbox, self._prev_bbox) if area else 0.0
@@ -169,9 +175,21 @@ class PlateModel(_Tracked):
             if roi != (0, 0, W, H) and _reaches_inner_edge(mask, roi, (H, W)):
                 roi = (0, 0, W, H)
                 mask, n_comp, shadow_px = self._segment_region(image_bgr, roi, gain, sigma, beta, height)
-        self._adapt(image_bgr, mask, gain)
-        extra.extend(_elsewhere(self._discarded_px, mask))
-        return self._finish(mask, n_comp, shadow_px, sigma=sigma, gain=float(np.mean(gain)), extra=tuple(extra))
+        area_bbox = self._region_area_bbox()
+        self._adapt(image_bgr, mask, gain, bbox=area_bbox[1])
+        extra.extend(_elsewhere(self._discarded_px, mask, area=area_bbox[0]))
+        return self._finish(mask, n_comp, shadow_px, sigma=sigma, gain=float(np.mean(gain)), extra=tuple(extra),
+                            area_bbox=area_bbox)
+
+    def _region_area_bbox(self) -> tuple[int, Box]:
+        """Area (px) and end-exclusive box of the last :meth:`_segment_region` mask, from its region
+        (``self._last_sub``: the mask is that region's pixels, zero elsewhere)."""
+        (x0, y0), sub = self._last_sub
+        area = int(np.count_nonzero(sub))
+        if not area:
+            return 0, (0, 0, 0, 0)
+        bx0, by0, bx1, by1 = mask_bbox(sub)
+        return area, (bx0 + x0, by0 + y0, bx1 + x0, by1 + y0)
 
     def _global_estimates(self, image: np.ndarray) -> tuple[np.ndarray, float, float, Box | None]:
         """Gain (3,), sigma0, beta (edge noise), and the coarse box of the person on the grid (None if nothing)."""
@@ -311,6 +329,7 @@ class PlateModel(_Tracked):
         sub = refine_boundary(sub, img8, self._plate[y0:y1, x0:x1], sigma, cfg, gain=g3)
         mask = np.zeros(self.shape, bool)
         mask[y0:y1, x0:x1] = sub
+        self._last_sub = ((x0, y0), sub)
         shadow = shadow.astype(bool) & ~sub
         self._last_shadow = ((x0, y0, x1, y1), shadow.view(np.uint8))
         return mask, n_comp, int(np.count_nonzero(shadow))
@@ -377,6 +396,7 @@ class PlateModel(_Tracked):
         sub = refine_boundary(sub, img, plate, sigma, self.config)
         mask = np.zeros(self.shape, bool)
         mask[y0:y1, x0:x1] = sub
+        self._last_sub = ((x0, y0), sub)
         shadow &= ~sub
         self._last_shadow = (roi, shadow.view(np.uint8))
         return mask, n_comp, int(np.count_nonzero(shadow))
@@ -413,11 +433,12 @@ class PlateModel(_Tracked):
         sub, n_comp = drop_small_pieces(sub, cfg.component_min_frac)
         mask = np.zeros(self.shape, bool)
         mask[y0:y1, x0:x1] = sub
+        self._last_sub = ((x0, y0), sub)
         shadow = shadow & ~sub
         self._last_shadow = (roi, shadow.view(np.uint8))
         return mask, n_comp, int(np.count_nonzero(shadow))
 
-    def _adapt(self, image: np.ndarray, mask: np.ndarray, gain: np.ndarray) -> None:
+    def _adapt(self, image: np.ndarray, mask: np.ndarray, gain: np.ndarray, *, bbox: "Box | None" = None) -> None:
         """Slow plate update everywhere but near the silhouette and its shadow.
 
         Everything that is not the person is background by definition, even where it changed
@@ -427,7 +448,7 @@ class PlateModel(_Tracked):
         cfg = self.config
         if cfg.adaptation_rate <= 0 or (self._n_frames + 1) % max(cfg.adaptation_every, 1):
             return
-        x0, y0, x1, y1 = mask_bbox(mask)
+        x0, y0, x1, y1 = mask_bbox(mask) if bbox is None else bbox
         k = max(3, int(0.25 * (y1 - y0)) | 1)
         person = mask.view(np.uint8).copy()
         (rx0, ry0, rx1, ry1), shadow = self._last_shadow
@@ -442,9 +463,9 @@ class PlateModel(_Tracked):
         self._sampled(gradient=self._n_adapted % 10 == 0)
 
 
-def _elsewhere(discarded_px: int, mask: np.ndarray) -> list[tuple[float, str]]:
+def _elsewhere(discarded_px: int, mask: np.ndarray, *, area: "int | None" = None) -> list[tuple[float, str]]:
     """Penalty when big changes were found away from the silhouette (another object, a lamp, ...)."""
-    area = int(np.count_nonzero(mask))
+    area = int(np.count_nonzero(mask)) if area is None else area
     if area and discarded_px > 0.25 * area:
         return [(0.7, f"big changes away from the silhouette (~{discarded_px} px): lighting or another object?")]
     return []

@@ -81,6 +81,8 @@ class OutsideMap:
         self.block = int(block)
         self._distance: "np.ndarray | None" = distance_px
         self._inside: "np.ndarray | None" = None
+        self._bits: "np.ndarray | None" = None
+        self._width = 0
         self._make: "Callable[[np.ndarray, int], np.ndarray] | None" = None
         if self.block < 1:
             raise ValueError(f"block is {block}, expected >= 1")
@@ -103,26 +105,41 @@ class OutsideMap:
         if np.ndim(inside) != 2:
             raise ValueError(f"inside has shape {np.shape(inside)}, expected (h, w)")
         m = cls(np.zeros((1, 1), np.uint8), block)
-        m._distance, m._inside, m._make = None, np.asarray(inside, bool), make
+        inside = np.asarray(inside, bool)
+        # Bit-packed: an eighth of the bytes a worker process sends (unpacked once, when looked up).
+        m._distance, m._make = None, make
+        m._bits, m._width = np.packbits(inside, axis=1), int(inside.shape[1])
         return m
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        if state.get("_bits") is not None:
+            state["_inside"] = None  # the packed bits travel, not their unpacked copy
+        return state
 
     @property
     def distance_px(self) -> np.ndarray:
         """(h, w) uint8 distances, full-resolution pixels (see the class docstring)."""
         if self._distance is None:
-            self._distance = np.asarray(self._make(self._inside, self.block), np.uint8)  # type: ignore[misc]
+            self._distance = np.asarray(self._make(self._unpacked(), self.block), np.uint8)  # type: ignore[misc]
         return self._distance
+
+    def _unpacked(self) -> np.ndarray:
+        if self._inside is None:
+            self._inside = np.unpackbits(self._bits, axis=1, count=self._width).view(bool)
+        return self._inside
 
     @property
     def shape(self) -> tuple[int, int]:
         """(h, w): the map's size in blocks."""
-        src = self._distance if self._distance is not None else self._inside
-        return tuple(src.shape)  # type: ignore[union-attr, return-value]
+        if self._distance is not None:
+            return tuple(self._distance.shape)  # type: ignore[return-value]
+        return (int(self._bits.shape[0]), self._width)  # type: ignore[union-attr]
 
     @property
     def inside(self) -> "np.ndarray | None":
         """(h, w) bool pooled silhouette while the distances are deferred, else None."""
-        return self._inside if self._distance is None else None
+        return self._unpacked() if self._distance is None else None
 
     def lookup(self, uv_px: np.ndarray) -> np.ndarray:
         """Outside distance (...) float64 at raw pixels ``uv_px`` (..., 2); NaN off the image or non-finite."""

@@ -101,13 +101,13 @@ def test_deferred_maps_give_the_eager_maps_results_and_skip_unneeded_distances()
     calls = []
 
     def eager(m):
-        return OutsideMap(pooled_distance(m._inside, m.block), m.block)
+        return OutsideMap(pooled_distance(m.inside, m.block), m.block)
 
     def counted(inside, block):
         calls.append(1)
         return pooled_distance(inside, block)
 
-    deferred = [[OutsideMap.deferred(m._inside, m.block, counted) for m in row] for row in maps]
+    deferred = [[OutsideMap.deferred(m.inside, m.block, counted) for m in row] for row in maps]
     eager_maps = [[eager(m) for m in row] for row in maps]
     wrong = truth.copy()
     wrong[1, J["left_wrist"]] += (0.0, 0.0, 0.6)  # one frame's wrist far outside every silhouette
@@ -119,7 +119,7 @@ def test_deferred_maps_give_the_eager_maps_results_and_skip_unneeded_distances()
         assert np.array_equal(np.isnan(a), np.isnan(b)) and np.array_equal(a[~np.isnan(a)], b[~np.isnan(b)])
     # The true joints project inside every silhouette: no distance transform was needed for them.
     calls.clear()
-    deferred = [[OutsideMap.deferred(m._inside, m.block, counted) for m in row] for row in maps]
+    deferred = [[OutsideMap.deferred(m.inside, m.block, counted) for m in row] for row in maps]
     _outside(truth, rig, deferred)
     assert not calls
     _outside(wrong, rig, deferred)

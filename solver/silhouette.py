@@ -65,8 +65,8 @@ class OutsideMap:
     The distance transform may be deferred (:meth:`deferred`): the map then holds the pooled
     silhouette and a function that makes the distances from it, called the first time a distance
     outside the silhouette is asked for (inside it the distance is 0 by definition). Most views'
-    solved limbs project inside the silhouette, so most maps never need it (measured on bench4:
-    70 % of the views); the result is the same either way.
+    solved limbs project inside the silhouette, so many maps never need it (measured on whole runs:
+    69 % of the views of bench4, 48 % and 37 % of two e2e sessions); the result is the same either way.
 
     Parameters
     ----------

@@ -38,11 +38,11 @@ class _Fo:
     relabelled: tuple = ()
 
 
-def test_relabelled_frames_still_held_are_exchanged():
-    """Frames 10-19 carry exchanged arm labels (the labeller's mistake, marked in the left
-    wrist's point: -1); frame 20 re-decides and reports 10 as the first wrong frame. With the
-    temporal lag (13 frames) and batches of 3, every one of them is still pending or held: the
-    log equals the temporal pass of the right joints, and /metrics names the frames redone."""
+def _run_marked(swaps=None):
+    """A 40-frame walking body through a FrameWriter (temporal pass on, batches of 3) whose frames
+    10-19 carry exchanged arm labels (the labeller's mistake, marked in the left wrist's point: -1)
+    and frame 20 re-decides with 10 as the first wrong frame. (writer, its output, the temporal
+    pass of the right joints)."""
     from data_tools.synthetic import DEFAULT_BODY, random_rig
     from pipeline.runner import FrameWriter
     from solver.pose import Poses
@@ -58,11 +58,11 @@ def test_relabelled_frames_still_held_are_exchanged():
         joints = x[f].copy()
         wrong = obs.points_px[:, 0, 0, 0] < 0          # the marker: labels exchanged
         joints[wrong] = joints[wrong][:, arms]
-        reasons = np.full(joints.shape[:2], "", object)
-        return Poses(frames=f, joints_m=joints, reasons=reasons, posture=np.full(f.size, "upright", object))
+        return Poses(frames=f, joints_m=joints, reasons=np.full(joints.shape[:2], "", object),
+                     posture=np.full(f.size, "upright", object))
 
     out = _FakeOut()
-    w = FrameWriter(out, session, FPS, solve=solve, options=None, temporal=TemporalOptions())
+    w = FrameWriter(out, session, FPS, solve=solve, options=None, temporal=TemporalOptions(), swaps=swaps)
     for f in range(len(t)):
         obs = Observations.empty(rig.names, np.array([f]))
         pts = obs.points_px.copy()
@@ -72,11 +72,23 @@ def test_relabelled_frames_still_held_are_exchanged():
         if len(w.pending) >= 3:
             w.flush()
     w.finish()
-    full = temporal_pass(x, t)
-    assert [d["frame"] for d in out.poses] == list(range(len(t)))
+    return w, out, temporal_pass(x, t)
+
+
+def _assert_log_equals(out, full):
     for f, d in enumerate(out.poses):
         got = np.array([[np.nan] * 3 if v is None else [v["x"], v["y"], v["z"]] for v in d["joints"].values()])
         assert np.allclose(got, full.joints_m[f], equal_nan=True, atol=1e-9), f
+
+
+def test_relabelled_frames_still_held_are_exchanged():
+    """Frames 10-19 carry exchanged arm labels; frame 20 re-decides and reports 10 as the first
+    wrong frame. With the temporal lag (13 frames) and batches of 3, every one of them is still
+    pending or held: the log equals the temporal pass of the right joints, and /metrics names the
+    frames redone."""
+    w, out, full = _run_marked()
+    assert [d["frame"] for d in out.poses] == list(range(40))
+    _assert_log_equals(out, full)
     assert [f for f, m in enumerate(out.metrics) if m["labelling"]["relabelled"]] == list(range(10, 20))
     assert w.relabel_counts == {"arms": 10, "legs": 0}
 
@@ -115,39 +127,9 @@ def test_frames_the_swap_repair_already_exchanged_are_not_exchanged_again():
     then frame 20 re-decides and reports 10 as the first wrong frame. The held frames the repair
     already exchanged are right: exchanging them again put the arms the wrong way round in the
     log (upright_8cam_40f_s9909 frames 26-31). The log equals the temporal pass of the right joints."""
-    from data_tools.synthetic import DEFAULT_BODY, random_rig
-    from pipeline.runner import FrameWriter
-    from solver.pose import Poses
     from solver.temporal import SwapOptions
-    from test_temporal import _FakeOut, _walking_body
 
-    x, t = _walking_body(40, seed=3)
-    rig = random_rig(np.random.default_rng(1), 3)
-    session = types.SimpleNamespace(rig=rig, body=DEFAULT_BODY)
-    arms = swap_permutation(np.array([[True, False]]))[0]
-
-    def solve(obs, rig, body, *, options, prior):
-        f = np.asarray(obs.frames)
-        joints = x[f].copy()
-        wrong = obs.points_px[:, 0, 0, 0] < 0
-        joints[wrong] = joints[wrong][:, arms]
-        return Poses(frames=f, joints_m=joints, reasons=np.full(joints.shape[:2], "", object),
-                     posture=np.full(f.size, "upright", object))
-
-    out = _FakeOut()
-    w = FrameWriter(out, session, FPS, solve=solve, options=None, temporal=TemporalOptions(), swaps=SwapOptions())
-    for f in range(len(t)):
-        obs = Observations.empty(rig.names, np.array([f]))
-        pts = obs.points_px.copy()
-        pts[0, 0, 0], pts[0, 0, 1] = (-1.0, 1.0) if 10 <= f < 20 else (1.0, -1.0)
-        obs = dataclasses.replace(obs, points_px=pts)
-        w.add(f, [], _Fo(obs, (("arm", 10),) if f == 20 else ()), label_s=0.0)
-        if len(w.pending) >= 3:
-            w.flush()
-    w.finish()
+    w, out, full = _run_marked(SwapOptions())
     repaired = [f for f, m in enumerate(out.metrics) if m.get("left_right_exchanged")]
     assert repaired and min(repaired) == 10               # the repair found the mistake
-    full = temporal_pass(x, t)
-    for f, d in enumerate(out.poses):
-        got = np.array([[np.nan] * 3 if v is None else [v["x"], v["y"], v["z"]] for v in d["joints"].values()])
-        assert np.allclose(got, full.joints_m[f], equal_nan=True, atol=1e-9), f
+    _assert_log_equals(out, full)

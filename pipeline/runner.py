@@ -11,7 +11,8 @@ import numpy as np
 from solver import sequence_prior
 from solver.names import BONES, JOINT_INDEX, JOINTS, POINTS, SEGMENTS
 from solver.observations import Observations
-from solver.temporal import FILLED, REMOVED, REPLACED, TemporalOptions, temporal_pass
+from solver.temporal import FILLED, MISSING, REMOVED, REPLACED, TemporalOptions, temporal_pass
+from solver.torso3 import complete_torso
 
 from .log import REPROJECTION_RGBA, LogWriter, Overlay, side_color
 from .process import frame_delay_hook, frame_diagnostics
@@ -323,6 +324,17 @@ class FrameWriter:
             if result is not None:
                 joints = result.joints_m[first:first + n]
                 flags = result.flags[first:first + n]
+                # Neck / pelvis / navel again from roots the pass filled (their gaps are the union
+                # of their roots' gaps); never where the pass removed a joint on purpose.
+                def diag(r: tuple, key: str, shape: tuple) -> np.ndarray:
+                    values = r[3].diagnostics.get(key)
+                    return np.full(shape, np.nan) if values is None else np.asarray(values[r[4]], float)
+
+                guess = np.stack([diag(r, "navel_guess_m", (3,)) for r in ready])
+                noise = np.array([diag(r, "joint_sigma_m", ()) for r in ready])
+                done = complete_torso(joints, guess, self.session.body, allowed=flags == MISSING, noise_m=noise)
+                joints = done.joints_m
+                flags = np.where(done.derived, FILLED, flags)
                 reasons = [[result.reason(first + k, j) for j in range(len(JOINTS))] for k in range(n)]
                 filled = [[JOINTS[j] for j in np.flatnonzero(np.isin(flags[k], (FILLED, REPLACED)))] for k in range(n)]
             # Keep only what later windows read: the history and the frames still held.

@@ -21,6 +21,7 @@ from .names import JOINT_INDEX, JOINTS, LIMB_JOINTS, LIMBS, POINT_INDEX, SEGMENT
 from .observations import Observations
 from .pose import Poses
 from .torso import SequencePrior, TorsoOptions, solve_torso_paper, solve_torso_robust
+from .torso3 import ThreeRootOptions, solve_three_roots
 
 log = logging.getLogger(__name__)
 
@@ -43,12 +44,15 @@ class SolverOptions:
     gating : GatingOptions
         Plausibility checks against the body model (:mod:`solver.gating`), run on the limbs before
         the torso and on all 15 joints after it.
+    three_roots : ThreeRootOptions
+        The torso of frames with one shoulder or hip unknown (:mod:`solver.torso3`; robust torso only).
     """
 
     torso: str = "robust"
     limbs: LimbOptions = field(default_factory=LimbOptions)
     torso_options: TorsoOptions = field(default_factory=TorsoOptions)
     gating: GatingOptions = field(default_factory=GatingOptions)
+    three_roots: ThreeRootOptions = field(default_factory=ThreeRootOptions)
 
     def __post_init__(self) -> None:
         if self.torso not in TORSO_METHODS:
@@ -66,6 +70,45 @@ def _finite_rms(values: np.ndarray) -> np.ndarray:
     sq = np.where(ok, values, 0.0) ** 2
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(n > 0, np.sqrt(sq.sum(axis=1) / np.maximum(n, 1)), np.nan)
+
+
+def _three_root_torso(joints: np.ndarray, reasons: np.ndarray, guess: np.ndarray, guess_sig: np.ndarray, body: Body,
+                      options: ThreeRootOptions, noise: np.ndarray) -> tuple:
+    """Fill the navel (and the missing root with its pair's midpoint) of the frames whose torso
+    stage lacked exactly one shoulder / hip (:func:`solver.torso3.solve_three_roots`).
+
+    Returns the joints, the reasons, per frame 0 (not used), 1 (navel only) or 2 (navel, root and
+    neck / pelvis) for the diagnostics' ``torso_three_roots``, and the
+    :class:`solver.torso3.ThreeRootSolution` (None where no frame needed it).
+    """
+    used = np.zeros(len(joints), int)
+    nav = JOINT_INDEX["navel"]
+    todo = ~np.all(np.isfinite(joints[:, nav]), -1)
+    if not todo.any():
+        return joints, reasons, used, None
+    sol = solve_three_roots(np.where(todo[:, None, None], joints, np.nan), guess, guess_sig, body, options,
+                            noise_m=noise)
+    three = sol.missing >= 0
+    if not three.any():
+        return joints, reasons, used, sol
+    joints, reasons = joints.copy(), reasons.copy()
+    got_navel = three & np.all(np.isfinite(sol.navel_m), -1)
+    got_root = got_navel & np.all(np.isfinite(sol.root_m), -1)
+    joints[got_navel, nav] = sol.navel_m[got_navel]
+    reasons[got_navel, nav] = ""
+    fail = three & ~got_navel
+    reasons[fail, nav] = sol.reason[fail]
+    roots = ("left_shoulder", "right_shoulder", "left_hip", "right_hip")
+    for i in np.nonzero(got_root)[0]:
+        r = roots[sol.missing[i]]
+        m = "neck" if sol.missing[i] < 2 else "pelvis"
+        joints[i, JOINT_INDEX[r]] = sol.root_m[i]
+        joints[i, JOINT_INDEX[m]] = sol.pair_mid_m[i]
+        reasons[i, JOINT_INDEX[r]] = ""
+        reasons[i, JOINT_INDEX[m]] = ""
+    used[got_navel] = 1
+    used[got_root] = 2
+    return joints, reasons, used, sol
 
 
 def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = SolverOptions(),
@@ -112,6 +155,11 @@ def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = S
         - ``limb_pairs_swapped (F, 2)`` int: per pair (arms, legs) 1 = its left / right labels
           contradicted the other pair's and were swapped back, -1 = removed as undecidable;
         - ``navel_guess_m (F, 3)``: the triangulated rough navel;
+        - with ``options.three_roots.enabled`` (off by default): ``torso_three_roots (F,)`` int, 0 =
+          not used, 1 = the navel, 2 = also the missing root and its pair's midpoint came from
+          :func:`solver.torso3.solve_three_roots` (they rest on the body model more than a four-root
+          torso); ``torso_three_roots_navel_sigma_m``, ``torso_three_roots_root_sigma_m``,
+          ``torso_three_roots_chi2`` (F,): its first-order stds (m) and normalised cost;
         - ``torso_*`` and ``navel_guess_distance_m`` (F,): see :class:`solver.torso.TorsoSolution`;
           the robust torso adds ``torso_spheres_meet`` (bool), ``navel_guess_sigma_m``,
           ``torso_navel_forward_m`` (the navel's offset in front of p1p2, m; what
@@ -235,9 +283,15 @@ def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = S
                                    navel_guess_views=navel_views, root_cov_m2=root_cov,
                                    frames=obs.frames, prior=prior)
     joints = torso.joints_m
+    three_used, three = np.zeros(F, int), None
+    if options.torso == "robust" and options.three_roots.enabled:
+        joints, torso_reasons, three_used, three = _three_root_torso(joints, torso.reasons, limbs.navel_guess_m, guess_sig,
+                                                              body, options.three_roots, robust_sigma0)
+    else:
+        torso_reasons = torso.reasons
     finite = np.all(np.isfinite(joints), axis=-1)
     joints = np.where(finite[..., None], joints, np.nan)
-    reasons = np.where(finite, "", torso.reasons).astype(object)
+    reasons = np.where(finite, "", torso_reasons).astype(object)
     if gate.enabled:
         joints, reasons, gated2 = gate_reach(joints, reasons, joint_sig, body, gate, axes=axes, suspicion=sus,
                                               anchor_m=limbs.navel_guess_m, anchor_sigma_m=guess_sig,
@@ -254,6 +308,12 @@ def solve(obs: Observations, rig: Rig, body: Body, *, options: SolverOptions = S
     diagnostics["joint_gated"] = gated
     diagnostics["limb_pairs_swapped"] = swapped
     diagnostics.update(torso.diagnostics)
+    if options.torso == "robust" and options.three_roots.enabled:
+        nanF = np.full(F, np.nan)
+        diagnostics["torso_three_roots"] = three_used
+        diagnostics["torso_three_roots_navel_sigma_m"] = nanF if three is None else three.navel_sigma_m
+        diagnostics["torso_three_roots_root_sigma_m"] = nanF if three is None else three.root_sigma_m
+        diagnostics["torso_three_roots_chi2"] = nanF if three is None else three.chi2
     posture = np.where(finite[:, JOINTS.index("navel")], torso.posture, None).astype(object)
     return Poses(obs.frames.copy(), joints, reasons, posture, diagnostics)
 

@@ -151,3 +151,67 @@ def test_three_roots_other_frames_untouched():
     sol = solve_three_roots(x, truth[:, J["navel"]], np.full(6, 0.05), DEFAULT_BODY, ThreeRootOptions(enabled=True))
     assert list(sol.missing) == [2, -1, -1, -1, -1, -1]
     assert np.all(np.isnan(sol.navel_m[1:])) and np.all(sol.reason[1:] == "")
+
+
+# -- in the runner, after the temporal pass ----------------------------------------------------------
+
+def test_runner_derives_the_torso_of_roots_the_temporal_pass_filled():
+    """Shoulder gaps of 5 frames each, overlapping: the temporal pass fills both shoulders (gaps <= 6
+    frames at 30 fps) but not the neck / navel (8 frames); the runner derives them from the filled
+    shoulders and lists them as filled. (The old runner leaves them null.)"""
+    import types
+
+    from data_tools.synthetic import random_rig
+    from pipeline.log import pose_message
+    from pipeline.runner import FrameWriter
+    from solver.observations import Observations
+    from solver.pose import Poses
+    from solver.temporal import TemporalOptions
+
+    fps, F = 30.0, 40
+    pose = _poses(21, "upright", 1)[0]
+    t = np.arange(F) / fps
+    truth = pose[None] + (0.5 * t)[:, None, None] * np.array([1.0, 0.3, 0.0])  # 0.5 m/s, straight
+    x = truth.copy()
+    x[10:15, J["left_shoulder"]] = np.nan
+    x[13:18, J["right_shoulder"]] = np.nan
+    x[10:18, [J["neck"], J["navel"]]] = np.nan
+
+    def solve(obs, rig, body, *, options, prior):
+        f = np.asarray(obs.frames)
+        reasons = np.where(np.isnan(x[f]).any(-1), "left_shoulder unknown", "").astype(object)
+        diag = {"navel_guess_m": truth[f, J["navel"]], "joint_sigma_m": np.full(f.size, 0.002)}
+        return Poses(f, x[f], reasons, np.full(f.size, "upright", object), diag)
+
+    class Out:
+        def __init__(self):
+            self.poses = []
+
+        def write_pose(self, frame, t_ns, joints_m, reasons, posture, *, filled=()):
+            doc = pose_message(frame, t_ns, joints_m, reasons, posture, filled=filled)
+            self.poses.append(doc)
+            return doc
+
+        def write_metrics(self, frame, t_ns, figures):
+            pass
+
+        def end_frame(self):
+            pass
+
+    rig = random_rig(np.random.default_rng(1), 3)
+    out = Out()
+    w = FrameWriter(out, types.SimpleNamespace(rig=rig, body=DEFAULT_BODY), fps, solve=solve, options=None,
+                    temporal=TemporalOptions())
+    w.prior = None
+    for f in range(F):
+        w.add(f, [], types.SimpleNamespace(observations=Observations.empty(rig.names, np.array([f]))), label_s=0.0)
+        if len(w.pending) >= 16:
+            w.flush()
+    w.finish()
+    for f in range(10, 18):
+        d = out.poses[f]
+        for name in ("left_shoulder", "right_shoulder", "neck", "navel"):
+            v = d["joints"][name]
+            assert v is not None, (f, name)
+            assert np.linalg.norm(np.array([v["x"], v["y"], v["z"]]) - truth[f, J[name]]) < 2e-3, (f, name)
+        assert {"neck", "navel"} <= set(d["filled"])

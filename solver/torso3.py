@@ -362,6 +362,11 @@ class CompletionOptions:
         Radians: the shoulder line turned against the hip line by more than this = not one body
         (60 deg: the angle between the lines combines the trunk's axial rotation, up to about 45-50
         deg, and its lateral lean, up to about 30 deg; arccos(cos 50 cos 30) = 56 deg).
+    navel : bool
+        Also derive the navel (the robust torso on the four roots and the frame's guess). Off by
+        default: on the 13 dev seeds the navels derived so were 56 mm off on average (neck 24,
+        pelvis 27) and the pooled p95 rose 69.9 -> 70.9 mm on the first 47 sessions (docs/solver.md,
+        session 6); the neck and pelvis alone left it unchanged.
     min_noise_m : float
         Metres: floor of the roots' noise given to the navel's robust torso (filled roots are
         interpolations, good to about a centimetre; overconfident mid-planes would decide the
@@ -374,6 +379,7 @@ class CompletionOptions:
     trunk_tol_m: float = 0.03
     max_bow: float = float(np.deg2rad(60.0))
     max_twist: float = float(np.deg2rad(60.0))
+    navel: bool = False
     min_noise_m: float = 0.01
 
 
@@ -404,7 +410,7 @@ def complete_torso(joints: np.ndarray, navel_guess: np.ndarray, body: Body, *,
     a shoulder or a hip whose own gap is short, but not the neck / pelvis / navel: their gaps are the
     union of their roots' gaps (the torso needs all four), hence longer. This derives them again
     from the completed roots, as the solver would have: the neck (pelvis) is the midpoint of the
-    shoulders (hips), §2.3; the navel comes from :func:`solver.torso.solve_torso_robust` on the four
+    shoulders (hips), §2.3; with ``completion.navel`` (off by default) the navel comes from :func:`solver.torso.solve_torso_robust` on the four
     roots and the frame's navel guess (single-frame mirror choice; the roots themselves are not
     changed). Only where the roots fit the body model (:class:`CompletionOptions`): a filled root
     that does not is left as it is, but nothing more is built on it. With ``three_roots`` the frames that still lack one root get the navel of
@@ -450,7 +456,7 @@ def complete_torso(joints: np.ndarray, navel_guess: np.ndarray, body: Body, *,
         x[both, J[mid]] = (x[both, J[a]] + x[both, J[b]]) / 2.0
         derived[both, J[mid]] = True
     nav = J["navel"]
-    four = four_known & sh_ok & hp_ok & trunk_ok & may[:, nav]
+    four = four_known & sh_ok & hp_ok & trunk_ok & may[:, nav] & completion.navel
     if four.any():
         idx = np.nonzero(four)[0]
         sub = x[idx].copy()

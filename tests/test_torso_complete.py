@@ -12,6 +12,7 @@ from solver.torso3 import CompletionOptions, ThreeRootOptions, complete_torso, s
 
 ROOTS = ("left_shoulder", "right_shoulder", "left_hip", "right_hip")
 DERIVED = [J["neck"], J["pelvis"], J["navel"]]
+NAVEL = CompletionOptions(navel=True)
 
 bodies = st.builds(
     lambda ua, ul, h1, h2, sw, hw: Body(upper_arm=ua, lower_arm=0.26, upper_leg=ul, lower_leg=0.42, chest_height=h1,
@@ -32,7 +33,7 @@ def test_complete_torso_exact(seed, posture, body):
     truth = _poses(seed, posture, 12, body)
     x = truth.copy()
     x[:, DERIVED] = np.nan
-    done = complete_torso(x, truth[:, J["navel"]], body)
+    done = complete_torso(x, truth[:, J["navel"]], body, completion=NAVEL)
     assert done.derived[:, DERIVED].all()
     assert not done.derived[:, [J[r] for r in ROOTS]].any()
     assert np.abs(done.joints_m - truth).max() < 1e-6
@@ -49,7 +50,7 @@ def test_complete_torso_noisy_is_bounded(posture):
     r = [J[n] for n in ROOTS]
     x[:, r] += rng.normal(0.0, 0.003, (300, 4, 3))
     guess = truth[:, J["navel"]] + rng.normal(0.0, 0.009, (300, 3))
-    done = complete_torso(x, guess, DEFAULT_BODY, noise_m=np.full(300, 0.003))
+    done = complete_torso(x, guess, DEFAULT_BODY, noise_m=np.full(300, 0.003), completion=NAVEL)
     assert done.derived[:, DERIVED].mean() > 0.95
     err = np.linalg.norm(done.joints_m - truth, axis=-1)
     root_err = err[:, r]
@@ -68,7 +69,7 @@ def test_complete_torso_builds_nothing_on_roots_off_the_model():
     line = truth[:10, J["left_shoulder"]] - truth[:10, J["right_shoulder"]]
     x[:10, J["left_shoulder"]] += 0.06 * line / np.linalg.norm(line, axis=-1, keepdims=True)
     x[10:20, [J["left_hip"], J["right_hip"]]] -= np.array([0.0, 0.0, 0.2])
-    done = complete_torso(x, truth[:, J["navel"]], DEFAULT_BODY)
+    done = complete_torso(x, truth[:, J["navel"]], DEFAULT_BODY, completion=NAVEL)
     d = done.derived
     assert not d[:10, J["neck"]].any() and not d[:20, J["navel"]].any()
     assert d[:10, J["pelvis"]].all()          # the hips still fit their own model width
@@ -85,12 +86,21 @@ def test_complete_torso_respects_allowed_and_known_joints():
     x[5, J["neck"]] = truth[5, J["neck"]] + 0.01  # a known joint is never replaced
     allowed = np.ones(x.shape[:2], bool)
     allowed[2, J["neck"]] = False     # e.g. removed on purpose by the temporal pass
-    done = complete_torso(x, truth[:, J["navel"]], DEFAULT_BODY, allowed=allowed)
+    done = complete_torso(x, truth[:, J["navel"]], DEFAULT_BODY, allowed=allowed, completion=NAVEL)
     assert not done.derived[2, J["neck"]] and np.all(np.isnan(done.joints_m[2, J["neck"]]))
     assert not done.derived[3, J["pelvis"]] and not done.derived[3, J["navel"]]
     assert done.derived[3, J["neck"]]
     assert not done.derived[5, J["neck"]]
     assert np.array_equal(done.joints_m[5, J["neck"]], x[5, J["neck"]])
+
+
+def test_complete_torso_navel_off_by_default():
+    truth = _poses(8, "mixed", 10)
+    x = truth.copy()
+    x[:, DERIVED] = np.nan
+    done = complete_torso(x, truth[:, J["navel"]], DEFAULT_BODY)
+    assert done.derived[:, [J["neck"], J["pelvis"]]].all() and not done.derived[:, J["navel"]].any()
+    assert np.all(np.isnan(done.joints_m[:, J["navel"]]))
 
 
 def test_complete_torso_without_any_frame():
@@ -158,7 +168,8 @@ def test_three_roots_other_frames_untouched():
 def test_runner_derives_the_torso_of_roots_the_temporal_pass_filled():
     """Shoulder gaps of 5 frames each, overlapping: the temporal pass fills both shoulders (gaps <= 6
     frames at 30 fps) but not the neck / navel (8 frames); the runner derives them from the filled
-    shoulders and lists them as filled. (The old runner leaves them null.)"""
+    shoulders and lists them as filled (the navel only with ``CompletionOptions.navel``, off by
+    default). (The old runner leaves them null.)"""
     import types
 
     from data_tools.synthetic import random_rig
@@ -210,8 +221,8 @@ def test_runner_derives_the_torso_of_roots_the_temporal_pass_filled():
     w.finish()
     for f in range(10, 18):
         d = out.poses[f]
-        for name in ("left_shoulder", "right_shoulder", "neck", "navel"):
+        for name in ("left_shoulder", "right_shoulder", "neck"):
             v = d["joints"][name]
             assert v is not None, (f, name)
             assert np.linalg.norm(np.array([v["x"], v["y"], v["z"]]) - truth[f, J[name]]) < 2e-3, (f, name)
-        assert {"neck", "navel"} <= set(d["filled"])
+        assert "neck" in set(d["filled"]) and d["joints"]["navel"] is None

@@ -12,7 +12,6 @@ from solver import sequence_prior
 from solver.names import BONES, JOINT_INDEX, JOINTS, POINTS, SEGMENTS
 from solver.observations import Observations
 from solver.temporal import FILLED, MISSING, REMOVED, REPLACED, TemporalOptions, temporal_pass
-from solver.torso3 import complete_torso
 
 from .log import REPROJECTION_RGBA, LogWriter, Overlay, side_color
 from .process import frame_delay_hook, frame_diagnostics
@@ -332,6 +331,8 @@ class FrameWriter:
 
                 guess = np.stack([diag(r, "navel_guess_m", (3,)) for r in ready])
                 noise = np.array([diag(r, "joint_sigma_m", ()) for r in ready])
+                from solver.torso3 import complete_torso
+
                 done = complete_torso(joints, guess, self.session.body, allowed=flags == MISSING, noise_m=noise)
                 joints = done.joints_m
                 flags = np.where(done.derived, FILLED, flags)

@@ -30,7 +30,7 @@ from solver.camera import Camera
 
 from .config import CenterlineConfig
 from .features import NAN2, LimbCandidate, ViewFeatures
-from .graph import branches, pixel_graph
+from .graph import branches_csr, pixel_graph_arrays
 
 log = logging.getLogger(__name__)
 
@@ -113,8 +113,29 @@ def _ray(camera: Camera, px: np.ndarray) -> np.ndarray:
     return d / np.linalg.norm(d)
 
 
+def _project(camera: Camera, pc: np.ndarray) -> np.ndarray:
+    """``Camera.project`` of camera-frame points ``pc`` (2, 3), the same IEEE operations in the
+    same order on Python floats (``Camera.project``'s ~15 array operations on two points cost
+    ~40 us; this ~5 us): pixels (2, 2), NaN at or behind the camera."""
+    k1, k2, p1, p2, k3 = (float(v) for v in camera.distortion)
+    K = camera.matrix
+    k00, k01, k02, k11, k12 = float(K[0, 0]), float(K[0, 1]), float(K[0, 2]), float(K[1, 1]), float(K[1, 2])
+    out = []
+    for X, Y, z in pc.tolist():
+        if not z > 1e-9:
+            out.append((np.nan, np.nan))
+            continue
+        x, y = X / z, Y / z
+        r2 = x * x + y * y
+        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+        out.append((k00 * xd + k01 * yd + k02, k11 * yd + k12))
+    return np.array(out)
+
+
 def _up_at(camera: Camera, X: np.ndarray) -> np.ndarray:
-    a, b = camera.project(np.stack([X, X + np.array([0.0, 0.0, 0.5])]))
+    a, b = _project(camera, camera.world_to_camera(np.stack([X, X + np.array([0.0, 0.0, 0.5])])))
     d = b - a
     n = float(np.linalg.norm(d))
     return d / n if n > 1e-9 and np.all(np.isfinite(d)) else np.array([0.0, -1.0])
@@ -143,29 +164,34 @@ def _skeleton(crop: np.ndarray, factor: float, spur_px: float) -> _Graph | None:
     skel = skeletonize(small)
     if skel.sum() < 3:
         return None
-    # skan's pixel graph and branches (centerline.graph: same result, a fifth of the CPU, no numba).
-    G, coordinates, deg = pixel_graph(skel)
+    # skan's pixel graph and branches (centerline.graph: same result, a fifth of the CPU, no numba),
+    # as CSR arrays: one csr_matrix, of the pruned graph, at the end.
+    data, indices, indptr, coordinates = pixel_graph_arrays(skel)
+    deg = np.diff(indptr)
     keep = np.ones(len(deg), bool)
     paths = []
-    all_paths = branches(G, deg)
+    all_paths = branches_csr(indptr, indices, deg)
     # Spurs: paths from a tip to a junction, short (skan's branch type 1). One pass, on the graph.
+    sqrt2 = np.sqrt(2.0)
     for idx in all_paths:
-        ends = deg[idx[[0, -1]]]
-        if len(all_paths) > 1 and min(ends) == 1 and max(ends) >= 3:
+        a, b = int(deg[idx[0]]), int(deg[idx[-1]])
+        if len(all_paths) > 1 and min(a, b) == 1 and max(a, b) >= 3:
             # Its length: consecutive pixels are 8-neighbours, 1 or sqrt 2 apart (G's weights).
             step = np.abs(np.diff(coordinates[idx], axis=0)).sum(1)
-            if float(np.where(step == 2, np.sqrt(2.0), 1.0).sum()) < spur_px * factor:
+            if float(np.where(step == 2, sqrt2, 1.0).sum()) < spur_px * factor:
                 keep[idx[deg[idx] <= 2]] = False
                 continue
         paths.append(idx)
+    n = len(deg)
     if not keep.all():
         new_index = np.cumsum(keep) - 1
-        src = np.repeat(np.arange(len(deg)), np.diff(G.indptr))
-        e = keep[src] & keep[G.indices]
+        src = np.repeat(np.arange(len(deg)), deg)
+        e = keep[src] & keep[indices]
         n = int(keep.sum())
         indptr = np.r_[0, np.cumsum(np.bincount(new_index[src[e]], minlength=n))]
-        G = csr_matrix((G.data[e], new_index[G.indices[e]], indptr), shape=(n, n))
+        data, indices = data[e], new_index[indices[e]]
         paths = [new_index[p[keep[p]]] for p in paths]
+    G = csr_matrix((data, indices, indptr), shape=(n, n))
     degrees = np.diff(G.indptr)
     return _Graph(G, coordinates[keep], degrees, tuple(paths), _loop_pixels(paths, len(degrees)))
 
@@ -373,7 +399,7 @@ def fit_segment_line(mask: np.ndarray, a: np.ndarray, b: np.ndarray, radius_px: 
         p0 = c + ta * nd
         L = tb - ta
         n_used = int(si.size)
-        resid = float(np.sqrt(np.mean((ca * q - sa * t) ** 2)))   # distances to the new line
+        resid = float(np.sqrt(np.add.reduce((ca * q - sa * t) ** 2) / t.size))   # distances to the new line (np.mean)
         d = nd
         if L < 2.0:
             return NAN2, NAN2, 0.0, n_used, "too short in this view"
@@ -789,12 +815,14 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
     mask = np.asarray(mask, bool)
     name = camera.name
     H, W = mask.shape
-    rows, cols = np.nonzero(np.any(mask, axis=1))[0], np.nonzero(np.any(mask, axis=0))[0]
-    if rows.size == 0:
+    # The foreground's bounding box (OpenCV's, of the nonzero pixels: one pass in C instead of
+    # two full-image reductions).
+    bx, by, bw, bh = cv2.boundingRect(_mask8(mask))
+    if bw == 0:
         return ViewFeatures(name, reasons=("empty silhouette",))
     pad = 3
-    xa, ya = max(0, int(cols[0]) - pad), max(0, int(rows[0]) - pad)
-    xb, yb = min(W, int(cols[-1]) + 1 + pad), min(H, int(rows[-1]) + 1 + pad)
+    xa, ya = max(0, bx - pad), max(0, by - pad)
+    xb, yb = min(W, bx + bw + pad), min(H, by + bh + pad)
     # The largest component (the subject), within the foreground's bounding box. Its contours
     # first (cheap): one outer contour means one (8-connected) component, the box is its box,
     # and no inner contour means no holes to fill.
@@ -804,7 +832,7 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
     if len(outer) == 1:
         crop, outer_contour = sub, outer[0]
         holes = [c for c, hc in zip(cs, hier[0]) if hc[3] >= 0]
-        w, h = int(cols[-1] - cols[0]) + 1, int(rows[-1] - rows[0]) + 1
+        w, h = bw, bh
     else:
         n, labels, stats, _ = cv2.connectedComponentsWithStats(sub.view(np.uint8), connectivity=8)
         k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))

@@ -24,25 +24,24 @@ _OFFSETS = np.array([(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if (dr, 
 _LENGTHS = np.hypot(_OFFSETS[:, 0], _OFFSETS[:, 1])
 
 
-def pixel_graph(skel: np.ndarray) -> tuple[csr_matrix, np.ndarray, np.ndarray]:
-    """The skeleton's pixel graph, as ``skan.csr.skeleton_to_csgraph`` builds it.
+def pixel_graph_arrays(skel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`pixel_graph`'s graph as its CSR arrays (no ``csr_matrix``: its constructor's checks
+    cost ~50 us, and :func:`centerline.extract` prunes the graph before it needs one).
+
+    Returns
+    -------
+    data : (E,) float64
+        Edge lengths (1 or sqrt 2 pixels), CSR order.
+    indices : (E,) int
+        Column indices, sorted per row.
+    indptr : (P + 1,) int
+    coordinates : (P, 2) int
+        (row, col) of each pixel, row-major order.
 
     Parameters
     ----------
     skel : (H, W) bool
         A thin (one pixel wide) skeleton image.
-
-    Returns
-    -------
-    graph : (P, P) csr_matrix of float64
-        Symmetric; entry (i, j) is the distance (1 or sqrt 2 pixels) between adjacent skeleton
-        pixels i and j; column indices sorted per row. Within a cluster of adjacent junction
-        pixels (degree >= 3) only the cluster's minimum spanning tree is kept (as skan does), so
-        a junction does not form tiny cycles.
-    coordinates : (P, 2) int
-        (row, col) of each pixel, pixels in raveled (row-major) order.
-    degrees : (P,) int
-        Number of neighbours of each pixel in ``graph``.
     """
     skel = np.asarray(skel, bool)
     H, W = skel.shape
@@ -81,11 +80,39 @@ def pixel_graph(skel: np.ndarray) -> tuple[csr_matrix, np.ndarray, np.ndarray]:
                 parent[ra] = rb
         if cut:
             key = np.minimum(src, dst) * P + np.maximum(src, dst)
-            keep = ~np.isin(key, key[cut])
+            # (The few cut edges one by one: cheaper than np.isin on ~10^3 keys.)
+            keep = np.ones(key.size, bool)
+            for c in key[cut].tolist():
+                keep &= key != c
             src, dst, w = src[keep], dst[keep], w[keep]
     indptr = np.r_[0, np.cumsum(np.bincount(src, minlength=P))]
+    return w, dst, indptr, np.stack([rows, cols], -1)
+
+
+def pixel_graph(skel: np.ndarray) -> tuple[csr_matrix, np.ndarray, np.ndarray]:
+    """The skeleton's pixel graph, as ``skan.csr.skeleton_to_csgraph`` builds it.
+
+    Parameters
+    ----------
+    skel : (H, W) bool
+        A thin (one pixel wide) skeleton image.
+
+    Returns
+    -------
+    graph : (P, P) csr_matrix of float64
+        Symmetric; entry (i, j) is the distance (1 or sqrt 2 pixels) between adjacent skeleton
+        pixels i and j; column indices sorted per row. Within a cluster of adjacent junction
+        pixels (degree >= 3) only the cluster's minimum spanning tree is kept (as skan does), so
+        a junction does not form tiny cycles.
+    coordinates : (P, 2) int
+        (row, col) of each pixel, pixels in raveled (row-major) order.
+    degrees : (P,) int
+        Number of neighbours of each pixel in ``graph``.
+    """
+    w, dst, indptr, coordinates = pixel_graph_arrays(skel)
+    P = len(coordinates)
     graph = csr_matrix((w.astype(float), dst, indptr), shape=(P, P))
-    return graph, np.stack([rows, cols], -1), np.diff(indptr)
+    return graph, coordinates, np.diff(indptr)
 
 
 def branches(graph: csr_matrix, degrees: np.ndarray) -> list[np.ndarray]:
@@ -103,8 +130,13 @@ def branches(graph: csr_matrix, degrees: np.ndarray) -> list[np.ndarray]:
         Pixel indices of each maximal chain of degree-2 pixels with its two end pixels (tips or
         junctions), in order along the chain; an isolated cycle starts and ends at the same pixel.
     """
-    indptr = graph.indptr.tolist()
-    indices = graph.indices.tolist()
+    return branches_csr(graph.indptr, graph.indices, degrees)
+
+
+def branches_csr(indptr_a: np.ndarray, indices_a: np.ndarray, degrees: np.ndarray) -> list[np.ndarray]:
+    """:func:`branches` of the graph given by its CSR arrays ``indptr`` (P + 1,), ``indices`` (E,)."""
+    indptr = indptr_a.tolist()
+    indices = indices_a.tolist()
     deg = np.asarray(degrees).tolist()
     P = len(deg)
     seen = [False] * P   # degree-2 pixels already on a branch
@@ -140,4 +172,4 @@ def branches(graph: csr_matrix, degrees: np.ndarray) -> list[np.ndarray]:
     return out
 
 
-__all__ = ["pixel_graph", "branches"]
+__all__ = ["pixel_graph", "pixel_graph_arrays", "branches", "branches_csr"]

@@ -17,6 +17,7 @@ Steps (all in pixels of the full image unless said):
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -33,6 +34,7 @@ from .features import NAN2, LimbCandidate, ViewFeatures
 from .graph import branches_csr, pixel_graph_arrays
 
 log = logging.getLogger(__name__)
+_sum = np.add.reduce  # ndarray.sum's reduction, without the method's wrapper
 
 
 def _median(x: np.ndarray) -> float:
@@ -44,6 +46,18 @@ def _median(x: np.ndarray) -> float:
         return float("nan")
     h = n // 2
     return float(v[h]) if n % 2 else 0.5 * (float(v[h - 1]) + float(v[h]))
+
+
+def _arc(path: np.ndarray) -> np.ndarray:
+    """Cumulative arc length (N,) of a polyline (N, 2), from 0: ``np.r_[0.0, np.cumsum(np.linalg.norm(
+    np.diff(path, axis=0), axis=1))]``, the same operations without their wrappers' overhead."""
+    d = path[1:] - path[:-1]
+    d = d * d
+    return np.concatenate((_ZERO1, np.cumsum(np.sqrt(d[:, 0] + d[:, 1]))))
+
+
+_ZERO1 = np.zeros(1)
+_ZERO1I = np.zeros(1, np.int64)
 
 
 # -- geometry of the subject in this view -----------------------------------------------------------
@@ -173,12 +187,14 @@ def _skeleton(crop: np.ndarray, factor: float, spur_px: float) -> _Graph | None:
     all_paths = branches_csr(indptr, indices, deg)
     # Spurs: paths from a tip to a junction, short (skan's branch type 1). One pass, on the graph.
     sqrt2 = np.sqrt(2.0)
+    rr, cc = coordinates[:, 0], coordinates[:, 1]
     for idx in all_paths:
         a, b = int(deg[idx[0]]), int(deg[idx[-1]])
         if len(all_paths) > 1 and min(a, b) == 1 and max(a, b) >= 3:
             # Its length: consecutive pixels are 8-neighbours, 1 or sqrt 2 apart (G's weights).
-            step = np.abs(np.diff(coordinates[idx], axis=0)).sum(1)
-            if float(np.where(step == 2, sqrt2, 1.0).sum()) < spur_px * factor:
+            r, c = rr[idx], cc[idx]
+            diag = (r[1:] != r[:-1]) & (c[1:] != c[:-1])
+            if float(np.where(diag, sqrt2, 1.0).sum()) < spur_px * factor:
                 keep[idx[deg[idx] <= 2]] = False
                 continue
         paths.append(idx)
@@ -188,7 +204,7 @@ def _skeleton(crop: np.ndarray, factor: float, spur_px: float) -> _Graph | None:
         src = np.repeat(np.arange(len(deg)), deg)
         e = keep[src] & keep[indices]
         n = int(keep.sum())
-        indptr = np.r_[0, np.cumsum(np.bincount(new_index[src[e]], minlength=n))]
+        indptr = np.concatenate((_ZERO1I, np.cumsum(np.bincount(new_index[src[e]], minlength=n))))
         data, indices = data[e], new_index[indices[e]]
         paths = [new_index[p[keep[p]]] for p in paths]
     G = csr_matrix((data, indices, indptr), shape=(n, n))
@@ -350,7 +366,7 @@ def fit_segment_line(mask: np.ndarray, a: np.ndarray, b: np.ndarray, radius_px: 
     """
     d = b - a
     L = float(np.hypot(d[0], d[1]))
-    if not np.isfinite(L) or L < 2.0:
+    if not math.isfinite(L) or L < 2.0:
         return NAN2, NAN2, 0.0, 0, "too short in this view"
     d = d / L
     p0 = a
@@ -376,7 +392,7 @@ def fit_segment_line(mask: np.ndarray, a: np.ndarray, b: np.ndarray, radius_px: 
         core = si[(si >= lo_s + 0.2 * span) & (si <= lo_s + 0.8 * span)]
         if core.size >= 3:
             x, y = core.astype(float), width[core]
-            xm, ym = float(x.sum()) / x.size, float(y.sum()) / y.size
+            xm, ym = float(_sum(x)) / x.size, float(_sum(y)) / y.size
             dx = x - xm
             slope = float(dx @ (y - ym)) / max(float(dx @ dx), 1e-12)
             pred = ym + slope * (np.arange(S) - xm)
@@ -387,7 +403,7 @@ def fit_segment_line(mask: np.ndarray, a: np.ndarray, b: np.ndarray, radius_px: 
         # Principal axis of the midpoints, in the station frame (along d, along n): the
         # midpoint of station i is p0 + i d + mid_i n.
         t, q = si.astype(float), mid[si]
-        tm, qm = float(t.sum()) / t.size, float(q.sum()) / q.size
+        tm, qm = float(_sum(t)) / t.size, float(_sum(q)) / q.size
         t, q = t - tm, q - qm
         ang = 0.5 * np.arctan2(2.0 * float(t @ q), float(t @ t) - float(q @ q))
         ca, sa = float(np.cos(ang)), float(np.sin(ang))   # cos >= 0: along d
@@ -399,7 +415,7 @@ def fit_segment_line(mask: np.ndarray, a: np.ndarray, b: np.ndarray, radius_px: 
         p0 = c + ta * nd
         L = tb - ta
         n_used = int(si.size)
-        resid = float(np.sqrt(np.add.reduce((ca * q - sa * t) ** 2) / t.size))   # distances to the new line (np.mean)
+        resid = math.sqrt(float(_sum((ca * q - sa * t) ** 2)) / t.size)   # distances to the new line (np.mean)
         d = nd
         if L < 2.0:
             return NAN2, NAN2, 0.0, n_used, "too short in this view"
@@ -491,7 +507,7 @@ def _outer_upper_arm(cand: LimbCandidate, contour: np.ndarray, cc: np.ndarray, a
         best = w
     if best is None:
         return cand
-    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(best, axis=0), axis=1))]
+    arc = _arc(best)
     s0 = config.trim_radii * r_elbow
     L_up = float(body.upper_arm.mean()) * scale
     for frac in (0.7, 0.55, 0.4):
@@ -552,7 +568,7 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
     lengths = body.limb_lengths()[0 if kind == "arm" else 2]  # (distal, proximal), left side
     extra = float(body.hand[0]) if kind == "arm" else 0.0
     N = len(path)
-    seg_len = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))]
+    seg_len = _arc(path)
     ankle = None
     toe = NAN2
     if kind == "leg" and N >= 8:

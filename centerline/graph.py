@@ -55,7 +55,7 @@ def pixel_graph_arrays(skel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
     valid = nb >= 0
     src = np.repeat(np.arange(P), valid.sum(1))
     dst = nb[valid]
-    w = np.broadcast_to(_LENGTHS, nb.shape)[valid]
+    w = _LENGTHS[np.nonzero(valid)[1]]
     deg = np.bincount(src, minlength=P)
     junction = deg >= 3
     jj = junction[src] & junction[dst]
@@ -85,7 +85,7 @@ def pixel_graph_arrays(skel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
             for c in key[cut].tolist():
                 keep &= key != c
             src, dst, w = src[keep], dst[keep], w[keep]
-    indptr = np.r_[0, np.cumsum(np.bincount(src, minlength=P))]
+    indptr = np.concatenate((np.zeros(1, np.int64), np.cumsum(np.bincount(src, minlength=P))))
     return w, dst, indptr, np.stack([rows, cols], -1)
 
 

@@ -176,7 +176,7 @@ def _skeleton(crop: np.ndarray, factor: float, spur_px: float) -> _Graph | None:
     else:
         small = crop
     skel = skeletonize(small)
-    if skel.sum() < 3:
+    if np.count_nonzero(skel) < 3:
         return None
     # skan's pixel graph and branches (centerline.graph: same result, a fifth of the CPU, no numba),
     # as CSR arrays: one csr_matrix, of the pruned graph, at the end.
@@ -440,27 +440,27 @@ def _principal(x: np.ndarray) -> np.ndarray:
 def _two_line_split(path: np.ndarray, lo: int, hi: int) -> tuple[int, float]:
     """Index in [lo, hi) splitting ``path`` (N, 2) into two best-fitting lines, and the total residual."""
     N = len(path)
-    x, y = path[:, 0], path[:, 1]
-    def moments(px: np.ndarray) -> np.ndarray:
-        X, Y = px[:, 0], px[:, 1]
-        return np.cumsum(np.stack([np.ones_like(X), X, Y, X * X, X * Y, Y * Y], -1), axis=0)
-    fwd = moments(path)
-    bwd = moments(path[::-1])[::-1]
+    k0, k1 = max(lo, 2), min(hi, N - 2)
+    if k1 <= k0:
+        return N // 2, np.inf
+    # The running moments (n, sx, sy, sxx, sxy, syy) from either end, as rows (6, N): cumulative
+    # sums along contiguous rows, and the candidate split points a slice [k0, k1).
+    X, Y = path[:, 0], path[:, 1]
+    mom = np.stack([np.ones(N), X, Y, X * X, X * Y, Y * Y])
+    fwd = np.cumsum(mom, axis=1)[:, k0:k1]
+    bwd = np.cumsum(mom[:, ::-1], axis=1)[:, ::-1][:, k0:k1]
+
     def resid(m: np.ndarray) -> np.ndarray:
-        n, sx, sy, sxx, sxy, syy = m.T
+        n, sx, sy, sxx, sxy, syy = m
         cxx = sxx / n - (sx / n) ** 2
         cyy = syy / n - (sy / n) ** 2
         cxy = sxy / n - (sx / n) * (sy / n)
         tr, det = cxx + cyy, cxx * cyy - cxy ** 2
         lam = tr / 2 - np.sqrt(np.maximum(tr * tr / 4 - det, 0))
         return n * np.maximum(lam, 0)
-    del x, y
-    ks = np.arange(max(lo, 2), min(hi, N - 2))
-    if ks.size == 0:
-        return N // 2, np.inf
-    cost = resid(fwd[ks]) + resid(bwd[ks])
+    cost = resid(fwd) + resid(bwd)
     i = int(np.argmin(cost))
-    return int(ks[i]), float(cost[i])
+    return k0 + i, float(cost[i])
 
 
 def _outer_upper_arm(cand: LimbCandidate, contour: np.ndarray, cc: np.ndarray, axis: np.ndarray, top: np.ndarray,

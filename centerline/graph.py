@@ -47,11 +47,14 @@ def pixel_graph_arrays(skel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
     H, W = skel.shape
     rows, cols = np.nonzero(skel)
     P = rows.size
-    index = np.full((H + 2, W + 2), -1, np.int64)
-    index[rows + 1, cols + 1] = np.arange(P)
-    # (P, 8) neighbour index per pixel (-1: not a skeleton pixel); offsets in raveled order, so
-    # each row's neighbours come out sorted by index.
-    nb = index[rows[:, None] + 1 + _OFFSETS[:, 0], cols[:, None] + 1 + _OFFSETS[:, 1]]
+    # Pixel index per position of the zero-padded image, raveled (-1: not a skeleton pixel).
+    Wp = W + 2
+    index = np.full((H + 2) * Wp, -1, np.int64)
+    flat = (rows + 1) * Wp + (cols + 1)
+    index[flat] = np.arange(P)
+    # (P, 8) neighbour index per pixel; offsets in raveled order, so each row's neighbours come
+    # out sorted by index. (One flat gather: cheaper than two broadcast index arrays.)
+    nb = index[flat[:, None] + (_OFFSETS[:, 0] * Wp + _OFFSETS[:, 1])]
     valid = nb >= 0
     src = np.repeat(np.arange(P), valid.sum(1))
     dst = nb[valid]

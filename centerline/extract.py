@@ -51,9 +51,21 @@ def _median(x: np.ndarray) -> float:
 def _arc(path: np.ndarray) -> np.ndarray:
     """Cumulative arc length (N,) of a polyline (N, 2), from 0: ``np.r_[0.0, np.cumsum(np.linalg.norm(
     np.diff(path, axis=0), axis=1))]``, the same operations without their wrappers' overhead."""
+    return np.concatenate((_ZERO1, np.cumsum(_steps(path))))
+
+
+def _steps(path: np.ndarray) -> np.ndarray:
+    """Step lengths (N - 1,) of a polyline (N, 2): ``np.linalg.norm(np.diff(path, axis=0), axis=1)``'s
+    operations (squares, their row sums, square roots)."""
     d = path[1:] - path[:-1]
     d = d * d
-    return np.concatenate((_ZERO1, np.cumsum(np.sqrt(d[:, 0] + d[:, 1]))))
+    return np.sqrt(d[:, 0] + d[:, 1])
+
+
+def _norm(x: np.ndarray) -> float:
+    """``np.linalg.norm`` of a vector: the square root of its dot product with itself, without the
+    wrapper (~3 us a call, ~25 calls a view)."""
+    return math.sqrt(float(x.dot(x)))
 
 
 _ZERO1 = np.zeros(1)
@@ -124,7 +136,7 @@ def _ray(camera: Camera, px: np.ndarray) -> np.ndarray:
                                  (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-14))
         xd, yd = float(xy[0, 0, 0]), float(xy[0, 0, 1])
     d = np.array([xd, yd, 1.0]) @ camera.R
-    return d / np.linalg.norm(d)
+    return d / _norm(d)
 
 
 def _project(camera: Camera, pc: np.ndarray) -> np.ndarray:
@@ -151,7 +163,7 @@ def _project(camera: Camera, pc: np.ndarray) -> np.ndarray:
 def _up_at(camera: Camera, X: np.ndarray) -> np.ndarray:
     a, b = _project(camera, camera.world_to_camera(np.stack([X, X + np.array([0.0, 0.0, 0.5])])))
     d = b - a
-    n = float(np.linalg.norm(d))
+    n = float(_norm(d))
     return d / n if n > 1e-9 and np.all(np.isfinite(d)) else np.array([0.0, -1.0])
 
 
@@ -318,7 +330,7 @@ def _section_runs(m8: np.ndarray, p0: np.ndarray, d: np.ndarray, S: int, ds: flo
         The run's width, pixels (meaningless where not ``ok``).
     """
     n0, n1 = -float(d[1]), float(d[0])
-    k = int(np.ceil(half_w / _STEP))
+    k = math.ceil(half_w / _STEP)
     x0, y0 = float(p0[0]), float(p0[1])
     flags = cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP
     # Output (column j, row i) samples p0 + i ds d +- j step n: column 0 is the station.
@@ -388,8 +400,9 @@ def fit_segment_line(mask: np.ndarray, a: np.ndarray, b: np.ndarray, radius_px: 
         # Limbs taper linearly; where another part touches, the width departs from that line
         # (and the midpoints are pulled towards the other part): keep sections near the line
         # fitted to the central sections (least squares, closed form).
-        lo_s, span = si[0], si[-1] - si[0]
-        core = si[(si >= lo_s + 0.2 * span) & (si <= lo_s + 0.8 * span)]
+        lo_s, span = int(si[0]), int(si[-1] - si[0])
+        # (si is sorted: the sections between 20 % and 80 % of the span are a slice of it.)
+        core = si[int(np.searchsorted(si, lo_s + 0.2 * span, "left")):int(np.searchsorted(si, lo_s + 0.8 * span, "right"))]
         if core.size >= 3:
             x, y = core.astype(float), width[core]
             xm, ym = float(_sum(x)) / x.size, float(_sum(y)) / y.size
@@ -476,7 +489,7 @@ def _outer_upper_arm(cand: LimbCandidate, contour: np.ndarray, cc: np.ndarray, a
     if not np.all(np.isfinite(lower)) or np.all(np.isfinite(cand.segments_px[1])) or len(contour) < 20:
         return cand
     e = lower[1]
-    dl = (lower[1] - lower[0]) / np.linalg.norm(lower[1] - lower[0])
+    dl = (lower[1] - lower[0]) / _norm(lower[1] - lower[0])
     n = np.array([-dl[1], dl[0]])
     off = lambda q: abs(float((q - cc) @ np.array([-axis[1], axis[0]])))  # distance to the torso axis
     if off(e + n * r_elbow) < off(e - n * r_elbow):
@@ -486,7 +499,7 @@ def _outer_upper_arm(cand: LimbCandidate, contour: np.ndarray, cc: np.ndarray, a
     if abs(float(dl @ axis)) < np.cos(np.radians(45.0)) or off(e + n * r_elbow) - off(e - n * r_elbow) < r_elbow:
         return cand
     i0 = int(np.argmin(np.linalg.norm(contour - (e + n * r_elbow), axis=1)))
-    if np.linalg.norm(contour[i0] - (e + n * r_elbow)) > 2.0 * r_elbow + 2.0:
+    if _norm(contour[i0] - (e + n * r_elbow)) > 2.0 * r_elbow + 2.0:
         return cand
     # Session 6: the inward offset is the arm's outer half width measured at the elbow end of the
     # forearm's line (its outer side is the free contour there), not the forearm's median radius
@@ -502,7 +515,7 @@ def _outer_upper_arm(cand: LimbCandidate, contour: np.ndarray, cc: np.ndarray, a
     for step in (1, -1):
         idx = (i0 + step * np.arange(span)) % M
         w = contour[idx].astype(float)
-        if float(np.linalg.norm(w[-1] - top)) >= float(np.linalg.norm(w[0] - top)):
+        if float(_norm(w[-1] - top)) >= float(_norm(w[0] - top)):
             continue  # this way goes down the forearm, not up to the shoulder
         best = w
     if best is None:
@@ -538,7 +551,7 @@ def _outer_upper_arm(cand: LimbCandidate, contour: np.ndarray, cc: np.ndarray, a
             return cand  # not alongside the torso: the contour is not the arm's edge
         t = config.upper_arm_taper
         dc = d + t * ne
-        dc = dc / np.linalg.norm(dc)
+        dc = dc / _norm(dc)
         start = pts[0] + ne * r_up
         end = start + dc * float((pts[-1] - pts[0]) @ d)
         segs = cand.segments_px.copy()
@@ -587,7 +600,7 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
                     seg_len = seg_len[ka:] - seg_len[ka]
     total = float(seg_len[-1])
     chord = path[-1] - path[0]
-    cl = float(np.linalg.norm(chord))
+    cl = float(_norm(chord))
     segs = np.full((2, 2, 2), np.nan)
     conf = np.zeros(2)
     if N < 6 or cl < 4:
@@ -599,7 +612,7 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
     n_eff = min(max(n_eff, min(N, 6)), N)
     sub = path[:n_eff]
     chord_e = sub[-1] - sub[0]
-    cl_e = max(float(np.linalg.norm(chord_e)), 1e-9)
+    cl_e = max(float(_norm(chord_e)), 1e-9)
     cn = np.array([-chord_e[1], chord_e[0]]) / cl_e
     dev = np.abs((sub - sub[0]) @ cn)
     straight = float(dev.max()) < config.straight_fraction * cl_e + 1.0
@@ -698,7 +711,7 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
         r = float(_median(radii))
         start, end, c, _, why = fit_segment_line(mask, a, b, r, config) if on_loop.mean() <= config.loop_fraction \
             else (NAN2, NAN2, 0.0, 0, "on a loop of the silhouette (touches another part)")
-        L = float(np.linalg.norm(end - start)) if not why else 0.0
+        L = float(_norm(end - start)) if not why else 0.0
         d = (end - start) / max(L, 1e-9)
         t = float(np.clip((path[k] - start) @ d, 0.0, L)) if not why else 0.0
         if not why and L - t >= 3.0 and t >= 3.0:
@@ -717,7 +730,7 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
     else:
         d_out = path[0] - path[min(k, N - 1)]
         axis_pt = path[0]
-    d_out = d_out / max(np.linalg.norm(d_out), 1e-9)
+    d_out = d_out / max(_norm(d_out), 1e-9)
     base = axis_pt + ((path[0] - axis_pt) @ d_out) * d_out
     steps = np.arange(0.0, 4.0 * r_tip + 6.0, 0.5)
     ins = _sample(mask, base[None] + steps[:, None] * d_out)
@@ -740,7 +753,7 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
         if not config.ankle_from_sole and np.all(np.isfinite(segs[0])):
             # (Round 7: the foot seen end-on: where the silhouette widens from the shank into the foot.)
             a0, a1 = segs[0, 1], tip_edge
-            L = float(np.linalg.norm(a1 - a0))
+            L = float(_norm(a1 - a0))
             if L > 6.0:
                 d = (a1 - a0) / L
                 st = np.arange(0.0, L, 1.0)
@@ -754,7 +767,7 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
     if np.all(np.isfinite(segs[0])) and np.all(np.isfinite(tip)):
         # The wrist / ankle lies on the lower segment's axis: keep only its position along it.
         d = segs[0, 1] - segs[0, 0]
-        d = d / np.linalg.norm(d)
+        d = d / _norm(d)
         tip = segs[0, 0] + ((tip - segs[0, 0]) @ d) * d
     tip_conf = float(min(1.0, conf[0] + 0.3)) if np.all(np.isfinite(segs[0])) else 0.3
     if whole_short:
@@ -831,14 +844,12 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
     mask = np.asarray(mask, bool)
     name = camera.name
     H, W = mask.shape
-    # The foreground's bounding box (OpenCV's, of the nonzero pixels: one pass in C instead of
-    # two full-image reductions).
-    bx, by, bw, bh = cv2.boundingRect(_mask8(mask))
-    if bw == 0:
+    rows, cols = np.nonzero(np.any(mask, axis=1))[0], np.nonzero(np.any(mask, axis=0))[0]
+    if rows.size == 0:
         return ViewFeatures(name, reasons=("empty silhouette",))
     pad = 3
-    xa, ya = max(0, bx - pad), max(0, by - pad)
-    xb, yb = min(W, bx + bw + pad), min(H, by + bh + pad)
+    xa, ya = max(0, int(cols[0]) - pad), max(0, int(rows[0]) - pad)
+    xb, yb = min(W, int(cols[-1]) + 1 + pad), min(H, int(rows[-1]) + 1 + pad)
     # The largest component (the subject), within the foreground's bounding box. Its contours
     # first (cheap): one outer contour means one (8-connected) component, the box is its box,
     # and no inner contour means no holes to fill.
@@ -848,7 +859,7 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
     if len(outer) == 1:
         crop, outer_contour = sub, outer[0]
         holes = [c for c, hc in zip(cs, hier[0]) if hc[3] >= 0]
-        w, h = bw, bh
+        w, h = int(cols[-1] - cols[0]) + 1, int(rows[-1] - rows[0]) + 1
     else:
         n, labels, stats, _ = cv2.connectedComponentsWithStats(sub.view(np.uint8), connectivity=8)
         k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
@@ -940,7 +951,7 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
     best = 0.5
     for t in paths:
         v = uv[t] - uv[torso]
-        cos = float(v @ up / max(np.linalg.norm(v), 1e-9))
+        cos = float(v @ up / max(_norm(v), 1e-9))
         p = paths[t]
         # The head is thicker than a hand or a wrist (about a fifth of the shoulder width in
         # radius, against at most ~0.12 for a wrist or hand), whatever the view.
@@ -999,7 +1010,7 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
     for t in arm_tips:
         p = branch(t)
         seg = uv[p]
-        plen = float(np.linalg.norm(np.diff(seg, axis=0), axis=1).sum()) if len(p) > 1 else 0.0
+        plen = float(_sum(_steps(seg))) if len(p) > 1 else 0.0
         if plen < 0.3 * arm_len * scale:
             continue
         if len(arms) == 2:

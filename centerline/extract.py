@@ -17,6 +17,7 @@ Steps (all in pixels of the full image unless said):
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -30,9 +31,10 @@ from solver.camera import Camera
 
 from .config import CenterlineConfig
 from .features import NAN2, LimbCandidate, ViewFeatures
-from .graph import branches, pixel_graph
+from .graph import branches_csr, pixel_graph_arrays
 
 log = logging.getLogger(__name__)
+_sum = np.add.reduce  # ndarray.sum's reduction, without the method's wrapper
 
 
 def _median(x: np.ndarray) -> float:
@@ -44,6 +46,30 @@ def _median(x: np.ndarray) -> float:
         return float("nan")
     h = n // 2
     return float(v[h]) if n % 2 else 0.5 * (float(v[h - 1]) + float(v[h]))
+
+
+def _arc(path: np.ndarray) -> np.ndarray:
+    """Cumulative arc length (N,) of a polyline (N, 2), from 0: ``np.r_[0.0, np.cumsum(np.linalg.norm(
+    np.diff(path, axis=0), axis=1))]``, the same operations without their wrappers' overhead."""
+    return np.concatenate((_ZERO1, np.cumsum(_steps(path))))
+
+
+def _steps(path: np.ndarray) -> np.ndarray:
+    """Step lengths (N - 1,) of a polyline (N, 2): ``np.linalg.norm(np.diff(path, axis=0), axis=1)``'s
+    operations (squares, their row sums, square roots)."""
+    d = path[1:] - path[:-1]
+    d = d * d
+    return np.sqrt(d[:, 0] + d[:, 1])
+
+
+def _norm(x: np.ndarray) -> float:
+    """``np.linalg.norm`` of a vector: the square root of its dot product with itself, without the
+    wrapper (~3 us a call, ~25 calls a view)."""
+    return math.sqrt(float(x.dot(x)))
+
+
+_ZERO1 = np.zeros(1)
+_ZERO1I = np.zeros(1, np.int64)
 
 
 # -- geometry of the subject in this view -----------------------------------------------------------
@@ -110,13 +136,34 @@ def _ray(camera: Camera, px: np.ndarray) -> np.ndarray:
                                  (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-14))
         xd, yd = float(xy[0, 0, 0]), float(xy[0, 0, 1])
     d = np.array([xd, yd, 1.0]) @ camera.R
-    return d / np.linalg.norm(d)
+    return d / _norm(d)
+
+
+def _project(camera: Camera, pc: np.ndarray) -> np.ndarray:
+    """``Camera.project`` of camera-frame points ``pc`` (2, 3), the same IEEE operations in the
+    same order on Python floats (``Camera.project``'s ~15 array operations on two points cost
+    ~40 us; this ~5 us): pixels (2, 2), NaN at or behind the camera."""
+    k1, k2, p1, p2, k3 = (float(v) for v in camera.distortion)
+    K = camera.matrix
+    k00, k01, k02, k11, k12 = float(K[0, 0]), float(K[0, 1]), float(K[0, 2]), float(K[1, 1]), float(K[1, 2])
+    out = []
+    for X, Y, z in pc.tolist():
+        if not z > 1e-9:
+            out.append((np.nan, np.nan))
+            continue
+        x, y = X / z, Y / z
+        r2 = x * x + y * y
+        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+        out.append((k00 * xd + k01 * yd + k02, k11 * yd + k12))
+    return np.array(out)
 
 
 def _up_at(camera: Camera, X: np.ndarray) -> np.ndarray:
-    a, b = camera.project(np.stack([X, X + np.array([0.0, 0.0, 0.5])]))
+    a, b = _project(camera, camera.world_to_camera(np.stack([X, X + np.array([0.0, 0.0, 0.5])])))
     d = b - a
-    n = float(np.linalg.norm(d))
+    n = float(_norm(d))
     return d / n if n > 1e-9 and np.all(np.isfinite(d)) else np.array([0.0, -1.0])
 
 
@@ -141,31 +188,38 @@ def _skeleton(crop: np.ndarray, factor: float, spur_px: float) -> _Graph | None:
     else:
         small = crop
     skel = skeletonize(small)
-    if skel.sum() < 3:
+    if np.count_nonzero(skel) < 3:
         return None
-    # skan's pixel graph and branches (centerline.graph: same result, a fifth of the CPU, no numba).
-    G, coordinates, deg = pixel_graph(skel)
+    # skan's pixel graph and branches (centerline.graph: same result, a fifth of the CPU, no numba),
+    # as CSR arrays: one csr_matrix, of the pruned graph, at the end.
+    data, indices, indptr, coordinates = pixel_graph_arrays(skel)
+    deg = np.diff(indptr)
     keep = np.ones(len(deg), bool)
     paths = []
-    all_paths = branches(G, deg)
+    all_paths = branches_csr(indptr, indices, deg)
     # Spurs: paths from a tip to a junction, short (skan's branch type 1). One pass, on the graph.
+    sqrt2 = np.sqrt(2.0)
+    rr, cc = coordinates[:, 0], coordinates[:, 1]
     for idx in all_paths:
-        ends = deg[idx[[0, -1]]]
-        if len(all_paths) > 1 and min(ends) == 1 and max(ends) >= 3:
+        a, b = int(deg[idx[0]]), int(deg[idx[-1]])
+        if len(all_paths) > 1 and min(a, b) == 1 and max(a, b) >= 3:
             # Its length: consecutive pixels are 8-neighbours, 1 or sqrt 2 apart (G's weights).
-            step = np.abs(np.diff(coordinates[idx], axis=0)).sum(1)
-            if float(np.where(step == 2, np.sqrt(2.0), 1.0).sum()) < spur_px * factor:
+            r, c = rr[idx], cc[idx]
+            diag = (r[1:] != r[:-1]) & (c[1:] != c[:-1])
+            if float(np.where(diag, sqrt2, 1.0).sum()) < spur_px * factor:
                 keep[idx[deg[idx] <= 2]] = False
                 continue
         paths.append(idx)
+    n = len(deg)
     if not keep.all():
         new_index = np.cumsum(keep) - 1
-        src = np.repeat(np.arange(len(deg)), np.diff(G.indptr))
-        e = keep[src] & keep[G.indices]
+        src = np.repeat(np.arange(len(deg)), deg)
+        e = keep[src] & keep[indices]
         n = int(keep.sum())
-        indptr = np.r_[0, np.cumsum(np.bincount(new_index[src[e]], minlength=n))]
-        G = csr_matrix((G.data[e], new_index[G.indices[e]], indptr), shape=(n, n))
+        indptr = np.concatenate((_ZERO1I, np.cumsum(np.bincount(new_index[src[e]], minlength=n))))
+        data, indices = data[e], new_index[indices[e]]
         paths = [new_index[p[keep[p]]] for p in paths]
+    G = csr_matrix((data, indices, indptr), shape=(n, n))
     degrees = np.diff(G.indptr)
     return _Graph(G, coordinates[keep], degrees, tuple(paths), _loop_pixels(paths, len(degrees)))
 
@@ -276,7 +330,7 @@ def _section_runs(m8: np.ndarray, p0: np.ndarray, d: np.ndarray, S: int, ds: flo
         The run's width, pixels (meaningless where not ``ok``).
     """
     n0, n1 = -float(d[1]), float(d[0])
-    k = int(np.ceil(half_w / _STEP))
+    k = math.ceil(half_w / _STEP)
     x0, y0 = float(p0[0]), float(p0[1])
     flags = cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP
     # Output (column j, row i) samples p0 + i ds d +- j step n: column 0 is the station.
@@ -324,7 +378,7 @@ def fit_segment_line(mask: np.ndarray, a: np.ndarray, b: np.ndarray, radius_px: 
     """
     d = b - a
     L = float(np.hypot(d[0], d[1]))
-    if not np.isfinite(L) or L < 2.0:
+    if not math.isfinite(L) or L < 2.0:
         return NAN2, NAN2, 0.0, 0, "too short in this view"
     d = d / L
     p0 = a
@@ -346,11 +400,12 @@ def fit_segment_line(mask: np.ndarray, a: np.ndarray, b: np.ndarray, radius_px: 
         # Limbs taper linearly; where another part touches, the width departs from that line
         # (and the midpoints are pulled towards the other part): keep sections near the line
         # fitted to the central sections (least squares, closed form).
-        lo_s, span = si[0], si[-1] - si[0]
-        core = si[(si >= lo_s + 0.2 * span) & (si <= lo_s + 0.8 * span)]
+        lo_s, span = int(si[0]), int(si[-1] - si[0])
+        # (si is sorted: the sections between 20 % and 80 % of the span are a slice of it.)
+        core = si[int(np.searchsorted(si, lo_s + 0.2 * span, "left")):int(np.searchsorted(si, lo_s + 0.8 * span, "right"))]
         if core.size >= 3:
             x, y = core.astype(float), width[core]
-            xm, ym = float(x.sum()) / x.size, float(y.sum()) / y.size
+            xm, ym = float(_sum(x)) / x.size, float(_sum(y)) / y.size
             dx = x - xm
             slope = float(dx @ (y - ym)) / max(float(dx @ dx), 1e-12)
             pred = ym + slope * (np.arange(S) - xm)
@@ -361,7 +416,7 @@ def fit_segment_line(mask: np.ndarray, a: np.ndarray, b: np.ndarray, radius_px: 
         # Principal axis of the midpoints, in the station frame (along d, along n): the
         # midpoint of station i is p0 + i d + mid_i n.
         t, q = si.astype(float), mid[si]
-        tm, qm = float(t.sum()) / t.size, float(q.sum()) / q.size
+        tm, qm = float(_sum(t)) / t.size, float(_sum(q)) / q.size
         t, q = t - tm, q - qm
         ang = 0.5 * np.arctan2(2.0 * float(t @ q), float(t @ t) - float(q @ q))
         ca, sa = float(np.cos(ang)), float(np.sin(ang))   # cos >= 0: along d
@@ -373,7 +428,7 @@ def fit_segment_line(mask: np.ndarray, a: np.ndarray, b: np.ndarray, radius_px: 
         p0 = c + ta * nd
         L = tb - ta
         n_used = int(si.size)
-        resid = float(np.sqrt(np.mean((ca * q - sa * t) ** 2)))   # distances to the new line
+        resid = math.sqrt(float(_sum((ca * q - sa * t) ** 2)) / t.size)   # distances to the new line (np.mean)
         d = nd
         if L < 2.0:
             return NAN2, NAN2, 0.0, n_used, "too short in this view"
@@ -398,27 +453,27 @@ def _principal(x: np.ndarray) -> np.ndarray:
 def _two_line_split(path: np.ndarray, lo: int, hi: int) -> tuple[int, float]:
     """Index in [lo, hi) splitting ``path`` (N, 2) into two best-fitting lines, and the total residual."""
     N = len(path)
-    x, y = path[:, 0], path[:, 1]
-    def moments(px: np.ndarray) -> np.ndarray:
-        X, Y = px[:, 0], px[:, 1]
-        return np.cumsum(np.stack([np.ones_like(X), X, Y, X * X, X * Y, Y * Y], -1), axis=0)
-    fwd = moments(path)
-    bwd = moments(path[::-1])[::-1]
+    k0, k1 = max(lo, 2), min(hi, N - 2)
+    if k1 <= k0:
+        return N // 2, np.inf
+    # The running moments (n, sx, sy, sxx, sxy, syy) from either end, as rows (6, N): cumulative
+    # sums along contiguous rows, and the candidate split points a slice [k0, k1).
+    X, Y = path[:, 0], path[:, 1]
+    mom = np.stack([np.ones(N), X, Y, X * X, X * Y, Y * Y])
+    fwd = np.cumsum(mom, axis=1)[:, k0:k1]
+    bwd = np.cumsum(mom[:, ::-1], axis=1)[:, ::-1][:, k0:k1]
+
     def resid(m: np.ndarray) -> np.ndarray:
-        n, sx, sy, sxx, sxy, syy = m.T
+        n, sx, sy, sxx, sxy, syy = m
         cxx = sxx / n - (sx / n) ** 2
         cyy = syy / n - (sy / n) ** 2
         cxy = sxy / n - (sx / n) * (sy / n)
         tr, det = cxx + cyy, cxx * cyy - cxy ** 2
         lam = tr / 2 - np.sqrt(np.maximum(tr * tr / 4 - det, 0))
         return n * np.maximum(lam, 0)
-    del x, y
-    ks = np.arange(max(lo, 2), min(hi, N - 2))
-    if ks.size == 0:
-        return N // 2, np.inf
-    cost = resid(fwd[ks]) + resid(bwd[ks])
+    cost = resid(fwd) + resid(bwd)
     i = int(np.argmin(cost))
-    return int(ks[i]), float(cost[i])
+    return k0 + i, float(cost[i])
 
 
 def _outer_upper_arm(cand: LimbCandidate, contour: np.ndarray, cc: np.ndarray, axis: np.ndarray, top: np.ndarray,
@@ -434,7 +489,7 @@ def _outer_upper_arm(cand: LimbCandidate, contour: np.ndarray, cc: np.ndarray, a
     if not np.all(np.isfinite(lower)) or np.all(np.isfinite(cand.segments_px[1])) or len(contour) < 20:
         return cand
     e = lower[1]
-    dl = (lower[1] - lower[0]) / np.linalg.norm(lower[1] - lower[0])
+    dl = (lower[1] - lower[0]) / _norm(lower[1] - lower[0])
     n = np.array([-dl[1], dl[0]])
     off = lambda q: abs(float((q - cc) @ np.array([-axis[1], axis[0]])))  # distance to the torso axis
     if off(e + n * r_elbow) < off(e - n * r_elbow):
@@ -444,7 +499,7 @@ def _outer_upper_arm(cand: LimbCandidate, contour: np.ndarray, cc: np.ndarray, a
     if abs(float(dl @ axis)) < np.cos(np.radians(45.0)) or off(e + n * r_elbow) - off(e - n * r_elbow) < r_elbow:
         return cand
     i0 = int(np.argmin(np.linalg.norm(contour - (e + n * r_elbow), axis=1)))
-    if np.linalg.norm(contour[i0] - (e + n * r_elbow)) > 2.0 * r_elbow + 2.0:
+    if _norm(contour[i0] - (e + n * r_elbow)) > 2.0 * r_elbow + 2.0:
         return cand
     # Session 6: the inward offset is the arm's outer half width measured at the elbow end of the
     # forearm's line (its outer side is the free contour there), not the forearm's median radius
@@ -460,12 +515,12 @@ def _outer_upper_arm(cand: LimbCandidate, contour: np.ndarray, cc: np.ndarray, a
     for step in (1, -1):
         idx = (i0 + step * np.arange(span)) % M
         w = contour[idx].astype(float)
-        if float(np.linalg.norm(w[-1] - top)) >= float(np.linalg.norm(w[0] - top)):
+        if float(_norm(w[-1] - top)) >= float(_norm(w[0] - top)):
             continue  # this way goes down the forearm, not up to the shoulder
         best = w
     if best is None:
         return cand
-    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(best, axis=0), axis=1))]
+    arc = _arc(best)
     s0 = config.trim_radii * r_elbow
     L_up = float(body.upper_arm.mean()) * scale
     for frac in (0.7, 0.55, 0.4):
@@ -496,7 +551,7 @@ def _outer_upper_arm(cand: LimbCandidate, contour: np.ndarray, cc: np.ndarray, a
             return cand  # not alongside the torso: the contour is not the arm's edge
         t = config.upper_arm_taper
         dc = d + t * ne
-        dc = dc / np.linalg.norm(dc)
+        dc = dc / _norm(dc)
         start = pts[0] + ne * r_up
         end = start + dc * float((pts[-1] - pts[0]) @ d)
         segs = cand.segments_px.copy()
@@ -526,7 +581,7 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
     lengths = body.limb_lengths()[0 if kind == "arm" else 2]  # (distal, proximal), left side
     extra = float(body.hand[0]) if kind == "arm" else 0.0
     N = len(path)
-    seg_len = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))]
+    seg_len = _arc(path)
     ankle = None
     toe = NAN2
     if kind == "leg" and N >= 8:
@@ -545,7 +600,7 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
                     seg_len = seg_len[ka:] - seg_len[ka]
     total = float(seg_len[-1])
     chord = path[-1] - path[0]
-    cl = float(np.linalg.norm(chord))
+    cl = float(_norm(chord))
     segs = np.full((2, 2, 2), np.nan)
     conf = np.zeros(2)
     if N < 6 or cl < 4:
@@ -557,7 +612,7 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
     n_eff = min(max(n_eff, min(N, 6)), N)
     sub = path[:n_eff]
     chord_e = sub[-1] - sub[0]
-    cl_e = max(float(np.linalg.norm(chord_e)), 1e-9)
+    cl_e = max(float(_norm(chord_e)), 1e-9)
     cn = np.array([-chord_e[1], chord_e[0]]) / cl_e
     dev = np.abs((sub - sub[0]) @ cn)
     straight = float(dev.max()) < config.straight_fraction * cl_e + 1.0
@@ -656,7 +711,7 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
         r = float(_median(radii))
         start, end, c, _, why = fit_segment_line(mask, a, b, r, config) if on_loop.mean() <= config.loop_fraction \
             else (NAN2, NAN2, 0.0, 0, "on a loop of the silhouette (touches another part)")
-        L = float(np.linalg.norm(end - start)) if not why else 0.0
+        L = float(_norm(end - start)) if not why else 0.0
         d = (end - start) / max(L, 1e-9)
         t = float(np.clip((path[k] - start) @ d, 0.0, L)) if not why else 0.0
         if not why and L - t >= 3.0 and t >= 3.0:
@@ -675,7 +730,7 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
     else:
         d_out = path[0] - path[min(k, N - 1)]
         axis_pt = path[0]
-    d_out = d_out / max(np.linalg.norm(d_out), 1e-9)
+    d_out = d_out / max(_norm(d_out), 1e-9)
     base = axis_pt + ((path[0] - axis_pt) @ d_out) * d_out
     steps = np.arange(0.0, 4.0 * r_tip + 6.0, 0.5)
     ins = _sample(mask, base[None] + steps[:, None] * d_out)
@@ -698,7 +753,7 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
         if not config.ankle_from_sole and np.all(np.isfinite(segs[0])):
             # (Round 7: the foot seen end-on: where the silhouette widens from the shank into the foot.)
             a0, a1 = segs[0, 1], tip_edge
-            L = float(np.linalg.norm(a1 - a0))
+            L = float(_norm(a1 - a0))
             if L > 6.0:
                 d = (a1 - a0) / L
                 st = np.arange(0.0, L, 1.0)
@@ -712,7 +767,7 @@ def _limb(kind: str, mask: np.ndarray, path: np.ndarray, radii: np.ndarray, body
     if np.all(np.isfinite(segs[0])) and np.all(np.isfinite(tip)):
         # The wrist / ankle lies on the lower segment's axis: keep only its position along it.
         d = segs[0, 1] - segs[0, 0]
-        d = d / np.linalg.norm(d)
+        d = d / _norm(d)
         tip = segs[0, 0] + ((tip - segs[0, 0]) @ d) * d
     tip_conf = float(min(1.0, conf[0] + 0.3)) if np.all(np.isfinite(segs[0])) else 0.3
     if whole_short:
@@ -896,7 +951,7 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
     best = 0.5
     for t in paths:
         v = uv[t] - uv[torso]
-        cos = float(v @ up / max(np.linalg.norm(v), 1e-9))
+        cos = float(v @ up / max(_norm(v), 1e-9))
         p = paths[t]
         # The head is thicker than a hand or a wrist (about a fifth of the shoulder width in
         # radius, against at most ~0.12 for a wrist or hand), whatever the view.
@@ -955,7 +1010,7 @@ def extract_view(mask: np.ndarray, camera: Camera, body: Body, *, config: Center
     for t in arm_tips:
         p = branch(t)
         seg = uv[p]
-        plen = float(np.linalg.norm(np.diff(seg, axis=0), axis=1).sum()) if len(p) > 1 else 0.0
+        plen = float(_sum(_steps(seg))) if len(p) > 1 else 0.0
         if plen < 0.3 * arm_len * scale:
             continue
         if len(arms) == 2:

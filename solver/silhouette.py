@@ -204,6 +204,16 @@ class SilhouetteOptions:
         for frames). Default ``("legs",)``: with ``()`` the leg swaps kept raised the swapped frames
         on the development seeds (6.2 -> 6.6 %), with ``("arms", "legs")`` the arms gained nothing
         but lost coverage (docs/silhouette.md, session 5).
+    outvoted_views : int
+        0: off. N > 0 (default 4): a limb that exactly one view's silhouette vetoes is kept when at
+        least N other views with evidence pass it and at least :attr:`outvoted_lines` other views
+        saw both its centre lines (the limb was triangulated from those views' lines and lies inside
+        all their silhouettes: the lone view's mask more likely lost the part, e.g. a dark shin
+        taken for shadow, than the limb is wrong). Measured on ten development sessions (docs/silhouette.md,
+        session 6): lone vetoes with >= 4 passing views and >= 3 other views' lines were right (<= 60 mm) in 53
+        of 60 cases and > 100 mm off in 2; with fewer passing views (4-camera rigs) they were right in 12 %.
+    outvoted_lines : int
+        See :attr:`outvoted_views`.
     check_torso : bool
         Also check the neck (its lines to both shoulders and the upper half of the spine, neck ->
         navel) and the pelvis (to both hips, lower half of the spine) of the solved frame; one that
@@ -220,6 +230,8 @@ class SilhouetteOptions:
     steady_speed_m_s: float = 1.5
     steady_views: int = 2
     steady_partner_pairs: tuple[str, ...] = ("legs",)
+    outvoted_views: int = 4
+    outvoted_lines: int = 3
 
     def __post_init__(self) -> None:
         bad = [v for v in self.variants if v not in VARIANTS]
@@ -230,6 +242,9 @@ class SilhouetteOptions:
         bad_pairs = [p for p in self.steady_partner_pairs if p not in ("arms", "legs")]
         if bad_pairs:
             raise ValueError(f"SilhouetteOptions.steady_partner_pairs holds {bad_pairs[0]!r}; choose from 'arms', 'legs'")
+        if self.outvoted_views < 0 or self.outvoted_lines < 0:
+            raise ValueError(f"SilhouetteOptions.outvoted_views / outvoted_lines are {self.outvoted_views} / "
+                             f"{self.outvoted_lines}; give values >= 0")
         if self.null not in NULL_MODES:
             raise ValueError(f"SilhouetteOptions.null is {self.null!r}; choose one of {', '.join(NULL_MODES)}")
 
@@ -412,6 +427,24 @@ def _lone_vetoes(obs: Observations, per_view: np.ndarray, tau: float, n_views: i
     return fails & lone[..., None] & ~anything & (both.sum(axis=-1) >= n_views)[..., None]
 
 
+def _outvoted_vetoes(obs: Observations, per_view: np.ndarray, tau: float, n_pass: int, n_lines: int) -> np.ndarray:
+    """(F, 4, C) bool: lone vetoes outvoted by the other views (:attr:`SilhouetteOptions.outvoted_views`).
+
+    ``per_view`` (F, 4, C) the limbs' worst outside distances per view (NaN: no evidence), ``tau``
+    the tolerance (px); a view's veto is set aside when it is the only failing view, at least
+    ``n_pass`` other views with evidence pass the limb and at least ``n_lines`` other views hold
+    both its centre lines.
+    """
+    seg = np.isfinite(obs.segments_px).all(axis=(-1, -2))  # (F, C, 8)
+    both = np.moveaxis(seg[:, :, 0::2] & seg[:, :, 1::2], 1, 2)  # (F, 4, C)
+    with np.errstate(invalid="ignore"):
+        fails = per_view > tau
+        passes = per_view <= tau
+    lone = (fails.sum(axis=-1) == 1) & (passes.sum(axis=-1) >= n_pass)
+    lines_other = both.sum(axis=-1)[..., None] - (both & fails)  # (F, 4, C): other views with both lines
+    return fails & lone[..., None] & (lines_other >= n_lines)
+
+
 def _steady_vetoes(joints_m: np.ndarray, frames: np.ndarray, per_view: np.ndarray, tau: float, reach_m: float,
                    min_views: int, previous: "tuple[int, np.ndarray] | None",
                    partner_pairs: tuple[str, ...] = ()) -> np.ndarray:
@@ -538,12 +571,14 @@ def check_and_repair(obs: Observations, poses: Poses, rig: Rig, maps: Sequence[S
     tau = max((options.tolerance_px(b) for b in blocks), default=np.inf)
     zeros = np.zeros(F, np.int64)
     ignore = None
-    if options.lone_veto_views > 0 or options.steady_speed_m_s > 0:
+    if options.lone_veto_views > 0 or options.steady_speed_m_s > 0 or options.outvoted_views > 0:
         per_view0 = limb_outside_px(poses.joints_m, sub, maps, samples=options.samples)
         tau_min = options.tolerance_px(min(blocks)) if blocks else np.inf
         ignore = np.zeros(per_view0.shape, bool)
         if options.lone_veto_views > 0:
             ignore |= _lone_vetoes(obs, per_view0, tau_min, options.lone_veto_views)
+        if options.outvoted_views > 0:
+            ignore |= _outvoted_vetoes(obs, per_view0, tau_min, options.outvoted_views, options.outvoted_lines)
         if options.steady_speed_m_s > 0:
             ignore |= _steady_vetoes(poses.joints_m, np.asarray(obs.frames), per_view0, tau_min,
                                      options.steady_speed_m_s * frame_step_s, options.steady_views, previous,

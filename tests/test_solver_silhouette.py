@@ -259,6 +259,12 @@ def test_the_true_axis_never_fails(seed, cams, posture):
     assert not np.any(out > SilhouetteOptions().tolerance_px(BLOCK))
 
 
+# The rules below (lone vetoes, steady limbs) are tested on five-camera rigs where one view's mask
+# lost a part and the four others pass the limb: there the default ``outvoted_views`` keeps it by
+# itself, so these tests switch it off to see each rule alone (it has its own tests below).
+ALONE = SilhouetteOptions(outvoted_views=0)
+
+
 def test_a_view_that_lost_the_part_vetoes_unless_lone_vetoes_are_set_aside():
     """cam0's mask lost the left shank (and its labeller saw nothing of the left leg): the true leg
     leaves that one silhouette. By default the leg is nulled; with ``lone_veto_views=3`` the four other
@@ -289,19 +295,19 @@ def test_a_view_that_lost_the_part_vetoes_unless_lone_vetoes_are_set_aside():
     out = limb_outside_px(poses.joints_m, rig, maps)[:, 2]
     tau = SilhouetteOptions().tolerance_px(BLOCK)
     assert np.all(out[:, 0] > tau) and not np.any(out[:, 1:] > tau)  # only cam0 objects
-    strict = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig))
+    strict = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig), options=ALONE)
     assert np.isnan(strict.poses.joints_m[:, leg]).all()
     assert all("left_leg projects" in r and "cam0" in r for r in strict.poses.reasons[:, leg].ravel())
-    lenient = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig), options=SilhouetteOptions(lone_veto_views=3))
+    lenient = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig), options=SilhouetteOptions(outvoted_views=0, lone_veto_views=3))
     assert lenient.nulled.sum() <= strict.nulled.sum() - 4
     assert np.array_equal(lenient.poses.joints_m[:, leg], poses.joints_m[:, leg])
 
 
-def _walking_lost_shank(n=5, step_m=0.01, seed=5, sides=("left",)):
+def _walking_lost_shank(n=5, step_m=0.01, seed=5, sides=("left",), cams=5):
     """One upright pose translated by ``step_m`` per frame (a steady limb), cam0's mask without the
     shanks of ``sides`` in every frame (dark trousers taken for shadow); exact observations."""
     rng = np.random.default_rng(seed)
-    rig = random_rig(rng, 5)
+    rig = random_rig(rng, cams)
     params, _ = sample_poses(DEFAULT_BODY, 1, rng, "upright")
     truth = forward(DEFAULT_BODY, params)[0][None] + np.arange(n)[:, None, None] * np.array([step_m, 0.0, 0.0])
     masks = _masks(rig, truth)
@@ -331,20 +337,20 @@ def test_a_steady_limb_that_one_view_alone_vetoes_is_kept():
     out = limb_outside_px(poses.joints_m, rig, maps)[:, LIMBS.index("left_leg")]
     assert np.all(out[:, 0] > tau) and not np.any(out[:, 1:] > tau)  # cam0 alone objects, every frame
 
-    off = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig), options=SilhouetteOptions(steady_speed_m_s=0.0))
+    off = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig), options=SilhouetteOptions(outvoted_views=0, steady_speed_m_s=0.0))
     assert np.isnan(off.poses.joints_m[:, leg]).all()
-    on = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig))
+    on = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig), options=ALONE)
     assert np.isnan(on.poses.joints_m[0, leg]).all()  # no previous frame: no evidence of steadiness
     assert np.array_equal(on.poses.joints_m[1:, leg], poses.joints_m[1:, leg])
     assert on.nulled.tolist() == [1, 0, 0, 0, 0]
     before = (int(obs.frames[0]) - 1, truth[0] - np.array([0.01, 0.0, 0.0]))
-    carried = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig), previous=before)
+    carried = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig), previous=before, options=ALONE)
     assert np.array_equal(carried.poses.joints_m[:, leg], poses.joints_m[:, leg])
-    stale = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig), previous=(int(obs.frames[0]) - 2, before[1]))
+    stale = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig), previous=(int(obs.frames[0]) - 2, before[1]), options=ALONE)
     assert np.isnan(stale.poses.joints_m[0, leg]).all()  # a frame missing in between: not the previous frame
 
     apart = Observations(obs.cameras, obs.frames * 2, obs.segments_px, obs.points_px)  # every other frame
-    gaps = check_and_repair(apart, poses, rig, maps, solve_fn=_solve_fn(rig))
+    gaps = check_and_repair(apart, poses, rig, maps, solve_fn=_solve_fn(rig), options=ALONE)
     assert np.isnan(gaps.poses.joints_m[:, leg]).all()
 
 
@@ -354,7 +360,7 @@ def test_a_fast_or_twice_vetoed_limb_is_not_excused_as_steady():
     rig, truth, obs, maps = _walking_lost_shank(step_m=0.08)
     poses = solve(obs, rig, DEFAULT_BODY)
     leg = [J[n] for n in LIMB_JOINTS["left_leg"]]
-    fast = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig))
+    fast = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig), options=ALONE)
     assert np.isnan(fast.poses.joints_m[:, leg]).all()
     rig, truth, obs, maps = _walking_lost_shank()
     cam = rig.cameras[1]
@@ -369,7 +375,7 @@ def test_a_fast_or_twice_vetoed_limb_is_not_excused_as_steady():
     out = limb_outside_px(poses.joints_m, rig, maps)[:, LIMBS.index("left_leg")]
     tau = SilhouetteOptions().tolerance_px(BLOCK)
     assert np.all((out[:, :2] > tau).sum(axis=1) == 2)
-    twice = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig))
+    twice = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig), options=ALONE)
     assert np.isnan(twice.poses.joints_m[1:, leg]).all()
 
 
@@ -381,9 +387,56 @@ def test_steady_legs_are_not_excused_while_the_other_leg_fails_too():
     poses = solve(obs, rig, DEFAULT_BODY)
     legs = [J[n] for n in LIMB_JOINTS["left_leg"] + LIMB_JOINTS["right_leg"]]
     assert np.nanmax(_err(poses, truth)[:, legs]) < 1e-6
-    default = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig))
+    default = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig), options=ALONE)
     assert np.isnan(default.poses.joints_m[:, legs]).all()
-    free = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig), options=SilhouetteOptions(steady_partner_pairs=()))
+    free = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig), options=SilhouetteOptions(outvoted_views=0, steady_partner_pairs=()))
     assert np.array_equal(free.poses.joints_m[1:, legs], poses.joints_m[1:, legs])
     with pytest.raises(ValueError, match="steady_partner_pairs"):
         SilhouetteOptions(steady_partner_pairs=("hands",))
+
+
+def test_a_lone_veto_outvoted_by_four_views_is_kept():
+    """cam0 lost the left shank; the leg moves 80 mm per frame (not steady). The four other views pass
+    it and saw both its lines: by default (``outvoted_views=4``, ``outvoted_lines=3``) it is kept in
+    every frame, with the rule off it is nulled in every frame (the session-5 behaviour)."""
+    rig, truth, obs, maps = _walking_lost_shank(step_m=0.08)
+    poses = solve(obs, rig, DEFAULT_BODY)
+    leg = [J[n] for n in LIMB_JOINTS["left_leg"]]
+    assert np.nanmax(_err(poses, truth)[:, leg]) < 1e-6
+    tau = SilhouetteOptions().tolerance_px(BLOCK)
+    out = limb_outside_px(poses.joints_m, rig, maps)[:, LIMBS.index("left_leg")]
+    assert np.all(out[:, 0] > tau) and not np.any(out[:, 1:] > tau)
+    kept = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig))
+    assert np.array_equal(kept.poses.joints_m[:, leg], poses.joints_m[:, leg])
+    assert kept.nulled.sum() == 0
+    off = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig), options=ALONE)
+    assert np.isnan(off.poses.joints_m[:, leg]).all() and off.nulled.tolist() == [1] * 5
+    with pytest.raises(ValueError, match="outvoted"):
+        SilhouetteOptions(outvoted_views=-1)
+
+
+def test_a_lone_veto_stands_with_too_few_passing_views_or_lines():
+    """The same lost shank on a four-camera rig (three passing views < 4) is nulled by default; on
+    the five-camera rig with cam1 and cam2 holding no line of the leg (two other views with both
+    lines < 3, though four views pass) too."""
+    leg = [J[n] for n in LIMB_JOINTS["left_leg"]]
+    rig, truth, obs, maps = _walking_lost_shank(step_m=0.08, cams=4)
+    poses = solve(obs, rig, DEFAULT_BODY)
+    out = limb_outside_px(poses.joints_m, rig, maps)[:, LIMBS.index("left_leg")]
+    tau = SilhouetteOptions().tolerance_px(BLOCK)
+    assert np.all(out[:, 0] > tau) and not np.any(out[:, 1:] > tau)
+    four = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig))
+    assert np.isnan(four.poses.joints_m[:, leg]).all()
+
+    rig, truth, obs, maps = _walking_lost_shank(step_m=0.08)
+    seg = obs.segments_px.copy()
+    for c in (1, 2):
+        seg[:, c, SEGMENT_INDEX["left_lower_leg"]] = np.nan
+        seg[:, c, SEGMENT_INDEX["left_upper_leg"]] = np.nan
+    obs = Observations(obs.cameras, obs.frames, seg, obs.points_px)
+    poses = solve(obs, rig, DEFAULT_BODY)
+    assert np.nanmax(_err(poses, truth)[:, leg]) < 1e-6
+    few_lines = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig))
+    assert np.isnan(few_lines.poses.joints_m[:, leg]).all()
+    assert check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig),
+                            options=SilhouetteOptions(outvoted_lines=2)).nulled.sum() == 0

@@ -205,15 +205,19 @@ class SilhouetteOptions:
         on the development seeds (6.2 -> 6.6 %), with ``("arms", "legs")`` the arms gained nothing
         but lost coverage (docs/silhouette.md, session 5).
     outvoted_views : int
-        0: off. N > 0 (default 4): a limb that exactly one view's silhouette vetoes is kept when at
-        least N other views with evidence pass it and at least :attr:`outvoted_lines` other views
-        saw both its centre lines (the limb was triangulated from those views' lines and lies inside
-        all their silhouettes: the lone view's mask more likely lost the part, e.g. a dark shin
-        taken for shadow, than the limb is wrong). Measured on ten development sessions (docs/silhouette.md,
-        session 6): lone vetoes with >= 4 passing views and >= 3 other views' lines were right (<= 60 mm) in 53
-        of 60 cases and > 100 mm off in 2; with fewer passing views (4-camera rigs) they were right in 12 %.
+        0: off. N > 0 (default 4): the vetoes of a limb are set aside when few views object and many
+        agree: the objecting views are at most :attr:`outvoted_share` of the views with evidence,
+        at least N views pass the limb, and at least :attr:`outvoted_lines` of the views that do
+        not object saw both its centre lines (the limb was triangulated from those lines and lies
+        inside all their silhouettes: the objecting view's mask more likely lost the part, e.g. a
+        dark shin taken for shadow, than the limb is wrong). Needs five cameras or more: on 4-camera
+        rigs a lone veto was right in 12 % of cases, so it stands there. Measured on ten
+        development sessions (docs/silhouette.md, session 6).
     outvoted_lines : int
-        See :attr:`outvoted_views`.
+        See :attr:`outvoted_views` (default 3).
+    outvoted_share : float
+        See :attr:`outvoted_views`: the largest share of the views with evidence that may object
+        (default 0.25: one view of 4-7 passing ones, two of 6 or more).
     check_torso : bool
         Also check the neck (its lines to both shoulders and the upper half of the spine, neck ->
         navel) and the pelvis (to both hips, lower half of the spine) of the solved frame; one that
@@ -232,6 +236,7 @@ class SilhouetteOptions:
     steady_partner_pairs: tuple[str, ...] = ("legs",)
     outvoted_views: int = 4
     outvoted_lines: int = 3
+    outvoted_share: float = 0.25
 
     def __post_init__(self) -> None:
         bad = [v for v in self.variants if v not in VARIANTS]
@@ -242,6 +247,8 @@ class SilhouetteOptions:
         bad_pairs = [p for p in self.steady_partner_pairs if p not in ("arms", "legs")]
         if bad_pairs:
             raise ValueError(f"SilhouetteOptions.steady_partner_pairs holds {bad_pairs[0]!r}; choose from 'arms', 'legs'")
+        if not 0.0 <= self.outvoted_share <= 1.0:
+            raise ValueError(f"SilhouetteOptions.outvoted_share is {self.outvoted_share}; give a value in [0, 1]")
         if self.outvoted_views < 0 or self.outvoted_lines < 0:
             raise ValueError(f"SilhouetteOptions.outvoted_views / outvoted_lines are {self.outvoted_views} / "
                              f"{self.outvoted_lines}; give values >= 0")
@@ -427,22 +434,24 @@ def _lone_vetoes(obs: Observations, per_view: np.ndarray, tau: float, n_views: i
     return fails & lone[..., None] & ~anything & (both.sum(axis=-1) >= n_views)[..., None]
 
 
-def _outvoted_vetoes(obs: Observations, per_view: np.ndarray, tau: float, n_pass: int, n_lines: int) -> np.ndarray:
-    """(F, 4, C) bool: lone vetoes outvoted by the other views (:attr:`SilhouetteOptions.outvoted_views`).
+def _outvoted_vetoes(obs: Observations, per_view: np.ndarray, tau: float, n_pass: int, n_lines: int,
+                     share: float) -> np.ndarray:
+    """(F, 4, C) bool: vetoes outvoted by the other views (:attr:`SilhouetteOptions.outvoted_views`).
 
     ``per_view`` (F, 4, C) the limbs' worst outside distances per view (NaN: no evidence), ``tau``
-    the tolerance (px); a view's veto is set aside when it is the only failing view, at least
-    ``n_pass`` other views with evidence pass the limb and at least ``n_lines`` other views hold
-    both its centre lines.
+    the tolerance (px); a limb's vetoes are set aside when the failing views are at most ``share``
+    of the views with evidence, at least ``n_pass`` views pass it and at least ``n_lines`` of the
+    views that do not fail hold both its centre lines.
     """
     seg = np.isfinite(obs.segments_px).all(axis=(-1, -2))  # (F, C, 8)
     both = np.moveaxis(seg[:, :, 0::2] & seg[:, :, 1::2], 1, 2)  # (F, 4, C)
     with np.errstate(invalid="ignore"):
         fails = per_view > tau
         passes = per_view <= tau
-    lone = (fails.sum(axis=-1) == 1) & (passes.sum(axis=-1) >= n_pass)
-    lines_other = both.sum(axis=-1)[..., None] - (both & fails)  # (F, 4, C): other views with both lines
-    return fails & lone[..., None] & (lines_other >= n_lines)
+    nf, npass = fails.sum(axis=-1), passes.sum(axis=-1)
+    few = (nf >= 1) & (nf <= share * (nf + npass)) & (npass >= n_pass)
+    lines_other = (both & ~fails).sum(axis=-1)  # (F, 4): views that do not object and saw both lines
+    return fails & (few & (lines_other >= n_lines))[..., None]
 
 
 def _steady_vetoes(joints_m: np.ndarray, frames: np.ndarray, per_view: np.ndarray, tau: float, reach_m: float,
@@ -578,7 +587,8 @@ def check_and_repair(obs: Observations, poses: Poses, rig: Rig, maps: Sequence[S
         if options.lone_veto_views > 0:
             ignore |= _lone_vetoes(obs, per_view0, tau_min, options.lone_veto_views)
         if options.outvoted_views > 0:
-            ignore |= _outvoted_vetoes(obs, per_view0, tau_min, options.outvoted_views, options.outvoted_lines)
+            ignore |= _outvoted_vetoes(obs, per_view0, tau_min, options.outvoted_views, options.outvoted_lines,
+                                       options.outvoted_share)
         if options.steady_speed_m_s > 0:
             ignore |= _steady_vetoes(poses.joints_m, np.asarray(obs.frames), per_view0, tau_min,
                                      options.steady_speed_m_s * frame_step_s, options.steady_views, previous,

@@ -303,7 +303,7 @@ def test_a_view_that_lost_the_part_vetoes_unless_lone_vetoes_are_set_aside():
     assert np.array_equal(lenient.poses.joints_m[:, leg], poses.joints_m[:, leg])
 
 
-def _walking_lost_shank(n=5, step_m=0.01, seed=5, sides=("left",), cams=5):
+def _walking_lost_shank(n=5, step_m=0.01, seed=5, sides=("left",), cams=5, lost=(0,)):
     """One upright pose translated by ``step_m`` per frame (a steady limb), cam0's mask without the
     shanks of ``sides`` in every frame (dark trousers taken for shadow); exact observations."""
     rng = np.random.default_rng(seed)
@@ -311,15 +311,16 @@ def _walking_lost_shank(n=5, step_m=0.01, seed=5, sides=("left",), cams=5):
     params, _ = sample_poses(DEFAULT_BODY, 1, rng, "upright")
     truth = forward(DEFAULT_BODY, params)[0][None] + np.arange(n)[:, None, None] * np.array([step_m, 0.0, 0.0])
     masks = _masks(rig, truth)
-    cam = rig.cameras[0]
-    for f in range(n):
-        uv = cam.project(truth[f])
-        shank = np.zeros_like(masks[f][0], np.uint8)
-        for side in sides:
-            a, b = uv[J[f"{side}_ankle"]], uv[J[f"{side}_knee"]]
-            b = a + 0.8 * (b - a)
-            cv2.line(shank, tuple(np.round(a).astype(int)), tuple(np.round(b).astype(int)), 1, 40)
-        masks[f][0] &= ~shank.astype(bool)
+    for c in lost:
+        cam = rig.cameras[c]
+        for f in range(n):
+            uv = cam.project(truth[f])
+            shank = np.zeros_like(masks[f][c], np.uint8)
+            for side in sides:
+                a, b = uv[J[f"{side}_ankle"]], uv[J[f"{side}_knee"]]
+                b = a + 0.8 * (b - a)
+                cv2.line(shank, tuple(np.round(a).astype(int)), tuple(np.round(b).astype(int)), 1, 40)
+            masks[f][c] &= ~shank.astype(bool)
     obs = exact_observations(rig, truth)
     return rig, truth, obs, _maps(masks)
 
@@ -413,6 +414,8 @@ def test_a_lone_veto_outvoted_by_four_views_is_kept():
     assert np.isnan(off.poses.joints_m[:, leg]).all() and off.nulled.tolist() == [1] * 5
     with pytest.raises(ValueError, match="outvoted"):
         SilhouetteOptions(outvoted_views=-1)
+    with pytest.raises(ValueError, match="outvoted_share"):
+        SilhouetteOptions(outvoted_share=1.5)
 
 
 def test_a_lone_veto_stands_with_too_few_passing_views_or_lines():
@@ -440,3 +443,23 @@ def test_a_lone_veto_stands_with_too_few_passing_views_or_lines():
     assert np.isnan(few_lines.poses.joints_m[:, leg]).all()
     assert check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig),
                             options=SilhouetteOptions(outvoted_lines=2)).nulled.sum() == 0
+
+
+def test_two_objecting_views_of_eight_are_outvoted_two_of_five_are_not():
+    """cam0 and cam1 lost the shank. On an eight-camera rig (2 of 8 views object: <= ``outvoted_share``
+    0.25, six pass) the leg is kept; on a five-camera rig (2 of 5) it is nulled."""
+    leg = [J[n] for n in LIMB_JOINTS["left_leg"]]
+    tau = SilhouetteOptions().tolerance_px(BLOCK)
+    for cams, kept in ((8, True), (5, False)):
+        rig, truth, obs, maps = _walking_lost_shank(n=3, step_m=0.08, cams=cams, lost=(0, 1))
+        poses = solve(obs, rig, DEFAULT_BODY)
+        assert np.nanmax(_err(poses, truth)[:, leg]) < 1e-6
+        out = limb_outside_px(poses.joints_m, rig, maps)[:, LIMBS.index("left_leg")]
+        assert np.all((out > tau).sum(axis=1) == 2)
+        res = check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig))
+        if kept:
+            assert np.array_equal(res.poses.joints_m[:, leg], poses.joints_m[:, leg])
+            assert np.isnan(check_and_repair(obs, poses, rig, maps, solve_fn=_solve_fn(rig),
+                                             options=SilhouetteOptions(outvoted_share=0.2)).poses.joints_m[:, leg]).all()
+        else:
+            assert np.isnan(res.poses.joints_m[:, leg]).all()

@@ -580,6 +580,7 @@ def check_and_repair(obs: Observations, poses: Poses, rig: Rig, maps: Sequence[S
     tau = max((options.tolerance_px(b) for b in blocks), default=np.inf)
     zeros = np.zeros(F, np.int64)
     ignore = None
+    outvoted = np.zeros((F, 4), bool)
     if options.lone_veto_views > 0 or options.steady_speed_m_s > 0 or options.outvoted_views > 0:
         per_view0 = limb_outside_px(poses.joints_m, sub, maps, samples=options.samples)
         tau_min = options.tolerance_px(min(blocks)) if blocks else np.inf
@@ -587,8 +588,10 @@ def check_and_repair(obs: Observations, poses: Poses, rig: Rig, maps: Sequence[S
         if options.lone_veto_views > 0:
             ignore |= _lone_vetoes(obs, per_view0, tau_min, options.lone_veto_views)
         if options.outvoted_views > 0:
-            ignore |= _outvoted_vetoes(obs, per_view0, tau_min, options.outvoted_views, options.outvoted_lines,
-                                       options.outvoted_share)
+            # Not views ignored: an outvoted limb is still repaired when a variant passes, only
+            # not nulled when none does (measured: repairs of these limbs beat keeping them as solved).
+            outvoted = _outvoted_vetoes(obs, per_view0, tau_min, options.outvoted_views, options.outvoted_lines,
+                                        options.outvoted_share).any(axis=-1)  # (F, 4)
         if options.steady_speed_m_s > 0:
             ignore |= _steady_vetoes(poses.joints_m, np.asarray(obs.frames), per_view0, tau_min,
                                      options.steady_speed_m_s * frame_step_s, options.steady_views, previous,
@@ -685,6 +688,7 @@ def check_and_repair(obs: Observations, poses: Poses, rig: Rig, maps: Sequence[S
     score1 = _worst(chain1)
     with np.errstate(invalid="ignore"):
         fail1 = score1 > tau
+    fail1 &= ~outvoted  # outvoted vetoes do not null (SilhouetteOptions.outvoted_views)
     torso_fail = np.zeros((F, 2), bool)
     if options.check_torso:
         torso_score, torso_view = _torso_outside(poses.joints_m, sub, maps, options.samples)

@@ -204,6 +204,20 @@ class SilhouetteOptions:
         for frames). Default ``("legs",)``: with ``()`` the leg swaps kept raised the swapped frames
         on the development seeds (6.2 -> 6.6 %), with ``("arms", "legs")`` the arms gained nothing
         but lost coverage (docs/silhouette.md, session 5).
+    outvoted_views : int
+        0: off. N > 0 (default 4): the vetoes of a limb are set aside when few views object and many
+        agree: the objecting views are at most :attr:`outvoted_share` of the views with evidence,
+        at least N views pass the limb, and at least :attr:`outvoted_lines` of the views that do
+        not object saw both its centre lines (the limb was triangulated from those lines and lies
+        inside all their silhouettes: the objecting view's mask more likely lost the part, e.g. a
+        dark shin taken for shadow, than the limb is wrong). Needs five cameras or more: on 4-camera
+        rigs a lone veto was right in 12 % of cases, so it stands there. Measured on ten
+        development sessions (docs/silhouette.md, session 6).
+    outvoted_lines : int
+        See :attr:`outvoted_views` (default 3).
+    outvoted_share : float
+        See :attr:`outvoted_views`: the largest share of the views with evidence that may object
+        (default 0.25: one view of 4-7 passing ones, two of 6 or more).
     check_torso : bool
         Also check the neck (its lines to both shoulders and the upper half of the spine, neck ->
         navel) and the pelvis (to both hips, lower half of the spine) of the solved frame; one that
@@ -220,6 +234,9 @@ class SilhouetteOptions:
     steady_speed_m_s: float = 1.5
     steady_views: int = 2
     steady_partner_pairs: tuple[str, ...] = ("legs",)
+    outvoted_views: int = 4
+    outvoted_lines: int = 3
+    outvoted_share: float = 0.25
 
     def __post_init__(self) -> None:
         bad = [v for v in self.variants if v not in VARIANTS]
@@ -230,6 +247,11 @@ class SilhouetteOptions:
         bad_pairs = [p for p in self.steady_partner_pairs if p not in ("arms", "legs")]
         if bad_pairs:
             raise ValueError(f"SilhouetteOptions.steady_partner_pairs holds {bad_pairs[0]!r}; choose from 'arms', 'legs'")
+        if not 0.0 <= self.outvoted_share <= 1.0:
+            raise ValueError(f"SilhouetteOptions.outvoted_share is {self.outvoted_share}; give a value in [0, 1]")
+        if self.outvoted_views < 0 or self.outvoted_lines < 0:
+            raise ValueError(f"SilhouetteOptions.outvoted_views / outvoted_lines are {self.outvoted_views} / "
+                             f"{self.outvoted_lines}; give values >= 0")
         if self.null not in NULL_MODES:
             raise ValueError(f"SilhouetteOptions.null is {self.null!r}; choose one of {', '.join(NULL_MODES)}")
 
@@ -412,6 +434,26 @@ def _lone_vetoes(obs: Observations, per_view: np.ndarray, tau: float, n_views: i
     return fails & lone[..., None] & ~anything & (both.sum(axis=-1) >= n_views)[..., None]
 
 
+def _outvoted_vetoes(obs: Observations, per_view: np.ndarray, tau: float, n_pass: int, n_lines: int,
+                     share: float) -> np.ndarray:
+    """(F, 4, C) bool: vetoes outvoted by the other views (:attr:`SilhouetteOptions.outvoted_views`).
+
+    ``per_view`` (F, 4, C) the limbs' worst outside distances per view (NaN: no evidence), ``tau``
+    the tolerance (px); a limb's vetoes are set aside when the failing views are at most ``share``
+    of the views with evidence, at least ``n_pass`` views pass it and at least ``n_lines`` of the
+    views that do not fail hold both its centre lines.
+    """
+    seg = np.isfinite(obs.segments_px).all(axis=(-1, -2))  # (F, C, 8)
+    both = np.moveaxis(seg[:, :, 0::2] & seg[:, :, 1::2], 1, 2)  # (F, 4, C)
+    with np.errstate(invalid="ignore"):
+        fails = per_view > tau
+        passes = per_view <= tau
+    nf, npass = fails.sum(axis=-1), passes.sum(axis=-1)
+    few = (nf >= 1) & (nf <= share * (nf + npass)) & (npass >= n_pass)
+    lines_other = (both & ~fails).sum(axis=-1)  # (F, 4): views that do not object and saw both lines
+    return fails & (few & (lines_other >= n_lines))[..., None]
+
+
 def _steady_vetoes(joints_m: np.ndarray, frames: np.ndarray, per_view: np.ndarray, tau: float, reach_m: float,
                    min_views: int, previous: "tuple[int, np.ndarray] | None",
                    partner_pairs: tuple[str, ...] = ()) -> np.ndarray:
@@ -538,12 +580,18 @@ def check_and_repair(obs: Observations, poses: Poses, rig: Rig, maps: Sequence[S
     tau = max((options.tolerance_px(b) for b in blocks), default=np.inf)
     zeros = np.zeros(F, np.int64)
     ignore = None
-    if options.lone_veto_views > 0 or options.steady_speed_m_s > 0:
+    outvoted = np.zeros((F, 4), bool)
+    if options.lone_veto_views > 0 or options.steady_speed_m_s > 0 or options.outvoted_views > 0:
         per_view0 = limb_outside_px(poses.joints_m, sub, maps, samples=options.samples)
         tau_min = options.tolerance_px(min(blocks)) if blocks else np.inf
         ignore = np.zeros(per_view0.shape, bool)
         if options.lone_veto_views > 0:
             ignore |= _lone_vetoes(obs, per_view0, tau_min, options.lone_veto_views)
+        if options.outvoted_views > 0:
+            # Not views ignored: an outvoted limb is still repaired when a variant passes, only
+            # not nulled when none does (measured: repairs of these limbs beat keeping them as solved).
+            outvoted = _outvoted_vetoes(obs, per_view0, tau_min, options.outvoted_views, options.outvoted_lines,
+                                        options.outvoted_share).any(axis=-1)  # (F, 4)
         if options.steady_speed_m_s > 0:
             ignore |= _steady_vetoes(poses.joints_m, np.asarray(obs.frames), per_view0, tau_min,
                                      options.steady_speed_m_s * frame_step_s, options.steady_views, previous,
@@ -640,6 +688,7 @@ def check_and_repair(obs: Observations, poses: Poses, rig: Rig, maps: Sequence[S
     score1 = _worst(chain1)
     with np.errstate(invalid="ignore"):
         fail1 = score1 > tau
+    fail1 &= ~outvoted  # outvoted vetoes do not null (SilhouetteOptions.outvoted_views)
     torso_fail = np.zeros((F, 2), bool)
     if options.check_torso:
         torso_score, torso_view = _torso_outside(poses.joints_m, sub, maps, options.samples)

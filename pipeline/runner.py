@@ -70,6 +70,22 @@ def exchange_sides(poses: Any, swapped: np.ndarray) -> Any:
 _PAIR_OF_KIND = {"arm": 0, "leg": 1}
 
 
+def _exchange_refs(ref_m: np.ndarray, ref_t: np.ndarray, exchanged: np.ndarray, perm: np.ndarray) -> "tuple[np.ndarray, np.ndarray]":
+    """The swap repair's references (``ref_m`` (15, 3) metres, ``ref_t`` (15,) seconds) in the
+    labels of a re-decision that exchanged the joints' sides (``perm`` (15,) int, each joint's
+    partner) in some frames: ``exchanged`` (15,) bool, the joint's reference came from one of
+    them. Per joint, the later of its own reference (if not exchanged) and its partner's (if
+    exchanged); none (NaN, -inf) when neither is."""
+    own_ok = ~exchanged
+    par_ok = exchanged[perm]
+    t_own = np.where(own_ok, ref_t, -np.inf)
+    t_par = np.where(par_ok, ref_t[perm], -np.inf)
+    take_par = t_par > t_own
+    ref = np.where(take_par[:, None], ref_m[perm], np.where(own_ok[:, None], ref_m, np.nan))
+    t = np.where(take_par, t_par, t_own)
+    return ref, t
+
+
 def exchange_observation_sides(obs: Observations, pair: int) -> Observations:
     """``obs`` with the left and right limb of ``pair`` (0 arms, 1 legs) exchanged in every view:
     segments, points and their confidences (the labeller's re-decision of earlier frames)."""
@@ -227,12 +243,16 @@ class FrameWriter:
             if self._swap_state is not None:
                 # The repair's references came from the frames just exchanged (the latest
                 # determined values): exchanged with them, or the next frames would look swapped.
+                # Per joint: its new reference is the later of its own last value if that came
+                # from a frame not exchanged, and its partner's if that came from an exchanged one.
+                # A joint whose own last value was exchanged away while its partner's came from a
+                # frame left as it was (one side last seen in a repaired frame) has no known value
+                # in the new labels: it gets none, rather than its partner's (session 6 round 2,
+                # walk_4cam_40f_s9555 frames 29-39: the right wrist's reference became the left
+                # wrist's repaired value, and the repair then exchanged every later frame).
                 st = self._swap_state
                 recent = (st.ref_t >= first * self._dt - 1e-9) & ~np.isin(np.round(st.ref_t / self._dt), repaired)
-                moved = (recent | recent[perm]) & (perm != np.arange(perm.size))
-                ref, ref_t = st.ref_m.copy(), st.ref_t.copy()
-                ref[moved], ref_t[moved] = st.ref_m[perm][moved], st.ref_t[perm][moved]
-                self._swap_state = dataclasses.replace(st, ref_m=ref, ref_t=ref_t)
+                self._swap_state = dataclasses.replace(st, **dict(zip(("ref_m", "ref_t"), _exchange_refs(st.ref_m, st.ref_t, recent, perm))))
         if self._sil_previous is not None and self._sil_previous[0] >= first:
             # The steady-limb rule compares the next batch with this frame: in the new labels too.
             self._sil_previous = (self._sil_previous[0], self._sil_previous[1][perm])

@@ -549,7 +549,8 @@ def repair_swaps(joints_m: np.ndarray, times_s: np.ndarray, state: "SwapState | 
     own reference), plus a quarter of the summed distances between the two sides' references (a
     real swap makes ``keep - swap`` about twice their sum; a solver error of a few centimetres
     cannot pass). Only frames of a sequence are judged: the joints outside the pair must have
-    moved, in median, within ``max_speed_m_s`` times their references' ages plus ``link_m``. A frame without both sides' references (a side unseen for longer
+    moved, in median, within ``max_speed_m_s`` times their references' ages plus ``link_m`` (with
+    none of them determined, the pair's own joints under the closer of the two assignments). A frame without both sides' references (a side unseen for longer
     than the window) is not judged and keeps its labels: carrying the last decision over would
     also carry a wrong one on for ever.
 
@@ -590,13 +591,24 @@ def repair_swaps(joints_m: np.ndarray, times_s: np.ndarray, state: "SwapState | 
             # must have moved, in median, no more than max_speed allows plus a solver error
             # (link_m); unrelated poses in one call are left alone.
             seen_rest = np.isfinite(xf[rest]).all(-1) & np.isfinite(r[rest]).all(-1)
-            if not seen_rest.any():
-                continue
-            moved = np.linalg.norm(xf[rest][seen_rest] - r[rest][seen_rest], axis=-1)
-            if np.median(moved - options.max_speed_m_s * age[rest][seen_rest]) > options.link_m:
-                continue
             cur, same, other = xf[both], r[both], r[partner]
             ok = np.isfinite(cur).all(-1) & np.isfinite(same).all(-1) & np.isfinite(other).all(-1)
+            if seen_rest.any():
+                moved = np.linalg.norm(xf[rest][seen_rest] - r[rest][seen_rest], axis=-1)
+            elif ok.sum() >= options.min_joints:
+                # Nothing outside the pair determined (a frame with only the arms solved): the
+                # pair's own joints under the closer of the two assignments, which does not
+                # depend on the labels, show whether the frame continues the sequence
+                # (walk_4cam_40f_s9404 frame 37: arms only, left unjudged, its swap carried on).
+                d_keep = np.linalg.norm(cur[ok] - same[ok], axis=-1)
+                d_swap = np.linalg.norm(cur[ok] - other[ok], axis=-1)
+                moved = d_keep if d_keep.sum() <= d_swap.sum() else d_swap
+                seen_rest = None
+            else:
+                continue
+            ages = age[rest][seen_rest] if seen_rest is not None else age[both][ok]
+            if np.median(moved - options.max_speed_m_s * ages) > options.link_m:
+                continue
             if ok.sum() >= options.min_joints:
                 keep = np.linalg.norm(cur[ok] - same[ok], axis=-1).sum()
                 swap = np.linalg.norm(cur[ok] - other[ok], axis=-1).sum()

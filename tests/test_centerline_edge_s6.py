@@ -25,13 +25,18 @@ NEW = CenterlineConfig()
 OLD = CenterlineConfig(upper_arm_edge_radius="forearm")
 
 
-def _midpoint_offsets(arms, config):
-    """Signed distance (px) of the true upper arm's midpoint from each edge-derived line, + = outwards."""
+def _scene(arms):
+    """The front camera, the rendered mask of a pose with these arm angles, its exact segments (px)."""
     cam = front_camera()
     p = pose(arms=arms, legs=(0.0, 3.0, 0.0, 5.0))
     joints = forward(BODY, p)[0]
     mask = render_mask(cam, joints, BODY, chest_rot=p.chest_rot[0], waist_rot=p.waist_rot[0])
-    truth = exact_observations(Rig((cam,)), joints[None]).segments_px[0, 0]
+    return cam, mask, exact_observations(Rig((cam,)), joints[None]).segments_px[0, 0]
+
+
+def _midpoint_offsets(arms, config):
+    """Signed distance (px) of the true upper arm's midpoint from each edge-derived line, + = outwards."""
+    cam, mask, truth = _scene(arms)
     centre = 0.5 * (truth[1, 1] + truth[3, 1])  # between the shoulders
     out = []
     for c in extract_view(mask, cam, BODY, config=config).arms:
@@ -59,11 +64,7 @@ def test_outer_edge_line_is_not_outwards_of_the_axis(arms):
 
 
 def _arm_lines(arms, config):
-    cam = front_camera()
-    p = pose(arms=arms, legs=(0.0, 3.0, 0.0, 5.0))
-    joints = forward(BODY, p)[0]
-    mask = render_mask(cam, joints, BODY, chest_rot=p.chest_rot[0], waist_rot=p.waist_rot[0])
-    truth = exact_observations(Rig((cam,)), joints[None]).segments_px[0, 0]
+    cam, mask, truth = _scene(arms)
     out = []
     for c in extract_view(mask, cam, BODY, config=config).arms:
         lo = c.segments_px[0]

@@ -353,8 +353,12 @@ class FrameWriter:
             if result is not None:
                 joints = result.joints_m[first:first + n]
                 flags = result.flags[first:first + n]
+                reasons = [[result.reason(first + k, j) for j in range(len(JOINTS))] for k in range(n)]
+                if self.fills is not None:
+                    joints, flags, reasons = self._check_fills(result, times, first, ready, reasons)
                 # Neck / pelvis / navel again from roots the pass filled (their gaps are the union
-                # of their roots' gaps); never where the pass removed a joint on purpose.
+                # of their roots' gaps); never where the pass removed a joint on purpose. After the
+                # fill check, so that a root fill it dropped derives nothing.
                 def diag(r: tuple, key: str, shape: tuple) -> np.ndarray:
                     values = r[3].diagnostics.get(key)
                     return np.full(shape, np.nan) if values is None else np.asarray(values[r[4]], float)
@@ -366,9 +370,6 @@ class FrameWriter:
                 done = complete_torso(joints, guess, self.session.body, allowed=flags == MISSING, noise_m=noise)
                 joints = done.joints_m
                 flags = np.where(done.derived, FILLED, flags)
-                reasons = [[result.reason(first + k, j) for j in range(len(JOINTS))] for k in range(n)]
-                if self.fills is not None:
-                    joints, flags, reasons = self._check_fills(result, times, first, ready, reasons)
                 filled = [[JOINTS[j] for j in np.flatnonzero(np.isin(flags[k], (FILLED, REPLACED)))] for k in range(n)]
             # Keep only what later windows read: the history and the frames still held.
             drop = max(0, len(self._raw_joints) - len(self.held) - self._keep)

@@ -165,12 +165,16 @@ def test_three_roots_other_frames_untouched():
 
 # -- in the runner, after the temporal pass ----------------------------------------------------------
 
-def test_runner_derives_the_torso_of_roots_the_temporal_pass_filled():
+@pytest.mark.parametrize("fill_check", [False, True])
+def test_runner_derives_the_torso_of_roots_the_temporal_pass_filled(fill_check):
     """Shoulder gaps of 5 frames each, overlapping: the temporal pass fills both shoulders (gaps <= 6
     frames at 30 fps) but not the neck / navel (8 frames); the runner derives them from the filled
     shoulders and lists them as filled (the navel only with ``CompletionOptions.navel``, off by
-    default). (The old runner leaves them null.)"""
+    default). (The old runner leaves them null.) Also with the fill check (``silmocap run``'s
+    default), which ran after the derivation and threw the derived joints away."""
     import types
+
+    from solver.fills import FillOptions
 
     from data_tools.synthetic import random_rig
     from pipeline.log import pose_message
@@ -212,7 +216,7 @@ def test_runner_derives_the_torso_of_roots_the_temporal_pass_filled():
     rig = random_rig(np.random.default_rng(1), 3)
     out = Out()
     w = FrameWriter(out, types.SimpleNamespace(rig=rig, body=DEFAULT_BODY), fps, solve=solve, options=None,
-                    temporal=TemporalOptions())
+                    temporal=TemporalOptions(), fills=FillOptions() if fill_check else None)
     w.prior = None
     for f in range(F):
         w.add(f, [], types.SimpleNamespace(observations=Observations.empty(rig.names, np.array([f]))), label_s=0.0)

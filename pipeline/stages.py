@@ -120,8 +120,8 @@ def outside_map(mask: np.ndarray, block: int, *, bbox: "tuple[int, int, int, int
     block : int
         Pooling factor, >= 1.
     bbox : (x0, y0, x1, y1) int, optional
-        The mask's end-exclusive bounding box (:attr:`segmentation.Silhouette.bbox`), if known:
-        only the blocks over it are pooled (the others hold no silhouette).
+        The mask's end-exclusive bounding box (:attr:`segmentation.Silhouette.bbox`), if known
+        (else computed): only the blocks over it are pooled.
 
     Returns
     -------
@@ -132,32 +132,26 @@ def outside_map(mask: np.ndarray, block: int, *, bbox: "tuple[int, int, int, int
 
     from solver.silhouette import OutsideMap
 
-    if bbox is not None:
-        x0, y0, x1, y1 = (int(v) for v in bbox)
-        if x1 <= x0 or y1 <= y0:
-            return None
-        H, W = mask.shape
-        h, w = -(-H // block), -(-W // block)
-        # The blocks over the box, pooled as below (a block's value depends on its own pixels only).
-        bx0, by0, bx1, by1 = x0 // block, y0 // block, -(-x1 // block), -(-y1 // block)
-        region = np.zeros(((by1 - by0) * block, (bx1 - bx0) * block), np.uint8)
-        sy1, sx1 = min(by1 * block, H), min(bx1 * block, W)
-        region[:sy1 - by0 * block, :sx1 - bx0 * block] = mask[by0 * block:sy1, bx0 * block:sx1].view(np.uint8)
-        pooled = np.zeros((h, w), bool)
-        pooled[by0:by1, bx0:bx1] = cv2.resize(region * np.uint8(255), (bx1 - bx0, by1 - by0),
-                                              interpolation=cv2.INTER_AREA) > 0
-        return OutsideMap.deferred(pooled, int(block), pooled_distance)
-    if not mask.any():
+    if bbox is None:
+        from segmentation.silhouette import mask_bbox
+
+        bbox = mask_bbox(mask)
+    x0, y0, x1, y1 = (int(v) for v in bbox)
+    if x1 <= x0 or y1 <= y0:
         return None
     H, W = mask.shape
     h, w = -(-H // block), -(-W // block)
-    if h * block != H or w * block != W:
-        padded = np.zeros((h * block, w * block), bool)
-        padded[:H, :W] = mask
-        mask = padded
-    # A box average of 0 / 255 is > 0 wherever the block holds any silhouette pixel (255 / block^2
-    # >= 1 for blocks up to 15): a max-pool at OpenCV's speed.
-    pooled = cv2.resize(mask.view(np.uint8) * np.uint8(255), (w, h), interpolation=cv2.INTER_AREA) > 0
+    # Only the blocks over the box are pooled (a block's value depends on its own pixels only; the
+    # others hold no silhouette), the region padded with zeros to whole blocks. A box average of
+    # 0 / 255 is > 0 wherever the block holds any silhouette pixel (255 / block^2 >= 1 for blocks up
+    # to 15): a max-pool at OpenCV's speed.
+    bx0, by0, bx1, by1 = x0 // block, y0 // block, -(-x1 // block), -(-y1 // block)
+    region = np.zeros(((by1 - by0) * block, (bx1 - bx0) * block), np.uint8)
+    sy1, sx1 = min(by1 * block, H), min(bx1 * block, W)
+    region[:sy1 - by0 * block, :sx1 - bx0 * block] = mask[by0 * block:sy1, bx0 * block:sx1].view(np.uint8)
+    pooled = np.zeros((h, w), bool)
+    pooled[by0:by1, bx0:bx1] = cv2.resize(region * np.uint8(255), (bx1 - bx0, by1 - by0),
+                                          interpolation=cv2.INTER_AREA) > 0
     # The distance transform (~0.45 ms, most of this function) only where the silhouette check
     # asks for a distance outside the silhouette: in the main process, on demand (most views' limbs
     # project inside: their maps never need it).

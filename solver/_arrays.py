@@ -33,6 +33,12 @@ def norm(v: np.ndarray, axis: int = -1, keepdims: bool = False) -> np.ndarray:
     return np.sqrt((v * v).sum(axis=axis, keepdims=keepdims))
 
 
+def unit(v: np.ndarray) -> np.ndarray:
+    """``v`` (..., 3) over :func:`norm` along the last axis (NaN for zero vectors, no warning)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return v / norm(v, axis=-1, keepdims=True)
+
+
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``np.cross`` of (..., 3) arrays (the same formula)."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]

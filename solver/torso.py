@@ -28,6 +28,7 @@ from ._arrays import nan0 as _nan0
 from ._arrays import nan_pinf0 as _nan_pinf0
 from ._arrays import nanto as _nanto
 from ._arrays import norm as _norm
+from ._arrays import unit as _unit
 from .body import Body
 from .names import JOINT_INDEX
 
@@ -191,11 +192,6 @@ def _quiet(fn):
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
             return fn(*args, **kwargs)
     return wrapper
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return v / _norm(v, axis=-1, keepdims=True)
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:

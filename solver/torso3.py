@@ -32,6 +32,7 @@ import numpy as np
 
 from ._arrays import EYE3 as _EYE3
 from ._arrays import norm as _norm
+from ._arrays import unit as _unit
 from .body import Body
 from .names import JOINT_INDEX, LIMB_JOINTS
 from .torso import TorsoOptions, solve_torso_robust
@@ -115,11 +116,6 @@ class ThreeRootSolution:
     chi2: np.ndarray
     reason: np.ndarray
     root_reason: np.ndarray
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return v / _norm(v, axis=-1, keepdims=True)
 
 
 def _residuals(z: np.ndarray, c: dict) -> np.ndarray:

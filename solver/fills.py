@@ -188,20 +188,16 @@ def fill_prior_sigma(filled: np.ndarray, times_s: np.ndarray, *, end_sigma_m: fl
 
 
 def _bones(body: Body, options: FillOptions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(B, 2) joint pairs, (B,) lengths, (B,) spreads of the body model's fixed distances."""
-    pairs = [tuple(p) for p in _SEG]
-    lengths = list(body.segment_lengths())
-    sig = [options.bone_sigma_m] * len(pairs)
-    for a, b, L, s in ((_LS, _NECK, body.shoulder_half, options.torso_sigma_m),
-                       (_RS, _NECK, body.shoulder_half, options.torso_sigma_m),
-                       (_LH, _PELVIS, body.hip_half, options.torso_sigma_m),
-                       (_RH, _PELVIS, body.hip_half, options.torso_sigma_m),
-                       (_NECK, _NAVEL, body.h1, options.navel_sigma_m),
-                       (_NAVEL, _PELVIS, body.h2, options.navel_sigma_m)):
-        pairs.append((a, b))
-        lengths.append(L)
-        sig.append(s)
-    return np.array(pairs, np.intp), np.array(lengths, float), np.array(sig, float)
+    """(B, 2) joint pairs, (B,) lengths, (B,) spreads of the body model's fixed distances
+    (:func:`solver.gating.model_distances`): limb bones ``bone_sigma_m``, the half widths
+    ``torso_sigma_m``, h1 / h2 (to the navel) ``navel_sigma_m``."""
+    from .gating import model_distances
+
+    dist = model_distances(body)
+    pairs = np.array([(JOINT_INDEX[a], JOINT_INDEX[b]) for a, b, _ in dist], np.intp)
+    sig = [options.navel_sigma_m if "navel" in (a, b) else
+           options.torso_sigma_m if {a, b} & {"neck", "pelvis"} else options.bone_sigma_m for a, b, _ in dist]
+    return pairs, np.array([L for *_, L in dist], float), np.array(sig, float)
 
 
 def _bisquare(r: np.ndarray, scale: np.ndarray) -> np.ndarray:

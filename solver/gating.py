@@ -85,7 +85,10 @@ class GatingOptions:
     width_rel_tol: float = 0.3
 
 
-def _edges(body: Body) -> list[tuple[str, str, float]]:
+def model_distances(body: Body) -> list[tuple[str, str, float]]:
+    """The body model's fixed joint distances (metres): each limb's two bones (end -> middle,
+    middle -> root, in :data:`solver.names.LIMBS` order), the shoulders and hips to the neck and
+    pelvis (half widths), neck -> navel (h1) and navel -> pelvis (h2)."""
     ll = body.limb_lengths()
     e = []
     for k, limb in enumerate(LIMBS):
@@ -129,7 +132,7 @@ def path_lengths(body: Body) -> tuple[np.ndarray, np.ndarray]:
     D = np.full((n, n), np.inf)
     np.fill_diagonal(D, 0.0)
     adj = np.zeros((n, n), bool)
-    for a, b, L in _edges(body):
+    for a, b, L in model_distances(body):
         D[J[a], J[b]] = D[J[b], J[a]] = L
         adj[J[a], J[b]] = adj[J[b], J[a]] = True
     for k in range(n):  # Floyd-Warshall on 15 nodes
@@ -397,4 +400,4 @@ def gate_widths(joints: np.ndarray, reasons: np.ndarray, body: Body, options: Ga
     return joints, reasons, gated
 
 
-__all__ = ["GatingOptions", "fix_swapped_pairs", "gate_reach", "gate_widths", "path_lengths"]
+__all__ = ["GatingOptions", "fix_swapped_pairs", "gate_reach", "gate_widths", "model_distances", "path_lengths"]

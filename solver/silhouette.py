@@ -422,11 +422,16 @@ def _torso_outside(joints_m: np.ndarray, rig: Rig, maps, samples) -> tuple[np.nd
     return worst, view
 
 
+def _lines_seen(obs: Observations) -> tuple[np.ndarray, np.ndarray]:
+    """(F, C, 8) bool: each view holds the segment's line; (F, 4, C) bool: it holds both lines of the limb."""
+    seg = np.isfinite(obs.segments_px).all(axis=(-1, -2))
+    return seg, np.moveaxis(seg[:, :, 0::2] & seg[:, :, 1::2], 1, 2)
+
+
 def _lone_vetoes(obs: Observations, per_view: np.ndarray, tau: float, n_views: int) -> np.ndarray:
     """(F, 4, C) bool: views whose veto of a limb is set aside (:attr:`SilhouetteOptions.lone_veto_views`)."""
-    seg = np.isfinite(obs.segments_px).all(axis=(-1, -2))  # (F, C, 8)
+    seg, both = _lines_seen(obs)
     pts = np.isfinite(obs.points_px).all(axis=-1)  # (F, C, 5)
-    both = np.moveaxis(seg[:, :, 0::2] & seg[:, :, 1::2], 1, 2)  # (F, 4, C)
     anything = np.moveaxis(seg[:, :, 0::2] | seg[:, :, 1::2] | pts[:, :, _END_POINT], 1, 2)
     with np.errstate(invalid="ignore"):
         fails = per_view > tau
@@ -443,8 +448,7 @@ def _outvoted_vetoes(obs: Observations, per_view: np.ndarray, tau: float, n_pass
     of the views with evidence, at least ``n_pass`` views pass it and at least ``n_lines`` of the
     views that do not fail hold both its centre lines.
     """
-    seg = np.isfinite(obs.segments_px).all(axis=(-1, -2))  # (F, C, 8)
-    both = np.moveaxis(seg[:, :, 0::2] & seg[:, :, 1::2], 1, 2)  # (F, 4, C)
+    _, both = _lines_seen(obs)
     with np.errstate(invalid="ignore"):
         fails = per_view > tau
         passes = per_view <= tau

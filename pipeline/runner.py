@@ -101,6 +101,14 @@ def exchange_observation_sides(obs: Observations, pair: int) -> Observations:
                                point_confidence=obs.point_confidence[:, :, pts])
 
 
+def _held_diagnostic(held: tuple, key: str, shape: tuple) -> np.ndarray:
+    """A held frame's (``FrameWriter.held`` entry: its poses and row) solver diagnostic ``key``,
+    float64 of ``shape``; NaN when the solver gave none."""
+    poses, i = held[3], held[4]
+    values = poses.diagnostics.get(key)
+    return np.full(shape, np.nan) if values is None else np.asarray(values[i], float)
+
+
 def _score_dict(score: Any) -> dict:
     if hasattr(score, "to_dict"):
         return dict(score.to_dict())
@@ -213,12 +221,13 @@ class FrameWriter:
         import dataclasses
 
         pair = _PAIR_OF_KIND[kind]
+        name = kind + "s"
         n = 0
         for k, (frame, views, fo, label_s, label_cpu) in enumerate(self.pending):
             if frame >= first and dataclasses.is_dataclass(fo):
                 fo = dataclasses.replace(fo, observations=exchange_observation_sides(fo.observations, pair))
                 self.pending[k] = (frame, views, fo, label_s, label_cpu)
-                self._frame_relabelled.setdefault(frame, []).append(kind + "s")
+                self._frame_relabelled.setdefault(frame, []).append(name)
                 n += 1
         from solver.temporal import swap_permutation
 
@@ -226,7 +235,6 @@ class FrameWriter:
         mask[0, pair] = True
         perm = swap_permutation(mask)[0]
         held_frames = []
-        name = kind + "s"
         repaired = [frame for frame, *_ in self.held if frame >= first and name in self._frame_swaps.get(frame, ())]
         for k, (frame, views, fo, poses, i, timings, cpu) in enumerate(self.held):
             if frame >= first and frame not in repaired:
@@ -234,7 +242,7 @@ class FrameWriter:
                 rows[i, pair] = True
                 self.held[k] = (frame, views, fo, exchange_sides(poses, rows), i, timings, cpu)
                 held_frames.append(frame)
-                self._frame_relabelled.setdefault(frame, []).append(kind + "s")
+                self._frame_relabelled.setdefault(frame, []).append(name)
                 n += 1
         if held_frames:
             for k, frame in enumerate(self._raw_frames):
@@ -256,7 +264,7 @@ class FrameWriter:
         if self._sil_previous is not None and self._sil_previous[0] >= first:
             # The steady-limb rule compares the next batch with this frame: in the new labels too.
             self._sil_previous = (self._sil_previous[0], self._sil_previous[1][perm])
-        self.relabel_counts[kind + "s"] += n
+        self.relabel_counts[name] += n
 
     def flush(self) -> None:
         """Solve the pending frames together; write, in order, every solved frame past the temporal lag."""
@@ -359,12 +367,8 @@ class FrameWriter:
                 # Neck / pelvis / navel again from roots the pass filled (their gaps are the union
                 # of their roots' gaps); never where the pass removed a joint on purpose. After the
                 # fill check, so that a root fill it dropped derives nothing.
-                def diag(r: tuple, key: str, shape: tuple) -> np.ndarray:
-                    values = r[3].diagnostics.get(key)
-                    return np.full(shape, np.nan) if values is None else np.asarray(values[r[4]], float)
-
-                guess = np.stack([diag(r, "navel_guess_m", (3,)) for r in ready])
-                noise = np.array([diag(r, "joint_sigma_m", ()) for r in ready])
+                guess = np.stack([_held_diagnostic(r, "navel_guess_m", (3,)) for r in ready])
+                noise = np.array([_held_diagnostic(r, "joint_sigma_m", ()) for r in ready])
                 from solver.torso3 import complete_torso
 
                 done = complete_torso(joints, guess, self.session.body, allowed=flags == MISSING, noise_m=noise)
@@ -389,7 +393,6 @@ class FrameWriter:
         """The ready frames' fills refined with their own frame's evidence, or dropped with a reason
         (:func:`solver.fills.refine_fills`); (joints (n, 15, 3), flags (n, 15), reasons) of those frames."""
         from solver.fills import fill_prior_sigma, refine_fills
-        from solver.temporal import MISSING
 
         n = len(ready)
         fl = np.isin(result.flags, (FILLED, REPLACED))

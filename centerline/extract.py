@@ -139,29 +139,8 @@ def _ray(camera: Camera, px: np.ndarray) -> np.ndarray:
     return d / _norm(d)
 
 
-def _project(camera: Camera, pc: np.ndarray) -> np.ndarray:
-    """``Camera.project`` of camera-frame points ``pc`` (2, 3), the same IEEE operations in the
-    same order on Python floats (``Camera.project``'s ~15 array operations on two points cost
-    ~40 us; this ~5 us): pixels (2, 2), NaN at or behind the camera."""
-    k1, k2, p1, p2, k3 = (float(v) for v in camera.distortion)
-    K = camera.matrix
-    k00, k01, k02, k11, k12 = float(K[0, 0]), float(K[0, 1]), float(K[0, 2]), float(K[1, 1]), float(K[1, 2])
-    out = []
-    for X, Y, z in pc.tolist():
-        if not z > 1e-9:
-            out.append((np.nan, np.nan))
-            continue
-        x, y = X / z, Y / z
-        r2 = x * x + y * y
-        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-        out.append((k00 * xd + k01 * yd + k02, k11 * yd + k12))
-    return np.array(out)
-
-
 def _up_at(camera: Camera, X: np.ndarray) -> np.ndarray:
-    a, b = _project(camera, camera.world_to_camera(np.stack([X, X + np.array([0.0, 0.0, 0.5])])))
+    a, b = camera.project(np.stack([X, X + np.array([0.0, 0.0, 0.5])]))
     d = b - a
     n = float(_norm(d))
     return d / n if n > 1e-9 and np.all(np.isfinite(d)) else np.array([0.0, -1.0])
